@@ -5,7 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-10)
 
-.PHONY: venv dataset test bench bench-quick evaluate robustness clean lint
+.PHONY: venv dataset test bench bench-quick evaluate eval-stc eval-cgan robustness clean lint
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -37,15 +37,30 @@ bench-quick: venv
 robustness: venv
 	$(BIN)/python -m benchmarks.robustness_report
 
-# The evaluation in the README, repeatable with one command (about an hour on 2 CPU cores):
-# Bandai-Namco set 2 -> shards and stages -> STC-GAN and C-GAN (30 epochs each) -> report.
+# The evaluation in the README, repeatable with one command (about 40 minutes on 2 CPU cores):
+# a labelled corpus -> shards and stages -> STC-GAN and C-GAN (trained side by side, one core
+# each) -> report in $(EVAL)/report-$(LABEL).  STC-GAN needs no labels, so one STC run serves
+# every label field; rerunning resumes (incremental build, --resume: finished work is kept).
+#   make evaluate                                  Bandai-Namco set 2, content labels
+#   make evaluate LABEL=style                      the same corpus and STC run, style labels
+#   make evaluate CORPUS=../shared/data/corpora/xia_style EVAL=runs/eval-xia LABEL=style
 CORPUS ?= ../shared/data/corpora/bandai_dataset-2
 EVAL   ?= runs/eval
+LABEL  ?= label
+EPOCHS ?= 30
+TRAIN   = $(BIN)/animgan train $(EVAL)/data --epochs $(EPOCHS) --seed 0 --resume --no-progress
 evaluate: venv
 	$(BIN)/animgan build $(CORPUS) -o $(EVAL)/data -q
-	$(BIN)/animgan train $(EVAL)/data -o $(EVAL)/stc --model stc --epochs 30 --seed 0 --no-progress
-	$(BIN)/animgan train $(EVAL)/data -o $(EVAL)/cgan --model cgan --epochs 30 --seed 0 --no-progress
-	$(BIN)/animgan evaluate $(EVAL)/stc --cgan-run $(EVAL)/cgan --shards $(EVAL)/data -o $(EVAL)/report --n-refs 50 --seed 0
+	$(MAKE) -j2 eval-stc eval-cgan
+	$(BIN)/animgan evaluate $(EVAL)/stc --cgan-run $(EVAL)/cgan-$(LABEL) --shards $(EVAL)/data \
+		-o $(EVAL)/report-$(LABEL) --n-refs 50 --seed 0
+
+eval-stc:
+	$(TRAIN) -o $(EVAL)/stc --model stc > $(EVAL)/stc.log 2>&1 || (tail -n 20 $(EVAL)/stc.log; exit 1)
+
+eval-cgan:
+	$(TRAIN) -o $(EVAL)/cgan-$(LABEL) --model cgan --label-field $(LABEL) > $(EVAL)/cgan-$(LABEL).log 2>&1 \
+		|| (tail -n 20 $(EVAL)/cgan-$(LABEL).log; exit 1)
 
 lint: venv
 	$(BIN)/python -m pip install -q ruff

@@ -211,6 +211,8 @@ def parser() -> argparse.ArgumentParser:
 
 PASSTHROUGH = {
     "train": ("animgan.model.train", "train_main", "train STC-GAN or the C-GAN baseline on built shards"),
+    "choose-lambdas": ("animgan.model.train", "choose_lambdas_main",
+                       "choose STC-GAN's lambda1/lambda2 on the val split (short runs over a grid)"),
     "generate": ("animgan.model.generate", "generate_main", "generate clips (BVH + preview) from a trained run"),
     "train-lifter": ("animgan.pipeline.lifting", "main", "train the 2D -> 3D lifting model for 2D keypoint files"),
     "evaluate": ("animgan.model.evaluate", "evaluate_main", "evaluate STC-GAN against C-GAN, retrieval and baselines"),

@@ -36,7 +36,8 @@ MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.parquet"
 NEGATIVES_DIR = "negatives"
 AUGMENTED_DIR = "augmented"
 EMBEDDING_FILE = Path("embedding") / "pose_embedding.onnx"
-COLUMNS = ["seq_id", "label", "split", "kind", "parents", "n_frames", "rotations", "root_position"]
+COLUMNS = ["seq_id", "label", "style", "split", "kind", "parents", "n_frames", "rotations", "root_position"]
+LABEL_FIELDS = ("label", "style")   # what a C-GAN / recogniser may be conditioned on
 
 
 def _select(table: pa.Table, kinds: tuple[str, ...], split: str | None) -> pa.Table:
@@ -134,22 +135,31 @@ class ClipArrays:
         return self.rotations[a:b], self.root[a:b], self.codes[a:b]
 
 
-def label_vocabulary(table: pa.Table) -> list[str]:
-    labels = {NO_LABEL if x is None else x for x in table.column("label").to_pylist()}
+def _check_field(field: str) -> str:
+    if field not in LABEL_FIELDS:
+        raise ValueError(f"label field must be one of {', '.join(LABEL_FIELDS)}, not {field!r}")
+    return field
+
+
+def label_vocabulary(table: pa.Table, field: str = "label") -> list[str]:
+    """Sorted values of the label column `field` ("label": content/action, "style": style);
+    a missing value is NO_LABEL."""
+    labels = {NO_LABEL if x is None else x for x in table.column(_check_field(field)).to_pylist()}
     return sorted(labels)
 
 
 def clip_arrays(table: pa.Table, embedder=None, vocab: list[str] | None = None,
-                weights: dict[str, np.ndarray] | None = None) -> ClipArrays:
+                weights: dict[str, np.ndarray] | None = None, label_field: str = "label") -> ClipArrays:
     rot, starts = _flat_frames(table.column("rotations"), sk.N_JOINTS * 4)
     root, _ = _flat_frames(table.column("root_position"), 3)
     rot = rot.reshape(-1, sk.N_JOINTS, 4)
     codes = (embedder(rot).astype(np.float32) if embedder is not None and len(rot)
              else np.zeros((len(rot), 20), np.float32))
     ids = table.column("seq_id").to_pylist()
-    vocab = vocab or label_vocabulary(table)
+    vocab = vocab or label_vocabulary(table, label_field)
     index = {v: i for i, v in enumerate(vocab)}
-    labels = np.array([index.get(NO_LABEL if x is None else x, 0) for x in table.column("label").to_pylist()],
+    labels = np.array([index.get(NO_LABEL if x is None else x, 0)
+                       for x in table.column(_check_field(label_field)).to_pylist()],
                       dtype=np.int64)
     parents = table.column("parents").to_pylist()
     uniform = np.ones(sk.N_JOINTS, np.float32)
@@ -204,6 +214,19 @@ class TrainingData:
     vocab: list[str]
     embedding: str | None
     main_joints: bool
+    pose_spread: float = 1.0       # m^2, see `pose_spread`
+
+
+def pose_spread(clips: ClipArrays) -> float:
+    """Mean squared distance (m^2) of the hips-relative joint positions from the mean pose over
+    every frame of `clips`: the data's own scale, which makes the spatiotemporal loss unit-free
+    (a generator that ignores its reference scores about 1, a perfect copy 0)."""
+    from animgan.ops.kinematics import forward_kinematics
+    if len(clips.rotations) == 0:
+        return 1.0
+    pos = forward_kinematics(clips.rotations.astype(np.float64), np.zeros((len(clips.rotations), 3)))
+    spread = float(((pos - pos.mean(axis=0)) ** 2).sum(-1).mean())
+    return spread if spread > 1e-8 else 1.0
 
 
 def find_embedding(out: Path, embedding: str | Path | None = None) -> Path:
@@ -215,8 +238,9 @@ def find_embedding(out: Path, embedding: str | Path | None = None) -> Path:
 
 
 def load_training_data(out: str | Path, model: str = "stc", embedding: str | Path | None = None,
-                       uniform_mix: float = 0.25) -> TrainingData:
-    """Everything the trainer needs from a built data set folder OUT."""
+                       uniform_mix: float = 0.25, label_field: str = "label") -> TrainingData:
+    """Everything the trainer needs from a built data set folder OUT; the C-GAN's labels come
+    from the column `label_field`."""
     from animgan.pipeline.embedding import Embedder
     out = Path(out)
     table = read_all(out)
@@ -228,9 +252,11 @@ def load_training_data(out: str | Path, model: str = "stc", embedding: str | Pat
     train_t = training_rows(table, "train")
     if train_t.num_rows == 0:
         raise ValueError(f"{out}: no real/augmented clips in the train split")
-    vocab = label_vocabulary(train_t)
+    vocab = label_vocabulary(train_t, label_field)
+    train = clip_arrays(train_t, embedder, vocab, weights, label_field)
     return TrainingData(
-        train=clip_arrays(train_t, embedder, vocab, weights),
-        val=clip_arrays(training_rows(table, "val"), embedder, vocab, weights),
-        negatives=clip_arrays(negative_rows(table, "train"), embedder, vocab, weights),
-        vocab=vocab, embedding=str(emb_path) if emb_path else None, main_joints=weights is not None)
+        train=train,
+        val=clip_arrays(training_rows(table, "val"), embedder, vocab, weights, label_field),
+        negatives=clip_arrays(negative_rows(table, "train"), embedder, vocab, weights, label_field),
+        vocab=vocab, embedding=str(emb_path) if emb_path else None, main_joints=weights is not None,
+        pose_spread=pose_spread(train))

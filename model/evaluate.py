@@ -46,18 +46,27 @@ CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
 def fid(a: np.ndarray, b: np.ndarray, eps: float = 1e-6) -> float:
     """Frechet distance of Gaussians fitted to feature sets a (N, D) and b (M, D):
     ||mu_a - mu_b||^2 + Tr(S_a + S_b - 2 (S_a S_b)^(1/2)), S = np.cov(rowvar=False).
-    When the product's square root is not finite, eps * I is added to both covariances; an
-    imaginary part below 1e-3 is dropped (numerical), a larger one is an error."""
+    As pytorch-fid / the FID reference code do: when the product's square root is not finite, or
+    its diagonal has an imaginary part above 1e-3 (singular covariances: fewer samples than
+    feature dimensions), eps * I is added to both covariances; what imaginary part is left is
+    numerical and dropped.  A set smaller than D gives a rank-deficient covariance: the value is
+    defined but unreliable (the report says so)."""
     mu_a, mu_b = a.mean(0), b.mean(0)
     s_a, s_b = np.atleast_2d(np.cov(a, rowvar=False)), np.atleast_2d(np.cov(b, rowvar=False))
-    covmean = linalg.sqrtm(s_a @ s_b)
-    if not np.isfinite(covmean).all():
-        off = np.eye(len(s_a)) * eps
-        covmean = linalg.sqrtm((s_a + off) @ (s_b + off))
-    if np.iscomplexobj(covmean):
-        if np.abs(covmean.imag).max() > 1e-3:
-            raise ValueError(f"FID: imaginary component {np.abs(covmean.imag).max():.3g}")
-        covmean = covmean.real
+
+    def root(off: float) -> np.ndarray:
+        eye = np.eye(len(s_a)) * off
+        return linalg.sqrtm((s_a + eye) @ (s_b + eye))
+
+    def bad(m: np.ndarray) -> bool:
+        return not np.isfinite(m).all() or (np.iscomplexobj(m) and np.abs(np.diagonal(m).imag).max() > 1e-3)
+
+    covmean = root(0.0)
+    if bad(covmean):
+        covmean = root(eps)
+    if bad(covmean):
+        raise ValueError(f"FID: no finite square root of the covariance product even with eps = {eps:g}")
+    covmean = covmean.real
     d = mu_a - mu_b
     return float(d @ d + np.trace(s_a) + np.trace(s_b) - 2.0 * np.trace(covmean))
 
@@ -191,16 +200,16 @@ class Sampler:
 
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
         from animgan.model.generate import _root_track
-        from animgan.model.networks import NOISE_DIM
+        from animgan.model.networks import sample_noise
         from animgan.ops.clips import normalise
         t = ref.n_frames
         codes = (self.embedder(ref.rotations).astype(np.float32) if self.embedder is not None
                  else np.zeros((t, 20), np.float32))
-        label = ref.provenance.label
+        label = getattr(ref.provenance, self.cfg.label_field)
         lab = self.vocab.index(label) if label in self.vocab else 0
         gen = torch.Generator().manual_seed(int(seed))
         with torch.no_grad():
-            z = torch.randn(n, t, NOISE_DIM, generator=gen)
+            z = sample_noise(n, t, gen, self.cfg.noise)
             c = torch.from_numpy(codes)[None].expand(n, -1, -1)
             rot = self.g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
         root = _root_track(self.cfg.model, ref, t)
@@ -208,11 +217,16 @@ class Sampler:
 
 
 # ------------------------------------------------------------------------------------ evaluation
-def _read_clips(shards: Path) -> tuple[list[Clip], dict]:
+def label_of(clip: Clip, field: str) -> str | None:
+    """The clip's value of the label field ("label": content/action, "style")."""
+    return getattr(clip.provenance, field)
+
+
+def _read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
     from animgan.pipeline.rows import table_to_clips
     from animgan.schemas import manifest as mf
     table = mf.read_table(shards)
-    clips = [c for c in table_to_clips(table) if c.kind == "real" and c.provenance.label is not None]
+    clips = [c for c in table_to_clips(table) if c.kind == "real" and label_of(c, field) is not None]
     return clips, mf.load(shards)
 
 
@@ -225,7 +239,8 @@ def _main_joints(shards: Path) -> dict[str, list[int]]:
     return {i: [int(j) for j in js] for i, js in zip(t.column("seq_id").to_pylist(), t.column("main_joints").to_pylist()) if js}
 
 
-def get_recogniser(clips: list[Clip], manifest: dict, path: Path, epochs: int = 60, seed: int = 0):
+def get_recogniser(clips: list[Clip], manifest: dict, path: Path, epochs: int = 60, seed: int = 0,
+                   field: str = "label"):
     """Load `path` when it was trained on this data set version, else train and save it."""
     version = rec.dataset_version(manifest)
     if path.is_file():
@@ -233,10 +248,10 @@ def get_recogniser(clips: list[Clip], manifest: dict, path: Path, epochs: int = 
             return rec.load(path, dataset=version)
         except ValueError as e:
             log.warning("retraining the recogniser: %s", e)
-    vocab = sorted({c.provenance.label for c in clips})
+    vocab = sorted({label_of(c, field) for c in clips})
     split = {s: [c for c in clips if c.split == s] for s in ("train", "val", "test")}
     seqs = {s: [rec.hip_relative(c.rotations, c.root_position) for c in cs] for s, cs in split.items()}
-    ys = {s: np.array([vocab.index(c.provenance.label) for c in cs]) for s, cs in split.items()}
+    ys = {s: np.array([vocab.index(label_of(c, field)) for c in cs]) for s, cs in split.items()}
     model, meta = rec.train_recogniser(seqs["train"], ys["train"], vocab, val=(seqs["val"], ys["val"]),
                                        epochs=epochs, seed=seed, dataset=version)
     meta["test_accuracy"] = rec.accuracy(model, seqs["test"], ys["test"]) if seqs["test"] else None
@@ -256,13 +271,13 @@ def _clip_metrics(rot, root, ref_hr, main) -> dict:
 
 def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]]], refs: list[Clip],
                      model, vocab: list[str], train_feats: np.ndarray, main: dict[str, list[int]],
-                     rng: np.random.Generator) -> dict[str, dict[str, float]]:
+                     rng: np.random.Generator, field: str = "label") -> dict[str, dict[str, float]]:
     """One repeat: samples[candidate][i] = list of (rotations, root) for reference i (first one
     scored; the second, when present, gives the intra-reference spread).  -> metric means."""
     ref_seqs = [rec.hip_relative(r.rotations, r.root_position) for r in refs]
     ref_feats, _ = rec.predict(model, ref_seqs)
     ref_pos = [kinematics.forward_kinematics(r.rotations, r.root_position) for r in refs]
-    ref_lab = np.array([vocab.index(r.provenance.label) for r in refs])
+    ref_lab = np.array([vocab.index(label_of(r, field)) for r in refs])
     boot = train_feats[rng.integers(0, len(train_feats), len(train_feats))]
     out = {}
     for name, per_ref in samples.items():
@@ -290,14 +305,26 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
 
 def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Path, out_dir: str | Path,
              n_refs: int = 50, seed: int = 0, repeats: int = 10, noise_sigma: float = 0.1,
-             recogniser_epochs: int = 60, figures: bool = True) -> dict:
+             recogniser_epochs: int = 60, figures: bool = True, label_field: str | None = None) -> dict:
     """Score the candidates on up to `n_refs` test references; write REPORT_DIR/report.md,
-    results.json, metrics.png, clips.png and recogniser.pt.  Returns the results dict."""
+    results.json, metrics.png, clips.png and recogniser.pt.  Labels (recogniser, agreement,
+    retrieval, multimodality) come from `label_field`, by default the one the C-GAN was trained on
+    ("label" without a C-GAN run).  Returns the results dict."""
     torch.set_num_threads(1)
     shards, out = Path(shards), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    clips, manifest = _read_clips(shards)
-    model, meta = get_recogniser(clips, manifest, out / "recogniser.pt", epochs=recogniser_epochs, seed=seed)
+    samplers = {"stc": Sampler(run_stc)}
+    if run_cgan is not None:
+        samplers["cgan"] = Sampler(run_cgan)
+    field = label_field or (samplers["cgan"].cfg.label_field if "cgan" in samplers else "label")
+    if "cgan" in samplers and samplers["cgan"].cfg.label_field != field:
+        raise ValueError(f"{run_cgan}: the C-GAN was trained on {samplers['cgan'].cfg.label_field!r}, "
+                         f"not on --label-field {field!r}")
+    clips, manifest = _read_clips(shards, field)
+    if not clips:
+        raise ValueError(f"{shards}: no real clip has a {field!r} value to evaluate against")
+    name = "recogniser.pt" if field == "label" else f"recogniser_{field}.pt"
+    model, meta = get_recogniser(clips, manifest, out / name, epochs=recogniser_epochs, seed=seed, field=field)
     vocab = list(meta["vocab"])
     train = [c for c in clips if c.split == "train"]
     tests = [c for c in clips if c.split == "test"]
@@ -306,38 +333,35 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     rng0 = np.random.default_rng(seed)
     refs = [tests[i] for i in np.sort(rng0.choice(len(tests), min(n_refs, len(tests)), replace=False))]
     train_feats, _ = rec.predict(model, [rec.hip_relative(c.rotations, c.root_position) for c in train])
-    by_label = {lab: [c for c in train if c.provenance.label == lab] for lab in vocab}
+    by_label = {lab: [c for c in train if label_of(c, field) == lab] for lab in vocab}
     main = _main_joints(shards)
-    samplers = {"stc": Sampler(run_stc)}
-    if run_cgan is not None:
-        samplers["cgan"] = Sampler(run_cgan)
     per_repeat, keep = [], None
     for r in range(repeats):
         rng = np.random.default_rng((seed, r))
         samples: dict[str, list] = {"real": [[(c.rotations.astype(np.float64), c.root_position.astype(np.float64))] for c in refs]}
         samples["retrieval"] = []
         for c in refs:
-            pool = by_label[c.provenance.label]
+            pool = by_label[label_of(c, field)] or train   # a label with no train clip: any clip
             d = pool[int(rng.integers(len(pool)))]
             samples["retrieval"].append([(d.rotations.astype(np.float64), d.root_position.astype(np.float64))])
         for name, s in samplers.items():
             samples[name] = [s.sample(c, 2, seed * 100_003 + r * 1009 + i) for i, c in enumerate(refs)]
         samples["noisy"] = [[(add_rotation_noise(c.rotations.astype(np.float64), noise_sigma, rng),
                               c.root_position.astype(np.float64)) for _ in range(2)] for c in refs]
-        per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng))
+        per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field))
         keep = keep or samples
     names = [n for n in CANDIDATES if n in per_repeat[0]]
     keys = list(per_repeat[0]["real"])
     summary = {n: {k: interval([p[n][k] for p in per_repeat]) for k in keys} for n in names}
     results = {"shards": str(shards), "dataset_version": rec.dataset_version(manifest), "run_stc": str(run_stc),
                "run_cgan": None if run_cgan is None else str(run_cgan), "n_refs": len(refs), "repeats": repeats,
-               "seed": seed, "noise_sigma": noise_sigma, "references": [c.seq_id for c in refs],
+               "seed": seed, "noise_sigma": noise_sigma, "label_field": field, "references": [c.seq_id for c in refs],
                "recogniser": {k: v for k, v in meta.items() if k != "vocab"} | {"vocab": vocab},
-               "summary": summary, "per_repeat": per_repeat}
+               "summary": summary, "verdict": verdict(summary), "per_repeat": per_repeat}
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
     if figures:
         plot_metrics(summary, out / "metrics.png")
-        labels = [c.provenance.label for c in refs]
+        labels = [label_of(c, field) for c in refs]
         show = [labels.index(lab) for lab in dict.fromkeys(labels)][:4]    # different labels
         plot_clips([refs[i] for i in show], {n: [keep[n][i] for i in show] for n in names}, out / "clips.png")
     (out / "report.md").write_text(markdown_report(results, figures))
@@ -375,12 +399,19 @@ def markdown_report(results: dict, figures: bool = True) -> str:
     lines = ["# animgan evaluation", "",
              f"Data set `{results['shards']}` (version {results['dataset_version'][:12]}), "
              f"{results['n_refs']} test references, {results['repeats']} repeats (mean ± 95% half-width, "
-             f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component.", "",
+             f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component; "
+             f"labels from the `{results.get('label_field', 'label')}` column.", "",
              f"Recogniser (GRU on hip-relative positions, {rg['feature_dim']}-d features): train accuracy "
              f"{rg.get('train_accuracy', float('nan')):.3f}, val {rg.get('val_accuracy') or float('nan'):.3f}, "
              f"test {rg.get('test_accuracy') or float('nan'):.3f}.", "",
              "| metric | " + " | ".join(names) + " | definition |",
              "|---|" + "---|" * len(names) + "---|"]
+    v = results.get("verdict") or verdict(s)
+    lines[-2:-2] = [v["text"], ""]
+    if results["n_refs"] <= rg["feature_dim"]:
+        lines[-2:-2] = [f"Caution: {results['n_refs']} test references for {rg['feature_dim']}-d features: FID, "
+                        "Diversity and Multimodality rest on a rank-deficient covariance / few pairs "
+                        "and are unreliable here.", ""]
     for k, (title, doc) in METRIC_DOC.items():
         if k in s[names[0]]:
             lines.append(f"| {title} | " + " | ".join(_fmt(s[n][k]) for n in names) + f" | {doc} |")
@@ -389,6 +420,42 @@ def markdown_report(results: dict, figures: bool = True) -> str:
     if figures:
         lines += ["![metrics](metrics.png)", "", "![clips](clips.png)", ""]
     return "\n".join(lines)
+
+
+def _lower(a: dict, b: dict) -> str:
+    """'lower' / 'higher' / 'tie' for interval a against b (95% intervals that do not overlap)."""
+    if a["mean"] is None or b["mean"] is None:
+        return "n/a"
+    if a["hi"] < b["lo"]:
+        return "lower"
+    if a["lo"] > b["hi"]:
+        return "higher"
+    return "tie"
+
+
+def verdict(summary: dict) -> dict:
+    """The paper's claim, tested on the numbers: STC-GAN is closer to the reference than C-GAN
+    (lower feature distance and main-joint DTW, higher recogniser agreement) while staying as
+    realistic (FID not higher).  'Closer' and 'higher' need non-overlapping 95% intervals."""
+    if "stc" not in summary or "cgan" not in summary:
+        return {"decided": False, "text": "No C-GAN run was given: the paper's comparison is not made."}
+    st, cg = summary["stc"], summary["cgan"]
+    sim = {"feature_distance": _lower(st["feature_distance"], cg["feature_distance"]) == "lower",
+           "dtw_main": _lower(st["dtw_main"], cg["dtw_main"]) == "lower",
+           "agreement": _lower(st["agreement"], cg["agreement"]) == "higher"}
+    fid_cmp = _lower(st["fid"], cg["fid"])
+    realistic = fid_cmp in ("lower", "tie")
+    closer = all(sim.values())
+    yes = closer and realistic
+    f = lambda k, n: f"{summary[n][k]['mean']:.3g}"  # noqa: E731
+    text = (f"**STC-GAN {'beats' if yes else 'does not beat'} C-GAN** on similarity to the reference "
+            f"while staying as realistic. Similarity: feature distance {f('feature_distance', 'stc')} vs "
+            f"{f('feature_distance', 'cgan')}, main-joint DTW {f('dtw_main', 'stc')} vs {f('dtw_main', 'cgan')} m, "
+            f"agreement {f('agreement', 'stc')} vs {f('agreement', 'cgan')} "
+            f"({'closer on all three' if closer else 'not closer on: ' + ', '.join(k for k, v in sim.items() if not v)}). "
+            f"Realism: FID {f('fid', 'stc')} vs {f('fid', 'cgan')} ({fid_cmp} for STC-GAN; real clips "
+            f"{f('fid', 'real')}).")
+    return {"decided": True, "stc_beats_cgan": yes, "closer": sim, "fid": fid_cmp, "text": text}
 
 
 def plot_metrics(summary: dict, path: Path) -> Path:
@@ -436,7 +503,8 @@ def plot_clips(refs: list[Clip], samples: dict[str, list], path: Path, n_poses: 
                     ax.plot([u[t, j], u[t, q]], [v[t, j], v[t, q]], "-", lw=1.5,
                             color=plt.cm.viridis(k / max(n_poses - 1, 1)))
             ax.set_aspect("equal"), ax.set_xticks([]), ax.set_yticks([])
-            ax.set_title(f"{n}\n{ref.provenance.label}" if c == 0 else n, fontsize=7)
+            ax.set_title(f"{n}\n{' / '.join(x for x in (ref.provenance.label, ref.provenance.style) if x)}"
+                         if c == 0 else n, fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -454,6 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise-sigma", type=float, default=0.1)
+    p.add_argument("--label-field", choices=("label", "style"), default=None,
+                   help="labels to score against (default: the C-GAN run's, else label)")
     return p
 
 
@@ -461,7 +531,7 @@ def evaluate_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
         res = evaluate(a.run, a.cgan_run, a.shards, a.out, n_refs=a.n_refs, seed=a.seed, repeats=a.repeats,
-                       noise_sigma=a.noise_sigma)
+                       noise_sigma=a.noise_sigma, label_field=a.label_field)
     except (ValueError, FileNotFoundError) as e:
         print(f"animgan evaluate: {e}", file=sys.stderr)
         return 2

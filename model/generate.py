@@ -29,7 +29,7 @@ import torch
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
-from animgan.model.networks import NOISE_DIM, Generator
+from animgan.model.networks import Generator, sample_noise
 from animgan.model.train import EMBEDDING_COPY, LAST, TrainConfig, load_checkpoint
 from animgan.ops import kinematics
 from animgan.ops.clips import normalise
@@ -51,7 +51,7 @@ def load_generator(run_dir: str | Path, checkpoint: str | Path | None = None) ->
         raise GenerationError(f"{path}: no checkpoint (train the run first)")
     ck = load_checkpoint(path)
     cfg = TrainConfig.from_dict(ck["config"])
-    g = Generator(cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=cfg.dropout)
+    g = Generator(cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
     g.load_state_dict(ck["G"])
     g.eval()
     return g, ck, path
@@ -101,8 +101,9 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     if cfg.model == "stc" and ref is None:
         raise GenerationError("STC-GAN generates from a reference clip: pass a seq_id or a BVH file")
     vocab = list(ck["vocab"])
+    field = cfg.label_field                      # the column the C-GAN was conditioned on
     if cfg.model == "cgan":
-        label = label if label is not None else (ref.provenance.label if ref is not None else None)
+        label = label if label is not None else (getattr(ref.provenance, field) if ref is not None else None)
         if label not in vocab:
             raise GenerationError(f"label {label!r} is not one the C-GAN was trained on: {', '.join(vocab)}")
     n_frames = ref.n_frames if ref is not None else int(frames or cfg.frames)
@@ -115,7 +116,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     lab = vocab.index(label) if label in vocab else 0
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
-        z = torch.randn(n, n_frames, NOISE_DIM, generator=gen)
+        z = sample_noise(n, n_frames, gen, cfg.noise)
         c = torch.from_numpy(codes)[None].expand(n, -1, -1)
         rot = g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
 
@@ -126,10 +127,12 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     clips = []
     for i in range(n):
         r, p = normalise(rot[i], root)
+        labels = {"label": ref.provenance.label if ref else None, "style": ref.provenance.style if ref else None}
+        if cfg.model == "cgan":
+            labels[field] = label
         prov = Provenance(
             source="animgan-generate", dataset=ref.provenance.dataset if ref else "generated",
-            source_path=str(ck_path), source_sha256=sha, label=label if cfg.model == "cgan" else ref.provenance.label,
-            style=ref.provenance.style if ref else None,
+            source_path=str(ck_path), source_sha256=sha, **labels,
             meta={"model": cfg.model, "run": str(run), "seed": seed, "sample": i,
                   "reference": str(reference) if reference is not None else None})
         clips.append(Clip(
@@ -165,7 +168,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     if preview:
         gif = str(write_preview(out / f"{stem}_preview.gif", ref, clips))
     summary = {"model": cfg.model, "checkpoint": str(ck_path), "reference": None if ref is None else ref.seq_id,
-               "label": label if cfg.model == "cgan" else ref.provenance.label, "seed": seed, "frames": n_frames, "files": files, "preview": gif,
+               "label": label if cfg.model == "cgan" else getattr(ref.provenance, field), "label_field": field, "seed": seed, "frames": n_frames, "files": files, "preview": gif,
                "seq_ids": [c.seq_id for c in clips], "valid": True}
     (out / f"{stem}_generation.json").write_text(json.dumps(summary, indent=2))
     return summary
@@ -226,7 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", help="seq_id in the run's data set, or a BVH file")
     p.add_argument("-n", type=int, default=5, help="clips to generate")
     p.add_argument("-o", "--out", required=True, help="output folder for BVH files and the preview")
-    p.add_argument("--label", help="action label (C-GAN); default: the reference's label")
+    p.add_argument("--label", help="C-GAN condition (a value of the label field it was trained on); "
+                   "default: the reference's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, help="length without a reference (C-GAN)")
     p.add_argument("--checkpoint", help="a checkpoint other than RUN/last.pt")

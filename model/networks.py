@@ -37,6 +37,22 @@ NOISE_DIM = 30
 V = sk.N_JOINTS
 
 
+NOISE_MODES = ("clip", "frame")
+
+
+def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "clip",
+                 dim: int = NOISE_DIM) -> torch.Tensor:
+    """Gaussian noise (n, frames, dim) for the generator: one draw per clip repeated on every
+    frame ("clip"), or a fresh draw per frame ("frame").  A clip draw is a latent for the whole
+    motion; per-frame draws can only add frame-to-frame variation, which D and L_ST both see as
+    jitter, so G learns to ignore them (measured: README, Training)."""
+    if mode == "clip":
+        return torch.randn(n, 1, dim, generator=gen).expand(-1, frames, -1).contiguous()
+    if mode == "frame":
+        return torch.randn(n, frames, dim, generator=gen)
+    raise ValueError(f"noise mode must be one of {', '.join(NOISE_MODES)}, not {mode!r}")
+
+
 # ----------------------------------------------------------------------------------- conditioning
 class Conditioner(nn.Module):
     """The per-frame condition (B, T, 20): the pose codes as given (STC-GAN), or an
@@ -60,18 +76,22 @@ class Conditioner(nn.Module):
 class Generator(nn.Module):
     """Per frame: [condition (20) | noise (30)] -> FC + LeakyReLU -> LSTM -> BiLSTM ->
     dropout + FC -> 21 x 4 quaternions normalised per joint (paper, Architecture: Generator).
+    With `skip` (the default) the output FC also sees [condition | noise] directly, beside the
+    BiLSTM's features: a short path from the pose code to the pose, without which G spent its
+    first ~250 steps ignoring the condition (measured: model/train.py docstring).
     Recurrent, so it takes any number of frames."""
 
     def __init__(self, model: str = "stc", n_labels: int = 0, hidden: int = 64, dropout: float = 0.5,
-                 noise_dim: int = NOISE_DIM, cond_dim: int = CODE_DIM):
+                 noise_dim: int = NOISE_DIM, cond_dim: int = CODE_DIM, skip: bool = True):
         super().__init__()
         self.noise_dim = noise_dim
+        self.skip = skip
         self.cond = Conditioner(model, n_labels, cond_dim)
         self.fc_in = nn.Sequential(nn.Linear(cond_dim + noise_dim, hidden), nn.LeakyReLU(0.2))
         self.lstm = nn.LSTM(hidden, hidden, batch_first=True)
         self.bilstm = nn.LSTM(hidden, hidden, batch_first=True, bidirectional=True)
         self.drop = nn.Dropout(dropout)
-        self.fc_out = nn.Linear(2 * hidden, V * 4)
+        self.fc_out = nn.Linear(2 * hidden + (cond_dim + noise_dim if skip else 0), V * 4)
         nn.init.zeros_(self.fc_out.bias)
         self.fc_out.weight.data.mul_(0.1)   # start near the identity pose (see module docstring)
         self.register_buffer("identity", torch.tensor([1.0, 0.0, 0.0, 0.0]), persistent=False)
@@ -79,10 +99,13 @@ class Generator(nn.Module):
     def forward(self, codes: torch.Tensor, labels: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """codes (B, T, 20), labels (B,), z (B, T, noise) -> rotations (B, T, 21, 4)."""
         c = self.cond(codes, labels)
-        h = self.fc_in(torch.cat([c, z], dim=-1))
-        h, _ = self.lstm(h)
+        x = torch.cat([c, z], dim=-1)
+        h, _ = self.lstm(self.fc_in(x))
         h, _ = self.bilstm(h)
-        q = self.fc_out(self.drop(h)).view(h.shape[0], h.shape[1], V, 4) + self.identity
+        h = self.drop(h)
+        if self.skip:
+            h = torch.cat([h, x], dim=-1)
+        q = self.fc_out(h).view(h.shape[0], h.shape[1], V, 4) + self.identity
         return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-6)
 
 

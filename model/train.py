@@ -10,14 +10,21 @@ Losses
   usable gradients early on; Goodfellow et al. 2014), plus L_ST.
 * L_ST = lambda1 * phi(x, y~) + lambda2 * phi(y~_{t-1}, y~_t): phi = main-joint-weighted mean
   squared distance of hips-relative joint positions (FK, metres) plus that of their per-frame
-  velocities.  The second term, between consecutive generated poses, is then |dp|^2 + |dv|^2
-  (velocity and acceleration): it damps jitter; lambda2 < lambda1 keeps it from freezing motion.
-  The paper's constant epsilon has no gradient and is left out.  For the C-GAN there is no
-  reference clip, so its lambda1 term is 0 (only smoothness).
-  Defaults lambda1 = 1.0, lambda2 = 0.25: with positions in metres the conditioning term is
-  ~0.05-0.2 at the start against an adversarial term ~0.7, so lambda1 = 1 lets both matter (the
-  paper's figure: G's adversarial error first exceeds L_ST, then they settle); `choose_lambdas`
-  sweeps the grid on the val split.
+  velocities, divided by the train split's pose spread (`data.pose_spread`, the mean squared
+  distance of a joint from the mean pose: 0.039 m^2 on Bandai-Namco set 2), so phi is unit-free
+  (about 1 for a generator that ignores its reference, 0 for a copy) and lambda in [0, 1] means
+  the same on any corpus.  The second term, between consecutive generated poses, is then
+  |dp|^2 + |dv|^2 (velocity and acceleration): it damps jitter; lambda2 < lambda1 keeps it from
+  freezing motion.  The paper's constant epsilon has no gradient and is left out.  For the C-GAN
+  there is no reference clip, so its lambda1 term is 0 (only smoothness).
+  Why the scale matters (measured on bandai_dataset-2, G-only vs GAN, val split): in metres the
+  conditioning term is ~0.17 against an adversarial term ~0.7-2 whose gradient grows 50-100x as
+  D sharpens, and G never learnt to follow its reference (val conditioning 0.25 after 30 epochs,
+  worse than the untrained 0.17, with clips at ~15% of the real joint speed); unit-free, with the
+  skip path below, val conditioning reaches 0.07 m^2 (1.8 in spread units) in 14 epochs with
+  real-like motion (val smoothness 0.037 vs 0.038 for a G trained on L_ST alone).
+  Defaults lambda1 = 1.0, lambda2 = 0.0, chosen on val by `choose_lambdas` on Bandai-Namco set 2
+  (README has the sweep; any lambda2 > 0 there damped the motion more than it helped).
 Main joints: per-clip weights from OUT/main_joints/main_joints.parquet (ST-NBNN; an augmented clip
 takes its first parent's), blended with `main_joint_mix` = 0.25 of equal weights so the rest of the
 body is not left to the adversarial term alone; without that file every joint weighs the same
@@ -32,9 +39,15 @@ after every block kept D from learning even the synthetic negatives (D alone, re
 40 steps of 32 clips on bandai_dataset-2: mean scores 0.495 vs 0.490 with 0.5, 0.559 vs 0.463
 with 0), so D's default is 0.1 (`d_dropout`).  G: Adam(lr 0.1, beta1 0.9) was tried and trains badly (`G_PAPER_NOTE`); the
 default is
-Adam(lr 2e-4, betas (0.5, 0.999)) (Radford et al.'s DCGAN setting), decaying linearly to
+Adam(lr 1e-3, betas (0.5, 0.999)), decaying linearly to
 `g_lr_end` x lr over `lr_decay_epochs` epochs (a fixed horizon, not the run's length, so a run
-resumed with more epochs follows the same schedule as one run straight).
+resumed with more epochs follows the same schedule as one run straight).  DCGAN's 2e-4 was the
+first default: with ~700 steps in a 30-epoch run G stayed on its initial plateau (L_ST alone:
+val conditioning 0.087 m^2 after 2,700 steps at 2e-4, 0.019 at 1e-3).
+Generator skip path (`g_skip`, networks.Generator): the per-frame [condition | noise] also goes
+straight to the output layer beside the BiLSTM's features.  Through the LSTMs alone G sat ~250
+steps on a plateau before using its condition at all (G-only val conditioning 0.16 m^2 at step
+200 without the skip, 0.078 with it).
 
 Determinism: one seed fixes the initialisation, the window crops (seeded by epoch and clip), the
 sampler order (DistributedSampler seeded, also with one process) and the noise (a dedicated
@@ -69,7 +82,7 @@ from torch.utils.data.distributed import DistributedSampler
 
 from animgan.model import data as mdata
 from animgan.model.fk import forward_kinematics
-from animgan.model.networks import NOISE_DIM, Discriminator, Generator
+from animgan.model.networks import Discriminator, Generator, sample_noise
 
 log = logging.getLogger("animgan.train")
 
@@ -94,6 +107,7 @@ METRIC_FIELDS = ["step", "epoch", "loss_d", "loss_d_real", "loss_d_fake", "loss_
 @dataclass
 class TrainConfig:
     model: str = "stc"                 # "stc" (reference-conditioned) or "cgan" (label-conditioned)
+    label_field: str = "label"         # the C-GAN's condition: "label" (content/action) or "style"
     epochs: int = 30
     batch_size: int = 32
     frames: int = 32                   # training window T at 5 fps (6.4 s)
@@ -101,13 +115,15 @@ class TrainConfig:
     device: str = "cpu"
     threads: int = 1                   # small networks: one thread is fastest on a busy machine
     g_hidden: int = 64
+    g_skip: bool = True                # condition + noise also go straight to G's output layer
+    noise: str | None = None           # "clip" (one draw per clip) or "frame"; None: DEFAULT_NOISE
     d_channels: int = 16               # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
     dropout: float = 0.5               # G (paper: 0.5 in G and D)
     d_dropout: float = 0.1             # D: see the module docstring (0.5 kept D from learning)
     kt: int = 5
     lambda1: float = 1.0
-    lambda2: float = 0.25
-    g_lr: float = 2e-4
+    lambda2: float = 0.0                # chosen on val (README: lambda sweep)
+    g_lr: float = 1e-3
     g_beta1: float = 0.5
     g_beta2: float = 0.999
     g_lr_end: float = 0.1
@@ -121,6 +137,7 @@ class TrainConfig:
     flip_prob: float = 0.05
     neg_weight: float = 0.5
     main_joint_mix: float = 0.25      # share of equal weights blended into the ST-NBNN joint weights
+    phi_scale: float = 0.0             # m^2 dividing phi; 0 = the train split's pose spread (set at start)
     neg_batch: int = 8
     max_steps_per_epoch: int = 0       # 0 = the whole epoch (tests use a few steps)
     embedding: str | None = None       # default OUT/embedding/pose_embedding.onnx
@@ -130,8 +147,16 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
+        """A checkpoint's config; settings it predates take the values it was trained with."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        return cls(**{**BEFORE_SETTING, **{k: v for k, v in d.items() if k in names}})
+
+
+# Noise per model, each the better of the two in a 12-epoch pilot on Bandai-Namco set 2 (README).
+DEFAULT_NOISE = {"stc": "frame", "cgan": "clip"}
+
+# What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
+BEFORE_SETTING = {"g_skip": False, "phi_scale": 1.0, "label_field": "label", "noise": "frame"}
 
 
 # ------------------------------------------------------------------------------------------ losses
@@ -157,11 +182,12 @@ def phi(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor, mask: torch.Tensor) -
 
 
 def st_loss(real_pos: torch.Tensor, fake_pos: torch.Tensor, w: torch.Tensor, mask: torch.Tensor,
-            lambda1: float, lambda2: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(L_ST, conditioning term, smoothness term) - see the module docstring."""
-    cond = phi(real_pos, fake_pos, w, mask) if lambda1 > 0 else fake_pos.new_zeros(())
+            lambda1: float, lambda2: float, scale: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(L_ST, conditioning term, smoothness term) - see the module docstring; both terms are
+    divided by `scale` (the data's pose spread in m^2, so they are unit-free)."""
+    cond = phi(real_pos, fake_pos, w, mask) / scale if lambda1 > 0 else fake_pos.new_zeros(())
     if fake_pos.shape[1] >= 2:
-        smooth = phi(fake_pos[:, 1:], fake_pos[:, :-1], w, mask[:, 1:])
+        smooth = phi(fake_pos[:, 1:], fake_pos[:, :-1], w, mask[:, 1:]) / scale
     else:
         smooth = fake_pos.new_zeros(())
     return lambda1 * cond + lambda2 * smooth, cond, smooth
@@ -211,7 +237,7 @@ def pick_device(name: str, d: Dist) -> torch.device:
 
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
     torch.manual_seed(cfg.seed)
-    g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=cfg.dropout)
+    g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
     d = Discriminator(cfg.model, n_labels, channels=cfg.d_channels, dropout=cfg.d_dropout, kt=cfg.kt)
     return g, d
 
@@ -309,7 +335,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     rot, codes, labels, mask, w = batch["rotations"], batch["codes"], batch["label"], batch["mask"], batch["weights"]
     B, T = rot.shape[:2]
     device = rot.device
-    z = torch.randn(B, T, NOISE_DIM, generator=gen).to(device)
+    z = sample_noise(B, T, gen, cfg.noise).to(device)
     fake = hold_last(g(codes, labels, z), mask)
 
     # --- D: one call on [real | fake | negatives] (DDP needs one forward per backward)
@@ -332,7 +358,8 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     logit_g = d(fake, codes, labels, mask)
     adv = F.binary_cross_entropy_with_logits(logit_g, torch.ones_like(logit_g))
     lam1 = cfg.lambda1 if cfg.model == "stc" else 0.0
-    st, st_c, st_s = st_loss(forward_kinematics(rot), forward_kinematics(fake), w, mask, lam1, cfg.lambda2)
+    st, st_c, st_s = st_loss(forward_kinematics(rot), forward_kinematics(fake), w, mask, lam1, cfg.lambda2,
+                             cfg.phi_scale)
     loss_g = adv + st
     opt_g.zero_grad(set_to_none=True)
     loss_g.backward()
@@ -350,7 +377,8 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
 @torch.no_grad()
 def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int = 12345) -> dict:
     """Val metrics: L_ST terms and D's mean scores on real vs generated val windows (first T
-    frames, fixed noise), in eval mode."""
+    frames, fixed noise), in eval mode; val_real_smooth is the smoothness term of the real
+    windows themselves (how much real motion moves)."""
     if len(clips) == 0:
         return {}
     g_mod, d_mod = getattr(g, "module", g), getattr(d, "module", d)
@@ -362,12 +390,15 @@ def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int 
     for batch in DataLoader(ds, batch_size=cfg.batch_size, shuffle=False):
         b = _batch_to(batch, device)
         B, T = b["rotations"].shape[:2]
-        z = torch.randn(B, T, NOISE_DIM, generator=gen).to(device)
+        z = sample_noise(B, T, gen, cfg.noise).to(device)
         fake = hold_last(g_mod(b["codes"], b["label"], z), b["mask"])
-        _, c, s = st_loss(forward_kinematics(b["rotations"]), forward_kinematics(fake), b["weights"], b["mask"], 1.0, 1.0)
+        real_pos = forward_kinematics(b["rotations"])
+        _, c, s = st_loss(real_pos, forward_kinematics(fake), b["weights"], b["mask"], 1.0, 1.0, cfg.phi_scale)
+        _, _, s_real = st_loss(real_pos, real_pos, b["weights"], b["mask"], 0.0, 1.0, cfg.phi_scale)
         dr = torch.sigmoid(d_mod(b["rotations"], b["codes"], b["label"], b["mask"])).mean()
         df = torch.sigmoid(d_mod(fake, b["codes"], b["label"], b["mask"])).mean()
-        for k, v in (("val_st_cond", c), ("val_st_smooth", s), ("val_d_real", dr), ("val_d_fake", df)):
+        for k, v in (("val_st_cond", c), ("val_st_smooth", s), ("val_real_smooth", s_real),
+                     ("val_d_real", dr), ("val_d_fake", df)):
             sums[k] = sums.get(k, 0.0) + float(v) * B
         n += B
     g_mod.train(), d_mod.train()
@@ -404,11 +435,14 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
         run.mkdir(parents=True, exist_ok=True)
     t_load = time.time()
     td = mdata.load_training_data(shards, cfg.model, ck["config"]["embedding"] if ck else cfg.embedding,
-                                  cfg.main_joint_mix)
+                                  cfg.main_joint_mix, cfg.label_field)
     if ck and ck["vocab"] != td.vocab:
         raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's")
     cfg.embedding = td.embedding
     cfg.shards = str(shards.resolve())
+    if cfg.phi_scale <= 0:
+        cfg.phi_scale = td.pose_spread     # kept in the checkpoint: a resumed run uses the same
+    cfg.noise = cfg.noise or DEFAULT_NOISE[cfg.model]
     if dist.main and td.embedding and not (run / EMBEDDING_COPY).is_file():
         shutil.copyfile(td.embedding, run / EMBEDDING_COPY)   # generation needs no data set
     if dist.main:
@@ -446,7 +480,8 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
     val_path = run / VAL_METRICS
     if dist.main and not ck:
         val_path.unlink(missing_ok=True)
-    t0 = time.time()
+    # training seconds so far (a resumed run adds to its checkpoint's)
+    t0 = time.time() - (float(ck.get("seconds", 0.0)) if ck else 0.0)
     last: dict = {}
     try:
         for epoch in range(start_epoch, cfg.epochs):
@@ -475,14 +510,18 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
             if dist.main:
                 val = evaluate(g, d, td.val, cfg, dev)
                 _append_val(val_path, {"epoch": epoch + 1, "step": step, **val})
-                _checkpoint(run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist)
+                _checkpoint(run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist,
+                            time.time() - t0)
             elif dist.world > 1:
-                _checkpoint(run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist)
+                _checkpoint(run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist,
+                            time.time() - t0)
     finally:
         metrics.close()
     summary = {"model": cfg.model, "epochs": cfg.epochs, "steps": step, "seconds": round(time.time() - t0, 2),
                "train_clips": len(td.train), "negatives": len(td.negatives), "labels": len(td.vocab),
                "main_joints": td.main_joints, "last": last}
+    if start_epoch >= cfg.epochs and (run / "summary.json").is_file():
+        return json.loads((run / "summary.json").read_text())   # nothing left to train: keep the record
     if dist.main:
         if (run / METRICS).is_file():
             plot_curves(run)
@@ -500,7 +539,7 @@ def _append_val(path: Path, row: dict) -> None:
 
 
 def _checkpoint(run: Path, epoch: int, step: int, cfg: TrainConfig, td: mdata.TrainingData, g, d,
-                opt_g, opt_d, sched_g, sched_d, gen: torch.Generator, dist: Dist) -> None:
+                opt_g, opt_d, sched_g, sched_d, gen: torch.Generator, dist: Dist, seconds: float = 0.0) -> None:
     """Every epoch: RUN/checkpoints/epoch_NNNN.pt and RUN/last.pt.  RNG states of every rank are
     gathered (stacked as tensors) so a DDP run resumes exactly too."""
     torch_rng, noise_rng = torch.get_rng_state(), gen.get_state()
@@ -519,7 +558,7 @@ def _checkpoint(run: Path, epoch: int, step: int, cfg: TrainConfig, td: mdata.Tr
         "G": getattr(g, "module", g).state_dict(), "D": getattr(d, "module", d).state_dict(),
         "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
         "sched_g": sched_g.state_dict(), "sched_d": sched_d.state_dict(),
-        "rng": {"torch": torch_rng, "noise": noise_rng},
+        "rng": {"torch": torch_rng, "noise": noise_rng}, "seconds": float(seconds),
     }
     save_checkpoint(run / "checkpoints" / f"epoch_{epoch:04d}.pt", state)
     save_checkpoint(run / LAST, state)
@@ -565,12 +604,15 @@ def plot_curves(run: str | Path) -> Path:
 
 
 # ----------------------------------------------------------------------------------- lambda sweep
-def choose_lambdas(shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1.0), grid2=(0.0, 0.25, 0.5),
-                   epochs: int = 3, **options) -> dict:
+def choose_lambdas(shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1.0), grid2=(0.0, 0.25),
+                   epochs: int = 10, **options) -> dict:
     """Small cross-validation of (lambda1, lambda2) for STC-GAN: train each pair briefly and score
-    it on the val split by the conditioning distance plus D's verdict on the generated clips
-    (val_st_cond - log val_d_fake: close to the reference and judged realistic).  Returns the
-    scores and the best pair."""
+    it on the val split: score = val_st_cond - log val_d_fake + |log(val_st_smooth /
+    val_real_smooth)|, i.e. close to the reference, judged realistic by D, and moving as much as
+    real motion does (without the last term a large lambda2 wins by freezing the clips: the
+    smoothness term of a still pose is 0).  Runs resume, so
+    an interrupted sweep continues.  Returns the scores and the best pair (also written to
+    WORK/lambdas.json)."""
     work = Path(work_dir)
     scores = []
     for l1 in grid1:
@@ -579,10 +621,33 @@ def choose_lambdas(shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1
             train(shards, run, "stc", epochs=epochs, lambda1=l1, lambda2=l2, resume=True, **options)
             with open(run / VAL_METRICS, newline="") as f:
                 last = list(csv.DictReader(f))[-1]
-            score = float(last["val_st_cond"]) - math.log(max(float(last["val_d_fake"]), 1e-6))
+            score = (float(last["val_st_cond"]) - math.log(max(float(last["val_d_fake"]), 1e-6))
+                     + abs(math.log(max(float(last["val_st_smooth"]), 1e-9) / max(float(last["val_real_smooth"]), 1e-9))))
             scores.append({"lambda1": l1, "lambda2": l2, "score": score, **{k: float(v) for k, v in last.items()}})
     best = min(scores, key=lambda s: s["score"])
-    return {"scores": scores, "best": {"lambda1": best["lambda1"], "lambda2": best["lambda2"]}}
+    result = {"scores": scores, "best": {"lambda1": best["lambda1"], "lambda2": best["lambda2"]}}
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "lambdas.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def choose_lambdas_main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="animgan choose-lambdas", description=choose_lambdas.__doc__)
+    p.add_argument("shards", help="built data set folder")
+    p.add_argument("-o", "--work", required=True, help="folder for the sweep's runs and lambdas.json")
+    p.add_argument("--lambda1", type=float, nargs="+", default=[0.25, 0.5, 1.0])
+    p.add_argument("--lambda2", type=float, nargs="+", default=[0.0, 0.25])
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    res = choose_lambdas(a.shards, a.work, tuple(a.lambda1), tuple(a.lambda2), epochs=a.epochs, seed=a.seed,
+                         progress=False)
+    for s in res["scores"]:
+        print(f"lambda1 {s['lambda1']:<5g} lambda2 {s['lambda2']:<5g} score {s['score']:8.4f}  "
+              f"val_cond {s['val_st_cond']:.4f}  val_smooth {s['val_st_smooth']:.4f}  D(fake) {s['val_d_fake']:.3f}")
+    print(json.dumps(res["best"]))
+    return 0
 
 
 # --------------------------------------------------------------------------------------------- CLI
@@ -592,6 +657,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--run", required=True, help="run folder for checkpoints and metrics")
     p.add_argument("--model", choices=("stc", "cgan"), default="stc")
     d = TrainConfig()
+    p.add_argument("--label-field", choices=mdata.LABEL_FIELDS, default=d.label_field,
+                   help="column the C-GAN is conditioned on: label (content/action) or style")
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--batch-size", type=int, default=d.batch_size)
     p.add_argument("--frames", type=int, default=d.frames, help="training window length at 5 fps")
@@ -608,6 +675,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d-channels", type=int, default=d.d_channels)
     p.add_argument("--dropout", type=float, default=d.dropout, help="generator dropout")
     p.add_argument("--d-dropout", type=float, default=d.d_dropout, help="discriminator dropout")
+    p.add_argument("--noise", choices=("clip", "frame"), default=None,
+                   help="one noise draw per clip or per frame (default: frame for stc, clip for cgan)")
     p.add_argument("--max-steps-per-epoch", type=int, default=0)
     p.add_argument("--embedding", default=None, help="pose embedding ONNX (default OUT/embedding/...)")
     p.add_argument("--resume", action="store_true", help="continue RUN/last.pt up to --epochs")
@@ -620,6 +689,7 @@ def train_main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     summary = train(a.shards, a.run, a.model, epochs=a.epochs, seed=a.seed, device=a.device,
                     batch_size=a.batch_size, resume=a.resume, frames=a.frames, threads=a.threads,
+                    label_field=a.label_field, noise=a.noise,
                     lambda1=a.lambda1, lambda2=a.lambda2, g_lr=a.g_lr, g_beta1=a.g_beta1, d_lr=a.d_lr, d_momentum=a.d_momentum,
                     g_hidden=a.g_hidden, d_channels=a.d_channels, dropout=a.dropout, d_dropout=a.d_dropout,
                     max_steps_per_epoch=a.max_steps_per_epoch, embedding=a.embedding,

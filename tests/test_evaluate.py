@@ -120,3 +120,29 @@ def test_dataset_version_depends_on_shards():
     m = {"shards": [{"sha256": "a"}, {"sha256": "b"}]}
     assert rec.dataset_version(m) != rec.dataset_version({"shards": [{"sha256": "a"}]})
     assert rec.dataset_version(m) == rec.dataset_version(dict(m))
+
+
+def test_verdict_follows_the_numbers():
+    from animgan.model.evaluate import interval, verdict
+
+    def cand(fd, dtw_, agree, fid_):
+        return {k: interval([v * (1 + 0.01 * i) for i in range(5)])
+                for k, v in (("feature_distance", fd), ("dtw_main", dtw_), ("agreement", agree), ("fid", fid_))}
+    real = cand(0.0, 0.0, 1.0, 7.0)
+    good = verdict({"real": real, "stc": cand(4.0, 0.15, 0.9, 20.0), "cgan": cand(15.0, 0.35, 0.2, 250.0)})
+    assert good["stc_beats_cgan"] and "**STC-GAN beats C-GAN**" in good["text"]
+    worse_fid = verdict({"real": real, "stc": cand(4.0, 0.15, 0.9, 300.0), "cgan": cand(15.0, 0.35, 0.2, 250.0)})
+    assert not worse_fid["stc_beats_cgan"] and worse_fid["fid"] == "higher" and "does not beat" in worse_fid["text"]
+    not_closer = verdict({"real": real, "stc": cand(15.0, 0.15, 0.9, 20.0), "cgan": cand(15.0, 0.35, 0.2, 250.0)})
+    assert not not_closer["stc_beats_cgan"] and not not_closer["closer"]["feature_distance"]
+    assert verdict({"real": real, "stc": real})["decided"] is False
+
+
+def test_fid_with_fewer_samples_than_dimensions():
+    """Two or three clips against 32-d features (Xia's test split): singular covariances still give
+    a finite FID, 0 for a set with itself."""
+    from animgan.model.evaluate import fid
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(size=(3, 32)), rng.normal(size=(200, 32))
+    assert abs(fid(x, x)) < 1e-3
+    assert np.isfinite(fid(y, x)) and fid(y, x) > fid(y, y[:100])

@@ -160,6 +160,11 @@ def test_training_moves_and_resumes_identically(dataset, tmp_path):
         rb = list(csv.DictReader(f))
     assert [r["loss_g"] for r in ra] == [r["loss_g"] for r in rb] and len(ra) == 8
     assert (a / "loss_curves.png").stat().st_size > 0 and (a / "checkpoints" / "epoch_0003.pt").is_file()
+    import json
+    assert json.loads((a / "summary.json").read_text())["seconds"] >= ck["seconds"] > 0   # time adds up
+    before = (a / "summary.json").read_text()
+    assert train(dataset, a, "stc", epochs=4, seed=3, resume=True, **TINY) == json.loads(before)  # nothing to do
+    assert (a / "summary.json").read_text() == before                                      # the record is kept
 
 
 @pytest.fixture(scope="module")
@@ -232,6 +237,24 @@ def test_cgan_with_label(dataset, tmp_path, capsys):
     assert bvh.parse(open(s["files"][0]).read()).n_frames == 6
 
 
+def test_cgan_on_the_style_column(dataset, tmp_path):
+    """--label-field style: the C-GAN's vocabulary is the styles, a reference's style is the
+    default condition, and the generated clips carry it in their style column."""
+    from animgan.schemas import manifest as mf
+    styles = {s for s in mf.read_table(dataset, columns=["style", "split"]).column("style").to_pylist() if s}
+    assert len(styles) >= 2
+    run = tmp_path / "cgan_style"
+    train(dataset, run, "cgan", epochs=1, seed=0, label_field="style", **TINY)
+    ck = load_checkpoint(run / "last.pt")
+    assert ck["config"]["label_field"] == "style" and set(ck["vocab"]) - {mdata.NO_LABEL} <= styles
+    td = mdata.load_training_data(dataset, "cgan", label_field="style")
+    ref = td.train.seq_ids[0]
+    s = generate(run, ref, 2, tmp_path / "out", preview=False)
+    assert s["label_field"] == "style" and s["label"] in styles
+    with pytest.raises(ValueError, match="label field"):
+        mdata.load_training_data(dataset, "cgan", label_field="subject")
+
+
 def test_ddp_two_cpu_processes(dataset, tmp_path):
     """`torchrun --nproc_per_node 2 -m animgan train ...` on the CPU (gloo): each rank reads its
     own part of the shards; rank 0 writes metrics and the checkpoint."""
@@ -266,3 +289,49 @@ def test_generate_onto_a_user_rig(dataset, stc_run, tmp_path):
     assert [n for n, e in zip(out.names, out.is_end) if not e] == \
         [n for n, e in zip(bvh.read(template).names, bvh.read(template).is_end) if not e]
     assert out.names[0].startswith("mixamorig:") and out.frame_time == pytest.approx(0.2)
+
+
+def test_choose_lambdas_on_val(dataset, tmp_path):
+    """The sweep trains one short run per pair, scores each on the val split and keeps the best."""
+    import json
+
+    from animgan.model.train import choose_lambdas
+    res = choose_lambdas(dataset, tmp_path / "sweep", grid1=(0.25, 1.0), grid2=(0.0,), epochs=1, seed=0, **TINY)
+    assert [(s["lambda1"], s["lambda2"]) for s in res["scores"]] == [(0.25, 0.0), (1.0, 0.0)]
+    assert all(np.isfinite(s["score"]) and s["val_st_cond"] > 0 for s in res["scores"])
+    best = min(res["scores"], key=lambda s: s["score"])
+    assert res["best"] == {"lambda1": best["lambda1"], "lambda2": best["lambda2"]}
+    assert json.loads((tmp_path / "sweep" / "lambdas.json").read_text())["best"] == res["best"]
+    ck = load_checkpoint(tmp_path / "sweep" / "l1_1_l2_0" / "last.pt")
+    assert ck["config"]["lambda1"] == 1.0 and ck["config"]["phi_scale"] > 0
+
+
+def test_configs_saved_before_a_setting_keep_their_behaviour():
+    old = TrainConfig.from_dict({"model": "stc", "lambda1": 1.0})      # a config older than g_skip etc.
+    assert old.g_skip is False and old.phi_scale == 1.0 and old.label_field == "label"
+    new = TrainConfig.from_dict(vars(TrainConfig()))
+    assert new.g_skip is True and new.phi_scale == 0.0
+
+
+def test_noise_per_clip_or_per_frame():
+    from animgan.model.networks import sample_noise
+    z = sample_noise(3, 7, torch.Generator().manual_seed(0), "clip")
+    assert z.shape == (3, 7, 30) and torch.equal(z[:, :1].expand(-1, 7, -1), z) and not torch.equal(z[0], z[1])
+    zf = sample_noise(3, 7, torch.Generator().manual_seed(0), "frame")
+    assert zf.shape == (3, 7, 30) and not torch.equal(zf[:, 0], zf[:, 1])
+    with pytest.raises(ValueError, match="noise mode"):
+        sample_noise(1, 2, torch.Generator(), "sometimes")
+
+
+@pytest.mark.blender
+def test_generated_bvh_imports_in_blender(stc_run, dataset, tmp_path):
+    """Generated files (canonical rig) import in Blender with the joints where our FK puts them."""
+    import shutil
+    if shutil.which("blender") is None:
+        pytest.skip("blender is not installed")
+    from test_blender import assert_blender_matches
+    ref = mdata.load_training_data(dataset, "stc").val.seq_ids[0]
+    s = generate(stc_run, ref, 1, tmp_path / "gen", preview=False)
+    path = s["files"][0]
+    rot, root = bvh.bvh_to_canonical(bvh.parse(open(path).read()))
+    assert_blender_matches(tmp_path / "gen" / path.split("/")[-1], rot, root)
