@@ -37,7 +37,8 @@ NOISE_DIM = 30
 V = sk.N_JOINTS
 
 
-NOISE_MODES = ("clip", "frame")
+NOISE_MODES = ("clip", "frame", "smooth")
+SMOOTH_RHO = 0.9      # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
 
 
 def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "clip",
@@ -50,6 +51,13 @@ def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "clip",
         return torch.randn(n, 1, dim, generator=gen).expand(-1, frames, -1).contiguous()
     if mode == "frame":
         return torch.randn(n, frames, dim, generator=gen)
+    if mode == "smooth":   # unit-variance AR(1) over frames: a slowly varying latent path
+        e = torch.randn(n, frames, dim, generator=gen)
+        out = [e[:, 0]]
+        k = (1.0 - SMOOTH_RHO ** 2) ** 0.5
+        for t in range(1, frames):
+            out.append(SMOOTH_RHO * out[-1] + k * e[:, t])
+        return torch.stack(out, dim=1)
     raise ValueError(f"noise mode must be one of {', '.join(NOISE_MODES)}, not {mode!r}")
 
 

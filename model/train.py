@@ -116,7 +116,7 @@ class TrainConfig:
     threads: int = 1                   # small networks: one thread is fastest on a busy machine
     g_hidden: int = 64
     g_skip: bool = True                # condition + noise also go straight to G's output layer
-    noise: str | None = None           # "clip" (one draw per clip) or "frame"; None: DEFAULT_NOISE
+    noise: str | None = None           # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
     d_channels: int = 16               # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
     dropout: float = 0.5               # G (paper: 0.5 in G and D)
     d_dropout: float = 0.1             # D: see the module docstring (0.5 kept D from learning)
@@ -152,8 +152,9 @@ class TrainConfig:
         return cls(**{**BEFORE_SETTING, **{k: v for k, v in d.items() if k in names}})
 
 
-# Noise per model, each the better of the two in a 12-epoch pilot on Bandai-Namco set 2 (README).
-DEFAULT_NOISE = {"stc": "frame", "cgan": "clip"}
+# Noise per model: "smooth" (a slowly varying AR(1) path) for both, the best of the three modes in
+# 12-epoch pilots on Bandai-Namco set 2 (README, Training).
+DEFAULT_NOISE = {"stc": "smooth", "cgan": "smooth"}
 
 # What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
 BEFORE_SETTING = {"g_skip": False, "phi_scale": 1.0, "label_field": "label", "noise": "frame"}
@@ -675,8 +676,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d-channels", type=int, default=d.d_channels)
     p.add_argument("--dropout", type=float, default=d.dropout, help="generator dropout")
     p.add_argument("--d-dropout", type=float, default=d.d_dropout, help="discriminator dropout")
-    p.add_argument("--noise", choices=("clip", "frame"), default=None,
-                   help="one noise draw per clip or per frame (default: frame for stc, clip for cgan)")
+    p.add_argument("--noise", choices=("clip", "frame", "smooth"), default=None,
+                   help="noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame")
     p.add_argument("--max-steps-per-epoch", type=int, default=0)
     p.add_argument("--embedding", default=None, help="pose embedding ONNX (default OUT/embedding/...)")
     p.add_argument("--resume", action="store_true", help="continue RUN/last.pt up to --epochs")

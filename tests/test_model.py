@@ -335,3 +335,13 @@ def test_generated_bvh_imports_in_blender(stc_run, dataset, tmp_path):
     path = s["files"][0]
     rot, root = bvh.bvh_to_canonical(bvh.parse(open(path).read()))
     assert_blender_matches(tmp_path / "gen" / path.split("/")[-1], rot, root)
+
+
+def test_smooth_noise_is_a_slow_unit_variance_path():
+    from animgan.model.networks import SMOOTH_RHO, sample_noise
+    z = sample_noise(400, 40, torch.Generator().manual_seed(0), "smooth").double()
+    assert z.shape == (400, 40, 30)
+    assert abs(float(z.var()) - 1.0) < 0.05                                       # unit variance at every frame
+    lag1 = float((z[:, 1:] * z[:, :-1]).mean())
+    assert abs(lag1 - SMOOTH_RHO) < 0.03                                           # neighbours correlate
+    assert abs(float((z[:, 20:] * z[:, :-20]).mean()) - SMOOTH_RHO ** 20) < 0.03   # far frames much less
