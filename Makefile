@@ -37,7 +37,7 @@ bench-quick: venv
 robustness: venv
 	$(BIN)/python -m benchmarks.robustness_report
 
-# The evaluation in the README, repeatable with one command (about 40 minutes on 2 CPU cores):
+# The evaluation in the README, repeatable with one command (about 20 minutes on 2 CPU cores):
 # a labelled corpus -> shards and stages -> STC-GAN and C-GAN (trained side by side, one core
 # each) -> report in $(EVAL)/report-$(LABEL).  STC-GAN needs no labels, so one STC run serves
 # every label field; rerunning resumes (incremental build, --resume: finished work is kept).
