@@ -22,7 +22,7 @@ Losses
   D sharpens, and G never learnt to follow its reference (val conditioning 0.25 after 30 epochs,
   worse than the untrained 0.17, with clips at ~15% of the real joint speed); unit-free, with the
   skip path below, val conditioning reaches 0.07 m^2 (1.8 in spread units) in 14 epochs with
-  real-like motion (val smoothness 0.037 vs 0.038 for a G trained on L_ST alone).
+  as much motion as a G trained on L_ST alone (val smoothness 0.037 vs 0.038 m^2; real 0.097).
   Defaults lambda1 = 1.0, lambda2 = 0.0, chosen on val by `choose_lambdas` on Bandai-Namco set 2
   (README has the sweep; any lambda2 > 0 there damped the motion more than it helped).
 Main joints: per-clip weights from OUT/main_joints/main_joints.parquet (ST-NBNN; an augmented clip
