@@ -41,17 +41,19 @@ NOISE_MODES = ("clip", "frame", "smooth")
 SMOOTH_RHO = 0.9      # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
 
 
-def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "clip",
+def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "smooth",
                  dim: int = NOISE_DIM) -> torch.Tensor:
-    """Gaussian noise (n, frames, dim) for the generator: one draw per clip repeated on every
-    frame ("clip"), or a fresh draw per frame ("frame").  A clip draw is a latent for the whole
-    motion; per-frame draws can only add frame-to-frame variation, which D and L_ST both see as
-    jitter, so G learns to ignore them (measured: README, Training)."""
+    """Gaussian noise (n, frames, dim) for the generator, unit variance on every frame:
+    "smooth" (the default) a slowly varying AR(1) path, neighbouring frames correlated SMOOTH_RHO;
+    "clip" one draw repeated on every frame; "frame" a fresh draw per frame.  Per-frame draws can
+    only add frame-to-frame variation, which D and L_ST both see as jitter, so G learns to ignore
+    them; one draw gives an LSTM fed a constant input nothing to move with (measured: README,
+    Training)."""
     if mode == "clip":
         return torch.randn(n, 1, dim, generator=gen).expand(-1, frames, -1).contiguous()
     if mode == "frame":
         return torch.randn(n, frames, dim, generator=gen)
-    if mode == "smooth":   # unit-variance AR(1) over frames: a slowly varying latent path
+    if mode == "smooth":   # a loop over frames (<= 300 small tensor ops), once per batch
         e = torch.randn(n, frames, dim, generator=gen)
         out = [e[:, 0]]
         k = (1.0 - SMOOTH_RHO ** 2) ** 0.5

@@ -236,6 +236,16 @@ def pick_device(name: str, d: Dist) -> torch.device:
     return torch.device("cpu")
 
 
+def settle_config(cfg: TrainConfig, pose_spread: float) -> TrainConfig:
+    """Fill the settings a fresh run takes from its data and model: phi's scale (the train split's
+    pose spread, `data.pose_spread`) and the noise mode.  They are then kept in the checkpoint,
+    so a resumed run uses the same."""
+    if cfg.phi_scale <= 0:
+        cfg.phi_scale = float(pose_spread)
+    cfg.noise = cfg.noise or DEFAULT_NOISE[cfg.model]
+    return cfg
+
+
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
     torch.manual_seed(cfg.seed)
     g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
@@ -441,9 +451,7 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
         raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's")
     cfg.embedding = td.embedding
     cfg.shards = str(shards.resolve())
-    if cfg.phi_scale <= 0:
-        cfg.phi_scale = td.pose_spread     # kept in the checkpoint: a resumed run uses the same
-    cfg.noise = cfg.noise or DEFAULT_NOISE[cfg.model]
+    settle_config(cfg, td.pose_spread)
     if dist.main and td.embedding and not (run / EMBEDDING_COPY).is_file():
         shutil.copyfile(td.embedding, run / EMBEDDING_COPY)   # generation needs no data set
     if dist.main:

@@ -345,3 +345,22 @@ def test_smooth_noise_is_a_slow_unit_variance_path():
     lag1 = float((z[:, 1:] * z[:, :-1]).mean())
     assert abs(lag1 - SMOOTH_RHO) < 0.03                                           # neighbours correlate
     assert abs(float((z[:, 20:] * z[:, :-20]).mean()) - SMOOTH_RHO ** 20) < 0.03   # far frames much less
+
+
+def test_train_step_outside_train_needs_a_settled_config(dataset):
+    """Callers of train_step other than train() (the benchmark) settle the config the same way;
+    an unsettled one (no noise mode) is refused rather than trained with a wrong scale."""
+    from torch.utils.data import DataLoader
+
+    from animgan.model.train import build_optimisers, settle_config, train_step
+    td = mdata.load_training_data(dataset, "cgan")
+    cfg = TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8)
+    batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
+    g, d = build_networks(cfg, len(td.vocab))
+    opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
+    with pytest.raises(ValueError, match="noise mode"):
+        train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
+    settle_config(cfg, td.pose_spread)
+    assert cfg.phi_scale == td.pose_spread > 0 and cfg.noise == "smooth"
+    m = train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
+    assert all(np.isfinite(v) for k, v in m.items() if k != "d_neg")
