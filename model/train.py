@@ -152,9 +152,9 @@ class TrainConfig:
         return cls(**{**BEFORE_SETTING, **{k: v for k, v in d.items() if k in names}})
 
 
-# Noise per model: "smooth" (a slowly varying AR(1) path) for both, the best of the three modes in
+# "smooth" (a slowly varying AR(1) path) for both models: the best of the three noise modes in
 # 12-epoch pilots on Bandai-Namco set 2 (README, Training).
-DEFAULT_NOISE = {"stc": "smooth", "cgan": "smooth"}
+DEFAULT_NOISE = "smooth"
 
 # What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
 BEFORE_SETTING = {"g_skip": False, "phi_scale": 1.0, "label_field": "label", "noise": "frame"}
@@ -237,12 +237,12 @@ def pick_device(name: str, d: Dist) -> torch.device:
 
 
 def settle_config(cfg: TrainConfig, pose_spread: float) -> TrainConfig:
-    """Fill the settings a fresh run takes from its data and model: phi's scale (the train split's
+    """Fill the settings a fresh run takes from its data: phi's scale (the train split's
     pose spread, `data.pose_spread`) and the noise mode.  They are then kept in the checkpoint,
     so a resumed run uses the same."""
     if cfg.phi_scale <= 0:
         cfg.phi_scale = float(pose_spread)
-    cfg.noise = cfg.noise or DEFAULT_NOISE[cfg.model]
+    cfg.noise = cfg.noise or DEFAULT_NOISE
     return cfg
 
 
