@@ -9,6 +9,7 @@ Blender with all channels), and add to it otherwise (the classic root convention
 """
 from __future__ import annotations
 
+import functools
 import io
 import json
 import re
@@ -82,11 +83,7 @@ def parse(text: str) -> Bvh:
         raise BvhFormatError(f"{frames} frames x {n_ch} channels exceeds the {MAX_VALUES}-value limit")
     if n_ch == 0:
         raise BvhFormatError("no channels in the hierarchy")
-    try:  # one C-level pass over the whole motion block; numpy >= 2 refuses trailing non-numbers
-        values = np.fromstring(data_text, sep=" ") if data_text.strip() else np.zeros(0)
-    except ValueError:
-        bad = next((t for t in data_text.split() if not _is_number(t)), "?")
-        raise BvhFormatError(f"non-numeric value {bad[:20]!r} in the motion data") from None
+    values = _motion_values(data_text)
     if len(values) % n_ch:
         raise BvhFormatError(f"motion data ends mid-frame: {len(values)} values is not a multiple "
                              f"of {n_ch} channels (truncated file?)")
@@ -99,6 +96,24 @@ def parse(text: str) -> Bvh:
         raise BvhFormatError(f"non-finite value (NaN or infinity) in frame {bad}")
     return Bvh(names, parents, np.array(offsets, dtype=np.float64).reshape(-1, 3), channels,
                is_end, frame_time, motion)
+
+
+def _motion_values(data_text: str) -> np.ndarray:
+    """Every number of the motion block, in order.  numpy's C line parser (loadtxt) first, ~1.4x
+    faster than fromstring (0.49 vs 0.74 ms on a 100-frame Xia take, 13 vs 22 ms on CMU 01_01);
+    its strict layout (the same count on every line, no comments) fails on frames wrapped
+    over lines, which then take fromstring's one pass over any whitespace."""
+    if not data_text.strip():
+        return np.zeros(0)
+    try:
+        return np.loadtxt(data_text.splitlines(), dtype=np.float64, comments=None, ndmin=2).ravel()
+    except ValueError:
+        pass
+    try:  # numpy >= 2 refuses trailing non-numbers
+        return np.fromstring(data_text, sep=" ")
+    except ValueError:
+        bad = next((t for t in data_text.split() if not _is_number(t)), "?")
+        raise BvhFormatError(f"non-numeric value {bad[:20]!r} in the motion data") from None
 
 
 def _is_number(token: str) -> bool:
@@ -255,11 +270,18 @@ def axis_matrices(axis: str, rad: np.ndarray) -> np.ndarray:
 def euler_matrices(order: str, degrees: np.ndarray) -> np.ndarray:
     """Intrinsic Euler angles (..., len(order)) -> matrices: "ZXY" gives Rz @ Rx @ Ry, as scipy's
     from_euler("ZXY").  Hand-written because it is the hot path: one call for every joint that
-    shares an order, about 3x faster than a scipy call per joint (measured, benchmarks/)."""
+    shares an order; each further axis mixes two columns in place (M @ R_axis) instead of a
+    3x3 matmul: 18 ms against 30 ms for three matrices and two matmuls, and 84 ms for scipy's
+    from_euler(...).as_matrix(), on 2,752 frames x 31 joints (measured)."""
     rad = np.radians(degrees)
     out = axis_matrices(order[0], rad[..., 0])
     for n in range(1, len(order)):
-        out = out @ axis_matrices(order[n], rad[..., n])
+        i = "XYZ".index(order[n])
+        j, k = (i + 1) % 3, (i + 2) % 3
+        c, s = np.cos(rad[..., n])[..., None], np.sin(rad[..., n])[..., None]
+        col_j, col_k = out[..., :, j].copy(), out[..., :, k].copy()
+        out[..., :, j] = col_j * c + col_k * s
+        out[..., :, k] = col_k * c - col_j * s
     return out
 
 
@@ -274,12 +296,22 @@ def _translation_replaces_offset(pos: np.ndarray, offset: np.ndarray) -> bool:
 
 def local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
     """Per node local rotation matrices (F, N, 3, 3) and translations (F, N, 3)."""
+    rot, trans = _local_node_major(bvh)
+    return rot.transpose(1, 0, 2, 3), trans.transpose(1, 0, 2)
+
+
+def _local_node_major(bvh: Bvh, needed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """local_transforms laid out node-major, (N, F, 3, 3) and (N, F, 3): forward kinematics
+    then touches whole contiguous (F, 3, 3) blocks per node, with no transposed copy.  With
+    `needed` (a bool per node) the other nodes keep the rest transform."""
     F, N = bvh.n_frames, len(bvh.names)
-    rot = np.broadcast_to(np.eye(3), (F, N, 3, 3)).copy()
-    trans = np.broadcast_to(bvh.offsets, (F, N, 3)).copy()
+    rot = np.empty((N, F, 3, 3))
+    rot[:] = np.eye(3)
+    trans = np.empty((N, F, 3))
+    trans[:] = bvh.offsets[:, None, :]
     groups: dict[str, tuple[list[int], list[list[int]]]] = {}
     for i, (chs, sl) in enumerate(zip(bvh.channels, bvh.channel_slices())):
-        if not chs:
+        if not chs or (needed is not None and not needed[i]):
             continue
         rcols = [k for k, c in enumerate(chs) if c in _ROT]
         if rcols:
@@ -295,23 +327,35 @@ def local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
                 pos[:, axis] = data[:, k]
             off = bvh.offsets[i]
             if len(pcols) == 3 and _translation_replaces_offset(pos, off):
-                trans[:, i] = pos
+                trans[i] = pos
             else:
-                trans[:, i] = off + pos
+                trans[i] = off + pos
     for order, (nodes, cols) in groups.items():   # one vectorised call per Euler order
-        rot[:, nodes] = euler_matrices(order, bvh.motion[:, np.array(cols)])
+        angles = bvh.motion[:, np.array(cols)].transpose(1, 0, 2)    # (nodes, F, axes)
+        rot[nodes] = euler_matrices(order, angles)
     return rot, trans
 
 
-def world(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (F, N, 3) and rotations (F, N, 3, 3) of every node, file units/axes."""
-    rot, trans = local_transforms(bvh)
-    # node-major, contiguous: each step below touches whole (F, 3, 3) blocks
-    rot = np.ascontiguousarray(rot.transpose(1, 0, 2, 3))
-    trans = np.ascontiguousarray(trans.transpose(1, 0, 2))
+def world(bvh: Bvh, only=None) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (F, N, 3) and rotations (F, N, 3, 3) of every node, file units/axes.
+    With `only` (node indices), just those nodes and their ancestors are computed and the rest
+    are NaN: the adapter needs ~20 of a rig's nodes, and a Mixamo rig has 65 with the fingers."""
+    needed = None
+    if only is not None:
+        needed = np.zeros(len(bvh.names), dtype=bool)
+        for i in only:
+            while i >= 0 and not needed[i]:
+                needed[i] = True
+                i = bvh.parents[i]
+    rot, trans = _local_node_major(bvh, needed)
     g = np.empty_like(rot)
     pos = np.empty_like(trans)
+    if needed is not None:
+        g[~needed] = np.nan
+        pos[~needed] = np.nan
     for i, p in enumerate(bvh.parents):  # nodes are in declaration (parent-first) order
+        if needed is not None and not needed[i]:
+            continue
         if p < 0:
             g[i] = rot[i]
             pos[i] = trans[i]
@@ -320,7 +364,7 @@ def world(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
                 np.matmul(g[p], rot[i], out=g[i])
             else:
                 g[i] = g[p]
-            pos[i] = pos[p] + (g[p] @ trans[i][..., None])[..., 0]
+            pos[i] = pos[p] + np.matmul(g[p], trans[i][..., None])[..., 0]
     return pos.transpose(1, 0, 2), g.transpose(1, 0, 2, 3)
 
 
@@ -498,7 +542,8 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
         rmap = rigmap.map_rig(rig, user_map)
     except rigmap.RigError as e:
         raise AdapterError(path, str(e)) from None
-    pos, grot = world(bvh)
+    used = sorted({*rmap.nodes.values(), *rmap.spine_chain})
+    pos, grot = world(bvh, only=used)
     if up is None:
         R = detect_up(pos, rmap)
         up_axis = {0: "x", 1: "y", 2: "z"}[int(np.argmax(np.abs(R.T @ [0, 1, 0])))]
@@ -512,9 +557,10 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
         raise AdapterError(path, "legs have zero length")
     unit = unit or detect_unit(leg)
     scale = UNITS[unit]
-    P = np.einsum("ij,fnj->fni", R, pos) * scale
-    if not (np.abs(P) <= MAX_COORD_M).all():   # NaN fails too; corrupt numbers would overflow later
-        f = int(np.argwhere(~(np.abs(P) <= MAX_COORD_M))[0, 0])
+    P = np.full_like(pos, np.nan)   # nodes the mapping does not use stay NaN (never computed)
+    P[:, used] = np.einsum("ij,fnj->fni", R, pos[:, used]) * scale
+    if not (np.abs(P[:, used]) <= MAX_COORD_M).all():   # NaN fails too; corrupt numbers would overflow later
+        f = int(np.argwhere(~(np.abs(P[:, used]) <= MAX_COORD_M))[0, 0])
         raise AdapterError(path, f"frame {f}: a joint lies over {MAX_COORD_M:g} m from the origin (corrupt data)")
     pts = {name: P[:, i] for name, i in n.items()}
     rest = rig.rest_positions()
@@ -604,20 +650,33 @@ def labels_for(path: Path) -> dict:
 
 
 def _cmu_descriptions(folder: Path) -> dict[tuple[int, int], str]:
+    """(subject, trial) -> description, from the CMU table(s) in `folder`."""
+    table: dict[tuple[int, int], str] = {}
+    for csv_path in sorted(folder.glob("*CMU*data*.csv")):
+        try:
+            st = csv_path.stat()
+        except OSError:
+            continue
+        if st.st_size <= 50_000_000:
+            table.update(_cmu_table(str(csv_path), st.st_size, st.st_mtime_ns))
+    return table
+
+
+@functools.lru_cache(maxsize=8)
+def _cmu_table(csv_path: str, size: int, mtime_ns: int) -> dict[tuple[int, int], str]:
+    """One description table, read once per build (keyed by size and mtime, so an edited table
+    is read again): reading it for every take cost 13 ms a file on a CMU folder (profiled)."""
     import csv
     table = {}
-    for csv_path in folder.glob("*CMU*data*.csv"):
-        if csv_path.stat().st_size > 50_000_000:
-            continue
-        try:
-            with open(csv_path, newline="", encoding="utf-8", errors="replace") as f:
-                for row in csv.DictReader(f):
-                    try:
-                        table[(int(row["Subject"]), int(row["Trial #"]))] = row["Motion Description"].strip()
-                    except (KeyError, ValueError, TypeError, AttributeError):
-                        continue
-        except (OSError, csv.Error):   # a damaged description table costs the labels, not the take
-            continue
+    try:
+        with open(csv_path, newline="", encoding="utf-8", errors="replace") as f:
+            for row in csv.DictReader(f):
+                try:
+                    table[(int(row["Subject"]), int(row["Trial #"]))] = row["Motion Description"].strip()
+                except (KeyError, ValueError, TypeError, AttributeError):
+                    continue
+    except (OSError, csv.Error):   # a damaged description table costs the labels, not the take
+        return {}
     return table
 
 

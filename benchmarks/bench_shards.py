@@ -152,7 +152,7 @@ def train_rate(out: Path, steps: int) -> tuple[float, float, int, int]:
     from animgan.model import data as mdata
     from animgan.model import train as mtrain
     cfg, ca, loader = _loader(out)
-    mtrain.settle_config(cfg, mdata.pose_spread(ca))
+    mtrain.settle_config(cfg, mdata.pose_spread(ca), mdata.label_spread(ca))
     torch.set_num_threads(max(1, cfg.threads))
     g, d = mtrain.build_networks(cfg, len(mdata.label_vocabulary(mdata.read_all(out))))
     opt_g, opt_d, _, _ = mtrain.build_optimisers(cfg, g, d)

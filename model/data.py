@@ -215,6 +215,7 @@ class TrainingData:
     embedding: str | None
     main_joints: bool
     pose_spread: float = 1.0       # m^2, see `pose_spread`
+    label_spread: float = 0.0      # m, see `label_spread`
 
 
 def pose_spread(clips: ClipArrays) -> float:
@@ -227,6 +228,38 @@ def pose_spread(clips: ClipArrays) -> float:
     pos = forward_kinematics(clips.rotations.astype(np.float64), np.zeros((len(clips.rotations), 3)))
     spread = float(((pos - pos.mean(axis=0)) ** 2).sum(-1).mean())
     return spread if spread > 1e-8 else 1.0
+
+
+def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
+    """How far apart two real clips with the same label are: the mean absolute difference (m)
+    of hips-relative joint positions between a random frame of one clip and a random frame of
+    another with the same label, over `pairs` draws (the C-GAN's mode-seeking target:
+    model/train.py).  0 when no label has two clips."""
+    from animgan.ops.kinematics import forward_kinematics
+    rng = np.random.default_rng(seed)
+    by_label = [np.flatnonzero(clips.labels == lab) for lab in np.unique(clips.labels)]
+    by_label = [ix for ix in by_label if len(ix) >= 2]
+    if not by_label:
+        return 0.0
+    sizes = np.array([len(ix) for ix in by_label], dtype=np.float64)
+    which = rng.choice(len(by_label), size=pairs, p=sizes / sizes.sum())
+    a = np.empty(pairs, dtype=np.int64)
+    b = np.empty(pairs, dtype=np.int64)
+    for k, ix in enumerate(by_label):   # one draw per label, not per pair
+        sel = which == k
+        i = rng.integers(len(ix), size=sel.sum())
+        j = (i + rng.integers(1, len(ix), size=sel.sum())) % len(ix)     # a different clip
+        a[sel], b[sel] = ix[i], ix[j]
+    lengths = np.diff(clips.starts)
+
+    def frames(c: np.ndarray) -> np.ndarray:
+        return clips.starts[c] + (rng.random(len(c)) * lengths[c]).astype(np.int64)
+
+    rot = clips.rotations.astype(np.float64)
+    zero = np.zeros((pairs, 3))
+    pa = forward_kinematics(rot[frames(a)], zero)
+    pb = forward_kinematics(rot[frames(b)], zero)
+    return float(np.abs(pa - pb).mean())
 
 
 def find_embedding(out: Path, embedding: str | Path | None = None) -> Path:
@@ -259,4 +292,4 @@ def load_training_data(out: str | Path, model: str = "stc", embedding: str | Pat
         val=clip_arrays(training_rows(table, "val"), embedder, vocab, weights, label_field),
         negatives=clip_arrays(negative_rows(table, "train"), embedder, vocab, weights, label_field),
         vocab=vocab, embedding=str(emb_path) if emb_path else None, main_joints=weights is not None,
-        pose_spread=pose_spread(train))
+        pose_spread=pose_spread(train), label_spread=label_spread(train))

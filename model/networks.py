@@ -21,7 +21,11 @@ Choices where the paper is silent, each for a stated reason:
 * Temporal kernel 5 (ST-GCN uses 9 at 30 fps; at 5 fps, 5 frames already span a second).
 * Conditioning of D: the condition sequence averaged over the clip's valid frames and concatenated
   with the globally pooled ST-GCN features before the two dense layers, so D judges "is this real
-  motion, and does it belong with this reference / label" for any clip length.
+  motion, and does it belong with this reference / label" for any clip length (`cond_mode
+  "concat"`, STC-GAN).  The C-GAN's D uses the projection form instead (`"projection"`, Miyato &
+  Koyama 2018: logit = psi(h) + <P c, h>, h the first dense layer's output), the standard way
+  to give a discriminator a class label; with the label concatenated its generator ignored the
+  label (model/train.py, C-GAN baseline).
 """
 from __future__ import annotations
 
@@ -38,6 +42,7 @@ V = sk.N_JOINTS
 
 
 NOISE_MODES = ("clip", "frame", "smooth")
+D_COND_MODES = ("concat", "projection")
 SMOOTH_RHO = 0.9      # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
 
 
@@ -185,8 +190,11 @@ class Discriminator(nn.Module):
     condition] -> one real/fake logit (paper, Architecture: Discriminator)."""
 
     def __init__(self, model: str = "stc", n_labels: int = 0, channels: int = 16, dropout: float = 0.5,
-                 kt: int = 5, cond_dim: int = CODE_DIM):
+                 kt: int = 5, cond_dim: int = CODE_DIM, cond_mode: str = "concat"):
         super().__init__()
+        if cond_mode not in D_COND_MODES:
+            raise ValueError(f"cond_mode must be one of {', '.join(D_COND_MODES)}, not {cond_mode!r}")
+        self.cond_mode = cond_mode
         self.cond = Conditioner(model, n_labels, cond_dim)
         A = torch.from_numpy(spatial_adjacency())
         c1, c2 = channels, 2 * channels
@@ -194,8 +202,13 @@ class Discriminator(nn.Module):
                 (c1, c2, 2), (c2, c2, 1), (c2, c2, 1),
                 (c2, c2, 2), (c2, c2, 1), (c2, c2, 1)]
         self.blocks = nn.ModuleList(STGCNBlock(i, o, A, kt, s, dropout) for i, o, s in plan)
-        self.head = nn.Sequential(nn.Linear(c2 + cond_dim, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout),
-                                  nn.Linear(c2, 1))
+        if cond_mode == "concat":
+            self.head = nn.Sequential(nn.Linear(c2 + cond_dim, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout),
+                                      nn.Linear(c2, 1))
+        else:   # projection (Miyato & Koyama 2018): logit = psi(h) + <P c, h>
+            self.hidden = nn.Sequential(nn.Linear(c2, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout))
+            self.psi = nn.Linear(c2, 1)
+            self.project = nn.Linear(cond_dim, c2, bias=False)
 
     def forward(self, rotations: torch.Tensor, codes: torch.Tensor, labels: torch.Tensor,
                 mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -212,4 +225,7 @@ class Discriminator(nn.Module):
         else:
             m = mask.to(c.dtype).unsqueeze(-1)
             pooled = (c * m).sum(1) / m.sum(1).clamp_min(1.0)
-        return self.head(torch.cat([feat, pooled], dim=-1)).squeeze(-1)
+        if self.cond_mode == "concat":
+            return self.head(torch.cat([feat, pooled], dim=-1)).squeeze(-1)
+        h = self.hidden(feat)
+        return self.psi(h).squeeze(-1) + (self.project(pooled) * h).sum(-1)

@@ -25,6 +25,22 @@ Losses
   as much motion as a G trained on L_ST alone (val smoothness 0.037 vs 0.038 m^2; real 0.097).
   Defaults lambda1 = 1.0, lambda2 = 0.0, chosen on val by `choose_lambdas` on Bandai-Namco set 2
   (README has the sweep; any lambda2 > 0 there damped the motion more than it helped).
+C-GAN baseline (`MODEL_DEFAULTS["cgan"]`): with STC-GAN's discriminator and optimisers it
+collapsed - near-static clips (0.08 m/s, real 0.29), label-blind (recogniser agreement 0.21), FID
+281 - because its only motion in training was G's dropout, gone when sampling, and D (SGD, label
+concatenated at the head) never separated its samples from real ones (0.42 vs 0.42).  Its own
+settings, each from 12-epoch pilots on Bandai-Namco set 2 (README has the table):
+* D takes the label by projection (networks.Discriminator) and trains with Adam 2e-4;
+  G has no dropout, so training and sampling draw the same clips.  This alone made it
+  label-aware (agreement 0.47, FID 97) but still static.
+* A diversity term: two noise draws for the same label should give clips as far apart as two
+  real clips with that label: ms_weight * relu(1 - |G(z1) - G(z2)| / ms_target), with
+  |.| the mean absolute difference of hips-relative joint positions and ms_target the train
+  split's same-label spread (`data.label_spread`, 0.061 m on Bandai-Namco set 2).  It is the
+  hinge form of mode seeking (Mao et al. 2019, "MSGAN"; DSGAN's clamp, Yang et al. 2019): it
+  stops pushing once samples are as diverse as the data, where MSGAN's unbounded ratio made
+  the clips move (FID 26) but drowned the label (agreement 0.18).
+STC-GAN keeps the paper's D settings: its reference conditioning already gives G motion to make.
 Main joints: per-clip weights from OUT/main_joints/main_joints.parquet (ST-NBNN; an augmented clip
 takes its first parent's), blended with `main_joint_mix` = 0.25 of equal weights so the rest of the
 body is not left to the adversarial term alone; without that file every joint weighs the same
@@ -100,7 +116,7 @@ G_PAPER_NOTE = (
     "nearly frozen (val smoothness 2e-6 m^2 vs 2e-4, i.e. ~100x less motion) and further from the "
     "reference (val conditioning 0.066 vs 0.056); lr 2e-4 with beta1 0.5 trains steadily.")
 METRIC_FIELDS = ["step", "epoch", "loss_d", "loss_d_real", "loss_d_fake", "loss_d_neg", "loss_g",
-                 "loss_g_adv", "loss_st", "loss_st_cond", "loss_st_smooth", "d_real", "d_fake", "d_neg",
+                 "loss_g_adv", "loss_g_ms", "loss_st", "loss_st_cond", "loss_st_smooth", "d_real", "d_fake", "d_neg",
                  "lr_g", "lr_d", "seconds"]
 
 
@@ -118,7 +134,7 @@ class TrainConfig:
     g_skip: bool = True                # condition + noise also go straight to G's output layer
     noise: str | None = None           # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
     d_channels: int = 16               # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
-    dropout: float = 0.5               # G (paper: 0.5 in G and D)
+    dropout: float | None = None       # G (paper: 0.5 in G and D); None: MODEL_DEFAULTS
     d_dropout: float = 0.1             # D: see the module docstring (0.5 kept D from learning)
     kt: int = 5
     lambda1: float = 1.0
@@ -128,7 +144,11 @@ class TrainConfig:
     g_beta2: float = 0.999
     g_lr_end: float = 0.1
     lr_decay_epochs: int = 100
-    d_lr: float = 0.01                 # paper
+    d_lr: float | None = None          # None: MODEL_DEFAULTS (STC-GAN: the paper's 0.01)
+    d_optim: str | None = None         # "sgd" (paper) or "adam" (betas g_beta1, g_beta2)
+    d_cond: str | None = None          # how D takes its condition: "concat" or "projection"
+    ms_weight: float | None = None     # weight of the diversity (mode-seeking) term
+    ms_target: float = 0.0             # m; 0 = the train split's same-label spread (set at start)
     d_momentum: float = 0.9            # ST-GCN's SGD momentum (the paper names none)
     d_decay_every: int = 10            # paper: 10% every ten epochs
     d_decay: float = 0.9
@@ -156,8 +176,16 @@ class TrainConfig:
 # 12-epoch pilots on Bandai-Namco set 2 (README, Training).
 DEFAULT_NOISE = "smooth"
 
+# Settings that differ between the two models (a None in TrainConfig takes these; README,
+# Training: C-GAN baseline).  STC-GAN keeps the paper's discriminator (SGD 0.01) and G dropout.
+MODEL_DEFAULTS = {
+    "stc": {"dropout": 0.5, "d_lr": 0.01, "d_optim": "sgd", "d_cond": "concat", "ms_weight": 0.0},
+    "cgan": {"dropout": 0.0, "d_lr": 2e-4, "d_optim": "adam", "d_cond": "projection", "ms_weight": 1.0},
+}
+
 # What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
-BEFORE_SETTING = {"g_skip": False, "phi_scale": 1.0, "label_field": "label", "noise": "frame"}
+BEFORE_SETTING = {"g_skip": False, "phi_scale": 1.0, "label_field": "label", "noise": "frame",
+                  "d_optim": "sgd", "d_cond": "concat", "ms_weight": 0.0}
 
 
 # ------------------------------------------------------------------------------------------ losses
@@ -236,26 +264,51 @@ def pick_device(name: str, d: Dist) -> torch.device:
     return torch.device("cpu")
 
 
-def settle_config(cfg: TrainConfig, pose_spread: float) -> TrainConfig:
+def settle_config(cfg: TrainConfig, pose_spread: float, label_spread: float = 0.0) -> TrainConfig:
     """Fill the settings a fresh run takes from its data: phi's scale (the train split's
-    pose spread, `data.pose_spread`) and the noise mode.  They are then kept in the checkpoint,
+    pose spread, `data.pose_spread`), the diversity target (`data.label_spread`), the noise
+    mode and the per-model defaults (MODEL_DEFAULTS).  They are then kept in the checkpoint,
     so a resumed run uses the same."""
     if cfg.phi_scale <= 0:
         cfg.phi_scale = float(pose_spread)
     cfg.noise = cfg.noise or DEFAULT_NOISE
+    for k, v in MODEL_DEFAULTS[cfg.model].items():
+        if getattr(cfg, k) is None:
+            setattr(cfg, k, v)
+    if cfg.ms_weight > 0 and cfg.ms_target <= 0:
+        if label_spread > 0:
+            cfg.ms_target = float(label_spread)
+        else:   # no label with two clips: nothing says how far apart two samples should be
+            log.warning("no label has two train clips: training without the diversity term")
+            cfg.ms_weight = 0.0
     return cfg
 
 
+def _require_settled(cfg: TrainConfig) -> None:
+    missing = [k for k in ("noise", *MODEL_DEFAULTS[cfg.model]) if getattr(cfg, k) is None]
+    if not missing and cfg.ms_weight > 0 and cfg.ms_target <= 0:
+        missing = ["ms_target"]
+    if missing or cfg.phi_scale <= 0:
+        raise ValueError(f"config not settled ({', '.join(missing) or 'phi_scale'} unset): "
+                         "call settle_config(cfg, pose_spread) first")
+
+
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
+    _require_settled(cfg)
     torch.manual_seed(cfg.seed)
     g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
-    d = Discriminator(cfg.model, n_labels, channels=cfg.d_channels, dropout=cfg.d_dropout, kt=cfg.kt)
+    d = Discriminator(cfg.model, n_labels, channels=cfg.d_channels, dropout=cfg.d_dropout, kt=cfg.kt,
+                      cond_mode=cfg.d_cond)
     return g, d
 
 
 def build_optimisers(cfg: TrainConfig, g: torch.nn.Module, d: torch.nn.Module):
+    _require_settled(cfg)
     opt_g = torch.optim.Adam(g.parameters(), lr=cfg.g_lr, betas=(cfg.g_beta1, cfg.g_beta2))
-    opt_d = torch.optim.SGD(d.parameters(), lr=cfg.d_lr, momentum=cfg.d_momentum)
+    if cfg.d_optim == "adam":
+        opt_d = torch.optim.Adam(d.parameters(), lr=cfg.d_lr, betas=(cfg.g_beta1, cfg.g_beta2))
+    else:
+        opt_d = torch.optim.SGD(d.parameters(), lr=cfg.d_lr, momentum=cfg.d_momentum)
     sched_g = torch.optim.lr_scheduler.LinearLR(opt_g, start_factor=1.0, end_factor=cfg.g_lr_end,
                                                 total_iters=max(1, cfg.lr_decay_epochs))
     sched_d = torch.optim.lr_scheduler.StepLR(opt_d, step_size=cfg.d_decay_every, gamma=cfg.d_decay)
@@ -372,6 +425,13 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     st, st_c, st_s = st_loss(forward_kinematics(rot), forward_kinematics(fake), w, mask, lam1, cfg.lambda2,
                              cfg.phi_scale)
     loss_g = adv + st
+    ms = fake.new_zeros(())
+    if cfg.ms_weight > 0:   # diversity: two noises for one condition should give two clips
+        z2 = sample_noise(B, T, gen, cfg.noise).to(device)
+        fake2 = hold_last(g(codes, labels, z2), mask)
+        dy = (forward_kinematics(fake) - forward_kinematics(fake2)).abs().mean()
+        ms = F.relu(1.0 - dy / cfg.ms_target)
+        loss_g = loss_g + cfg.ms_weight * ms
     opt_g.zero_grad(set_to_none=True)
     loss_g.backward()
     opt_g.step()
@@ -379,7 +439,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
 
     p = torch.sigmoid(logits.detach())
     return {"loss_d": loss_d.item(), "loss_d_real": l_real.item(), "loss_d_fake": l_fake.item(),
-            "loss_d_neg": l_neg.item(), "loss_g": loss_g.item(), "loss_g_adv": adv.item(),
+            "loss_d_neg": l_neg.item(), "loss_g": loss_g.item(), "loss_g_adv": adv.item(), "loss_g_ms": ms.item(),
             "loss_st": st.item(), "loss_st_cond": st_c.item(), "loss_st_smooth": st_s.item(),
             "d_real": p[:B].mean().item(), "d_fake": p[B:2 * B].mean().item(),
             "d_neg": p[2 * B:].mean().item() if neg is not None else float("nan")}
@@ -451,7 +511,7 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
         raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's")
     cfg.embedding = td.embedding
     cfg.shards = str(shards.resolve())
-    settle_config(cfg, td.pose_spread)
+    settle_config(cfg, td.pose_spread, td.label_spread)
     if dist.main and td.embedding and not (run / EMBEDDING_COPY).is_file():
         shutil.copyfile(td.embedding, run / EMBEDDING_COPY)   # generation needs no data set
     if dist.main:
@@ -680,6 +740,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--g-beta1", type=float, default=d.g_beta1)
     p.add_argument("--d-lr", type=float, default=d.d_lr)
     p.add_argument("--d-momentum", type=float, default=d.d_momentum)
+    p.add_argument("--d-optim", choices=("sgd", "adam"), default=None,
+                   help="discriminator optimiser (default: sgd for stc, adam for cgan)")
+    p.add_argument("--d-cond", choices=("concat", "projection"), default=None,
+                   help="how D takes its condition (default: concat for stc, projection for cgan)")
+    p.add_argument("--ms-weight", type=float, default=None,
+                   help="diversity term weight (default: 0 for stc, 1 for cgan)")
     p.add_argument("--g-hidden", type=int, default=d.g_hidden)
     p.add_argument("--d-channels", type=int, default=d.d_channels)
     p.add_argument("--dropout", type=float, default=d.dropout, help="generator dropout")
@@ -700,6 +766,7 @@ def train_main(argv: list[str] | None = None) -> int:
                     batch_size=a.batch_size, resume=a.resume, frames=a.frames, threads=a.threads,
                     label_field=a.label_field, noise=a.noise,
                     lambda1=a.lambda1, lambda2=a.lambda2, g_lr=a.g_lr, g_beta1=a.g_beta1, d_lr=a.d_lr, d_momentum=a.d_momentum,
+                    d_optim=a.d_optim, d_cond=a.d_cond, ms_weight=a.ms_weight,
                     g_hidden=a.g_hidden, d_channels=a.d_channels, dropout=a.dropout, d_dropout=a.d_dropout,
                     max_steps_per_epoch=a.max_steps_per_epoch, embedding=a.embedding,
                     progress=not a.no_progress)

@@ -98,6 +98,7 @@ Frame Time: 0.04
     lambda t: t.replace("Frames: 1", "Frames:\t1").replace("Frame Time: 0.04", "Frame Time:   .04"),
     lambda t: t.replace("{", "  {  ").replace(" 0 0 0\n", "   0    0\t0   \n", 1),
     lambda t: t.replace("ROOT A\n{", "ROOT A {"),
+    lambda t: t[:t.index("Frame Time")] + t[t.index("Frame Time"):].replace(" 0 0 0\n", " 0\n0 0\n"),  # ragged wrap
 ])
 def test_whitespace_variants(mangle):
     base = """HIERARCHY
@@ -150,6 +151,7 @@ def test_several_roots():
     (lambda t: t.rstrip()[:-2], "mid-frame"),
     (lambda t: t.replace("2 2 2 0 0 0", "2 2 x 0 0 0"), "non-numeric"),
     (lambda t: t.replace("2 2 2 0 0 0", "2 2 nan 0 0 0"), "non-finite"),
+    (lambda t: t.replace("2 2 2 0 0 0", "2 2 2 0 0 0 # last frame"), "non-numeric"),   # no comments
     (lambda t: t.replace("Frame Time: 0.1", "Frame Time: 0"), "Frame Time"),
     (lambda t: t.replace("Frame Time: 0.1", "Frame Time: -1"), "Frame Time"),
     (lambda t: t.replace("Frames: 2", "Frames: 0"), "Frames"),
@@ -199,3 +201,19 @@ def test_euler_matrices_match_scipy():
     for order in ORDERS:
         np.testing.assert_allclose(bvh.euler_matrices(order, ang),
                                    Rotation.from_euler(order, ang, degrees=True).as_matrix(), atol=1e-12)
+
+
+def test_euler_matrices_two_axes_and_stacked_shapes():
+    from scipy.spatial.transform import Rotation
+    ang = np.random.default_rng(1).uniform(-180, 180, (7, 5, 2))
+    got = bvh.euler_matrices("ZX", ang)
+    want = Rotation.from_euler("ZX", ang.reshape(-1, 2), degrees=True).as_matrix().reshape(7, 5, 3, 3)
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_cmu_descriptions_follow_an_edited_table(tmp_path):
+    table = tmp_path / "cmu-mocap-index-CMU_data.csv"
+    table.write_text("Subject,Trial #,Motion Description\n2,3,walk forward\n")
+    assert bvh.labels_for(tmp_path / "02_03.bvh")["label"] == "walk forward"
+    table.write_text("Subject,Trial #,Motion Description\n2,3,\"run in a circle, then stop\"\n")
+    assert bvh.labels_for(tmp_path / "02_03.bvh")["label"] == "run in a circle, then stop"

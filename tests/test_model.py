@@ -309,6 +309,7 @@ def test_choose_lambdas_on_val(dataset, tmp_path):
 def test_configs_saved_before_a_setting_keep_their_behaviour():
     old = TrainConfig.from_dict({"model": "stc", "lambda1": 1.0})      # a config older than g_skip etc.
     assert old.g_skip is False and old.phi_scale == 1.0 and old.label_field == "label"
+    assert (old.d_optim, old.d_cond, old.ms_weight) == ("sgd", "concat", 0.0)
     new = TrainConfig.from_dict(vars(TrainConfig()))
     assert new.g_skip is True and new.phi_scale == 0.0
 
@@ -349,18 +350,74 @@ def test_smooth_noise_is_a_slow_unit_variance_path():
 
 def test_train_step_outside_train_needs_a_settled_config(dataset):
     """Callers of train_step other than train() (the benchmark) settle the config the same way;
-    an unsettled one (no noise mode) is refused rather than trained with a wrong scale."""
+    an unsettled one (no noise mode, no per-model settings) is refused rather than trained
+    with a wrong scale."""
     from torch.utils.data import DataLoader
 
     from animgan.model.train import build_optimisers, settle_config, train_step
     td = mdata.load_training_data(dataset, "cgan")
     cfg = TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8)
     batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
+    with pytest.raises(ValueError, match="settle_config"):
+        build_networks(cfg, len(td.vocab))
+    settle_config(cfg, td.pose_spread, td.label_spread)
+    assert cfg.phi_scale == td.pose_spread > 0 and cfg.noise == "smooth"
+    assert cfg.ms_target == td.label_spread > 0
+    assert (cfg.d_optim, cfg.d_cond, cfg.dropout) == ("adam", "projection", 0.0)   # the C-GAN's own
     g, d = build_networks(cfg, len(td.vocab))
     opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
-    with pytest.raises(ValueError, match="noise mode"):
-        train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
-    settle_config(cfg, td.pose_spread)
-    assert cfg.phi_scale == td.pose_spread > 0 and cfg.noise == "smooth"
+    assert isinstance(opt_d, torch.optim.Adam) and d.cond_mode == "projection"
     m = train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
     assert all(np.isfinite(v) for k, v in m.items() if k != "d_neg")
+
+
+def test_projection_discriminator_reads_the_label():
+    """The C-GAN's D scores the same motion differently under different labels (projection
+    term)."""
+    torch.manual_seed(0)
+    d = Discriminator("cgan", n_labels=3, channels=8, cond_mode="projection").eval()
+    rot = torch.nn.functional.normalize(torch.randn(2, 6, 21, 4), dim=-1)
+    codes = torch.zeros(2, 6, 20)
+    a = d(rot, codes, torch.tensor([0, 0]))
+    b = d(rot, codes, torch.tensor([1, 2]))
+    assert a.shape == (2,) and not torch.allclose(a, b)
+    with pytest.raises(ValueError, match="cond_mode"):
+        Discriminator("cgan", n_labels=3, cond_mode="sum")
+
+
+def test_mode_seeking_term_trains(dataset):
+    from torch.utils.data import DataLoader
+
+    from animgan.model.train import build_optimisers, settle_config, train_step
+    td = mdata.load_training_data(dataset, "cgan")
+    cfg = settle_config(TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8),
+                        td.pose_spread, td.label_spread)
+    assert cfg.ms_weight > 0 and cfg.ms_target == td.label_spread
+    batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
+    g, d = build_networks(cfg, len(td.vocab))
+    opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
+    m = train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
+    assert 0 < m["loss_g_ms"] <= 1    # hinge: an untrained G's two samples are closer than real ones
+    assert m["loss_g"] == pytest.approx(m["loss_g_adv"] + m["loss_st"] + cfg.ms_weight * m["loss_g_ms"], rel=1e-5)
+
+
+def _clips(poses_per_clip: list[np.ndarray], labels: list[int]) -> mdata.ClipArrays:
+    rot = np.concatenate(poses_per_clip).astype(np.float32)
+    starts = np.concatenate([[0], np.cumsum([len(p) for p in poses_per_clip])]).astype(np.int64)
+    n = len(poses_per_clip)
+    return mdata.ClipArrays([f"c{i}" for i in range(n)], rot, np.zeros((len(rot), 3), np.float32),
+                            np.zeros((len(rot), 20), np.float32), starts, np.array(labels, dtype=np.int64),
+                            np.ones((n, 21), np.float32), ["train"] * n)
+
+
+def test_label_spread_measures_same_label_pairs():
+    from scipy.spatial.transform import Rotation
+    ident = np.tile([1.0, 0, 0, 0], (4, 21, 1))
+    bent = ident.copy()
+    bent[:, sk.INDEX["LeftArm"]] = Rotation.from_euler("z", 80, degrees=True).as_quat(scalar_first=True)
+    # each label's clips hold one pose: two same-label clips never differ
+    assert mdata.label_spread(_clips([ident, ident, bent, bent], [0, 0, 1, 1])) == 0.0
+    mixed = mdata.label_spread(_clips([ident, bent, ident, bent], [0, 0, 1, 1]))
+    assert mixed > 0.01
+    assert mdata.label_spread(_clips([ident, bent], [0, 1])) == 0.0      # no label has two clips
+    assert mdata.label_spread(_clips([ident, bent, ident, bent], [0, 0, 1, 1]), seed=0) == mixed
