@@ -656,7 +656,12 @@ def plot_curves(run: str | Path) -> Path:
     k = max(1, len(rows) // 50)
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     a.plot(steps, _smooth(col("loss_g_adv"), k), label="generator (adversarial)")
-    a.plot(steps, _smooth(col("loss_st"), k), label="spatiotemporal $L_{ST}$")
+    if (col("loss_st") != 0).any():   # the C-GAN has no reference, so no L_ST
+        a.plot(steps, _smooth(col("loss_st"), k), label="spatiotemporal $L_{ST}$")
+    if rows and rows[0].get("loss_g_ms") not in (None, ""):   # runs from before the term lack it
+        ms = col("loss_g_ms")
+        if (ms > 0).any():
+            a.plot(steps, _smooth(ms, k), label="diversity (hinge)")
     a.set_xlabel("step"), a.set_ylabel("loss"), a.set_title("Generator"), a.legend()
     b.plot(steps, _smooth(col("loss_d"), k), label="discriminator loss")
     for name in ("d_real", "d_fake", "d_neg"):

@@ -139,7 +139,7 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     put(I["Neck"], p["Head"] - p["Neck"], Y, lat_sh, X)
     if "HeadFront" in p:
         put(I["Head"], head_dir, Y, p["HeadFront"] - p["Head"], Z)
-    for side, sgn, j in sides:
+    for side, _, j in sides:
         put(j["Shoulder"], p[side + "Arm"] - p[side + "Shoulder"], rest_dir[j["Shoulder"]], up_torso, Y)
     solve_batch()
 
@@ -190,7 +190,7 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
                 inherited(j["ToeBase"], X), X)
     if batch:
         solve_batch()
-    for side, sgn, j in sides:
+    for side, _, j in sides:
         if has_toe[side]:
             if side + "ToeEnd" not in p:
                 g[:, j["ToeBase"]] = g[:, j["Foot"]]
@@ -204,7 +204,7 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     local[:, 1:] = np.swapaxes(g[:, _PARENT_IDX], -1, -2) @ g[:, 1:]
     # frames where a point is missing give NaN frames: identity there (no rotation is known)
     local[~np.isfinite(local).all(axis=(-2, -1))] = np.eye(3)
-    q = quat.from_matrix(local)
+    q = quat.from_matrix(local, orthonormal=True)   # frames from cross products
     bad = ~np.isfinite(q).all(axis=-1)
     if bad.any():
         q[bad] = (1.0, 0.0, 0.0, 0.0)

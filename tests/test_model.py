@@ -421,3 +421,22 @@ def test_label_spread_measures_same_label_pairs():
     assert mixed > 0.01
     assert mdata.label_spread(_clips([ident, bent], [0, 1])) == 0.0      # no label has two clips
     assert mdata.label_spread(_clips([ident, bent, ident, bent], [0, 0, 1, 1]), seed=0) == mixed
+
+
+def test_cgan_resumes_identically(dataset, tmp_path):
+    """The C-GAN's step draws a second noise (diversity term) and its D uses Adam: a resumed
+    run still continues bit-identically."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    train(dataset, a, "cgan", epochs=1, seed=5, **TINY)
+    train(dataset, a, "cgan", epochs=2, seed=5, resume=True, **TINY)
+    train(dataset, b, "cgan", epochs=2, seed=5, **TINY)
+    ca, cb = load_checkpoint(a / "last.pt"), load_checkpoint(b / "last.pt")
+    assert ca["config"]["d_optim"] == "adam" and ca["config"]["ms_weight"] > 0 and ca["config"]["ms_target"] > 0
+    for key in ("G", "D"):
+        for k, v in ca[key].items():
+            assert torch.equal(v, cb[key][k]), (key, k)
+    with open(a / "metrics.csv", newline="") as f:
+        ra = list(csv.DictReader(f))
+    with open(b / "metrics.csv", newline="") as f:
+        rb = list(csv.DictReader(f))
+    assert [r["loss_g_ms"] for r in ra] == [r["loss_g_ms"] for r in rb] and len(ra) == 4
