@@ -80,7 +80,8 @@ def frames_array(column: pa.ChunkedArray | pa.Array, row: int, width: int) -> np
 def validate_table(table: pa.Table) -> list[Problem]:
     """Every reason a table breaks the contract (empty list = valid)."""
     problems: list[Problem] = []
-    missing = [f.name for f in SCHEMA if f.name not in table.column_names]
+    have = set(table.column_names)   # the property builds a new list on every access
+    missing = [f.name for f in SCHEMA if f.name not in have]
     if missing:
         return [Problem(None, -1, f"missing columns: {', '.join(missing)}")]
     for f in SCHEMA:
