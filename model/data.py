@@ -233,7 +233,7 @@ def pose_spread(clips: ClipArrays) -> float:
 def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     """How far apart two real clips with the same label are: the mean absolute difference (m)
     of hips-relative joint positions between a random frame of one clip and a random frame of
-    another with the same label, over `pairs` draws (the C-GAN's mode-seeking target:
+    another with the same label, over `pairs` draws (the target of the C-GAN's diversity term:
     model/train.py).  0 when no label has two clips."""
     from animgan.ops.kinematics import forward_kinematics
     rng = np.random.default_rng(seed)

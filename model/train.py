@@ -290,7 +290,7 @@ def _require_settled(cfg: TrainConfig) -> None:
         missing = ["ms_target"]
     if missing or cfg.phi_scale <= 0:
         raise ValueError(f"config not settled ({', '.join(missing) or 'phi_scale'} unset): "
-                         "call settle_config(cfg, pose_spread) first")
+                         "call settle_config(cfg, pose_spread, label_spread) first")
 
 
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
@@ -422,14 +422,14 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     logit_g = d(fake, codes, labels, mask)
     adv = F.binary_cross_entropy_with_logits(logit_g, torch.ones_like(logit_g))
     lam1 = cfg.lambda1 if cfg.model == "stc" else 0.0
-    st, st_c, st_s = st_loss(forward_kinematics(rot), forward_kinematics(fake), w, mask, lam1, cfg.lambda2,
-                             cfg.phi_scale)
+    fake_pos = forward_kinematics(fake)
+    st, st_c, st_s = st_loss(forward_kinematics(rot), fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale)
     loss_g = adv + st
     ms = fake.new_zeros(())
     if cfg.ms_weight > 0:   # diversity: two noises for one condition should give two clips
         z2 = sample_noise(B, T, gen, cfg.noise).to(device)
         fake2 = hold_last(g(codes, labels, z2), mask)
-        dy = (forward_kinematics(fake) - forward_kinematics(fake2)).abs().mean()
+        dy = (fake_pos - forward_kinematics(fake2)).abs().mean()
         ms = F.relu(1.0 - dy / cfg.ms_target)
         loss_g = loss_g + cfg.ms_weight * ms
     opt_g.zero_grad(set_to_none=True)

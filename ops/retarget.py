@@ -36,6 +36,9 @@ CHEST_FRACTION = float((sk.rest_positions()[sk.INDEX["Chest"], 1] - sk.rest_posi
                         (sk.rest_positions()[sk.INDEX["Neck"], 1] - sk.rest_positions()[0, 1]))
 
 X, Y, Z = np.eye(3)
+# rest-pose bone direction of each joint (joint -> first child), and the parent of every joint but the root
+_REST_DIR = {j: sk.rest_positions()[c] - sk.rest_positions()[j] for j in range(sk.N_JOINTS) for c in sk.children(j)[:1]}
+_PARENT_IDX = np.array(sk.PARENTS[1:])
 
 
 class RetargetError(ValueError):
@@ -209,10 +212,6 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     if bad.any():
         q[bad] = (1.0, 0.0, 0.0, 0.0)
     return quat.make_continuous(q), np.asarray(p["Hips"], dtype=np.float64)
-
-
-_REST_DIR = {j: sk.rest_positions()[c] - sk.rest_positions()[j] for j in range(sk.N_JOINTS) for c in sk.children(j)[:1]}
-_PARENT_IDX = np.array(sk.PARENTS[1:])
 
 
 def leg_length(points: dict[str, np.ndarray]) -> float:
