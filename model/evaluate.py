@@ -32,6 +32,7 @@ from scipy import linalg
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.model import recogniser as rec
+from animgan.model.data import LABEL_FIELDS
 from animgan.ops import kinematics
 
 log = logging.getLogger(__name__)
@@ -522,7 +523,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise-sigma", type=float, default=0.1)
-    p.add_argument("--label-field", choices=("label", "style"), default=None,
+    p.add_argument("--label-field", choices=LABEL_FIELDS, default=None,
                    help="labels to score against (default: the C-GAN run's, else label)")
     return p
 

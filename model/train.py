@@ -98,7 +98,7 @@ from torch.utils.data.distributed import DistributedSampler
 
 from animgan.model import data as mdata
 from animgan.model.fk import forward_kinematics
-from animgan.model.networks import Discriminator, Generator, sample_noise
+from animgan.model.networks import D_COND_MODES, NOISE_MODES, Discriminator, Generator, sample_noise
 
 log = logging.getLogger("animgan.train")
 
@@ -747,7 +747,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d-momentum", type=float, default=d.d_momentum)
     p.add_argument("--d-optim", choices=("sgd", "adam"), default=None,
                    help="discriminator optimiser (default: sgd for stc, adam for cgan)")
-    p.add_argument("--d-cond", choices=("concat", "projection"), default=None,
+    p.add_argument("--d-cond", choices=D_COND_MODES, default=None,
                    help="how D takes its condition (default: concat for stc, projection for cgan)")
     p.add_argument("--ms-weight", type=float, default=None,
                    help="diversity term weight (default: 0 for stc, 1 for cgan)")
@@ -755,7 +755,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--d-channels", type=int, default=d.d_channels)
     p.add_argument("--dropout", type=float, default=d.dropout, help="generator dropout")
     p.add_argument("--d-dropout", type=float, default=d.d_dropout, help="discriminator dropout")
-    p.add_argument("--noise", choices=("clip", "frame", "smooth"), default=None,
+    p.add_argument("--noise", choices=NOISE_MODES, default=None,
                    help="noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame")
     p.add_argument("--max-steps-per-epoch", type=int, default=0)
     p.add_argument("--embedding", default=None, help="pose embedding ONNX (default OUT/embedding/...)")

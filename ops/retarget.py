@@ -149,7 +149,7 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     # Batch 2: arms and legs (their hinges lean on the clavicle's / pelvis' rotation).
     if "HeadFront" not in p:
         put(I["Head"], head_dir, Y, inherited(I["Head"], X), X)
-    has_toe, hand_dirs = {}, {}
+    hand_dirs = {}
     for side, sgn, j in sides:
         # Arm: upper arm and forearm share the elbow hinge.
         upper = _unit(p[side + "ForeArm"] - p[side + "Arm"])
@@ -181,20 +181,20 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         put(j["Leg"], shin, rest_dir[j["Leg"]], knee, knee_rest)
         if toe in p:
             put(j["Foot"], p[toe] - p[side + "Foot"], rest_dir[j["Foot"]], knee, knee_rest)
-        has_toe[side], hand_dirs[side] = toe in p, hand_dir
+        hand_dirs[side] = hand_dir
     solve_batch()
 
     # Batch 3: what twists with its parent (hands without a back-of-hand marker, toes with ends).
     for side, sgn, j in sides:
         if side + "HandUp" not in p:
             put(j["Hand"], hand_dirs[side], sgn * X, inherited(j["Hand"], -sgn * Y), -sgn * Y)
-        if has_toe[side] and side + "ToeEnd" in p:
+        if side + "ToeBase" in p and side + "ToeEnd" in p:
             put(j["ToeBase"], p[side + "ToeEnd"] - p[side + "ToeBase"], sk.END_SITES[j["ToeBase"]],
                 inherited(j["ToeBase"], X), X)
     if batch:
         solve_batch()
     for side, _, j in sides:
-        if has_toe[side]:
+        if side + "ToeBase" in p:
             if side + "ToeEnd" not in p:
                 g[:, j["ToeBase"]] = g[:, j["Foot"]]
         else:
