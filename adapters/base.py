@@ -55,6 +55,21 @@ def adapter_for(path: Path) -> Adapter | None:
     return None
 
 
+def claimants(path: Path) -> list[str]:
+    """Adapters whose extensions match `path`, whatever its content."""
+    name = path.name.lower()
+    return [a.name for a in adapters().values() if any(name.endswith(ext) for ext in a.extensions)]
+
+
+def why_unread(path: Path) -> str:
+    """Why adapter_for(path) is None, in words for the report."""
+    by_ext = claimants(path)
+    if by_ext:
+        return (f"no adapter reads this file: its extension is read by {', '.join(by_ext)}, but its "
+                f"content is none of theirs (damaged, or another program's {path.suffix or 'file'})")
+    return f"no adapter reads this file (no adapter takes the extension {path.suffix or '(none)'!r})"
+
+
 def sha256_file(path: str | os.PathLike) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:

@@ -76,7 +76,7 @@ def parse(text: str) -> Bvh:
     if m is None:
         raise BvhFormatError("no MOTION section")
     head, body = text[: m.start()], text[m.end():]
-    names, parents, offsets, channels, is_end = _parse_hierarchy(head)
+    names, parents, offsets, channels, is_end = _hierarchy(head)
     frames, frame_time, data_text = _parse_motion_header(body)
     n_ch = sum(len(c) for c in channels)
     if frames * max(n_ch, 1) > MAX_VALUES:
@@ -94,8 +94,16 @@ def parse(text: str) -> Bvh:
     if not np.isfinite(motion).all():
         bad = int(np.argwhere(~np.isfinite(motion))[0, 0])
         raise BvhFormatError(f"non-finite value (NaN or infinity) in frame {bad}")
-    return Bvh(names, parents, np.array(offsets, dtype=np.float64).reshape(-1, 3), channels,
-               is_end, frame_time, motion)
+    return Bvh(list(names), list(parents), np.array(offsets, dtype=np.float64).reshape(-1, 3),
+               [list(c) for c in channels], list(is_end), frame_time, motion)
+
+
+@functools.lru_cache(maxsize=64)
+def _hierarchy(head: str):
+    """_parse_hierarchy once per distinct header: a corpus shares one rig, and the token loop
+    cost 0.2 ms of a 100-frame take's 5 ms (measured).  Frozen, so no caller edits the cache."""
+    names, parents, offsets, channels, is_end = _parse_hierarchy(head)
+    return tuple(names), tuple(parents), tuple(map(tuple, offsets)), tuple(map(tuple, channels)), tuple(is_end)
 
 
 def _motion_values(data_text: str) -> np.ndarray:
@@ -537,12 +545,11 @@ def load_user_map(path: str | Path | None) -> dict[str, str] | None:
 def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str] | None = None,
                 up: str | None = None) -> tuple[dict[str, np.ndarray], dict]:
     """World positions (metres, Y up) of the canonical body points, plus what was detected."""
-    rig = bvh.rig()
     try:
-        rmap = rigmap.map_rig(rig, user_map)
+        rig = analyse_rig(bvh, user_map)
     except rigmap.RigError as e:
         raise AdapterError(path, str(e)) from None
-    used = sorted({*rmap.nodes.values(), *rmap.spine_chain})
+    rmap, used, rest = rig.rmap, list(rig.used), rig.rest
     pos, grot = world(bvh, only=used)
     if up is None:
         R = detect_up(pos, rmap)
@@ -563,7 +570,6 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
         f = int(np.argwhere(~(np.abs(P[:, used]) <= MAX_COORD_M))[0, 0])
         raise AdapterError(path, f"frame {f}: a joint lies over {MAX_COORD_M:g} m from the origin (corrupt data)")
     pts = {name: P[:, i] for name, i in n.items()}
-    rest = rig.rest_positions()
     chain = rmap.spine_chain
     if len(chain) >= 3:
         # the canonical Spine and Chest sit at these fractions of the hips -> neck chain
@@ -571,20 +577,49 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
         pts["Chest"] = rigmap.interpolate_chain(P, chain, rest, CHEST_FRACTION)
     # Virtual markers from joint orientations: the rest pose's forward carried by the head, and
     # up carried by each hand, so head yaw and hand roll survive (rest pose assumed upright).
-    fwd_rest = _rest_forward(rest, n)
-    if fwd_rest is not None:
-        for joint, point, d in (("Head", "HeadFront", fwd_rest), ("LeftHand", "LeftHandUp", None),
-                                ("RightHand", "RightHandUp", None)):
+    if rig.forward is not None:
+        for joint, point, local in (("Head", "HeadFront", rig.forward), ("LeftHand", "LeftHandUp", rig.up),
+                                    ("RightHand", "RightHandUp", rig.up)):
             # with every channel at zero a BVH joint's world rotation is the identity, so the rest
             # direction is also the direction in the joint's own frame
-            local = d if d is not None else _rest_up(rest, n)
             pts[point] = P[:, n[joint]] + 0.1 * np.einsum("ij,fjk,k->fi", R, grot[:, n[joint]], local)
-    props = rest_proportions(rig, rmap)
+    props = rig.proportions
     _check_humanoid(pts, props, path)
     info = {"unit": unit, "up_axis": up_axis, "mapping": rmap.method, **{k: round(v, 3) for k, v in props.items()},
             "source_leg_m": float(leg * scale), "root_scale": float(CANONICAL_LEG / (leg * scale)),
-            "joints": {k: rig.names[v] for k, v in n.items()}}
+            "joints": {k: bvh.names[v] for k, v in n.items()}}
     return pts, info
+
+
+@dataclass(frozen=True)
+class RigAnalysis:
+    """What every take on one rig needs from it, worked out once per rig (a corpus shares one):
+    the mapping, the nodes forward kinematics must reach, and rest-pose measures.  Shared
+    between takes through a cache, so nothing here is edited after it is made."""
+    rmap: rigmap.RigMap
+    used: tuple[int, ...]                  # mapped nodes and the spine chain, sorted
+    rest: np.ndarray                       # (N, 3) rest positions, read-only
+    proportions: dict[str, float]
+    up: np.ndarray                         # rest-pose up (feet -> head), unit
+    forward: np.ndarray | None             # rest-pose facing direction, unit; None if undefined
+
+
+def analyse_rig(bvh: Bvh, user_map: dict[str, str] | None = None) -> RigAnalysis:
+    """The rig analysis of a parsed file (raises rigmap.RigError for a rig that does not map).
+    Mapping, rest pose and proportions cost 0.3 ms a take, repeated for every take of a
+    corpus (measured)."""
+    return _analyse(tuple(bvh.names), tuple(bvh.parents), bvh.offsets.astype(np.float64).tobytes(),
+                    tuple(bvh.is_end), tuple(sorted(user_map.items())) if user_map else None)
+
+
+@functools.lru_cache(maxsize=64)
+def _analyse(names, parents, offsets: bytes, is_end, user_map) -> RigAnalysis:
+    rig = rigmap.Rig(names, parents, np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3), is_end)
+    rmap = rigmap.map_rig(rig, dict(user_map) if user_map else None)
+    rest = rig.rest_positions()
+    rest.setflags(write=False)
+    return RigAnalysis(rmap, tuple(sorted({*rmap.nodes.values(), *rmap.spine_chain})), rest,
+                       rest_proportions(rig, rmap), _rest_up(rest, rmap.nodes), _rest_forward(rest, rmap.nodes))
 
 
 def _rest_up(rest: np.ndarray, n: dict[str, int]) -> np.ndarray:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 def _build(a) -> int:
     from animgan.pipeline.build import Settings, build
+    from animgan.schemas import manifest as mf
     settings = Settings(unit=a.unit, up=a.up, joint_map=a.joint_map, max_frames=a.max_frames, lifter=a.lifter)
     m = build(a.paths, a.out, settings=settings, workers=a.workers, shard_rows=a.shard_rows,
               progress=not a.quiet, executor=a.executor, address=a.address)
@@ -21,9 +22,11 @@ def _build(a) -> int:
     for i in dups:
         print(f"  duplicate: {i['error']}")
     if failed:
-        print(f"{len(failed)} input(s) refused (also in {Path(a.out) / 'report.json'}):")
+        print(f"{len(failed)} input(s) refused (also in {Path(a.out) / mf.REPORT}):")
         for i in failed:
             print(f"  {i['error']}")
+    _print_ignored(json.loads((Path(a.out) / mf.REPORT).read_text()).get("ignored", []),
+                   [i["path"] for i in m["inputs"]])
     if a.stages != "none":
         from animgan.pipeline.card import write_card
         from animgan.pipeline.stages import StageSettings, run_stages
@@ -36,6 +39,24 @@ def _build(a) -> int:
     if a.strict and failed:
         return 1
     return 0
+
+
+def _print_ignored(ignored: list[str], inputs: list[str], show: int = 20) -> None:
+    """Files the folder walk passed over: a count by extension, and by name those with an extension
+    some adapter reads (a damaged export looks like that, and would otherwise go unnoticed), except
+    an input's sidecars (`take.json`, `take.labels.json` beside `take.bvh`)."""
+    if not ignored:
+        return
+    from animgan.adapters.base import claimants, why_unread
+    exts = Counter(Path(p).suffix.lower() or "(none)" for p in ignored)
+    print(f"{len(ignored)} file(s) in the folders no adapter reads, left out: "
+          + ", ".join(f"{n} {e}" for e, n in exts.most_common()))
+    stems = {(Path(p).parent, Path(p).name.split(".")[0]) for p in inputs}
+    suspect = [p for p in ignored if claimants(Path(p)) and (Path(p).parent, Path(p).name.split(".")[0]) not in stems]
+    for p in suspect[:show]:
+        print(f"  {p}: {why_unread(Path(p))}")
+    if len(suspect) > show:
+        print(f"  ... and {len(suspect) - show} more (report.json lists them all)")
 
 
 def _card(a) -> int:

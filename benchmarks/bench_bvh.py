@@ -8,10 +8,12 @@ and the summary's CPU-time ratios, which stay meaningful when other jobs share t
                  shards.validate_table: the whole way to validated shard rows
   animgan_parse  bvh.read + bvh.world: parse and world positions of every node
   pybvh          pybvh.read_bvh_file + Bvh.node_positions() (world positions of every node)
+  pybvh_parse    pybvh.read_bvh_file alone (the issue's target reads "pybvh at parsing alone";
+                 its "about 40,000 frames/s" matches parse plus positions, so both are shown)
   bvhio          bvhio.readAsHierarchy + PositionWorld of every joint for every frame
 
 pybvh is given world_up="+y" so it skips its up-axis detection: its fastest configuration, so the
-target (animgan end to end beats pybvh's parse) is checked against the hardest baseline.  bvhio
+target (animgan end to end beats pybvh) is checked against the hardest baseline.  bvhio
 is pure Python (about 1,000 frames/s): it reads every frame, but world positions are computed
 for the first BVHIO_WORLD_FRAMES only and the whole file's time is extrapolated from them
 (`bvhio_world_frames` in a row says how many were timed).
@@ -42,8 +44,8 @@ QUICK_PER_CORPUS = 4                   # evenly spaced files from each corpus wi
 FULL_PER_CORPUS: int | None = None     # None: every file (the full run takes about 5 minutes)
 BVHIO_WORLD_FRAMES = 300
 AGREE_TOL = 0.01                       # file units (cm or inches): float32 noise in bvhio is ~1e-4
-COLUMNS = ["group", "frames", "animgan_e2e_fps", "animgan_parse_fps", "pybvh_fps", "bvhio_fps",
-           "e2e_over_pybvh", "e2e_over_bvhio"]
+COLUMNS = ["group", "frames", "animgan_e2e_fps", "animgan_parse_fps", "pybvh_fps", "pybvh_parse_fps",
+           "bvhio_fps", "e2e_over_pybvh", "e2e_over_pybvh_parse", "e2e_over_bvhio"]
 
 
 def data_root() -> Path:
@@ -118,9 +120,13 @@ def animgan_parse(path: Path) -> tuple[bvh.Bvh, np.ndarray]:
     return parsed, pos
 
 
-def pybvh_positions(path: Path) -> np.ndarray:
+def pybvh_read(path: Path):
     import pybvh
-    return pybvh.read_bvh_file(path, world_up="+y", warn_on_world_up_disagreement=False).node_positions()
+    return pybvh.read_bvh_file(path, world_up="+y", warn_on_world_up_disagreement=False)
+
+
+def pybvh_positions(path: Path) -> np.ndarray:
+    return pybvh_read(path).node_positions()
 
 
 def bvhio_positions(path: Path, max_frames: int) -> tuple[float, float, float, float, int, int, np.ndarray]:
@@ -169,6 +175,8 @@ def bench_file(path: Path, group: str, group_files: int, repeats: int, bvhio_fra
             pybvh_positions(path)              # a failure fails at once: no need to repeat it
             t, c, ppos = best_time(lambda: pybvh_positions(path), repeats)
             row.update(pybvh_s=t, pybvh_cpu_s=c, pybvh_fps=ppos.shape[0] / t)
+            t, c, _ = best_time(lambda: pybvh_read(path), repeats)
+            row.update(pybvh_parse_s=t, pybvh_parse_cpu_s=c, pybvh_parse_fps=ppos.shape[0] / t)
             if pos is not None and ppos.shape == pos.shape:
                 row["pybvh_max_dev"] = float(np.abs(ppos - pos).max())   # same work, same answer?
         except Exception as e:                 # pybvh raises ValueError, IndexError, ... per file
@@ -191,6 +199,7 @@ def bench_file(path: Path, group: str, group_files: int, repeats: int, bvhio_fra
 
     e2e = row.get("animgan_e2e_fps")
     row["e2e_over_pybvh"] = e2e / row["pybvh_fps"] if e2e and row.get("pybvh_fps") else None
+    row["e2e_over_pybvh_parse"] = e2e / row["pybvh_parse_fps"] if e2e and row.get("pybvh_parse_fps") else None
     row["e2e_over_bvhio"] = e2e / row["bvhio_fps"] if e2e and row.get("bvhio_fps") else None
     return row
 
@@ -243,13 +252,13 @@ def summarize(rows: list[dict]) -> dict:
     lines.append("files: " + ", ".join(f"{g} {len(rs)} of {rs[0]['group_files']}" for g, rs in groups.items())
                  + f"  (total {len(rows)} files, {sum(r['frames'] or 0 for r in rows):,} frames)")
     totals = {}
-    for key in ("animgan_e2e", "animgan_parse", "pybvh", "bvhio"):
+    for key in ("animgan_e2e", "animgan_parse", "pybvh", "pybvh_parse", "bvhio"):
         t = totals[key] = throughput(rows, key)
         shown = f"{t['fps']:,.0f} frames/s (CPU time {t['cpu_fps']:,.0f})" if t["fps"] else "n/a"
         lines.append(f"total {key:14s} {shown:>36s} over {t['files']} files, {t['frames']:,} frames "
                      "(frame-weighted)")
     ratios = {f"e2e_over_{lib}{tag}": ratio_stats(rows, lib, clock)
-              for lib in ("pybvh", "bvhio") for clock, tag in (("s", ""), ("cpu_s", "_cpu"))}
+              for lib in ("pybvh", "pybvh_parse", "bvhio") for clock, tag in (("s", ""), ("cpu_s", "_cpu"))}
     for name, s in ratios.items():
         clock = "CPU time" if name.endswith("_cpu") else "wall time"
         if s["files"]:
@@ -268,16 +277,23 @@ def summarize(rows: list[dict]) -> dict:
     lines.append(f"pybvh failed on {len(pybvh_fail)} of {len(rows)} files"
                  + "".join(f"\n  {n:4d} x {why}" for why, n in reasons.most_common()))
     comparable = [r for r in rows if r.get("animgan_e2e_fps") and r.get("pybvh_fps")]
+    # The words are "pybvh at parsing alone"; earlier rounds read them as pybvh's parse
+    # plus world positions (its "about 40,000 frames/s").  Both readings are checked.
+    parse_misses = [r for r in comparable if r["animgan_e2e_s"] >= r.get("pybvh_parse_s", float("inf"))]
     misses = [r for r in comparable if r["animgan_e2e_fps"] <= r["pybvh_fps"]]
-    met = bool(comparable) and not misses
-    lines.append(f"target: animgan end to end faster than pybvh parsing alone, on every file where pybvh "
-                 f"parses ({len(comparable)} files): {'MET' if met else 'NOT MET'}"
-                 + (f" - slower on {len(misses)} of {len(comparable)}:" if misses else ""))
+    met = bool(comparable) and not parse_misses
+    met_positions = bool(comparable) and not misses
+    lines.append(f"target: animgan end to end faster than pybvh, on every file where pybvh parses "
+                 f"({len(comparable)} files): against its parse alone {'MET' if met else 'NOT MET'}"
+                 + (f" (slower on {len(parse_misses)})" if parse_misses else "")
+                 + f"; against its parse + world positions {'MET' if met_positions else 'NOT MET'}"
+                 + (f" (slower on {len(misses)}:)" if misses else ""))
     lines += [f"  {r['case']}  e2e {r['animgan_e2e_fps']:,.0f} vs pybvh {r['pybvh_fps']:,.0f} frames/s "
               f"({r['animgan_e2e_fps'] / r['pybvh_fps']:.2f}x)" for r in misses]
     cpu_misses = [r for r in comparable if r["animgan_e2e_cpu_s"] >= r["pybvh_cpu_s"]]
     if comparable:
-        lines.append(f"target by CPU time: slower on {len(cpu_misses)} of {len(comparable)} files")
+        lines.append(f"target by CPU time, against parse + world positions: slower on {len(cpu_misses)} of "
+                     f"{len(comparable)} files")
     for lib in ("pybvh", "bvhio"):   # same work, same answer? (bvhio computes in float32)
         checked = [r for r in rows if lib + "_max_dev" in r]
         if checked:
@@ -289,6 +305,8 @@ def summarize(rows: list[dict]) -> dict:
                             + ", ".join(f"{g} {n}" for g, n in Counter(r['group'] for r in off).items())
                             if off else ""))
     return {"lines": lines, "totals": totals, "ratios": ratios, "target_met": met,
-            "target_misses": [r["case"] for r in misses], "target_misses_cpu": [r["case"] for r in cpu_misses],
+            "target_met_vs_positions": met_positions, "target_misses": [r["case"] for r in parse_misses],
+            "target_misses_vs_positions": [r["case"] for r in misses],
+            "target_misses_vs_positions_cpu": [r["case"] for r in cpu_misses],
             "pybvh_failures": len(pybvh_fail),
             "pybvh_failure_reasons": dict(reasons)}

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-from animgan.adapters.base import AdapterError, adapter_for, sha256_file
+from animgan.adapters.base import AdapterError, adapter_for, sha256_file, why_unread
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops.retarget import RetargetError
@@ -64,19 +64,23 @@ class InputResult:
 
 
 def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path]]:
-    """Files with an adapter (sorted, unique) and files no adapter reads."""
+    """The inputs (unique, in order) and the files found in folders that no adapter reads.
+
+    A file named on its own is always an input, so one no adapter reads is a failure with its
+    reason; a folder's other files (READMEs, description tables beside the takes) are only
+    listed as ignored."""
     found, ignored = [], []
     for p in paths:
         p = Path(p)
         if p.is_dir():
             files = sorted(f for f in p.rglob("*") if f.is_file() and not any(
                 part.startswith(".") for part in f.relative_to(p).parts))
+            for f in files:
+                (found if adapter_for(f) else ignored).append(f)
         elif p.is_file():
-            files = [p]
+            found.append(p)
         else:
             raise FileNotFoundError(f"{p}: no such file or folder")
-        for f in files:
-            (found if adapter_for(f) else ignored).append(f)
     seen, unique = set(), []
     for f in found:
         key = str(f.resolve())
@@ -105,7 +109,7 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     result = InputResult(path, sha, name, "ok")
     try:
         if adapter is None:
-            raise AdapterError(path, "no adapter reads this file")
+            raise AdapterError(path, why_unread(path_p))
         clips: list[Clip] = []
         options = {"unit": settings.unit, "up": settings.up, "joint_map": settings.joint_map}
         if settings.lifter:

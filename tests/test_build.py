@@ -2,6 +2,7 @@
 atomic, and independent of the worker count."""
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -71,6 +72,30 @@ def test_bad_files_are_reported_and_the_rest_built(sample_corpus, tmp_path):
     for name, e in errs.items():
         assert name in e
     assert m["totals"]["ok"] == 3 and m["totals"]["clips"] >= 3
+
+
+def test_unreadable_files_failed_when_named_and_listed_when_found(sample_corpus, tmp_path, capsys):
+    """A damaged CSV export in a folder is listed (and printed) as left out; named on its own it
+    is a failure with the reason.  A README in the folder is only counted."""
+    src = _bvh_subset(sample_corpus, tmp_path, 1)
+    bad = src / "export_take3.csv"
+    bad.write_text("this is not,a motion\n1,2\n")
+    (src / "README.txt").write_text("notes")
+    out = tmp_path / "out"
+    assert main(["build", str(src), "-o", str(out), "-q", "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((out / mf.REPORT).read_text())
+    sidecar = next(src.glob("*.labels.json")).name
+    assert sorted(Path(p).name for p in report["ignored"]) == sorted(["README.txt", "export_take3.csv", sidecar])
+    assert f"{bad}: no adapter reads this file: its extension is read by" in printed
+    assert "optitrack" in printed and "1 .txt" in printed
+    assert "README.txt:" not in printed and f"{sidecar}:" not in printed    # counted, not listed
+
+    m = build([bad, src / "README.txt"], tmp_path / "out2", progress=False, workers=1)
+    errs = {Path(i["path"]).name: i["error"] for i in m["inputs"]}
+    assert m["totals"]["failed"] == 2 and m["totals"]["ignored_files"] == 0
+    assert "content is none of theirs" in errs["export_take3.csv"] and str(bad) in errs["export_take3.csv"]
+    assert "no adapter takes the extension '.txt'" in errs["README.txt"]
 
 
 def test_same_output_with_any_worker_count_and_resume(sample_corpus, tmp_path):
