@@ -13,7 +13,7 @@ def _build(a) -> int:
     from animgan.schemas import manifest as mf
     settings = Settings(unit=a.unit, up=a.up, joint_map=a.joint_map, max_frames=a.max_frames, lifter=a.lifter)
     m = build(a.paths, a.out, settings=settings, workers=a.workers, shard_rows=a.shard_rows,
-              progress=not a.quiet, executor=a.executor, address=a.address)
+              progress=not a.quiet, executor=a.executor, address=a.address, timeout_s=a.timeout)
     t = m["totals"]
     print(f"built {a.out}: {t['clips']} clips, {t['frames']} frames from {t['ok']}/{t['inputs']} "
           f"inputs in {len(m['shards'])} shard(s)")
@@ -169,7 +169,11 @@ def parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="read motion files into validated Parquet shards")
     b.add_argument("paths", nargs="+", help="files or folders (formats detected)")
     b.add_argument("-o", "--out", required=True, help="output folder")
-    b.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    b.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: cores; 0: read in this process, for debugging)")
+    b.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="seconds an input may take before it is reported as hung (default: 10 min + 20 s "
+                        "per MB; 0: no limit)")
     b.add_argument("--executor", choices=["local", "ray"], default="local",
                    help="local process pool (default) or Ray (pip install 'animgan[ray]')")
     b.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")

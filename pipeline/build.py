@@ -4,6 +4,11 @@ Each input is processed on its own (a local process pool by default) into a per-
 OUT/.parts/, named by the input's SHA-256 and the build settings and written atomically; the
 shards are then assembled in a fixed order.  So a killed build resumes where it stopped, an
 unchanged input is never processed twice, and the output does not depend on the worker count.
+
+The pool (pebble's) gives each input a time limit and its own fate: an input whose reader hangs
+past the limit, or whose worker dies (a native crash, an out-of-memory kill), is reported against
+that file and the build goes on.  A dead worker's input is tried once more before it is reported,
+since a kill may have come from memory the other workers held.
 """
 from __future__ import annotations
 
@@ -11,15 +16,18 @@ import hashlib
 import json
 import multiprocessing
 import os
+import signal
 import time
 import traceback
-from collections.abc import Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+from pebble import ProcessExpired, ProcessPool
 from animgan.adapters.base import AdapterError, adapter_for, sha256_file, why_unread
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
@@ -30,6 +38,11 @@ from animgan.schemas import manifest as mf
 from animgan.schemas.shards import SCHEMA_VERSION, validate_table
 
 PARTS = ".parts"
+# Per-input time limit unless --timeout sets one: generous, so only a hang reaches it (a long
+# video on the CPU reads at ~30 frames/s: 10 min + 20 s per MB covers an hour of 1080p).
+TIMEOUT_BASE_S = 600.0
+TIMEOUT_PER_MB_S = 20.0
+CRASH_RETRIES = 1
 DEFAULT_SHARD_ROWS = 256          # <= 256 x 300 frames x 150 floats: about 45 MB a shard
 PIPELINE_VERSION = "2"            # bump when the output of the same input changes
 
@@ -150,18 +163,77 @@ def _progress(it, total, desc, enabled):
     return tqdm(it, total=total, desc=desc, unit="file")
 
 
+def input_timeout(path: str, timeout_s: float | None) -> float | None:
+    """The time limit of one input: `timeout_s` if given (0: none), else by its size."""
+    if timeout_s is not None:
+        return float(timeout_s) or None
+    try:
+        mb = os.path.getsize(path) / 2**20
+    except OSError:
+        mb = 0.0
+    return TIMEOUT_BASE_S + TIMEOUT_PER_MB_S * mb
+
+
+def _lost(path: str, why: str) -> InputResult:
+    """An input whose worker gave no result: a failure against the file (not cached in the parts,
+    so the next build tries it again, perhaps with a longer --timeout)."""
+    adapter = adapter_for(Path(path))
+    return InputResult(path, "", adapter.name if adapter else "?", "failed", error=f"{path}: {why}")
+
+
+def _death(e: ProcessExpired) -> str:
+    code = getattr(e, "exitcode", None)
+    if isinstance(code, int) and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        how = f"killed by {name}" + (" (out of memory?)" if -code == signal.SIGKILL else "")
+    else:
+        how = f"exit code {code}"
+    return f"the worker reading this file died ({how}), twice; a native crash in a reader, or memory"
+
+
 def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: int,
-               progress: bool) -> list[InputResult]:
+               progress: bool, timeout_s: float | None = None,
+               work: Callable[[str, Settings, str], InputResult] = process_input) -> list[InputResult]:
+    """Every input through `work` (process_input), in worker processes (`workers` = 0: in this
+    process, for debugging: no time limit and no crash isolation).  Results in input order."""
     args = [str(f) for f in files]
-    if workers <= 1 or len(files) <= 1:
-        it: Iterator[InputResult] = (process_input(a, settings, str(parts_dir)) for a in args)
+    if workers <= 0:
+        it: Iterator[InputResult] = (work(a, settings, str(parts_dir)) for a in args)
         return list(_progress(it, len(args), "ingest", progress))
     # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch) can
     # leave a child holding a dead thread's lock; the workers then die (seen with Ray).
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        it = pool.map(process_input, args, [settings] * len(args), [str(parts_dir)] * len(args), chunksize=1)
-        return list(_progress(it, len(args), "ingest", progress))
+    results: list[InputResult | None] = [None] * len(args)
+    bar = _progress(None, len(args), "ingest", progress) if progress else None
+    with ProcessPool(max_workers=min(workers, max(1, len(args))), context=ctx) as pool:
+        def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
+            limit = input_timeout(args[k], timeout_s)
+            return pool.schedule(work, args=(args[k], settings, str(parts_dir)), timeout=limit), (k, attempt)
+        pending = dict(submit(k, 0) for k in range(len(args)))
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                k, attempt = pending.pop(fut)
+                try:
+                    results[k] = fut.result()
+                except FutureTimeout:
+                    limit = input_timeout(args[k], timeout_s)
+                    results[k] = _lost(args[k], f"no result after {limit:.0f} s: the reader hung or is too "
+                                                "slow (--timeout sets the limit per input)")
+                except ProcessExpired as e:
+                    if attempt < CRASH_RETRIES:
+                        nf, key = submit(k, attempt + 1)
+                        pending[nf] = key
+                        continue
+                    results[k] = _lost(args[k], _death(e))
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
+    return results  # type: ignore[return-value]
 
 
 def _mark_duplicates(results: list[InputResult]) -> None:
@@ -189,11 +261,13 @@ def assemble(out: Path, results: list[InputResult], settings: Settings, shard_ro
 
 def build(paths: list[str | Path], out: str | Path, settings: Settings | None = None,
           workers: int | None = None, shard_rows: int = DEFAULT_SHARD_ROWS,
-          progress: bool = True, executor: str = "local", address: str | None = None) -> dict:
+          progress: bool = True, executor: str = "local", address: str | None = None,
+          timeout_s: float | None = None) -> dict:
     """Build (or resume, or update) the data set in `out`.  Returns the manifest.
 
     `executor="ray"` runs the per-input work as Ray tasks (`address` of an existing cluster, or a
-    local Ray instance); everything else, and the output, is the same as a local build."""
+    local Ray instance); everything else, and the output, is the same as a local build.
+    `timeout_s` limits each input of a local build (None: by its size, see input_timeout; 0: none)."""
     settings = settings or Settings()
     out = Path(out)
     (out / PARTS).mkdir(parents=True, exist_ok=True)
@@ -204,7 +278,7 @@ def build(paths: list[str | Path], out: str | Path, settings: Settings | None = 
         from animgan.pipeline.executors import run_inputs_ray
         results = run_inputs_ray(files, settings, out / PARTS, address=address, progress=progress)
     elif executor == "local":
-        results = run_inputs(files, settings, out / PARTS, workers, progress)
+        results = run_inputs(files, settings, out / PARTS, workers, progress, timeout_s)
     else:
         raise ValueError(f"unknown executor {executor!r} (local or ray)")
     _mark_duplicates(results)

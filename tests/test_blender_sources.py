@@ -10,7 +10,7 @@ from animgan.adapters import adapter_for, bvh
 from animgan.core import skeleton as sk
 from animgan.ops import clips as clipops, retarget
 
-from test_blender import TO_BLENDER, assert_blender_matches, blender_import  # noqa: F401
+from test_blender import TO_BLENDER, _need_blender, assert_blender_matches, blender_import  # noqa: F401  (_need_blender: autouse skip)
 
 pytestmark = pytest.mark.blender
 

@@ -197,3 +197,38 @@ def test_identical_inputs_are_one_take(sample_corpus, tmp_path):
     t = mf.read_table(tmp_path / "out")
     assert validate_table(t) == []
     assert "zz_copy.bvh" not in "".join(t.column("source_path").to_pylist())
+
+
+def hang_crash_or_read(path: str, settings, parts_dir: str):
+    """A stand-in reader for the pool tests (module level, so worker processes can import it):
+    hang*.bvh never answers, crash*.bvh kills its worker, crash_once*.bvh only the first time."""
+    import os
+    import signal
+    import time
+    from animgan.pipeline.build import process_input
+    p = Path(path)
+    if p.name.startswith("hang"):
+        time.sleep(120)
+    marker = p.with_suffix(".crashed")
+    if p.name.startswith("crash") and not (p.name.startswith("crash_once") and marker.exists()):
+        marker.touch()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return process_input(path, settings, parts_dir)
+
+
+def test_hung_and_crashing_inputs_fail_alone(sample_corpus, tmp_path):
+    from animgan.pipeline.build import Settings, run_inputs
+    src = _bvh_subset(sample_corpus, tmp_path, 1)
+    good = next(src.glob("*.bvh"))
+    for name in ("hang.bvh", "crash.bvh", "crash_once.bvh"):
+        shutil.copy(good, src / name)
+    files = [good, src / "hang.bvh", src / "crash.bvh", src / "crash_once.bvh"]
+    parts = tmp_path / "parts"
+    parts.mkdir()
+    res = run_inputs(files, Settings(), parts, workers=2, progress=False, timeout_s=3, work=hang_crash_or_read)
+    assert [Path(r.path).name for r in res] == [f.name for f in files]          # input order
+    by = {Path(r.path).name: r for r in res}
+    assert by[good.name].status == by["crash_once.bvh"].status == "ok"           # retried once
+    assert by["hang.bvh"].status == "failed" and "no result after 3 s" in by["hang.bvh"].error
+    assert by["crash.bvh"].status == "failed" and "died (killed by SIGKILL" in by["crash.bvh"].error
+    assert all(str(src / n) in by[n].error for n in ("hang.bvh", "crash.bvh"))
