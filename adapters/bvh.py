@@ -23,7 +23,7 @@ from animgan.adapters.base import Adapter, AdapterError, read_text, register, sh
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import rigmap
-from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, SPINE_FRACTION
+from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, FOOT_PITCH_RANGE, SPINE_FRACTION
 from scipy.spatial.transform import Rotation
 
 MAX_VALUES = 400_000_000          # frames x channels, checked before allocating
@@ -602,6 +602,7 @@ class RigAnalysis:
     proportions: dict[str, float]
     up: np.ndarray                         # rest-pose up (feet -> head), unit
     forward: np.ndarray | None             # rest-pose facing direction, unit; None if undefined
+    foot_pitch: float | None               # Take.foot_pitch from a standing rest pose, else None
 
 
 def analyse_rig(bvh: Bvh, user_map: dict[str, str] | None = None) -> RigAnalysis:
@@ -618,8 +619,27 @@ def _analyse(names, parents, offsets: bytes, is_end, user_map) -> RigAnalysis:
     rmap = rigmap.map_rig(rig, dict(user_map) if user_map else None)
     rest = rig.rest_positions()
     rest.setflags(write=False)
+    up = _rest_up(rest, rmap.nodes)
     return RigAnalysis(rmap, tuple(sorted({*rmap.nodes.values(), *rmap.spine_chain})), rest,
-                       rest_proportions(rig, rmap), _rest_up(rest, rmap.nodes), _rest_forward(rest, rmap.nodes))
+                       rest_proportions(rig, rmap), up, _rest_forward(rest, rmap.nodes),
+                       _rest_foot_pitch(rest, rmap.nodes, up))
+
+
+def _rest_foot_pitch(rest: np.ndarray, n: dict[str, int], up: np.ndarray) -> float | None:
+    """The rest pose's flat-foot pitch, when the rest pose stands: both legs within 30 degrees of
+    straight down and both feet pointing down by a pitch a standing foot has.  Bandai-Namco's rest
+    pose points the feet up (-89 degrees), so its takes are measured instead (retarget)."""
+    pitches = []
+    for side in ("Left", "Right"):
+        if side + "ToeBase" not in n:
+            return None
+        leg = rest[n[side + "Foot"]] - rest[n[side + "UpLeg"]]
+        if np.dot(leg, up) > -np.cos(np.radians(30.0)) * np.linalg.norm(leg):   # CMU: 20, splayed
+            return None
+        foot = rest[n[side + "ToeBase"]] - rest[n[side + "Foot"]]
+        pitches.append(float(np.arcsin(np.clip(-np.dot(foot, up) / max(np.linalg.norm(foot), 1e-12), -1, 1))))
+    lo, hi = FOOT_PITCH_RANGE
+    return float(np.mean(pitches)) if all(lo <= x <= hi for x in pitches) else None
 
 
 def _rest_up(rest: np.ndarray, n: dict[str, int]) -> np.ndarray:
@@ -725,6 +745,8 @@ def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path 
     except (ValueError, OSError) as e:
         raise AdapterError(path, f"joint mapping: {e}") from None
     pts, info = body_points(bvh, path, unit=unit, user_map=user_map, up=up)
+    pitch = analyse_rig(bvh, user_map).foot_pitch     # cached by body_points: no second analysis
+    info["rest_foot_pitch_deg"] = None if pitch is None else round(float(np.degrees(pitch)), 1)
     lab = labels_for(path)
     fps = 1.0 / bvh.frame_time
     prov = Provenance(
@@ -737,7 +759,7 @@ def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path 
         warnings_.append(f"{path}: Frame Time {bvh.frame_time:g} s is slower than 5 fps; the take is "
                          "upsampled (check the exporter's frame time)")
     yield Take(points=pts, times=np.arange(bvh.n_frames) * bvh.frame_time, source_fps=fps, provenance=prov,
-               warnings=warnings_)
+               warnings=warnings_, foot_pitch=pitch)
 
 
 ADAPTER = register(Adapter(name="bvh", extensions=(".bvh",), read=read_takes))

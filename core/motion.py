@@ -30,12 +30,16 @@ class Take:
 
     `points` are world positions in metres, Y up, of named body points (see
     `animgan.ops.retarget.BODY_POINTS`), each (T, 3), NaN where not observed.  `times` are the
-    frame times in seconds (need not be uniform)."""
+    frame times in seconds (need not be uniform).  `foot_pitch` is how far (radians) the
+    source's ankle -> ball of the foot points below horizontal when the foot stands flat, where
+    the source knows it (a rig's standing rest pose); None lets retargeting estimate it from
+    the take (`ops.retarget.flat_foot_pitch`)."""
     points: dict[str, np.ndarray]
     times: np.ndarray
     source_fps: float
     provenance: Provenance
     warnings: list[str] = field(default_factory=list)
+    foot_pitch: float | None = None
 
 
 @dataclass

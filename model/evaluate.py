@@ -12,7 +12,8 @@ Candidates, per reference clip of the test split:
 * stc        - STC-GAN sample from the reference (root copied from the reference);
 * noisy      - the reference with Gaussian noise added to every quaternion component.
 Generation repeats `generate.generate`'s steps (generator, embedding codes, root track,
-`ops.clips.normalise`) in memory instead of writing BVH files.  Every number is computed for
+`generate.finish_clip`: normalised, feet planted unless `--no-foot-cleanup`) in memory instead of
+writing BVH files.  Every number is computed for
 `repeats` seeds (new samples, retrieval draws, noise, pair draws and a bootstrap of the real
 train features for FID) and reported as mean with a 95% interval, mean +- 1.96 std / sqrt(n).
 """
@@ -33,13 +34,13 @@ from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.model import recogniser as rec
 from animgan.model.data import LABEL_FIELDS
-from animgan.ops import kinematics
+from animgan.ops import contacts, kinematics
 
 log = logging.getLogger(__name__)
 
 FPS = 5.0
 FOOT_JOINTS = (sk.INDEX["LeftFoot"], sk.INDEX["RightFoot"], sk.INDEX["LeftToeBase"], sk.INDEX["RightToeBase"])
-CONTACT_MARGIN_M = 0.05     # a foot joint within 5 cm of its rest height is "on the ground"
+CONTACT_MARGIN_M = contacts.CONTACT_HEIGHT_M   # a foot joint within 5 cm of its rest height is "on the ground"
 CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
 
 
@@ -185,11 +186,12 @@ class Sampler:
     """A trained run in memory: `sample(ref, n, seed)` -> n (rotations, root) pairs, the steps of
     `generate.generate` without writing files."""
 
-    def __init__(self, run_dir: str | Path):
+    def __init__(self, run_dir: str | Path, foot_cleanup: bool = True):
         from animgan.model import data as mdata
         from animgan.model.generate import load_generator
         from animgan.model.train import EMBEDDING_COPY, TrainConfig
         self.run = Path(run_dir)
+        self.foot_cleanup = foot_cleanup
         self.g, ck, _ = load_generator(self.run)
         self.cfg = TrainConfig.from_dict(ck["config"])
         self.vocab = list(ck["vocab"])
@@ -200,9 +202,8 @@ class Sampler:
             self.embedder = Embedder(mdata.find_embedding(self.run, emb))
 
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        from animgan.model.generate import _root_track
+        from animgan.model.generate import _root_track, finish_clip
         from animgan.model.networks import sample_noise
-        from animgan.ops.clips import normalise
         t = ref.n_frames
         codes = (self.embedder(ref.rotations).astype(np.float32) if self.embedder is not None
                  else np.zeros((t, 20), np.float32))
@@ -214,7 +215,7 @@ class Sampler:
             c = torch.from_numpy(codes)[None].expand(n, -1, -1)
             rot = self.g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
         root = _root_track(self.cfg.model, ref, t)
-        return [normalise(rot[i], root) for i in range(n)]
+        return [finish_clip(rot[i], root, self.foot_cleanup) for i in range(n)]
 
 
 # ------------------------------------------------------------------------------------ evaluation
@@ -306,7 +307,8 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
 
 def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Path, out_dir: str | Path,
              n_refs: int = 50, seed: int = 0, repeats: int = 10, noise_sigma: float = 0.1,
-             recogniser_epochs: int = 60, figures: bool = True, label_field: str | None = None) -> dict:
+             recogniser_epochs: int = 60, figures: bool = True, label_field: str | None = None,
+             foot_cleanup: bool = True) -> dict:
     """Score the candidates on up to `n_refs` test references; write REPORT_DIR/report.md,
     results.json, metrics.png, clips.png and recogniser.pt.  Labels (recogniser, agreement,
     retrieval, multimodality) come from `label_field`, by default the one the C-GAN was trained on
@@ -314,9 +316,9 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     torch.set_num_threads(1)
     shards, out = Path(shards), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    samplers = {"stc": Sampler(run_stc)}
+    samplers = {"stc": Sampler(run_stc, foot_cleanup)}
     if run_cgan is not None:
-        samplers["cgan"] = Sampler(run_cgan)
+        samplers["cgan"] = Sampler(run_cgan, foot_cleanup)
     field = label_field or (samplers["cgan"].cfg.label_field if "cgan" in samplers else "label")
     if "cgan" in samplers and samplers["cgan"].cfg.label_field != field:
         raise ValueError(f"{run_cgan}: the C-GAN was trained on {samplers['cgan'].cfg.label_field!r}, "
@@ -356,7 +358,8 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     summary = {n: {k: interval([p[n][k] for p in per_repeat]) for k in keys} for n in names}
     results = {"shards": str(shards), "dataset_version": rec.dataset_version(manifest), "run_stc": str(run_stc),
                "run_cgan": None if run_cgan is None else str(run_cgan), "n_refs": len(refs), "repeats": repeats,
-               "seed": seed, "noise_sigma": noise_sigma, "label_field": field, "references": [c.seq_id for c in refs],
+               "seed": seed, "noise_sigma": noise_sigma, "label_field": field, "foot_cleanup": foot_cleanup,
+               "references": [c.seq_id for c in refs],
                "recogniser": {k: v for k, v in meta.items() if k != "vocab"} | {"vocab": vocab},
                "summary": summary, "verdict": verdict(summary), "per_repeat": per_repeat}
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
@@ -401,7 +404,9 @@ def markdown_report(results: dict, figures: bool = True) -> str:
              f"Data set `{results['shards']}` (version {results['dataset_version'][:12]}), "
              f"{results['n_refs']} test references, {results['repeats']} repeats (mean ± 95% half-width, "
              f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component; "
-             f"labels from the `{results.get('label_field', 'label')}` column.", "",
+             f"labels from the `{results.get('label_field', 'label')}` column; generated feet "
+             + ("planted (`animgan generate`'s foot cleanup)." if results.get("foot_cleanup", False)
+                else "as the generator made them (no foot cleanup)."), "",
              f"Recogniser (GRU on hip-relative positions, {rg['feature_dim']}-d features): train accuracy "
              f"{rg.get('train_accuracy', float('nan')):.3f}, val {rg.get('val_accuracy') or float('nan'):.3f}, "
              f"test {rg.get('test_accuracy') or float('nan'):.3f}.", "",
@@ -525,6 +530,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-sigma", type=float, default=0.1)
     p.add_argument("--label-field", choices=LABEL_FIELDS, default=None,
                    help="labels to score against (default: the C-GAN run's, else label)")
+    p.add_argument("--no-foot-cleanup", action="store_true",
+                   help="score the generators' raw feet (default: planted, as animgan generate writes them)")
     return p
 
 
@@ -532,7 +539,7 @@ def evaluate_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
         res = evaluate(a.run, a.cgan_run, a.shards, a.out, n_refs=a.n_refs, seed=a.seed, repeats=a.repeats,
-                       noise_sigma=a.noise_sigma, label_field=a.label_field)
+                       noise_sigma=a.noise_sigma, label_field=a.label_field, foot_cleanup=not a.no_foot_cleanup)
     except (ValueError, FileNotFoundError) as e:
         print(f"animgan evaluate: {e}", file=sys.stderr)
         return 2

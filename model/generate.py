@@ -11,7 +11,9 @@ of STC-GAN; the generated root rotation still sets the heading.  The C-GAN has n
 follow, so its root stays over the origin at the reference's mean hip height (or the rest hip
 height without a reference).  Every generated clip is then normalised like any clip
 (`ops.clips.normalise`: origin, feet on the ground, facing +Z at frame 0, sign-continuous
-quaternions) and checked against the shard contract (`schemas.shards.validate_table` and
+quaternions), its feet are planted where they touch the ground (`ops.contacts.clean_foot_skating`:
+leg IK holds a slow foot on the floor still; `foot_cleanup=False` / `--no-foot-cleanup` skips
+it) and checked against the shard contract (`schemas.shards.validate_table` and
 `check_positions`) before it is written: kind "augmented", parents [reference seq_id], operator
 "stc-gan" / "c-gan" (kind "real" without parents for a C-GAN clip made without a reference).
 """
@@ -33,6 +35,7 @@ from animgan.model.networks import Generator, sample_noise
 from animgan.model.train import EMBEDDING_COPY, LAST, TrainConfig, load_checkpoint
 from animgan.ops import kinematics
 from animgan.ops.clips import normalise
+from animgan.ops.contacts import clean_foot_skating
 from animgan.pipeline.rows import clips_to_table, derived_id, table_to_clips
 from animgan.schemas.manifest import file_sha256
 from animgan.schemas.shards import check_positions, validate_table
@@ -86,9 +89,22 @@ def _root_track(model: str, ref: Clip | None, n_frames: int) -> np.ndarray:
     return np.tile([0.0, height, 0.0], (n_frames, 1))
 
 
+def finish_clip(rotations: np.ndarray, root: np.ndarray, foot_cleanup: bool = True,
+                report: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """A generator output made a clip: normalised, then (by default) its feet planted.  What the
+    cleanup did is appended to `report`."""
+    r, p = normalise(rotations, root)
+    if foot_cleanup:
+        r, done = clean_foot_skating(r, p, 1.0 / FRAME_TIME)
+        if report is not None:
+            report.append(done)
+    return r, p
+
+
 def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir: str | Path,
              label: str | None = None, seed: int = 0, preview: bool = True, frames: int | None = None,
-             checkpoint: str | Path | None = None, rig: str | Path | None = None) -> dict:
+             checkpoint: str | Path | None = None, rig: str | Path | None = None,
+             foot_cleanup: bool = True) -> dict:
     """Generate `n` clips, write them as BVH (+ preview.gif) to `out_dir`; returns a summary
     (files, clip ids, validation result).  With `rig` (a humanoid BVH: Mixamo, CMU, ...), the
     files use that rig's hierarchy, rest pose and channel orders (ops/rig_export.py)."""
@@ -124,9 +140,9 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     root = _root_track(cfg.model, ref, n_frames)
     parents = [ref.seq_id] if ref is not None else []
     sha = file_sha256(ck_path)
-    clips = []
+    clips, cleanup = [], []
     for i in range(n):
-        r, p = normalise(rot[i], root)
+        r, p = finish_clip(rot[i], root, foot_cleanup, cleanup)
         labels = {"label": ref.provenance.label if ref else None, "style": ref.provenance.style if ref else None}
         if cfg.model == "cgan":
             labels[field] = label
@@ -169,7 +185,8 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
         gif = str(write_preview(out / f"{stem}_preview.gif", ref, clips))
     summary = {"model": cfg.model, "checkpoint": str(ck_path), "reference": None if ref is None else ref.seq_id,
                "label": label if cfg.model == "cgan" else getattr(ref.provenance, field), "label_field": field, "seed": seed, "frames": n_frames, "files": files, "preview": gif,
-               "seq_ids": [c.seq_id for c in clips], "valid": True}
+               "seq_ids": [c.seq_id for c in clips], "valid": True,
+               "foot_cleanup": cleanup if foot_cleanup else None}
     (out / f"{stem}_generation.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -235,6 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, help="length without a reference (C-GAN)")
     p.add_argument("--checkpoint", help="a checkpoint other than RUN/last.pt")
     p.add_argument("--no-preview", action="store_true")
+    p.add_argument("--no-foot-cleanup", action="store_true",
+                   help="leave the generator's feet as they are (default: plant them where they touch the ground)")
     p.add_argument("--rig", help="write onto this humanoid BVH's rig (Mixamo, CMU, ...): hierarchy, rest pose, "
                                  "channel orders; default: the canonical skeleton")
     return p
@@ -244,7 +263,7 @@ def generate_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
         s = generate(a.run, a.reference, a.n, a.out, label=a.label, seed=a.seed, preview=not a.no_preview,
-                     frames=a.frames, checkpoint=a.checkpoint, rig=a.rig)
+                     frames=a.frames, checkpoint=a.checkpoint, rig=a.rig, foot_cleanup=not a.no_foot_cleanup)
     except GenerationError as e:
         print(f"animgan generate: {e}", file=sys.stderr)
         return 2

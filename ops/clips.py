@@ -6,12 +6,13 @@ import hashlib
 import numpy as np
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Take
-from animgan.ops import kinematics, resample, retarget
+from animgan.ops import contacts, kinematics, resample, retarget
 from animgan.ops import quaternion as quat
 
 MAX_FRAMES = 300
 MIN_FRAMES = 2
 MAX_GAP_S = 0.5          # gaps in a point's track up to this long are interpolated
+MAX_DIG_M = 0.02         # how far an ankle or ball may sink into the floor standing the feet flat
 SPLITS = (("train", 0.8), ("val", 0.9), ("test", 1.0))
 
 
@@ -55,8 +56,16 @@ def chunk_bounds(n: int, max_frames: int = MAX_FRAMES) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def normalise(rotations: np.ndarray, root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Put the root over the origin, feet on the ground, facing +Z at the first frame."""
+def normalise(rotations: np.ndarray, root: np.ndarray,
+              planted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Put the root over the origin, feet on the ground, facing +Z at the first frame.
+
+    The floor: with `planted` ((T, 2) bool, the frames where the source's left/right foot stands
+    on its floor: ops.contacts.source_contacts), the height that stands those feet flat (median
+    over them), lowered where that would put an ankle or ball more than MAX_DIG_M into it;
+    otherwise the lowest foot point of the clip.  The lowest point alone floats a clip whose
+    canonical foot, longer than the source's, digs its toes in at push-off (Bandai walks stood
+    9 cm up)."""
     r0 = quat.to_matrix(rotations[0, 0])
     fwd = r0 @ np.array([0.0, 0.0, 1.0])
     heading = np.arctan2(fwd[0], fwd[2])
@@ -66,9 +75,14 @@ def normalise(rotations: np.ndarray, root: np.ndarray) -> tuple[np.ndarray, np.n
     m = quat.to_matrix(turn)
     pos = (root - np.array([root[0, 0], 0.0, root[0, 2]])) @ m.T
     joints = kinematics.forward_kinematics(rot, pos, with_end_sites=True)
-    feet = list(sk.FOOT_JOINTS) + [sk.N_JOINTS + k for k, j in enumerate(sk.END_SITES)
-                                   if sk.JOINTS[j].endswith("ToeBase")]
-    pos[:, 1] -= joints[:, feet, 1].min()
+    if planted is not None and planted.any():
+        floor = float(np.median(contacts.height_above_stance(joints)[planted]))
+        lowest = float(joints[:, list(sk.FOOT_JOINTS), 1].min())
+        pos[:, 1] -= min(floor, lowest + MAX_DIG_M)
+    else:
+        feet = list(sk.FOOT_JOINTS) + [sk.N_JOINTS + k for k, j in enumerate(sk.END_SITES)
+                                       if sk.JOINTS[j].endswith("ToeBase")]
+        pos[:, 1] -= joints[:, feet, 1].min()
     return quat.make_continuous(rot), pos
 
 
@@ -86,7 +100,11 @@ def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MI
         raise ClipError(f"take too short: {times[-1] - times[0]:.2f} s gives {len(new_t)} frame(s) "
                         f"at {resample.TARGET_FPS:g} fps (need {min_frames})")
     points = {n: pts[:, i] for i, n in enumerate(names)}
-    rotations, hips = retarget.solve(points)
+    # both measured on the 5 fps points the clip is made of (the low-pass blurs a stance)
+    pitch = take.foot_pitch if take.foot_pitch is not None else retarget.flat_foot_pitch(points)
+    planted = contacts.source_contacts(points, resample.TARGET_FPS)
+    toes_measured = all(s + "ToeEnd" in points for s in ("Left", "Right"))
+    rotations, hips = retarget.solve(points, foot_pitch=pitch)
     scale = retarget.CANONICAL_LEG / retarget.leg_length(take.points)
     root = hips * scale
     prov = take.provenance
@@ -95,7 +113,9 @@ def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MI
     for i, (a, b) in enumerate(bounds):
         if b - a < min_frames:
             continue
-        rot, pos = normalise(rotations[a:b], root[a:b])
+        rot, pos = normalise(rotations[a:b], root[a:b], planted[a:b])
+        if not toes_measured:
+            rot = quat.make_continuous(contacts.level_toes(rot, pos))
         clips.append(Clip(
             seq_id=seq_id(prov.source_sha256, prov.track, i),
             rotations=rot.astype(np.float32), root_position=pos.astype(np.float32),

@@ -90,10 +90,50 @@ def complete_points(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return p
 
 
-def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+# The canonical foot: ankle -> ball 20 degrees below horizontal when flat.  Sources place these
+# points differently (Bandai-Namco's ball sits 40 degrees below its ankle, CMU's and Xia's 13,
+# Mixamo's 30, measured over the shared files), so copying the direction alone would stand a
+# Bandai foot on its toes: the foot is solved relative to the source's own flat pitch instead.
+CANONICAL_FOOT_PITCH = float(np.arctan2(-_REST_DIR[sk.INDEX["LeftFoot"]][1], _REST_DIR[sk.INDEX["LeftFoot"]][2]))
+FOOT_PITCH_RANGE = (0.0, np.radians(60.0))   # outside it a "flat" estimate is not a standing foot
+FLAT_QUANTILE = 0.1
+
+
+def pitch_below_level(ankle: np.ndarray, ball: np.ndarray) -> np.ndarray:
+    """Radians the ankle -> ball direction points below horizontal (Y up), per frame."""
+    v = ball - ankle
+    return np.arcsin(np.clip(-v[..., 1] / np.maximum(np.linalg.norm(v, axis=-1), 1e-12), -1.0, 1.0))
+
+
+def flat_foot_pitch(points: dict[str, np.ndarray]) -> float | None:
+    """The source's flat-foot pitch, estimated from a take: per side, the median pitch over the
+    frames where that ankle is lowest (its lowest 10%: a planted foot in any take that stands or
+    steps), averaged over the sides.  None without toe points or when the estimate is outside
+    FOOT_PITCH_RANGE (a take that never stands, say)."""
+    found = []
+    for side in ("Left", "Right"):
+        ankle, ball = points.get(side + "Foot"), points.get(side + "ToeBase")
+        if ankle is None or ball is None:
+            continue
+        pitch = pitch_below_level(ankle, ball)
+        h = ankle[:, 1]
+        ok = np.isfinite(h) & np.isfinite(pitch)
+        if ok.sum() < 2:
+            continue
+        low = ok & (h <= np.quantile(h[ok], FLAT_QUANTILE))
+        found.append(float(np.median(pitch[low])))
+    if not found:
+        return None
+    est = float(np.mean(found))
+    return est if FOOT_PITCH_RANGE[0] <= est <= FOOT_PITCH_RANGE[1] else None
+
+
+def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Body points -> (local rotations (T, 21, 4) w-x-y-z, hips positions (T, 3)).
 
     Positions are left in the source's metres; scaling and normalisation come later.
+    `foot_pitch`: the source's flat-foot pitch (see CANONICAL_FOOT_PITCH); the canonical foot
+    is flat where the source's foot points that far down.  None: the directions are copied.
     The joints' world rotations are solved in three batches (one `_align` call each): a joint
     whose twist reference is carried by its parent's rotation waits for the batch that solves
     the parent.  One call per joint cost ~1.5 ms a take in numpy call overhead (profiled)."""
@@ -134,6 +174,9 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     sides = [(side, sgn, {n: I[side + n] for n in ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg",
                                                    "Foot", "ToeBase")}) for side, sgn in (("Left", 1.0), ("Right", -1.0))]
     head_dir = p["HeadTop"] - p["Head"] if "HeadTop" in p else p["Head"] - p["Neck"]
+    # the source's flat foot direction stands for the canonical rest foot (both in the sagittal plane)
+    foot_rest = (rest_dir[I["LeftFoot"]] if foot_pitch is None
+                 else np.array([0.0, -np.sin(foot_pitch), np.cos(foot_pitch)]))
 
     # Batch 1: the torso, the clavicles (twist from the torso's up) and a head with a front marker.
     put(I["Hips"], p["Spine"] - p["Hips"], Y, lat_hips, X)
@@ -180,7 +223,7 @@ def solve(points: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         put(j["UpLeg"], thigh, rest_dir[j["UpLeg"]], knee, knee_rest)
         put(j["Leg"], shin, rest_dir[j["Leg"]], knee, knee_rest)
         if toe in p:
-            put(j["Foot"], p[toe] - p[side + "Foot"], rest_dir[j["Foot"]], knee, knee_rest)
+            put(j["Foot"], p[toe] - p[side + "Foot"], foot_rest, knee, knee_rest)
         hand_dirs[side] = hand_dir
     solve_batch()
 

@@ -44,7 +44,7 @@ TIMEOUT_BASE_S = 600.0
 TIMEOUT_PER_MB_S = 20.0
 CRASH_RETRIES = 1
 DEFAULT_SHARD_ROWS = 256          # <= 256 x 300 frames x 150 floats: about 45 MB a shard
-PIPELINE_VERSION = "2"            # bump when the output of the same input changes
+PIPELINE_VERSION = "3"            # bump when the output of the same input changes (3: foot pitch)
 
 
 @dataclass

@@ -40,7 +40,9 @@ def test_normalised_origin_ground_and_facing():
     c = clips.take_to_clips(take)[0]
     np.testing.assert_allclose(c.root_position[0, [0, 2]], 0.0, atol=1e-6)
     pos = kinematics.forward_kinematics(c.rotations, c.root_position, with_end_sites=True)
-    assert abs(pos[:, list(sk.FOOT_JOINTS) + [24, 25], 1].min()) < 1e-5
+    feet = pos[:, list(sk.FOOT_JOINTS), 1]
+    # the floor stands the planted feet flat, never sinking an ankle or ball over 2 cm into it
+    assert -clips.MAX_DIG_M - 1e-6 < feet.min() < 0.05
     fwd = quat.to_matrix(c.rotations[0, 0].astype(np.float64)) @ [0, 0, 1]
     assert abs(np.arctan2(fwd[0], fwd[2])) < 1e-5
     # walking forward along +Z after normalisation

@@ -123,7 +123,8 @@ def test_real_clip_is_upright_and_faithful(real_take):
     fk = kinematics.forward_kinematics(c.rotations, c.root_position, with_end_sites=True)
     assert np.all(fk[:, sk.INDEX["Head"], 1] > fk[:, sk.INDEX["Hips"], 1] + 0.3)
     lowest = fk[:, :, 1].min(axis=1)                      # feet (toes): the clip stands on y = 0
-    assert lowest.min() == pytest.approx(0.0, abs=1e-5) and np.all(lowest < 0.06)
+    # (its planted feet flat on it, nothing sunk more than clips.MAX_DIG_M into it)
+    assert -clips.MAX_DIG_M - 1e-6 < lowest.min() < 0.02 and np.all(lowest < 0.06)
     assert np.all(fk[:, list(sk.FOOT_JOINTS), 1].min(axis=1) < 0.1)
     assert c.root_position[-1, 2] - c.root_position[0, 2] > 1.0      # forward is +Z after normalising
     err = np.concatenate(list(fidelity.bone_direction_errors(real_take).values()))

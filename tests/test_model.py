@@ -18,6 +18,7 @@ from animgan.model.generate import generate, generate_main  # noqa: E402
 from animgan.model.networks import Discriminator, Generator, spatial_adjacency  # noqa: E402
 from animgan.model.train import (TrainConfig, build_networks, hold_last, load_checkpoint, st_loss,  # noqa: E402
                                  train)
+from animgan.ops import contacts  # noqa: E402
 from animgan.ops.kinematics import forward_kinematics  # noqa: E402
 from animgan.pipeline.rows import clips_to_table  # noqa: E402
 from animgan.schemas.shards import validate_table  # noqa: E402
@@ -216,6 +217,16 @@ def test_generate_from_seq_id_and_bvh(dataset, stc_run, tmp_path, sample_corpus)
     # different seeds give different clips
     s3 = generate(stc_run, ref, 1, tmp_path / "g3", seed=2, preview=False)
     assert open(s3["files"][0]).read() != open(s["files"][0]).read()
+    # the feet are planted by default; --no-foot-cleanup writes the generator's own, and the
+    # cleanup only ever turns the legs' hip, knee and ankle
+    assert len(s3["foot_cleanup"]) == 1 and set(s3["foot_cleanup"][0]) == {"contact_left", "contact_right", "frames_edited"}
+    raw = generate(stc_run, ref, 1, tmp_path / "g4", seed=2, preview=False, foot_cleanup=False)
+    assert raw["foot_cleanup"] is None
+    r_clean, _ = bvh.bvh_to_canonical(bvh.parse(open(s3["files"][0]).read()))
+    r_raw, _ = bvh.bvh_to_canonical(bvh.parse(open(raw["files"][0]).read()))
+    legs = [j for leg in contacts.LEGS for j in leg[:3]]
+    rest = [j for j in range(sk.N_JOINTS) if j not in legs]
+    assert np.abs(np.abs(np.sum(r_clean[:, rest] * r_raw[:, rest], -1)) - 1).max() < 1e-6
 
 
 def test_cgan_with_label(dataset, tmp_path, capsys):
