@@ -1,6 +1,9 @@
-"""Foot contacts and foot-skate cleanup: a foot that should stand still is held still by leg IK.
+"""Feet and the floor: contacts (in a source take and in a canonical clip), toes that bend level on
+the floor, and the foot-skate cleanup of generated clips, where a foot that should stand still is
+held still by leg IK.
 
-Generated clips slide their feet (the generator knows rotations, not where the ground is).  The
+Ingest (`ops.clips`) uses `source_contacts` to set a clip's floor and `level_toes` for toes the
+source does not measure.  Generated clips slide their feet (the generator knows rotations, not where the ground is).  The
 cleanup finds contacts - frames where a foot is near the ground and moving slowly - and, over
 each run of contact frames, holds the ankle at the run's mean ground position (its height is
 kept), solving the hip and knee by analytic two-bone IK in the leg's own bend plane and keeping
@@ -18,6 +21,7 @@ import numpy as np
 from animgan.core import skeleton as sk
 from animgan.ops import kinematics
 from animgan.ops import quaternion as quat
+from scipy.spatial.transform import Rotation
 
 CONTACT_HEIGHT_M = 0.05
 CONTACT_SPEED_MS = 1.0
@@ -33,14 +37,8 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (T, 3, 3) about unit axes (T, 3) by angles (T,) (Rodrigues)."""
-    x, y, z = axis[:, 0], axis[:, 1], axis[:, 2]
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1.0 - c
-    return np.stack([
-        np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], -1),
-        np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], -1),
-        np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1)], -2)
+    """Rotation matrices (T, 3, 3) about unit axes (T, 3) by angles (T,)."""
+    return Rotation.from_rotvec(axis * np.asarray(angle)[:, None]).as_matrix()
 
 
 def foot_contacts(pos: np.ndarray, fps: float) -> np.ndarray:
@@ -94,8 +92,7 @@ def level_toes(rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
     push-off.  For sources that do not measure the toes: their canonical toes are rigid with the
     foot, and a foot pitched for push-off would put its toe tips ~7 cm into the floor."""
     rot = np.array(rotations, dtype=np.float64, copy=True)
-    g = kinematics.global_rotations(rot)
-    pos = kinematics.forward_kinematics(rot, root)
+    g, pos = kinematics.world_pose(rot, root)
     for _, _, ankle, toe in LEGS:
         d = g[:, toe] @ TOE_DIR
         bend = (d[:, 1] < 0) & (pos[:, toe, 1] < CONTACT_HEIGHT_M)
@@ -152,8 +149,7 @@ def two_bone_ik(rotations: np.ndarray, root: np.ndarray, leg: tuple[int, int, in
     if not frames.any():
         return out
     rot, t = out[frames], target[frames]
-    g = kinematics.global_rotations(rot)
-    p = kinematics.forward_kinematics(rot, root[frames])
+    g, p = kinematics.world_pose(rot, root[frames])
     a, b, c = p[:, hip], p[:, knee], p[:, ankle]
     l_ab, l_bc = np.linalg.norm(sk.OFFSETS[knee]), np.linalg.norm(sk.OFFSETS[ankle])
     l_at = np.clip(np.linalg.norm(t - a, axis=-1), abs(l_ab - l_bc) + 1e-4, l_ab + l_bc - 1e-4)

@@ -19,6 +19,13 @@ def forward_kinematics(rotations: np.ndarray, root_position: np.ndarray,
                        with_end_sites: bool = False) -> np.ndarray:
     """World joint positions (T, 21, 3) of the canonical skeleton; the root is placed at
     `root_position`.  With `with_end_sites`, the five End Sites follow (T, 26, 3)."""
+    return world_pose(rotations, root_position, with_end_sites)[1]
+
+
+def world_pose(rotations: np.ndarray, root_position: np.ndarray,
+               with_end_sites: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(world rotations (T, 21, 3, 3), world positions as forward_kinematics gives them), from
+    one pass for callers that need both."""
     g = global_rotations(rotations)
     pos = np.empty(g.shape[:2] + (3,))
     for j, p in enumerate(sk.PARENTS):
@@ -27,6 +34,6 @@ def forward_kinematics(rotations: np.ndarray, root_position: np.ndarray,
         else:
             pos[:, j] = pos[:, p] + g[:, p] @ sk.OFFSETS[j]
     if not with_end_sites:
-        return pos
+        return g, pos
     ends = [pos[:, j] + g[:, j] @ off for j, off in sk.END_SITES.items()]
-    return np.concatenate([pos, np.stack(ends, axis=1)], axis=1)
+    return g, np.concatenate([pos, np.stack(ends, axis=1)], axis=1)

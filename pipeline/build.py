@@ -191,7 +191,8 @@ def _death(e: ProcessExpired) -> str:
         how = f"killed by {name}" + (" (out of memory?)" if -code == signal.SIGKILL else "")
     else:
         how = f"exit code {code}"
-    return f"the worker reading this file died ({how}), twice; a native crash in a reader, or memory"
+    return (f"the worker reading this file died ({how}), {CRASH_RETRIES + 1} times; a native crash in a "
+            "reader, or memory")
 
 
 def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: int,
@@ -200,6 +201,8 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
     """Every input through `work` (process_input), in worker processes (`workers` = 0: in this
     process, for debugging: no time limit and no crash isolation).  Results in input order."""
     args = [str(f) for f in files]
+    if not args:
+        return []
     if workers <= 0:
         it: Iterator[InputResult] = (work(a, settings, str(parts_dir)) for a in args)
         return list(_progress(it, len(args), "ingest", progress))
@@ -208,7 +211,7 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
     results: list[InputResult | None] = [None] * len(args)
     bar = _progress(None, len(args), "ingest", progress) if progress else None
-    with ProcessPool(max_workers=min(workers, max(1, len(args))), context=ctx) as pool:
+    with ProcessPool(max_workers=min(workers, len(args)), context=ctx) as pool:
         def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
             limit = input_timeout(args[k], timeout_s)
             return pool.schedule(work, args=(args[k], settings, str(parts_dir)), timeout=limit), (k, attempt)
