@@ -23,7 +23,7 @@ from animgan.adapters.base import Adapter, AdapterError, read_text, register, sh
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import rigmap
-from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, FOOT_PITCH_RANGE, SPINE_FRACTION
+from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, FOOT_PITCH_RANGE, SPINE_FRACTION, pitch_below_level
 from scipy.spatial.transform import Rotation
 
 MAX_VALUES = 400_000_000          # frames x channels, checked before allocating
@@ -636,8 +636,7 @@ def _rest_foot_pitch(rest: np.ndarray, n: dict[str, int], up: np.ndarray) -> flo
         leg = rest[n[side + "Foot"]] - rest[n[side + "UpLeg"]]
         if np.dot(leg, up) > -np.cos(np.radians(30.0)) * np.linalg.norm(leg):   # CMU: 20, splayed
             return None
-        foot = rest[n[side + "ToeBase"]] - rest[n[side + "Foot"]]
-        pitches.append(float(np.arcsin(np.clip(-np.dot(foot, up) / max(np.linalg.norm(foot), 1e-12), -1, 1))))
+        pitches.append(float(pitch_below_level(rest[n[side + "Foot"]], rest[n[side + "ToeBase"]], up)))
     lo, hi = FOOT_PITCH_RANGE
     return float(np.mean(pitches)) if all(lo <= x <= hi for x in pitches) else None
 

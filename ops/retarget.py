@@ -99,10 +99,10 @@ FOOT_PITCH_RANGE = (0.0, np.radians(60.0))   # outside it a "flat" estimate is n
 FLAT_QUANTILE = 0.1
 
 
-def pitch_below_level(ankle: np.ndarray, ball: np.ndarray) -> np.ndarray:
-    """Radians the ankle -> ball direction points below horizontal (Y up), per frame."""
+def pitch_below_level(ankle: np.ndarray, ball: np.ndarray, up: np.ndarray = Y) -> np.ndarray:
+    """Radians the ankle -> ball direction points below horizontal (`up`: unit, Y by default)."""
     v = ball - ankle
-    return np.arcsin(np.clip(-v[..., 1] / np.maximum(np.linalg.norm(v, axis=-1), 1e-12), -1.0, 1.0))
+    return np.arcsin(np.clip(-(v @ up) / np.maximum(np.linalg.norm(v, axis=-1), 1e-12), -1.0, 1.0))
 
 
 def flat_foot_pitch(points: dict[str, np.ndarray]) -> float | None:
