@@ -29,6 +29,7 @@ MIN_RUN = 2                       # a single contact frame has nothing to slide 
 _REST = sk.rest_positions()
 LEGS = tuple((sk.INDEX[s + "UpLeg"], sk.INDEX[s + "Leg"], sk.INDEX[s + "Foot"], sk.INDEX[s + "ToeBase"])
              for s in ("Left", "Right"))
+TOE_DIR = sk.END_SITES[sk.INDEX["LeftToeBase"]] / np.linalg.norm(sk.END_SITES[sk.INDEX["LeftToeBase"]])
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -49,11 +50,10 @@ def foot_contacts(pos: np.ndarray, fps: float) -> np.ndarray:
     out = np.zeros((T, 2), dtype=bool)
     if T < MIN_RUN:
         return out
-    for k, (_, _, ankle, toe) in enumerate(LEGS):
-        low = ((pos[:, ankle, 1] < _REST[ankle, 1] + CONTACT_HEIGHT_M)
-               | (pos[:, toe, 1] < _REST[toe, 1] + CONTACT_HEIGHT_M))
+    low = height_above_stance(pos) < CONTACT_HEIGHT_M
+    for k, (_, _, ankle, _) in enumerate(LEGS):
         speed = np.linalg.norm(np.gradient(pos[:, ankle, [0, 2]], axis=0), axis=-1) * fps
-        out[:, k] = _long_runs(low & (speed < CONTACT_SPEED_MS), MIN_RUN)
+        out[:, k] = _long_runs(low[:, k] & (speed < CONTACT_SPEED_MS), MIN_RUN)
     return out
 
 
@@ -82,8 +82,6 @@ def height_above_stance(pos: np.ndarray) -> np.ndarray:
     return np.stack([np.minimum(pos[:, ankle, 1] - _REST[ankle, 1], pos[:, toe, 1] - _REST[toe, 1])
                      for _, _, ankle, toe in LEGS], axis=1)
 
-
-TOE_DIR = sk.END_SITES[sk.INDEX["LeftToeBase"]] / np.linalg.norm(sk.END_SITES[sk.INDEX["LeftToeBase"]])
 
 
 def level_toes(rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
