@@ -30,6 +30,16 @@ class Adapter:
     # The identity of the take a file stands for, when that is more than the file itself (a
     # folder of per-frame files): the build caches and de-duplicates by it.  Default: sha256_file.
     fingerprint: Callable[[Path], str] | None = None
+    # Files beside an input that decide its clips (label sidecars, description tables), whether
+    # they exist or not: the build hashes them with the input, so an edited, added or removed
+    # sidecar rebuilds the take instead of serving stale labels.  Default: `<stem>.labels.json`.
+    companions: Callable[[Path], list[Path]] | None = None
+    # Files the output depends on through the options or the environment (models found by
+    # path or $VARIABLE), given the read options: hashed once per build into the cache key.
+    dependencies: Callable[[dict], list[Path]] | None = None
+    # Peak memory one input may take above the worker's own (bytes, from the file size); the
+    # local build enforces it, so a hostile file fails by itself.  Default: memory_bound.
+    memory: Callable[[int], int] | None = None
 
 
 _REGISTRY: dict[str, Adapter] = {}
@@ -68,6 +78,41 @@ def why_unread(path: Path) -> str:
         return (f"no adapter reads this file: its extension is read by {', '.join(by_ext)}, but its "
                 f"content is none of theirs (damaged, or another program's {path.suffix or 'file'})")
     return f"no adapter reads this file (no adapter takes the extension {path.suffix or '(none)'!r})"
+
+
+def memory_bound(size: int) -> int:
+    """The default per-input memory bound: 512 MiB plus 16 times the file's size (a valid BVH
+    peaks near 13x its size: text, float parse, FK at the source rate)."""
+    return 512 * 2**20 + 16 * int(size)
+
+
+def default_companions(path: Path) -> list[Path]:
+    return [path.with_suffix(".labels.json")]
+
+
+def companions_of(adapter: Adapter | None, path: Path) -> list[Path]:
+    if adapter is None:
+        return []
+    return list(adapter.companions(path) if adapter.companions else default_companions(path))
+
+
+def is_file(path: str | os.PathLike) -> bool:
+    """Path.is_file that answers False, instead of raising, for a name the OS cannot hold (a
+    sidecar name past NAME_MAX beside a long input name) or a path it cannot look at."""
+    try:
+        return Path(path).is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def printable(text: str) -> str:
+    """`text` as valid UTF-8: undecodable bytes of a file name (a Latin-1 name from a Windows
+    archive reaches Python as surrogates) shown as backslash escapes instead of failing later."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -115,7 +160,7 @@ def read_label_sidecar(*candidates: Path) -> dict:
     only; anything else is ignored).  A damaged sidecar costs only the labels (tag `bad-sidecar-json`)."""
     import json
     for side in candidates:
-        if side.is_file() and side.stat().st_size < 65536:
+        if is_file(side) and side.stat().st_size < 65536:
             try:
                 meta = json.loads(side.read_text())
             except (json.JSONDecodeError, UnicodeDecodeError):

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from animgan.adapters.base import Adapter, AdapterError, read_text, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, is_file, read_text, register, sha256_file
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import rigmap
@@ -75,22 +75,22 @@ def parse(text: str) -> Bvh:
     m = re.search(r"^\s*MOTION\s*$", text, flags=re.MULTILINE | re.IGNORECASE)
     if m is None:
         raise BvhFormatError("no MOTION section")
-    head, body = text[: m.start()], text[m.end():]
-    names, parents, offsets, channels, is_end = _hierarchy(head)
-    frames, frame_time, data_text = _parse_motion_header(body)
+    names, parents, offsets, channels, is_end = _hierarchy(text[: m.start()])
+    # positions into `text`, not slices of it: each slice of the motion block copied the file
+    frames, frame_time, data_start = _parse_motion_header(text, m.end())
     n_ch = sum(len(c) for c in channels)
     if frames * max(n_ch, 1) > MAX_VALUES:
         raise BvhFormatError(f"{frames} frames x {n_ch} channels exceeds the {MAX_VALUES}-value limit")
     if n_ch == 0:
         raise BvhFormatError("no channels in the hierarchy")
-    values = _motion_values(data_text)
-    if len(values) % n_ch:
-        raise BvhFormatError(f"motion data ends mid-frame: {len(values)} values is not a multiple "
+    values, count = _motion_values(text, data_start, frames * n_ch)
+    if count % n_ch:
+        raise BvhFormatError(f"motion data ends mid-frame: {count} values is not a multiple "
                              f"of {n_ch} channels (truncated file?)")
-    found = len(values) // n_ch
+    found = count // n_ch
     if found < frames:
         raise BvhFormatError(f"truncated: header says {frames} frames, file has {found}")
-    motion = values[: frames * n_ch].reshape(frames, n_ch)
+    motion = values.reshape(frames, n_ch)
     if not np.isfinite(motion).all():
         bad = int(np.argwhere(~np.isfinite(motion))[0, 0])
         raise BvhFormatError(f"non-finite value (NaN or infinity) in frame {bad}")
@@ -106,21 +106,51 @@ def _hierarchy(head: str):
     return tuple(names), tuple(parents), tuple(map(tuple, offsets)), tuple(map(tuple, channels)), tuple(is_end)
 
 
-def _motion_values(data_text: str) -> np.ndarray:
-    """Every number of the motion block, in order.  numpy's C line parser (loadtxt) first, ~1.4x
+MOTION_CHUNK_CHARS = 1 << 22      # the motion block is parsed in pieces of about 4 MB of text
+
+
+def _motion_values(text: str, start: int, want: int) -> tuple[np.ndarray, int]:
+    """The first `want` numbers of the motion block (text[start:]) and how many it holds.
+
+    Parsed a chunk of whole lines at a time into one preallocated array: parsing the block at
+    once held two more copies of its text, a list of its lines and the values a second time.
+    Numbers past `want` are parsed (a bad one is still an error) and counted, not kept.  The array is at most what the text can hold (a number and a separator
+    per value), so a header claiming more frames than the file has allocates no more."""
+    out = np.empty(min(want, (len(text) - start + 1) // 2))
+    filled = count = 0
+    for a, b in _line_chunks(text, start, MOTION_CHUNK_CHARS):
+        vals = _chunk_values(text[a:b])
+        n = min(len(vals), len(out) - filled)
+        out[filled: filled + n] = vals[:n]
+        filled += n
+        count += len(vals)
+    return out[:filled], count
+
+
+def _line_chunks(text: str, start: int, size: int) -> Iterator[tuple[int, int]]:
+    """(start, end) of consecutive runs of whole lines of text[start:], about `size` chars each."""
+    while start < len(text):
+        cut = text.find("\n", min(start + size, len(text)))
+        end = len(text) if cut < 0 else cut + 1
+        yield start, end
+        start = end
+
+
+def _chunk_values(chunk: str) -> np.ndarray:
+    """Every number of some whole lines, in order.  numpy's C line parser (loadtxt) first, ~1.4x
     faster than fromstring (0.49 vs 0.74 ms on a 100-frame Xia take, 13 vs 22 ms on CMU 01_01);
     its strict layout (the same count on every line, no comments) fails on frames wrapped
     over lines, which then take fromstring's one pass over any whitespace."""
-    if not data_text.strip():
-        return np.zeros(0)
+    if not chunk or chunk.isspace():
+        return np.zeros(0)      # (fromstring reads blank text as [-1.0])
     try:
-        return np.loadtxt(data_text.splitlines(), dtype=np.float64, comments=None, ndmin=2).ravel()
+        return np.loadtxt(chunk.splitlines(), dtype=np.float64, comments=None, ndmin=2).ravel()
     except ValueError:
         pass
     try:  # numpy >= 2 refuses trailing non-numbers
-        return np.fromstring(data_text, sep=" ")
+        return np.fromstring(chunk, sep=" ")
     except ValueError:
-        bad = next((t for t in data_text.split() if not _is_number(t)), "?")
+        bad = next((t for t in chunk.split() if not _is_number(t)), "?")
         raise BvhFormatError(f"non-numeric value {bad[:20]!r} in the motion data") from None
 
 
@@ -234,9 +264,13 @@ def _parse_hierarchy(head: str):
     return names, parents, offsets, channels, is_end
 
 
-def _parse_motion_header(body: str):
-    m = re.match(r"\s*Frames\s*:?\s*(\S+)\s*\n?\s*Frame\s+Time\s*:?\s*(\S+)[ \t]*(?:\r?\n|$)", body,
-                 flags=re.IGNORECASE)
+_MOTION_HEADER = re.compile(r"\s*Frames\s*:?\s*(\S+)\s*\n?\s*Frame\s+Time\s*:?\s*(\S+)[ \t]*(?:\r?\n|$)",
+                            flags=re.IGNORECASE)
+
+
+def _parse_motion_header(text: str, pos: int = 0) -> tuple[int, float, int]:
+    """(frames, frame time, where the motion numbers start) from the lines at text[pos:]."""
+    m = _MOTION_HEADER.match(text, pos)
     if m is None:
         raise BvhFormatError("MOTION section lacks 'Frames:' and 'Frame Time:'")
     try:
@@ -248,7 +282,7 @@ def _parse_motion_header(body: str):
         raise BvhFormatError(f"Frames: {frames} (need at least 1)")
     if not np.isfinite(frame_time) or frame_time <= 0 or frame_time > 10:
         raise BvhFormatError(f"Frame Time: {frame_time} s is not a usable frame time")
-    return frames, frame_time, body[m.end():]
+    return frames, frame_time, m.end()
 
 
 def read(path: str | Path) -> Bvh:
@@ -308,11 +342,32 @@ def local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
     return rot.transpose(1, 0, 2, 3), trans.transpose(1, 0, 2)
 
 
-def _local_node_major(bvh: Bvh, needed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _replaced_offsets(bvh: Bvh, needed: np.ndarray | None = None) -> dict[int, bool]:
+    """Node -> whether its translation channels replace its OFFSET, decided over all frames
+    (so a take computed in frame chunks decides as one computed whole)."""
+    F = bvh.n_frames
+    out = {}
+    for i, (chs, sl) in enumerate(zip(bvh.channels, bvh.channel_slices())):
+        pcols = [(k, _POS[c]) for k, c in enumerate(chs) if c in _POS]
+        if len(pcols) != 3 or (needed is not None and not needed[i]):
+            continue
+        pos = np.zeros((F, 3))
+        for k, axis in pcols:
+            pos[:, axis] = bvh.motion[:, sl.start + k]
+        out[i] = _translation_replaces_offset(pos, bvh.offsets[i])
+    return out
+
+
+def _local_node_major(bvh: Bvh, needed: np.ndarray | None = None, frames: slice = slice(None),
+                      replaced: dict[int, bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """local_transforms laid out node-major, (N, F, 3, 3) and (N, F, 3): forward kinematics
     then touches whole contiguous (F, 3, 3) blocks per node, with no transposed copy.  With
-    `needed` (a bool per node) the other nodes keep the rest transform."""
-    F, N = bvh.n_frames, len(bvh.names)
+    `needed` (a bool per node) the other nodes keep the rest transform; with `frames`, only
+    those frames (`replaced`: _replaced_offsets over all frames)."""
+    motion = bvh.motion[frames]
+    F, N = len(motion), len(bvh.names)
+    if replaced is None:
+        replaced = _replaced_offsets(bvh, needed)
     rot = np.empty((N, F, 3, 3))
     rot[:] = np.eye(3)
     trans = np.empty((N, F, 3))
@@ -329,40 +384,62 @@ def _local_node_major(bvh: Bvh, needed: np.ndarray | None = None) -> tuple[np.nd
             cols.append([sl.start + k for k in rcols])
         pcols = [(k, _POS[c]) for k, c in enumerate(chs) if c in _POS]
         if pcols:
-            data = bvh.motion[:, sl]
+            data = motion[:, sl]
             pos = np.zeros((F, 3))
             for k, axis in pcols:
                 pos[:, axis] = data[:, k]
-            off = bvh.offsets[i]
-            if len(pcols) == 3 and _translation_replaces_offset(pos, off):
+            if replaced.get(i, False):
                 trans[i] = pos
             else:
-                trans[i] = off + pos
+                trans[i] = bvh.offsets[i] + pos
     for order, (nodes, cols) in groups.items():   # one vectorised call per Euler order
-        angles = bvh.motion[:, np.array(cols)].transpose(1, 0, 2)    # (nodes, F, axes)
+        angles = motion[:, np.array(cols)].transpose(1, 0, 2)    # (nodes, F, axes)
         rot[nodes] = euler_matrices(order, angles)
     return rot, trans
 
 
-def world(bvh: Bvh, only=None) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (F, N, 3) and rotations (F, N, 3, 3) of every node, file units/axes.
-    With `only` (node indices), just those nodes and their ancestors are computed and the rest
-    are NaN: the adapter needs ~20 of a rig's nodes, and a Mixamo rig has 65 with the fingers."""
-    needed = None
-    if only is not None:
-        needed = np.zeros(len(bvh.names), dtype=bool)
-        for i in only:
-            while i >= 0 and not needed[i]:
-                needed[i] = True
-                i = bvh.parents[i]
-    rot, trans = _local_node_major(bvh, needed)
+# Frames per forward-kinematics pass: its (nodes, frames, 3, 3) temporaries stay ~4 MB on a
+# 40-node rig, and stay in cache (CMU 01_01: 17 ms against 23 ms for one whole-take pass).
+FK_CHUNK_FRAMES = 512
+
+
+def _ancestors(bvh: Bvh, nodes) -> np.ndarray:
+    """A bool per node: the given nodes and every ancestor of theirs."""
+    needed = np.zeros(len(bvh.names), dtype=bool)
+    for i in nodes:
+        while i >= 0 and not needed[i]:
+            needed[i] = True
+            i = bvh.parents[i]
+    return needed
+
+
+def forward(bvh: Bvh, pos_nodes, rot_nodes=(), needed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """World positions of `pos_nodes` and rotations of `rot_nodes`, node-major: (P, F, 3) and
+    (R, F, 3, 3), file units/axes.  Computed over chunks of frames, so only the outputs are
+    take-sized: the whole-take transforms of every node cost 14x the file (93 MB CMU file:
+    1.2 GB).  A frame's result does not depend on the chunking (per-frame arithmetic only)."""
+    pos_nodes, rot_nodes = list(pos_nodes), list(rot_nodes)
+    if needed is None:
+        needed = _ancestors(bvh, pos_nodes + rot_nodes)
+    replaced = _replaced_offsets(bvh, needed)
+    F = bvh.n_frames
+    pos_out = np.empty((len(pos_nodes), F, 3))
+    rot_out = np.empty((len(rot_nodes), F, 3, 3))
+    for a in range(0, F, FK_CHUNK_FRAMES):
+        frames = slice(a, min(a + FK_CHUNK_FRAMES, F))
+        rot, trans = _local_node_major(bvh, needed, frames, replaced)
+        g, pos = _chain(bvh, needed, rot, trans)
+        pos_out[:, frames] = pos[pos_nodes]
+        rot_out[:, frames] = g[rot_nodes]
+    return pos_out, rot_out
+
+
+def _chain(bvh: Bvh, needed: np.ndarray, rot: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Local transforms (node-major) -> world rotations and positions of the `needed` nodes."""
     g = np.empty_like(rot)
     pos = np.empty_like(trans)
-    if needed is not None:
-        g[~needed] = np.nan
-        pos[~needed] = np.nan
     for i, p in enumerate(bvh.parents):  # nodes are in declaration (parent-first) order
-        if needed is not None and not needed[i]:
+        if not needed[i]:
             continue
         if p < 0:
             g[i] = rot[i]
@@ -373,6 +450,18 @@ def world(bvh: Bvh, only=None) -> tuple[np.ndarray, np.ndarray]:
             else:
                 g[i] = g[p]
             pos[i] = pos[p] + np.matmul(g[p], trans[i][..., None])[..., 0]
+    return g, pos
+
+
+def world(bvh: Bvh, only=None) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (F, N, 3) and rotations (F, N, 3, 3) of every node, file units/axes.
+    With `only` (node indices), just those nodes and their ancestors are computed and the rest
+    are NaN: the adapter needs ~20 of a rig's nodes, and a Mixamo rig has 65 with the fingers."""
+    N = len(bvh.names)
+    needed = _ancestors(bvh, range(N) if only is None else only)
+    pos, g = forward(bvh, range(N), range(N), needed)
+    g[~needed] = np.nan
+    pos[~needed] = np.nan
     return pos.transpose(1, 0, 2), g.transpose(1, 0, 2, 3)
 
 
@@ -542,6 +631,20 @@ def load_user_map(path: str | Path | None) -> dict[str, str] | None:
     return data
 
 
+def _to_metres(pos: np.ndarray, R: np.ndarray, scale: float, path) -> np.ndarray:
+    """(F, U, 3) file positions -> metres, Y up, refusing corrupt coordinates.  A chunk of frames
+    at a time, so the product's temporaries are not take-sized (values as one whole pass)."""
+    out = np.empty(pos.shape)
+    for a in range(0, len(pos), FK_CHUNK_FRAMES):
+        b = min(a + FK_CHUNK_FRAMES, len(pos))
+        out[a:b] = np.einsum("ij,fnj->fni", R, pos[a:b, np.arange(pos.shape[1])]) * scale
+        ok = np.abs(out[a:b]) <= MAX_COORD_M
+        if not ok.all():   # NaN fails too; corrupt numbers would overflow later
+            f = a + int(np.argwhere(~ok)[0, 0])
+            raise AdapterError(path, f"frame {f}: a joint lies over {MAX_COORD_M:g} m from the origin (corrupt data)")
+    return out
+
+
 def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str] | None = None,
                 up: str | None = None) -> tuple[dict[str, np.ndarray], dict]:
     """World positions (metres, Y up) of the canonical body points, plus what was detected."""
@@ -549,45 +652,50 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
         rig = analyse_rig(bvh, user_map)
     except rigmap.RigError as e:
         raise AdapterError(path, str(e)) from None
-    rmap, used, rest = rig.rmap, list(rig.used), rig.rest
-    pos, grot = world(bvh, only=used)
+    rmap, used = rig.rmap, list(rig.used)
+    # Only the used nodes, as columns 0..U-1 (`col`): a (frames, all nodes) array per quantity
+    # cost the file size several times over.  Layouts match world()'s, so results are the same.
+    col = {node: k for k, node in enumerate(used)}
+    n = {name: col[i] for name, i in rmap.nodes.items()}
+    oriented = [rmap.nodes[j] for j in ("Head", "LeftHand", "RightHand")] if rig.forward is not None else []
+    pos_nm, rot_nm = forward(bvh, used, oriented)
+    pos = pos_nm.transpose(1, 0, 2)                      # (F, U, 3)
     if up is None:
-        R = detect_up(pos, rmap)
+        R = detect_up(pos, rigmap.RigMap(n))
         up_axis = {0: "x", 1: "y", 2: "z"}[int(np.argmax(np.abs(R.T @ [0, 1, 0])))]
     else:
         R = {"y": np.eye(3), "z": Rotation.from_euler("x", -90, degrees=True).as_matrix()}[up.lower()]
         up_axis = up.lower()
-    n = rmap.nodes
     leg = np.median(np.linalg.norm(pos[:, n["LeftLeg"]] - pos[:, n["LeftUpLeg"]], axis=1) +
                     np.linalg.norm(pos[:, n["LeftFoot"]] - pos[:, n["LeftLeg"]], axis=1))
     if not leg > 0:
         raise AdapterError(path, "legs have zero length")
     unit = unit or detect_unit(leg)
     scale = UNITS[unit]
-    P = np.full_like(pos, np.nan)   # nodes the mapping does not use stay NaN (never computed)
-    P[:, used] = np.einsum("ij,fnj->fni", R, pos[:, used]) * scale
-    if not (np.abs(P[:, used]) <= MAX_COORD_M).all():   # NaN fails too; corrupt numbers would overflow later
-        f = int(np.argwhere(~(np.abs(P[:, used]) <= MAX_COORD_M))[0, 0])
-        raise AdapterError(path, f"frame {f}: a joint lies over {MAX_COORD_M:g} m from the origin (corrupt data)")
-    pts = {name: P[:, i] for name, i in n.items()}
-    chain = rmap.spine_chain
+    P = _to_metres(pos, R, scale, path)
+    del pos, pos_nm
+    pts = {name: P[:, k] for name, k in n.items()}
+    chain = [col[i] for i in rmap.spine_chain]
     if len(chain) >= 3:
         # the canonical Spine and Chest sit at these fractions of the hips -> neck chain
+        rest = rig.rest[used]
         pts["Spine"] = rigmap.interpolate_chain(P, chain, rest, SPINE_FRACTION)
         pts["Chest"] = rigmap.interpolate_chain(P, chain, rest, CHEST_FRACTION)
     # Virtual markers from joint orientations: the rest pose's forward carried by the head, and
     # up carried by each hand, so head yaw and hand roll survive (rest pose assumed upright).
     if rig.forward is not None:
-        for joint, point, local in (("Head", "HeadFront", rig.forward), ("LeftHand", "LeftHandUp", rig.up),
-                                    ("RightHand", "RightHandUp", rig.up)):
+        grot = rot_nm.transpose(1, 0, 2, 3)              # (F, 3, 3, 3): head, left hand, right hand
+        markers = (("Head", "HeadFront", rig.forward), ("LeftHand", "LeftHandUp", rig.up),
+                   ("RightHand", "RightHandUp", rig.up))
+        for k, (joint, point, local) in enumerate(markers):
             # with every channel at zero a BVH joint's world rotation is the identity, so the rest
             # direction is also the direction in the joint's own frame
-            pts[point] = P[:, n[joint]] + 0.1 * np.einsum("ij,fjk,k->fi", R, grot[:, n[joint]], local)
+            pts[point] = P[:, n[joint]] + 0.1 * np.einsum("ij,fjk,k->fi", R, grot[:, k], local)
     props = rig.proportions
     _check_humanoid(pts, props, path)
     info = {"unit": unit, "up_axis": up_axis, "mapping": rmap.method, **{k: round(v, 3) for k, v in props.items()},
             "source_leg_m": float(leg * scale), "root_scale": float(CANONICAL_LEG / (leg * scale)),
-            "joints": {k: bvh.names[v] for k, v in n.items()}}
+            "joints": {k: bvh.names[v] for k, v in rmap.nodes.items()}}
     return pts, info
 
 
@@ -655,6 +763,18 @@ def _rest_forward(rest: np.ndarray, n: dict[str, int]) -> np.ndarray | None:
     return f / nf if nf > 1e-9 else None
 
 
+CMU_STEM = re.compile(r"(?:cmu_|npybvh_example_cmu|pybvh_cmu_)?(\d{1,3})_(\d{1,3})(?:_.*)?$")
+
+
+def label_files(path: Path) -> list[Path]:
+    """The files beside `path` that labels_for may read, present or not (the build hashes them
+    with the take, so an edited sidecar or description table relabels it)."""
+    files = [path.with_suffix(".json"), path.with_suffix(".labels.json")]
+    if CMU_STEM.match(path.stem):
+        files += sorted(path.parent.glob("*CMU*data*.csv"))
+    return files
+
+
 def labels_for(path: Path) -> dict:
     """Labels and metadata from the file name and the files beside it."""
     stem = path.stem
@@ -665,7 +785,7 @@ def labels_for(path: Path) -> dict:
         out.update(dataset=f"bandai-namco-{m.group(1)}", label=m.group(2), style=m.group(3))
         out["meta"]["take"] = m.group(4)
         side = path.with_suffix(".json")
-        if side.is_file() and side.stat().st_size < 65536:
+        if is_file(side) and side.stat().st_size < 65536:
             try:
                 ids = json.loads(side.read_text())
                 if isinstance(ids, dict):
@@ -679,7 +799,7 @@ def labels_for(path: Path) -> dict:
         out.update(dataset="xia", label=None, style=m.group(1))
         out["meta"]["xia_motion"] = m.group(2)
         return out
-    m = re.match(r"(?:cmu_|npybvh_example_cmu|pybvh_cmu_)?(\d{1,3})_(\d{1,3})(?:_.*)?$", stem)
+    m = CMU_STEM.match(stem)
     if m:  # CMU subject_trial
         subject, trial = int(m.group(1)), int(m.group(2))
         out.update(dataset="cmu", subject=str(subject))
@@ -689,7 +809,7 @@ def labels_for(path: Path) -> dict:
             out["text"] = [desc]
         return out
     side = path.with_suffix(".labels.json")   # animgan's own sidecar: {"label", "style", "subject"}
-    if side.is_file() and side.stat().st_size < 65536:
+    if is_file(side) and side.stat().st_size < 65536:
         try:
             meta = json.loads(side.read_text())
         except (json.JSONDecodeError, UnicodeDecodeError):
@@ -746,22 +866,24 @@ def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path 
     pts, info = body_points(bvh, path, unit=unit, user_map=user_map, up=up)
     pitch = analyse_rig(bvh, user_map).foot_pitch     # cached by body_points: no second analysis
     info["rest_foot_pitch_deg"] = None if pitch is None else round(float(np.degrees(pitch)), 1)
+    n_frames, frame_time = bvh.n_frames, bvh.frame_time
+    del bvh   # the source-rate motion is not needed past here: free it while the take is retargeted
     lab = labels_for(path)
-    fps = 1.0 / bvh.frame_time
+    fps = 1.0 / frame_time
     prov = Provenance(
         source="bvh", dataset=lab["dataset"], source_path=str(path), source_sha256=sha256_file(path),
         label=lab["label"], style=lab["style"], subject=lab["subject"], text=lab["text"],
-        tags=lab["tags"], meta={**lab["meta"], **info, "source_frames": bvh.n_frames},
+        tags=lab["tags"], meta={**lab["meta"], **info, "source_frames": n_frames},
     )
     warnings_ = []
     if fps < 5.0:
-        warnings_.append(f"{path}: Frame Time {bvh.frame_time:g} s is slower than 5 fps; the take is "
+        warnings_.append(f"{path}: Frame Time {frame_time:g} s is slower than 5 fps; the take is "
                          "upsampled (check the exporter's frame time)")
-    yield Take(points=pts, times=np.arange(bvh.n_frames) * bvh.frame_time, source_fps=fps, provenance=prov,
+    yield Take(points=pts, times=np.arange(n_frames) * frame_time, source_fps=fps, provenance=prov,
                warnings=warnings_, foot_pitch=pitch)
 
 
-ADAPTER = register(Adapter(name="bvh", extensions=(".bvh",), read=read_takes))
+ADAPTER = register(Adapter(name="bvh", extensions=(".bvh",), read=read_takes, companions=label_files))
 
 
 # ------------------------------------------------------------------------------ sample corpus

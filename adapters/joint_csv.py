@@ -23,16 +23,17 @@ x/y/z triplets *and* a mapping file beside it; so other CSVs are never taken for
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import re
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import numpy as np
 
 from animgan.adapters import markersets as ms
-from animgan.adapters.base import Adapter, AdapterError, read_head, read_text, register, sha256_file
-from animgan.adapters.bvh import labels_for
+from animgan.adapters.base import Adapter, AdapterError, is_file, read_head, read_text, register, sha256_file
+from animgan.adapters.bvh import label_files, labels_for
 from animgan.core.motion import Provenance, Take
 from animgan.ops import retarget
 
@@ -48,7 +49,7 @@ _FRAME = {"frame", "frames", "frame#", "index", "frame_index"}
 def mapping_path(path: Path) -> Path | None:
     for cand in (path.with_name(path.name + ".mapping.json"), path.with_suffix(".mapping.json"),
                  path.parent / FOLDER_MAPPING):
-        if cand.is_file():
+        if is_file(cand):
             return cand
     return None
 
@@ -63,7 +64,7 @@ def _triplets(header: list[str]) -> dict[str, dict[str, int]]:
     return {k: v for k, v in out.items() if len(v) == 3}
 
 
-def _header_line(lines: list[str], path: Path | None = None) -> tuple[int, list[str], bool]:
+def _header_line(lines: Iterable[str], path: Path | None = None) -> tuple[int, list[str], bool]:
     """(0-based header line, header cells, marker seen): skips the marker and '#' comments."""
     marked = False
     for i, line in enumerate(lines):
@@ -129,8 +130,15 @@ def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
             raise AdapterError(path, "joint_map must be a JSON object of body point -> joint name")
         mapping["joints"] = user
     text = read_text(path, limit=MAX_BYTES)
-    lines = text.split("\n", 64)
-    h, header, _ = _header_line(lines[:64], path)
+    # Lines up to the header (of the first 64), length-checked and read by position: splitting
+    # the text copied all of it.  `ends`: where each line read ends.
+    ends: list[int] = []
+
+    def lines() -> Iterator[str]:
+        for line, nl in itertools.islice(ms.head_lines(path, text), 64):
+            ends.append(nl)
+            yield line
+    h, header, _ = _header_line(lines(), path)
     if h < 0:
         raise AdapterError(path, "joint CSV: no header row")
     trip = _triplets(header)
@@ -148,8 +156,10 @@ def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
     if miss:
         raise AdapterError(path, f"joint CSV: no x/y/z columns for {', '.join(miss)}"
                                  f" (mapped from {', '.join(joints.get(n, n) for n in miss[:6])})")
-    body = text.split("\n", h + 1)[-1] if text.count("\n") > h else ""
-    data = ms.numeric_block(path, body, h + 2, n_cols=len(header))
+    start = min(ends[h] + 1, len(text))
+    # cheap first: a line too long (or with too many cells) for the header is refused before numpy
+    ms.check_data_lines(path, text, start, len(text), len(header), h + 2)
+    data = ms.numeric_block(path, text, h + 2, n_cols=len(header), start=start)
     rate = fps or mapping.get("fps")
     try:
         rate = float(rate) if rate is not None else None
@@ -192,7 +202,25 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
     yield Take(points=pts, times=times, source_fps=rate, provenance=prov)
 
 
-ADAPTER = register(Adapter(name="joint_csv", extensions=(".csv",), read=read_takes, sniff=sniff))
+def companions(path: Path) -> list[Path]:
+    """The label files, every mapping candidate, and the joint table the mapping in use names."""
+    files = label_files(path) + [path.with_name(path.name + ".mapping.json"), path.with_suffix(".mapping.json"),
+                                 path.parent / FOLDER_MAPPING]
+    mp = mapping_path(path)
+    try:
+        joints = json.loads(mp.read_text()).get("joints") if mp and mp.stat().st_size <= MAX_MAPPING_BYTES else None
+    except (OSError, ValueError, AttributeError):
+        joints = None
+    if isinstance(joints, str):
+        try:
+            files.append(ms.safe_sidecar(path.parent, joints, path))
+        except AdapterError:
+            pass  # the read refuses it
+    return files
+
+
+ADAPTER = register(Adapter(name="joint_csv", extensions=(".csv",), read=read_takes, sniff=sniff,
+                           companions=companions))
 
 
 # ------------------------------------------------------------------------------ sample corpus

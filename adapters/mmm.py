@@ -64,7 +64,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from animgan.adapters.base import Adapter, AdapterError, read_bytes_checked, read_head, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, is_file, read_bytes_checked, read_head, register, sha256_file
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics
@@ -556,7 +556,7 @@ def _stem(path: Path) -> str:
 
 
 def _sidecar_json(path: Path, tags: list[str], what: str):
-    if not path.is_file():
+    if not is_file(path):
         return None
     if path.stat().st_size > MAX_SIDECAR_BYTES:
         tags.append(f"oversized-{what}-json")
@@ -623,7 +623,14 @@ def sniff(path: Path) -> bool:
     return head.startswith(b"<MMM") and head[4:5] in (b">", b" ", b"\t", b"\r", b"\n", b"/")
 
 
-ADAPTER = register(Adapter(name="mmm", extensions=("_mmm.xml", ".xml"), read=read_takes, sniff=sniff))
+def sidecar_files(path: Path) -> list[Path]:
+    """The annotations and metadata files `sidecars` reads, present or not."""
+    stem = _stem(path)
+    return [path.with_name(f"{stem}_annotations.json"), path.with_name(f"{stem}_meta.json")]
+
+
+ADAPTER = register(Adapter(name="mmm", extensions=("_mmm.xml", ".xml"), read=read_takes, sniff=sniff,
+                           companions=sidecar_files))
 
 
 # ------------------------------------------------------------------------------ writer + IK

@@ -581,7 +581,7 @@ def _take(path: Path, sha: str, b: Body, actor: int, a: int, z: int, R: np.ndarr
     return Take(points=pts, times=times, source_fps=FPS, provenance=prov, warnings=list(warnings))
 
 
-ADAPTER = register(Adapter(name="ntu", extensions=(".skeleton",), read=read_takes))
+ADAPTER = register(Adapter(name="ntu", extensions=(".skeleton",), read=read_takes, companions=lambda path: []))
 
 
 # --------------------------------------------------------------------------------------- write

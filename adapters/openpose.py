@@ -53,7 +53,8 @@ from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters.base import Adapter, AdapterError, read_head, read_label_sidecar, read_text, register, sha256_file
+from animgan.adapters.base import (Adapter, AdapterError, is_file, read_head, read_label_sidecar, read_text, register,
+                                   sha256_file)
 from animgan.core.motion import Provenance, Take
 
 ENV_VAR = "ANIMGAN_LIFTER"
@@ -208,7 +209,7 @@ def parse_kinetics(path: Path, doc: object) -> tuple[np.ndarray, list[np.ndarray
         labels["label"] = doc["label"]
     elif isinstance(doc.get("label_index"), int):
         names = path.with_name("kinetics_skeleton_label_name.txt")
-        if names.is_file():
+        if is_file(names):
             lines = names.read_text().splitlines()
             if 0 <= doc["label_index"] < len(lines):
                 labels["label"] = lines[doc["label_index"]].strip()
@@ -286,7 +287,7 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def find_lifter(path: Path, lifter: str | os.PathLike | None):
     from animgan.pipeline.lifting import Lifter
 
-    model = Path(lifter or os.environ.get(ENV_VAR) or DEFAULT_LIFTER).expanduser()
+    model = lifter_path({"lifter": lifter})
     if not model.is_file():
         raise AdapterError(path, f"no 2D->3D lifter model at {model}: " + TRAIN_HINT.format(path=model))
     try:
@@ -438,5 +439,18 @@ def fingerprint(path: Path) -> str:
     return hashlib.sha256("".join(sha256_file(f) for f in files).encode()).hexdigest()
 
 
+def companions(path: Path) -> list[Path]:
+    """The folder's label sidecars and Kinetics' label-name table."""
+    folder = Path(path).parent
+    return [folder / "labels.json", folder.with_name(folder.name + ".labels.json"),
+            Path(path).with_name("kinetics_skeleton_label_name.txt")]
+
+
+def lifter_path(options: dict) -> Path:
+    """The lifter a read with these options uses: the option, $ANIMGAN_LIFTER, the user cache."""
+    return Path(options.get("lifter") or os.environ.get(ENV_VAR) or DEFAULT_LIFTER).expanduser()
+
+
 ADAPTER = register(Adapter(name="openpose", extensions=(".json",), read=read_takes, sniff=sniff,
-                           fingerprint=fingerprint))
+                           fingerprint=fingerprint, companions=companions,
+                           dependencies=lambda options: [lifter_path(options)]))

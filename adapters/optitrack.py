@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 from pathlib import Path
 from typing import Iterator
@@ -28,7 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, read_head, read_text, register, sha256_file
-from animgan.adapters.bvh import labels_for
+from animgan.adapters.bvh import label_files, labels_for
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics, retarget
@@ -66,14 +67,16 @@ def sniff(path: Path) -> bool:
 
 
 # ------------------------------------------------------------------------------------- parse
-def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]], int]:
-    """(row-1 key/values, labelled header rows incl. "kind" and "axis", 0-based first data line)."""
-    lines = text.split("\n", 64)[:64]
-    meta_row = ms.csv_cells(lines[0].rstrip("\r"), path)
+def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]], int, int]:
+    """(row-1 key/values, labelled header rows incl. "kind" and "axis", 0-based first data line,
+    the data's first character).  Lines come from ms.head_lines: length-checked, not split off
+    the whole text."""
+    lines = itertools.islice(ms.head_lines(path, text), 63)
+    meta_row = ms.csv_cells(next(lines)[0].rstrip("\r"), path)
     meta = {meta_row[i].strip(): meta_row[i + 1].strip() for i in range(0, len(meta_row) - 1, 2)
             if meta_row[i].strip()}
     rows: dict[str, list[str]] = {}
-    for k, line in enumerate(lines[1:63], start=1):
+    for k, (line, nl) in enumerate(lines, start=1):
         cells = ms.csv_cells(line.rstrip("\r"), path)
         if not any(c.strip() for c in cells):
             continue
@@ -83,7 +86,7 @@ def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]]
             first, label = "", first
         if first == "Frame":
             rows["axis"] = cells
-            return meta, rows, k + 1
+            return meta, rows, k + 1, nl + 1
         if not first and label in HEADER_LABELS:
             rows[label] = cells
         elif not first and not label and "kind" not in rows:
@@ -129,15 +132,17 @@ def read_motive(path: Path, unit: str | None = None, up: str | None = None) -> t
     text = read_text(path, limit=MAX_BYTES)
     if not text.startswith("Format Version"):
         raise AdapterError(path, "Motive CSV: first cell is not 'Format Version'")
-    meta, rows, start = _split_header(path, text)
+    meta, rows, start, data_at = _split_header(path, text)
     if not {"Type", "Name", "kind"} <= set(rows):
         raise AdapterError(path, "Motive CSV: header lacks the Type / Name / Rotation-Position rows")
     space = meta.get("Coordinate Space", "Global")
     if space.lower() != "global":
         raise AdapterError(path, f"Motive CSV: Coordinate Space {space!r}; only Global exports carry world positions")
     n_cols = len(rows["axis"])
-    body = text.split("\n", start)[-1] if text.count("\n") >= start else ""
-    data = ms.numeric_block(path, body, start + 1)
+    # cheap first: a line too long (or with too many cells) for the header's columns is refused
+    # before numpy parses it (a 200 MB row took 3.7 GB to be refused by the column count)
+    ms.check_data_lines(path, text, data_at, len(text), n_cols, start + 1)
+    data = ms.numeric_block(path, text, start + 1, start=min(data_at, len(text)))
     if data.shape[1] < n_cols:   # rows may stop at their last value: pad the missing cells
         data = np.pad(data, ((0, 0), (0, n_cols - data.shape[1])), constant_values=np.nan)
     elif data.shape[1] > n_cols:
@@ -297,7 +302,8 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
         yield Take(points=tr["points"], times=times, source_fps=fps, provenance=prov, warnings=warnings)
 
 
-ADAPTER = register(Adapter(name="optitrack", extensions=(".csv",), read=read_takes, sniff=sniff))
+ADAPTER = register(Adapter(name="optitrack", extensions=(".csv",), read=read_takes, sniff=sniff,
+                           companions=label_files))
 
 
 # ------------------------------------------------------------------------------ sample corpus

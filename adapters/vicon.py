@@ -16,6 +16,7 @@ are usually Z up; the axis is detected (head above feet) unless `up=` is given.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import os
 import re
@@ -27,7 +28,7 @@ import numpy as np
 
 from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, read_head, read_text, register, sha256_file
-from animgan.adapters.bvh import labels_for
+from animgan.adapters.bvh import label_files, labels_for
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics
@@ -68,10 +69,12 @@ def read_nexus_csv(path: Path) -> tuple[list[str], np.ndarray, float, str, np.nd
     if m is None:
         titles = re.findall(r"^([A-Z][A-Za-z ]+?)[ ,\t]*\r?$", text[:1 << 20], re.MULTILINE)
         raise AdapterError(path, f"Vicon CSV: no Trajectories section (sections: {', '.join(titles) or 'none'})")
-    head = text[m.end():].split("\n", 5)
-    if len(head) < 6:
+    # the section's next five lines, length-checked before anything splits them (slicing the text
+    # after the title copied the whole file, twice)
+    head = list(itertools.islice(ms.head_lines(path, text, m.end()), 5))
+    if len(head) < 5 or head[4][1] >= len(text):
         raise AdapterError(path, "Vicon CSV: Trajectories section has no data rows")
-    rate_line, names_line, coords_line, units_line = (h.rstrip("\r") for h in head[1:5])
+    rate_line, names_line, coords_line, units_line = (h.rstrip("\r") for h, _ in head[1:5])
     first = text.count("\n", 0, m.start()) + 1          # 1-based file line of the title
     try:
         rate = float(rate_line.split(",")[0])
@@ -93,9 +96,13 @@ def read_nexus_csv(path: Path) -> tuple[list[str], np.ndarray, float, str, np.nd
     unit_words = {units[c[0]] for c in cols if c[0] < len(units) and units[c[0]]}
     if len(unit_words) > 1:
         raise AdapterError(path, f"Vicon CSV: mixed marker units {sorted(unit_words)}")
-    body = head[5]
-    end = _BLANK.search(body)                             # the section ends at a blank line
-    data = ms.numeric_block(path, body[: end.start()] if end else body, first + 5)
+    start = head[4][1] + 1
+    end = _BLANK.search(text, start)                      # the section ends at a blank line
+    stop = end.start() if end else len(text)
+    # cheap first: a line too long (or with too many cells) for the named columns is refused
+    # before numpy parses it
+    ms.check_data_lines(path, text, start, stop, len(coords), first + 5)
+    data = ms.numeric_block(path, text, first + 5, start=start, end=stop)
     if data.shape[1] < len(coords):
         data = np.pad(data, ((0, 0), (0, len(coords) - data.shape[1])), constant_values=np.nan)
     elif data.shape[1] > len(coords):
@@ -379,8 +386,10 @@ def read_takes_c3d(path: str | Path, unit: str | None = None, up: str | None = N
     yield from _takes(path, "C3D", labels, xyz, rate, unit_word, meas, unit, up)
 
 
-ADAPTER = register(Adapter(name="vicon", extensions=(".csv",), read=read_takes_csv, sniff=sniff_csv))
-ADAPTER_C3D = register(Adapter(name="c3d", extensions=(".c3d",), read=read_takes_c3d, sniff=sniff_c3d))
+ADAPTER = register(Adapter(name="vicon", extensions=(".csv",), read=read_takes_csv, sniff=sniff_csv,
+                           companions=label_files))
+ADAPTER_C3D = register(Adapter(name="c3d", extensions=(".c3d",), read=read_takes_c3d, sniff=sniff_c3d,
+                               companions=label_files))
 
 
 # ------------------------------------------------------------------------------ sample corpus

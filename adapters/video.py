@@ -327,4 +327,17 @@ def read_takes(path: str | Path, *, models_dir: str | os.PathLike | None = None,
 # when the cluster has one): see pipeline/executors.py.
 RAY_ACTOR = {"num_cpus": 2, "gpu": True}
 
-ADAPTER = register(Adapter(name="video", extensions=EXTENSIONS, read=read_takes))
+def model_files(options: dict) -> list[Path]:
+    """The detector and landmark models a read with these options uses (where they are found)."""
+    names = [vm.DETECTOR, vm.LANDMARK.get(options.get("landmark_model") or "lite", "")]
+    return [vm.find_model(n, options.get("models_dir")) or Path(n) for n in names]
+
+
+def video_memory(size: int) -> int:
+    """Frames are decoded and sampled one at a time: the bound is the models, the sampled tracks and
+    the decoder, not a multiple of the compressed file."""
+    return 3 * 2**30 + 2 * int(size)
+
+
+ADAPTER = register(Adapter(name="video", extensions=EXTENSIONS, read=read_takes, dependencies=model_files,
+                           memory=video_memory))

@@ -1,4 +1,11 @@
-"""The `animgan` command line."""
+"""The `animgan` command line.
+
+Exit codes: 0 done; 1 bad data or a failed operation (a refused input with --strict, an invalid
+data set, a full disk); 2 usage (bad arguments, an output that is not a writable folder); 75 the output folder is being built by another process; 130
+interrupted (Ctrl-C).  Every failure prints one line naming the file and the reason; `--debug`
+(anywhere on the line) adds the traceback.  An input path that is missing or not a regular file
+is refused like any bad input: the build goes on and reports it (exit 1 only with --strict).
+"""
 from __future__ import annotations
 
 import argparse
@@ -8,12 +15,38 @@ from collections import Counter
 from pathlib import Path
 
 
+class UsageError(Exception):
+    """Bad arguments: exit 2."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C, with what was kept: exit 130."""
+
+
 def _build(a) -> int:
-    from animgan.pipeline.build import Settings, build
-    from animgan.schemas import manifest as mf
+    from animgan.pipeline import outlock
+    from animgan.pipeline.build import Settings
     settings = Settings(unit=a.unit, up=a.up, joint_map=a.joint_map, max_frames=a.max_frames, lifter=a.lifter)
-    m = build(a.paths, a.out, settings=settings, workers=a.workers, shard_rows=a.shard_rows,
-              progress=not a.quiet, executor=a.executor, address=a.address, timeout_s=a.timeout)
+    for opt, f in (("--joint-map", a.joint_map), ("--lifter", a.lifter)):
+        if f and not Path(f).is_file():
+            raise UsageError(f"{opt} {f}: no such file")
+    out = Path(a.out)
+    outlock.prepare(out)
+    # one lock across ingest and stages: no other build can change the ingest set in between
+    with outlock.hold(out, wait=a.wait):
+        return _build_and_stages(a, out, settings)
+
+
+def _build_and_stages(a, out: Path, settings) -> int:
+    from animgan.pipeline.build import build
+    from animgan.schemas import manifest as mf
+    try:
+        m = build(a.paths, out, settings=settings, workers=a.workers, shard_rows=a.shard_rows,
+                  progress=not a.quiet, executor=a.executor, address=a.address, timeout_s=a.timeout,
+                  max_memory_mb=a.max_memory, lock=False)
+    except KeyboardInterrupt as e:
+        done = f"{e.done} of {e.total} inputs read and kept; " if hasattr(e, "done") else ""
+        raise Interrupted(f"build of {out} interrupted: {done}rerun the same command to resume") from None
     t = m["totals"]
     print(f"built {a.out}: {t['clips']} clips, {t['frames']} frames from {t['ok']}/{t['inputs']} "
           f"inputs in {len(m['shards'])} shard(s)")
@@ -33,9 +66,13 @@ def _build(a) -> int:
         st = StageSettings(seed=a.seed, embedding_poses=a.embedding_poses, embedding_epochs=a.embedding_epochs,
                            embedding_model=a.embedding)
         only = None if a.stages == "all" else a.stages.split(",")
-        for name, r in run_stages(Path(a.out), st, progress=not a.quiet, only=only).items():
-            print(f"stage {name}: {r['status']}" + (f" ({r['reason']})" if r.get("reason") else f" in {r['seconds']} s"))
-        print(f"card: {write_card(Path(a.out))}")
+        try:
+            for name, r in run_stages(out, st, progress=not a.quiet, only=only).items():
+                print(f"stage {name}: {r['status']}" + (f" ({r['reason']})" if r.get("reason") else f" in {r['seconds']} s"))
+            print(f"card: {write_card(out)}")
+        except KeyboardInterrupt:
+            raise Interrupted(f"stages of {a.out} interrupted: the ingest shards are complete; rerun the same "
+                              "command to finish the stages") from None
     if a.strict and failed:
         return 1
     return 0
@@ -60,8 +97,10 @@ def _print_ignored(ignored: list[str], inputs: list[str], show: int = 20) -> Non
 
 
 def _card(a) -> int:
+    from animgan.pipeline import outlock
     from animgan.pipeline.card import write_card
-    print(write_card(Path(a.out)))
+    with outlock.hold(Path(a.out)):     # the card is written into OUT: not while a build changes it
+        print(write_card(Path(a.out)))
     return 0
 
 
@@ -75,7 +114,7 @@ def _validate(a) -> int:
     ids: set[str] = set()
     for folder in sets:
         try:
-            table = mf.read_table(folder)
+            table = mf.read_table(folder) if folder == out else mf.read_stage_table(out, folder)
         except mf.ManifestError as e:
             print(f"invalid: {e}", file=sys.stderr)
             return 1
@@ -97,6 +136,13 @@ def _validate(a) -> int:
             bad += 1
         else:
             print(f"valid: {folder}: {table.num_rows} rows")
+    for sub in ("embedding", "main_joints"):       # stage outputs that are not shard sets
+        if (out / sub).is_dir():
+            try:
+                mf.check_stage(out, out / sub)
+            except mf.ManifestError as e:
+                print(f"invalid: {e}", file=sys.stderr)
+                bad += 1
     return 1 if bad else 0
 
 
@@ -111,7 +157,7 @@ def _info(a) -> int:
         "frames": frames, "hours": round(frames / 5.0 / 3600, 3),
         "by_source": dict(Counter(d["source"])), "by_dataset": dict(Counter(d["dataset"])),
         "by_split": dict(Counter(d["split"])), "by_kind": dict(Counter(d["kind"])),
-        "labels": len(set(x for x in d["label"] if x)), "inputs": m["totals"],
+        "labels": len(set(x for x in d["label"] if x)), "inputs": m.get("totals", {}),
     }
     if a.json:
         print(json.dumps(info, indent=2))
@@ -163,7 +209,9 @@ def _models(a) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="animgan", description=__doc__)
+    p = argparse.ArgumentParser(prog="animgan", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true", help="print the traceback of a failure")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     b = sub.add_parser("build", help="read motion files into validated Parquet shards")
@@ -185,6 +233,10 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--lifter", default=None, help="2D -> 3D lifting model (ONNX) for OpenPose/Kinetics JSON "
                                                  "(default: $ANIMGAN_LIFTER or ~/.cache/animgan/models/lifter.onnx)")
     b.add_argument("--shard-rows", type=int, default=256, help="clips per shard")
+    b.add_argument("--max-memory", type=float, default=None, metavar="MB",
+                   help="memory one input may take (default: 512 MB + 16 x its size; 0: no limit)")
+    b.add_argument("--wait", action="store_true",
+                   help="if another build holds OUT, wait for it instead of exiting (code 75)")
     b.add_argument("--strict", action="store_true", help="exit 1 if any input was refused")
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     b.add_argument("--stages", default="all",
@@ -244,8 +296,19 @@ PASSTHROUGH = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+EXIT_FAILED, EXIT_USAGE, EXIT_BUSY, EXIT_INTERRUPTED = 1, 2, 75, 130
+
+
+def _safe_streams() -> None:
+    """Print any file name, whatever the terminal's encoding: undecodable bytes as escapes."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError):
+            pass
+
+
+def _run(argv: list[str]) -> int:
     if argv and argv[0] in PASSTHROUGH:   # these own their options (and run under torchrun)
         import importlib
         module, fn, _ = PASSTHROUGH[argv[0]]
@@ -255,6 +318,57 @@ def main(argv: list[str] | None = None) -> int:
         return int(getattr(importlib.import_module(module), fn)(rest) or 0)
     a = parser().parse_args(argv)
     return int(a.func(a) or 0)
+
+
+def _failure(e: BaseException) -> tuple[int, str] | None:
+    """(exit code, one line) for the failures a user can act on; None for a bug."""
+    from animgan.adapters.base import AdapterError
+    from animgan.pipeline.outlock import OutBusy, OutUnusable
+    from animgan.schemas.manifest import ManifestError
+    if isinstance(e, Interrupted):
+        return EXIT_INTERRUPTED, f"interrupted: {e}"
+    if isinstance(e, KeyboardInterrupt):
+        return EXIT_INTERRUPTED, "interrupted"
+    if isinstance(e, OutBusy):
+        return EXIT_BUSY, str(e)
+    if isinstance(e, (UsageError, OutUnusable)):
+        return EXIT_USAGE, str(e)
+    if isinstance(e, (AdapterError, ManifestError)):
+        return EXIT_FAILED, str(e)
+    if isinstance(e, OSError):
+        import errno
+        where = f"{e.filename}: " if e.filename else ""
+        hint = {errno.ENOSPC: " (the disk is full: free space and rerun; finished work is kept)",
+                errno.EDQUOT: " (over the disk quota)", errno.EROFS: " (a read-only file system)"}.get(e.errno, "")
+        return EXIT_FAILED, f"{where}{e.strerror or e}{hint}"
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [x for x in argv if x != "--debug"]
+    _safe_streams()
+    try:
+        return _run(argv)
+    except SystemExit:
+        raise
+    except BaseException as e:
+        if debug:
+            import traceback
+            traceback.print_exc()
+        known = _failure(e)
+        if known is None:
+            code, line = EXIT_FAILED, (f"internal error {type(e).__name__}: {e} (a bug: rerun with --debug for "
+                                       "the traceback and report it)")
+        else:
+            code, line = known
+        if code == EXIT_INTERRUPTED:
+            import signal
+            signal.signal(signal.SIGINT, signal.SIG_IGN)    # a second Ctrl-C while exiting: no chained traceback
+        from animgan.adapters.base import printable
+        print(f"animgan: {printable(line)}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -96,7 +96,7 @@ def make_copies(base: Path, folder: Path, copies: int) -> list[Path]:
         dst = folder / f"copy{j:02d}"
         if not dst.is_dir():
             shutil.copytree(base, dst)
-            files, _ = list_inputs([dst])
+            files, _, _ = list_inputs([dst])
             for f in files:
                 with open(f, "ab") as fh:
                     fh.write(b"\n" * j)
@@ -106,7 +106,7 @@ def make_copies(base: Path, folder: Path, copies: int) -> list[Path]:
 
 def input_mb(paths: list[Path]) -> float:
     from animgan.pipeline.build import list_inputs
-    files, _ = list_inputs(paths)
+    files, _, _ = list_inputs(paths)
     return sum(f.stat().st_size for f in files) / 1e6
 
 

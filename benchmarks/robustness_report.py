@@ -1,4 +1,4 @@
-"""`python -m benchmarks.robustness_report [--scale N] [--kills N] [--fuzz-examples N] [--no-shared]`:
+"""`python -m benchmarks.robustness_report [--scale N] [--kills N] [--fuzz-examples N] [--soak-rounds N] [--no-shared]`:
 the robustness checks of tests/test_robustness_*.py at a larger scale, as one honest report.
 
 1. bad inputs: every kind of damage (tests/robustness_corpus.py) to sample-corpus files and to a
@@ -6,7 +6,10 @@ the robustness checks of tests/test_robustness_*.py at a larger scale, as one ho
    refused cleanly / read (damage left a valid file) / ignored (no adapter claims it) / crash / hang;
 2. fuzzing: the hypothesis properties with more examples;
 3. kills: SIGKILL `build` at random points, resume, compare with an uninterrupted build;
-4. shards: the tamper checks.
+4. shards: the tamper checks;
+5. soak (benchmarks/soak.py): rounds of inputs rewritten, removed and added between and during
+   builds, random SIGINT/SIGKILL, two builds racing on one OUT, each round checked against a fresh
+   build.
 Exits 1 if anything crashed, hung or lost data (so a `make robustness` target fails), else 0.
 """
 from __future__ import annotations
@@ -124,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scale", type=int, default=3, help="more source files and truncation offsets")
     ap.add_argument("--kills", type=int, default=30)
     ap.add_argument("--fuzz-examples", type=int, default=1000, help="hypothesis examples per parser")
+    ap.add_argument("--soak-rounds", type=int, default=200, help="rounds of the soak (0: none)")
     ap.add_argument("--no-shared", action="store_true", help="leave the shared real files out")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
@@ -148,12 +152,16 @@ def main(argv: list[str] | None = None) -> int:
         res["fuzz"] = run_pytest("test_robustness_fuzz.py", {"ROBUSTNESS_EXAMPLES": str(a.fuzz_examples)}, 7200)
         say(f"fuzz ({a.fuzz_examples} examples per parser): {'pass' if res['fuzz']['ok'] else 'FAIL'} "
             f"- {res['fuzz']['summary']} ({res['fuzz']['seconds']} s)", *res["fuzz"]["tail"])
+        soak_ok = True
+        if a.soak_rounds:
+            from benchmarks import soak
+            soak_ok = soak.main(["--rounds", str(a.soak_rounds)]) == 0
     res["seconds"] = round(time.monotonic() - t0, 1)
     say(f"total {res['seconds']} s")
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(res, indent=1, default=str))
-    bad = b["failures"] or not res["fuzz"]["ok"] or k["problems"] or not res["shards"]["ok"]
+    bad = b["failures"] or not res["fuzz"]["ok"] or k["problems"] or not res["shards"]["ok"] or not soak_ok
     return 1 if bad else 0
 
 

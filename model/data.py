@@ -58,11 +58,12 @@ def training_rows(table: pa.Table, split: str | None = "train") -> pa.Table:
 
 def read_all(out: Path, columns: list[str] | None = COLUMNS) -> pa.Table:
     """The ingest shards plus the stage outputs OUT/augmented/ and OUT/negatives/ when built
-    (each through its manifest, hashes checked); a seq_id seen twice is kept once."""
+    (each through its manifest, hashes checked, a stage set refused when it was not made from
+    these ingest shards); a seq_id seen twice is kept once."""
     parts = [mf.read_table(out, columns=columns)]
     for sub in (AUGMENTED_DIR, NEGATIVES_DIR):
         if (Path(out) / sub / mf.MANIFEST).is_file():
-            parts.append(mf.read_table(Path(out) / sub, columns=columns).cast(parts[0].schema))
+            parts.append(mf.read_stage_table(out, Path(out) / sub, columns=columns).cast(parts[0].schema))
     merged = pa.concat_tables(parts)
     ids = np.asarray(merged.column("seq_id").to_pylist(), dtype=object)
     _, first = np.unique(ids, return_index=True)
@@ -97,6 +98,8 @@ def load_main_joint_weights(out: Path, uniform_mix: float = 0.0) -> dict[str, np
     path = Path(out) / MAIN_JOINTS_FILE
     if not path.is_file():
         return None
+    if (path.parent / mf.STAGE_RECORD).is_file():    # a stage's output, not a user's own weights file
+        mf.check_stage(out, path.parent)
     t = pq.read_table(path)
     ids = t.column("seq_id").to_pylist()
     col = next((c for c in ("weights", "joint_weights") if c in t.column_names), None)
@@ -264,6 +267,8 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
 
 def find_embedding(out: Path, embedding: str | Path | None = None) -> Path:
     path = Path(embedding) if embedding else Path(out) / EMBEDDING_FILE
+    if not embedding and path.is_file():
+        mf.check_stage(out, path.parent)     # an embedding trained on other clips is refused
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no pose embedding; run `animgan build` (embedding stage) on "
                                 f"{out} or pass an embedding model")

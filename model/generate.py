@@ -32,7 +32,7 @@ from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
 from animgan.model.networks import Generator, sample_noise
-from animgan.model.train import EMBEDDING_COPY, LAST, TrainConfig, load_checkpoint
+from animgan.model.train import EMBEDDING_COPY, LAST, CheckpointError, TrainConfig, load_checkpoint
 from animgan.ops import kinematics
 from animgan.ops.clips import normalise
 from animgan.ops.contacts import clean_foot_skating
@@ -52,10 +52,15 @@ def load_generator(run_dir: str | Path, checkpoint: str | Path | None = None) ->
     path = Path(checkpoint) if checkpoint else Path(run_dir) / LAST
     if not path.is_file():
         raise GenerationError(f"{path}: no checkpoint (train the run first)")
-    ck = load_checkpoint(path)
-    cfg = TrainConfig.from_dict(ck["config"])
-    g = Generator(cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
-    g.load_state_dict(ck["G"])
+    try:
+        ck = load_checkpoint(path)
+        cfg = TrainConfig.from_dict(ck["config"])
+        g = Generator(cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
+        g.load_state_dict(ck["G"])
+    except CheckpointError as e:
+        raise GenerationError(str(e)) from None
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:   # the format's tag, not its content
+        raise GenerationError(f"{path}: a damaged checkpoint ({type(e).__name__}: {str(e)[:200]})") from None
     g.eval()
     return g, ck, path
 

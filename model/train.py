@@ -327,10 +327,20 @@ def save_checkpoint(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be used (missing, damaged, not animgan's)."""
+
+
 def load_checkpoint(path: str | Path) -> dict:
-    ck = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such checkpoint") from None
+    except Exception as e:   # torch raises many kinds on a damaged file (RuntimeError, UnpicklingError, EOFError)
+        raise CheckpointError(f"{path}: damaged or not a checkpoint ({type(e).__name__}: "
+                              f"{str(e).strip().splitlines()[0][:200] if str(e).strip() else 'unreadable'})") from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not an animgan STC-GAN checkpoint (format {CHECKPOINT_FORMAT})")
+        raise CheckpointError(f"{path}: not an animgan STC-GAN checkpoint (format {CHECKPOINT_FORMAT})")
     return ck
 
 

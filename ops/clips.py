@@ -86,16 +86,35 @@ def normalise(rotations: np.ndarray, root: np.ndarray,
     return quat.make_continuous(rot), pos
 
 
+RESAMPLE_VALUES = 1 << 18   # source-rate float64 values low-passed at once (2 MB; a 3,000-frame take in one pass)
+
+
+def _resampled(take: Take, names: list[str], times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The gap-filled points `names` at 5 fps: (new times, (T', len(names), 3)).
+
+    A few points at a time: the low-pass makes several source-rate copies of what it filters,
+    and filtering every point at once peaked at 3.7x the take's points (330 MB on a 93 MB BVH).
+    Each column is filtered and interpolated on its own, so the grouping changes no value."""
+    per = max(1, RESAMPLE_VALUES // (3 * len(times)))
+    new_t, parts = None, []
+    for k in range(0, len(names), per):
+        stack = np.stack([fill_gaps(np.asarray(take.points[n], dtype=np.float64), times)
+                          for n in names[k:k + per]], axis=1)
+        new_t, pts = resample.resample(stack, times, take.source_fps)
+        parts.append(pts)
+    return new_t, parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+
 def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MIN_FRAMES) -> list[Clip]:
     """Retarget a take onto the canonical skeleton and cut it into normalised 5 fps clips."""
     times = np.asarray(take.times, dtype=np.float64)
     if times.ndim != 1 or len(times) < 1 or not np.all(np.diff(times) > 0):
         raise ClipError("frame times must be strictly increasing")
     names = [n for n in retarget.BODY_POINTS if n in take.points]
-    stack = np.stack([fill_gaps(np.asarray(take.points[n], dtype=np.float64), times) for n in names], axis=1)
-    if not np.isfinite(stack[:, [names.index(n) for n in retarget.REQUIRED if n in names]]).any():
+    # gap filling keeps a track's finite values, so the raw points answer this
+    if not any(np.isfinite(take.points[n]).any() for n in retarget.REQUIRED if n in names):
         raise ClipError("no frame has the required body points")
-    new_t, pts = resample.resample(stack, times, take.source_fps)
+    new_t, pts = _resampled(take, names, times)
     if len(new_t) < min_frames:
         raise ClipError(f"take too short: {times[-1] - times[0]:.2f} s gives {len(new_t)} frame(s) "
                         f"at {resample.TARGET_FPS:g} fps (need {min_frames})")

@@ -1,22 +1,35 @@
 """`animgan build`: files -> adapters -> retargeting -> validated Parquet shards.
 
 Each input is processed on its own (a local process pool by default) into a per-input part in
-OUT/.parts/, named by the input's SHA-256 and the build settings and written atomically; the
-shards are then assembled in a fixed order.  So a killed build resumes where it stopped, an
-unchanged input is never processed twice, and the output does not depend on the worker count.
+OUT/.parts/, written atomically and named by the input's identity (its content, its path and the
+companion files beside it, see `identify`) and the build settings (with the content of any model
+its adapter uses); the shards are then assembled in a fixed order.  So a killed build resumes
+where it stopped, an unchanged input is never processed twice, and the output does not depend on
+the worker count.  An input is hashed before and after it is read, and a part is reused only when
+its bytes hash to what its record says: a file rewritten during a build is refused, never cached.
 
-The pool (pebble's) gives each input a time limit and its own fate: an input whose reader hangs
-past the limit, or whose worker dies (a native crash, an out-of-memory kill), is reported against
+One build at a time holds OUT (pipeline.outlock).  The pool (pebble's) gives each input a time
+limit, a memory bound and its own fate: an input whose reader hangs past the limit, allocates
+past its bound, or whose worker dies (a native crash, an out-of-memory kill), is reported against
 that file and the build goes on.  A dead worker's input is tried once more before it is reported,
-since a kill may have come from memory the other workers held.
+since a kill may have come from memory the other workers held.  Ctrl-C stops the build in order
+(BuildInterrupted): queued inputs are cancelled, the parts already written are kept.
+
+Stage outputs (OUT/augmented/, ...) record the ingest shard set they were made from; a build
+whose ingest set changed removes those that no longer match (`drop_stale_stages`), and readers
+refuse a stale one (`schemas.manifest.check_stage`).
 """
 from __future__ import annotations
 
+import dataclasses
+import errno
 import hashlib
 import json
 import multiprocessing
 import os
+import shutil
 import signal
+import stat
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
@@ -28,10 +41,12 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 from pebble import ProcessExpired, ProcessPool
-from animgan.adapters.base import AdapterError, adapter_for, sha256_file, why_unread
+from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters, companions_of, is_file, memory_bound, printable,
+                                   sha256_file, why_unread)
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops.retarget import RetargetError
+from animgan.pipeline import outlock
 from animgan.pipeline.rows import clips_to_table
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
 from animgan.schemas import manifest as mf
@@ -54,13 +69,58 @@ class Settings:
     joint_map: str | None = None
     max_frames: int = clipops.MAX_FRAMES
     lifter: str | None = None            # 2D -> 3D lifting model for 2D keypoint files
+    # adapter -> [[path, sha256 or None, size, mtime_ns], ...] of the files it depends on beyond
+    # its input (models found through options or the environment): see resolve_dependencies
+    deps: dict[str, list] = field(default_factory=dict)
 
     def key(self) -> str:
-        blob = json.dumps({**asdict(self), "v": PIPELINE_VERSION}, sort_keys=True)
+        """The settings every input shares (not the per-adapter dependencies)."""
+        blob = json.dumps({**{k: v for k, v in asdict(self).items() if k != "deps"}, "v": PIPELINE_VERSION},
+                          sort_keys=True)
         for f in (self.joint_map, self.lifter):
             if f:
                 blob += sha256_file(f)
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+    def options(self) -> dict:
+        """The read options every adapter is called with."""
+        options = {"unit": self.unit, "up": self.up, "joint_map": self.joint_map}
+        if self.lifter:
+            options["lifter"] = self.lifter
+        return options
+
+    def key_for(self, adapter: Adapter | None) -> str:
+        """The part key of one adapter's inputs: the shared settings and, by content, the files
+        that adapter depends on (so retraining a model in place, or pointing $ANIMGAN_LIFTER
+        elsewhere, rebuilds its clips and no other adapter's)."""
+        deps = self.deps.get(adapter.name) if adapter is not None else None
+        if adapter is not None and adapter.dependencies and deps is None:
+            deps = dependency_stamps(adapter, self.options())
+        if not deps:
+            return self.key()
+        blob = self.key() + json.dumps([[d[0], d[1]] for d in deps])
+        return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def dependency_stamps(adapter: Adapter, options: dict, content: bool = True) -> list[list]:
+    """[path, sha256 (None: absent, or not asked for), size, mtime_ns] of each file `adapter`
+    depends on."""
+    out = []
+    for f in adapter.dependencies(options) if adapter.dependencies else []:
+        try:
+            st = os.stat(f)
+            out.append([str(f), sha256_file(f) if content else None, st.st_size, st.st_mtime_ns])
+        except OSError:
+            out.append([str(f), None, None, None])
+    return out
+
+
+def resolve_dependencies(settings: Settings, files: list[Path]) -> Settings:
+    """Settings with each used adapter's dependencies hashed once (the driver does it, not
+    every worker for every input)."""
+    used = {a.name: a for a in (adapter_for(f) for f in files) if a is not None and a.dependencies}
+    deps = {name: dependency_stamps(a, settings.options()) for name, a in sorted(used.items())}
+    return dataclasses.replace(settings, deps=deps)
 
 
 @dataclass
@@ -68,92 +128,275 @@ class InputResult:
     path: str
     sha256: str
     adapter: str
-    status: str                      # "ok", "failed"
+    status: str                      # "ok", "failed", "duplicate"
     clips: int = 0
     frames: int = 0
     source_frames: int = 0
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
+    part: str | None = None          # the cached part's file stem under OUT/.parts/
 
 
-def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path]]:
-    """The inputs (unique, in order) and the files found in folders that no adapter reads.
+def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path], list[InputResult]]:
+    """The inputs (unique, in order), the files found in folders that no adapter reads, and the
+    paths named on the command line that cannot be inputs (missing, a FIFO...), as failures.
 
     A file named on its own is always an input, so one no adapter reads is a failure with its
     reason; a folder's other files (READMEs, description tables beside the takes) are only
-    listed as ignored."""
-    found, ignored = [], []
+    listed as ignored.  Symlinked subfolders are followed (each real folder once).  Nothing that
+    is not a regular file is ever opened: opening a FIFO would block the build."""
+    found, ignored, bad = [], [], []
     for p in paths:
         p = Path(p)
-        if p.is_dir():
-            files = sorted(f for f in p.rglob("*") if f.is_file() and not any(
-                part.startswith(".") for part in f.relative_to(p).parts))
-            for f in files:
+        try:
+            st = os.stat(p)
+        except OSError as e:
+            bad.append(_refused(p, "no such file or folder" if e.errno == errno.ENOENT else f"cannot open: {e.strerror}"))
+            continue
+        if stat.S_ISDIR(st.st_mode):
+            for f in _walk(p):
                 (found if adapter_for(f) else ignored).append(f)
-        elif p.is_file():
+        elif stat.S_ISREG(st.st_mode):
             found.append(p)
         else:
-            raise FileNotFoundError(f"{p}: no such file or folder")
+            bad.append(_refused(p, f"not a regular file ({_file_kind(st.st_mode)}): only files and folders are read"))
     seen, unique = set(), []
     for f in found:
-        key = str(f.resolve())
+        key = os.path.realpath(f)
         if key not in seen:
             seen.add(key)
             unique.append(f)
-    return unique, ignored
+    return unique, ignored, bad
+
+
+def _walk(root: Path) -> Iterator[Path]:
+    """The regular files under `root` in sorted order, hidden names skipped, symlinked folders
+    followed once each (a link cycle ends where a real folder repeats)."""
+    seen: set[tuple[int, int]] = set()
+    out: list[Path] = []
+    for folder, dirs, names in os.walk(root, followlinks=True):
+        try:
+            st = os.stat(folder)
+        except OSError:
+            dirs[:] = []
+            continue
+        if (st.st_dev, st.st_ino) in seen:
+            dirs[:] = []
+            continue
+        seen.add((st.st_dev, st.st_ino))
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        for n in names:
+            if n.startswith("."):
+                continue
+            f = Path(folder) / n
+            try:
+                if stat.S_ISREG(os.stat(f).st_mode):
+                    out.append(f)
+            except OSError:
+                continue   # a dangling link
+    return iter(sorted(out))
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a file"
+
+
+def _refused(path: Path, why: str) -> InputResult:
+    return InputResult(printable(str(path)), "", "?", "failed", error=f"{printable(str(path))}: {why}")
+
+
+def identify(path: Path, adapter: Adapter | None) -> tuple[str, str]:
+    """(content hash, identity) of an input.  The content hash (the adapter's fingerprint, else the
+    file's SHA-256) names the take in its rows and finds byte-identical inputs; the identity adds
+    what else decides its clips - the path as given (rows carry it, and the folder names the data
+    set) and the companion files beside it, present or not - and names the cached part."""
+    content = adapter.fingerprint(path) if adapter is not None and adapter.fingerprint else sha256_file(path)
+    companions = [[c.name, sha256_file(c) if is_file(c) else None] for c in companions_of(adapter, path)]
+    blob = json.dumps([printable(str(path)), content, companions])
+    return content, hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def _cached(stem: str, parts_dir: Path, content: str, path: str) -> InputResult | None:
+    """The recorded result of an earlier read of the same input, trusted only when its record is
+    whole and its part's bytes hash to what the record says they were written as."""
+    try:
+        rec = json.loads((parts_dir / f"{stem}.json").read_text())
+        res = InputResult(**{**{k: v for k, v in rec.items() if k != "part_sha256"}, "path": path})
+    except (OSError, ValueError, TypeError):
+        return None
+    if res.sha256 != content or res.part != stem:
+        return None
+    if res.status == "ok" and res.clips:
+        try:
+            if mf.file_sha256(parts_dir / f"{stem}.parquet") != rec.get("part_sha256"):
+                return None
+        except OSError:
+            return None
+    return res
 
 
 def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
-    """Read one input into its part file (or an error record).  Runs in a worker process."""
+    """Read one input into its part file (or an error record).  Runs in a worker process.
+
+    The input and its companions are hashed before and after the read: a file rewritten while
+    it was read is refused (and nothing is cached for it), so a part never holds another
+    version's motion under this version's name."""
     path_p = Path(path)
+    shown = printable(path)
     adapter = adapter_for(path_p)
     name = adapter.name if adapter else "?"
     try:
-        sha = adapter.fingerprint(path_p) if adapter is not None and adapter.fingerprint else sha256_file(path_p)
+        content, ident = identify(path_p, adapter)
     except OSError as e:
-        return InputResult(path, "", name, "failed", error=f"{path}: cannot read: {e}")
-    part = Path(parts_dir) / f"{sha}-{settings.key()}.parquet"
-    record = part.with_suffix(".json")
-    if part.is_file() and record.is_file():
-        try:
-            return InputResult(**{**json.loads(record.read_text()), "path": path})
-        except (json.JSONDecodeError, TypeError):
-            pass  # a damaged record: redo the input
-    result = InputResult(path, sha, name, "ok")
+        return InputResult(shown, "", name, "failed", error=f"{shown}: cannot read: {e.strerror or e}")
+    stem = f"{ident}-{settings.key_for(adapter)}"
+    parts = Path(parts_dir)
+    cached = _cached(stem, parts, content, shown)
+    if cached is not None:
+        return cached
+    result = InputResult(shown, content, name, "ok", part=stem)
+    keep_record = True
+    data = b""
     try:
         if adapter is None:
-            raise AdapterError(path, why_unread(path_p))
+            raise AdapterError(shown, why_unread(path_p))
         clips: list[Clip] = []
-        options = {"unit": settings.unit, "up": settings.up, "joint_map": settings.joint_map}
-        if settings.lifter:
-            options["lifter"] = settings.lifter
-        for take in adapter.read(path_p, **options):
+        for take in adapter.read(path_p, **settings.options()):
             result.source_frames += len(take.times)
             result.warnings += take.warnings
+            if take.provenance.source_sha256 != content:
+                raise AdapterError(shown, "changed while it was being read (its content hash moved during the "
+                                          "read); it is not used this time: rerun the build")
             try:
                 clips += clipops.take_to_clips(take, max_frames=settings.max_frames)
             except (clipops.ClipError, RetargetError) as e:
-                raise AdapterError(path, f"track {take.provenance.track}: {e}") from None
+                raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
+        if identify(path_p, adapter) != (content, ident) or _deps_moved(settings, adapter):
+            raise AdapterError(shown, "changed while it was being read (it, a sidecar beside it or a model "
+                                      "it uses was rewritten during the build); it is not used this time: "
+                                      "rerun the build")
         table = clips_to_table(clips)
         problems = validate_table(table)
         if problems:
-            raise AdapterError(path, f"output fails validation: {problems[0]}")
+            raise AdapterError(shown, f"output fails validation: {problems[0]}")
         result.clips = table.num_rows
         result.frames = int(sum(c.n_frames for c in clips))
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf, compression="zstd")
-        mf.atomic_write_bytes(part, buf.getvalue().to_pybytes())
+        data = buf.getvalue().to_pybytes()
+        mf.atomic_write_bytes(parts / f"{stem}.parquet", data)
     except AdapterError as e:
-        result.status, result.error = "failed", str(e)
+        result.status, result.error = "failed", printable(str(e))
+        keep_record = "changed while it was being read" not in result.error
     except MemoryError:
-        result.status, result.error = "failed", f"{path}: out of memory reading this file"
+        result.status, keep_record = "failed", False
+        result.error = f"{shown}: out of memory reading this file" + (
+            f" (over its bound of {_BOUND[0] / 2**20:.0f} MB; --max-memory sets it)" if _BOUND[0] else "")
+    except FileNotFoundError as e:
+        result.status, keep_record = "failed", False
+        result.error = f"{shown}: disappeared while it was being read ({e.strerror}); rerun the build"
+    except OSError as e:
+        if e.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):
+            raise     # the output's trouble, not this file's: the build stops and says so
+        result.status, keep_record = "failed", False
+        result.error = f"{shown}: cannot read: {e.strerror or e}"
     except Exception as e:  # a bug must not stop the build: report it against the file
-        result.status = "failed"
-        result.error = f"{path}: internal error {type(e).__name__}: {e}"
-        result.warnings.append(traceback.format_exc(limit=3))
-    if result.status == "ok" or (result.error and "internal error" not in result.error):
-        mf.atomic_write_json(record, {k: v for k, v in asdict(result).items() if k != "path"})
+        result.status, keep_record = "failed", False
+        result.error = printable(f"{shown}: internal error {type(e).__name__}: {e}")
+        result.warnings.append(printable(traceback.format_exc(limit=3)))
+    result.warnings = [printable(w) for w in result.warnings]
+    if keep_record:
+        rec = {k: v for k, v in asdict(result).items() if k != "path"}
+        rec["part_sha256"] = hashlib.sha256(data).hexdigest() if data else None
+        mf.atomic_write_json(parts / f"{stem}.json", rec)
     return result
+
+
+def _deps_moved(settings: Settings, adapter: Adapter | None) -> bool:
+    """Whether a file the adapter depends on changed since the build hashed it (by size/mtime)."""
+    if adapter is None or not adapter.dependencies:
+        return False
+    before = settings.deps.get(adapter.name)
+    if before is None:
+        return False
+    now = dependency_stamps(adapter, settings.options(), content=False)
+    return [d[2:] for d in before] != [d[2:] for d in now]
+
+
+# The memory bound of the input a worker is reading now (bytes; 0: none), for its error message.
+_BOUND = [0]
+
+
+def _worker_init(environ: dict[str, str]) -> None:
+    """A pool worker: the build's environment (forkserver children inherit the fork server's,
+    from whenever it started: a model found through $ANIMGAN_LIFTER must be the one the build
+    hashed); leave Ctrl-C to the build, which stops the workers in order (see run_inputs); load
+    what every read needs before any input's memory bound applies, so the bound measures the
+    input, not the imports (the adapters, scipy's filters) or OpenBLAS's per-thread buffers
+    (which abort the process when they cannot be allocated later)."""
+    os.environ.clear()
+    os.environ.update(environ)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import numpy as np
+    import scipy.signal  # noqa: F401  (ops.clips imports it lazily)
+
+    from animgan.adapters.base import adapters
+    adapters()
+    a = np.ones((256, 256))
+    a @ a
+
+
+def memory_limit(path: str, max_memory_mb: float | None) -> int:
+    """The peak memory (bytes above the worker's own) one input may take: `max_memory_mb` if
+    given (0: none), else its adapter's bound from the file size (adapters.base.memory_bound:
+    512 MiB + 16 x the size)."""
+    if max_memory_mb is not None:
+        return int(max_memory_mb * 2**20)
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        size = 0
+    adapter = adapter_for(Path(path))
+    return (adapter.memory if adapter is not None and adapter.memory else memory_bound)(size)
+
+
+def _vm_data() -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmData:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def bounded(work: Callable[[str, Settings, str], InputResult], limit: int, path: str, settings: Settings,
+            parts_dir: str) -> InputResult:
+    """`work` under a data-segment limit of `limit` bytes above what the worker holds now
+    (RLIMIT_DATA: heap and private writable mappings, not code or shared libraries), so an
+    allocation past it fails as MemoryError in this input alone.  Linux; elsewhere unbounded."""
+    try:
+        import resource
+    except ImportError:
+        return work(path, settings, parts_dir)
+    now = _vm_data()
+    if not limit or now is None:
+        return work(path, settings, parts_dir)
+    soft, hard = resource.getrlimit(resource.RLIMIT_DATA)
+    cap = now + limit
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    resource.setrlimit(resource.RLIMIT_DATA, (cap, hard))
+    _BOUND[0] = limit
+    try:
+        return work(path, settings, parts_dir)
+    finally:
+        _BOUND[0] = 0
+        resource.setrlimit(resource.RLIMIT_DATA, (soft, hard))
 
 
 def _progress(it, total, desc, enabled):
@@ -178,7 +421,8 @@ def _lost(path: str, why: str) -> InputResult:
     """An input whose worker gave no result: a failure against the file (not cached in the parts,
     so the next build tries it again, perhaps with a longer --timeout)."""
     adapter = adapter_for(Path(path))
-    return InputResult(path, "", adapter.name if adapter else "?", "failed", error=f"{path}: {why}")
+    return InputResult(printable(path), "", adapter.name if adapter else "?", "failed",
+                       error=f"{printable(path)}: {why}")
 
 
 def _death(e: ProcessExpired) -> str:
@@ -195,48 +439,110 @@ def _death(e: ProcessExpired) -> str:
             "reader, or memory")
 
 
+class BuildInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the build; the parts of the inputs read so far are kept."""
+
+    def __init__(self, done: int, total: int):
+        super().__init__(f"{done} of {total} input(s) were read and are kept")
+        self.done, self.total = done, total
+
+
+INTERRUPT_GRACE_S = 3.0    # running inputs get this long to finish after Ctrl-C, then are killed
+
+
 def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: int,
                progress: bool, timeout_s: float | None = None,
-               work: Callable[[str, Settings, str], InputResult] = process_input) -> list[InputResult]:
+               work: Callable[[str, Settings, str], InputResult] = process_input,
+               max_memory_mb: float | None = None) -> list[InputResult]:
     """Every input through `work` (process_input), in worker processes (`workers` = 0: in this
-    process, for debugging: no time limit and no crash isolation).  Results in input order."""
+    process, for debugging: no time limit, memory bound or crash isolation).  Results in input
+    order.  Ctrl-C cancels what has not started, gives running inputs INTERRUPT_GRACE_S to finish
+    (a second Ctrl-C: none), then raises BuildInterrupted."""
     args = [str(f) for f in files]
     if not args:
         return []
     if workers <= 0:
-        it: Iterator[InputResult] = (work(a, settings, str(parts_dir)) for a in args)
-        return list(_progress(it, len(args), "ingest", progress))
+        done: list[InputResult] = []
+        try:
+            for r in _progress((work(a, settings, str(parts_dir)) for a in args), len(args), "ingest", progress):
+                done.append(r)
+        except KeyboardInterrupt:
+            raise BuildInterrupted(len(done), len(args)) from None
+        return done
     # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch) can
     # leave a child holding a dead thread's lock; the workers then die (seen with Ray).
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
     results: list[InputResult | None] = [None] * len(args)
     bar = _progress(None, len(args), "ingest", progress) if progress else None
-    with ProcessPool(max_workers=min(workers, len(args)), context=ctx) as pool:
-        def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
+    pool = ProcessPool(max_workers=min(workers, len(args)), context=ctx, initializer=_worker_init,
+                       initargs=(dict(os.environ),))
+
+    def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
+        limit = input_timeout(args[k], timeout_s)
+        job = (work, memory_limit(args[k], max_memory_mb), args[k], settings, str(parts_dir))
+        return pool.schedule(bounded, args=job, timeout=limit), (k, attempt)
+
+    def settle(fut: Future, k: int, attempt: int) -> None:
+        try:
+            results[k] = fut.result()
+        except FutureTimeout:
             limit = input_timeout(args[k], timeout_s)
-            return pool.schedule(work, args=(args[k], settings, str(parts_dir)), timeout=limit), (k, attempt)
-        pending = dict(submit(k, 0) for k in range(len(args)))
+            results[k] = _lost(args[k], f"no result after {limit:.0f} s: the reader hung or is too "
+                                        "slow (--timeout sets the limit per input)")
+        except ProcessExpired as e:
+            if attempt < CRASH_RETRIES:
+                nf, key = submit(k, attempt + 1)
+                pending[nf] = key
+                return
+            results[k] = _lost(args[k], _death(e))
+        if bar is not None:
+            bar.update(1)
+
+    pending: dict[Future, tuple[int, int]] = {}
+    try:
+        pending.update(submit(k, 0) for k in range(len(args)))
         while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                k, attempt = pending.pop(fut)
-                try:
-                    results[k] = fut.result()
-                except FutureTimeout:
-                    limit = input_timeout(args[k], timeout_s)
-                    results[k] = _lost(args[k], f"no result after {limit:.0f} s: the reader hung or is too "
-                                                "slow (--timeout sets the limit per input)")
-                except ProcessExpired as e:
-                    if attempt < CRASH_RETRIES:
-                        nf, key = submit(k, attempt + 1)
-                        pending[nf] = key
-                        continue
-                    results[k] = _lost(args[k], _death(e))
-                if bar is not None:
-                    bar.update(1)
-    if bar is not None:
-        bar.close()
+            done_now, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done_now:
+                settle(fut, *pending.pop(fut))
+    except KeyboardInterrupt:
+        _wind_down(pool, pending, results)
+        raise BuildInterrupted(sum(r is not None for r in results), len(args)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+        pool.stop()
+        pool.join()
     return results  # type: ignore[return-value]
+
+
+def _wind_down(pool: ProcessPool, pending: dict[Future, tuple[int, int]], results: list) -> None:
+    """After Ctrl-C: cancel queued inputs, let running ones finish within the grace time."""
+    for fut in pending:
+        fut.cancel()              # a queued input never starts; a running one is not cancelled
+    running = [f for f in pending if not f.cancelled()]
+    try:
+        finished, _ = wait(running, timeout=INTERRUPT_GRACE_S)
+    except KeyboardInterrupt:     # a second Ctrl-C: no grace
+        finished = set()
+    for fut in finished:
+        k, _ = pending[fut]
+        try:
+            results[k] = fut.result(timeout=0)
+        except Exception:
+            pass
+
+
+def _split_companions(ignored: list[Path], results: list[InputResult]) -> tuple[list[Path], int]:
+    """The ignored files less the inputs' declared companions (sidecars read with a take are not
+    'left out'), and how many companions were found."""
+    if not ignored:
+        return ignored, 0
+    known = adapters()
+    comp = {os.path.realpath(c) for r in results if r.adapter in known
+            for c in companions_of(known[r.adapter], Path(r.path))}
+    rest = [p for p in ignored if os.path.realpath(p) not in comp]
+    return rest, len(ignored) - len(rest)
 
 
 def _mark_duplicates(results: list[InputResult]) -> None:
@@ -253,37 +559,68 @@ def _mark_duplicates(results: list[InputResult]) -> None:
             first[r.sha256] = r.path
 
 
+def part_table(out: Path, r: InputResult) -> pa.Table:
+    """An input's cached clips, checked to be that input's (every row names its content hash)."""
+    t = pq.read_table(out / PARTS / f"{r.part}.parquet")
+    if t.num_rows != r.clips or set(t.column("source_sha256").to_pylist()) - {r.sha256}:
+        raise RuntimeError(f"{out / PARTS / r.part}.parquet: does not hold the clips its record says "
+                           f"({r.path}); remove {out / PARTS} and rebuild")
+    return t
+
+
 def assemble(out: Path, results: list[InputResult], settings: Settings, shard_rows: int) -> list[dict]:
     """Stream the parts, in input order, into shards of at most `shard_rows` rows."""
     writer = ShardWriter(out, shard_rows)
     for r in results:
         if r.status == "ok" and r.clips:
-            writer.add(pq.read_table(out / PARTS / f"{r.sha256}-{settings.key()}.parquet"))
+            writer.add(part_table(out, r))
     return writer.close()
 
 
 def build(paths: list[str | Path], out: str | Path, settings: Settings | None = None,
           workers: int | None = None, shard_rows: int = DEFAULT_SHARD_ROWS,
           progress: bool = True, executor: str = "local", address: str | None = None,
-          timeout_s: float | None = None) -> dict:
+          timeout_s: float | None = None, max_memory_mb: float | None = None, wait_lock: bool = False,
+          lock: bool = True) -> dict:
     """Build (or resume, or update) the data set in `out`.  Returns the manifest.
 
-    `executor="ray"` runs the per-input work as Ray tasks (`address` of an existing cluster, or a
-    local Ray instance); everything else, and the output, is the same as a local build.
-    `timeout_s` limits each input of a local build (None: by its size, see input_timeout; 0: none)."""
-    settings = settings or Settings()
+    One build at a time per `out` (pipeline.outlock: another raises OutBusy, or is waited for
+    with `wait_lock`; `lock=False`: the caller holds it).  `executor="ray"` runs the per-input work as Ray tasks (`address` of an existing
+    cluster, or a local Ray instance); everything else, and the output, is the same as a local
+    build.  `timeout_s` limits each input of a local build (None: by its size, see input_timeout;
+    0: none), `max_memory_mb` its memory (None: by its size, see memory_limit; 0: none)."""
     out = Path(out)
+    outlock.prepare(out)
+    if not lock:     # the caller holds OUT's lock (the CLI, across ingest and stages)
+        return _build_locked(paths, out, settings or Settings(), workers, shard_rows, progress, executor,
+                             address, timeout_s, max_memory_mb)
+    with outlock.hold(out, wait=wait_lock):
+        return _build_locked(paths, out, settings or Settings(), workers, shard_rows, progress, executor,
+                             address, timeout_s, max_memory_mb)
+
+
+def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, progress, executor, address,
+                  timeout_s, max_memory_mb) -> dict:
     (out / PARTS).mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    files, ignored = list_inputs(paths)
+    files, ignored, refused = list_inputs(paths)
+    settings = resolve_dependencies(settings, files)
     workers = workers if workers is not None else min(os.cpu_count() or 1, 8)
-    if executor == "ray":
-        from animgan.pipeline.executors import run_inputs_ray
-        results = run_inputs_ray(files, settings, out / PARTS, address=address, progress=progress)
-    elif executor == "local":
-        results = run_inputs(files, settings, out / PARTS, workers, progress, timeout_s)
-    else:
-        raise ValueError(f"unknown executor {executor!r} (local or ray)")
+    try:
+        if executor == "ray":
+            from animgan.pipeline.executors import run_inputs_ray
+            results = run_inputs_ray(files, settings, out / PARTS, address=address, progress=progress)
+        elif executor == "local":
+            results = run_inputs(files, settings, out / PARTS, workers, progress, timeout_s,
+                                 max_memory_mb=max_memory_mb)
+        else:
+            raise ValueError(f"unknown executor {executor!r} (local or ray)")
+    except BuildInterrupted:
+        raise
+    except KeyboardInterrupt:       # Ray's: its tasks are gone with it; finished parts are kept
+        raise BuildInterrupted(0, len(files)) from None
+    results = refused + results
+    ignored, companions = _split_companions(ignored, results)
     _mark_duplicates(results)
     shards = assemble(out, results, settings, shard_rows)
     failures = [{"path": r.path, "reason": r.error} for r in results if r.status == "failed"]
@@ -298,26 +635,49 @@ def build(paths: list[str | Path], out: str | Path, settings: Settings | None = 
                    "failed": len(failures), "duplicates": len(duplicates),
                    "clips": sum(s["rows"] for s in shards),
                    "frames": sum(r.frames for r in results if r.status == "ok"),
-                   "ignored_files": len(ignored)},
+                   "ignored_files": len(ignored), "companion_files": companions},
         "inputs": [{"path": r.path, "sha256": r.sha256, "adapter": r.adapter, "status": r.status,
                     "clips": r.clips, "source_frames": r.source_frames, "error": r.error}
                    for r in results],
     }
-    report = {"failures": failures, "duplicates": duplicates, "ignored": [str(p) for p in ignored],
+    report = {"failures": failures, "duplicates": duplicates, "ignored": [printable(str(p)) for p in ignored],
               "warnings": {r.path: r.warnings for r in results if r.warnings},
               "seconds": round(time.time() - t0, 3)}
     mf.atomic_write_json(out / mf.REPORT, report)
     mf.atomic_write_json(out / mf.MANIFEST, manifest)
-    _remove_unlisted(out, shards, results, settings)
+    drop_stale_stages(out, mf.ingest_id(manifest))
+    _remove_unlisted(out, shards, results)
     return manifest
 
 
-def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult], settings: Settings) -> None:
-    """After the manifest is in place: drop shards and parts it no longer refers to."""
+STAGE_DIRS = ("embedding", "augmented", "negatives", "main_joints")
+
+
+def drop_stale_stages(out: Path, ingest: str) -> list[str]:
+    """Remove stage outputs not made from this ingest set (a later stage run rebuilds them): the
+    record a reader trusts goes first, so a kill midway leaves a folder no reader accepts.  A folder
+    with no stage record is a user's own file (main-joint weights made elsewhere) and is kept."""
+    dropped = []
+    for name in STAGE_DIRS:
+        folder = out / name
+        recorded = (folder / mf.MANIFEST).is_file() or (folder / mf.STAGE_RECORD).is_file()
+        if recorded and mf.stage_ingest(folder) != ingest:
+            for rec in (mf.MANIFEST, mf.STAGE_RECORD):
+                (folder / rec).unlink(missing_ok=True)
+            shutil.rmtree(folder, ignore_errors=True)
+            dropped.append(name)
+    if dropped:
+        (out / "stages.json").unlink(missing_ok=True)
+    return dropped
+
+
+def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult]) -> None:
+    """After the manifest is in place: drop shards and parts it no longer refers to, and the
+    temporaries of writers that are gone (this build holds OUT's lock, so no other build's)."""
     remove_unlisted(out, shards)
-    live = {f"{r.sha256}-{settings.key()}" for r in results}
-    for f in (out / PARTS).glob("*"):
-        stem = f.name.split(".")[0]
+    live = {r.part for r in results if r.part}
+    for f in (out / PARTS).iterdir():
+        stem = f.name.rsplit(".", 1)[0] if not f.name.startswith(".") else ""
         if stem not in live:
             f.unlink(missing_ok=True)
     for f in out.glob(".*.tmp"):   # a manifest or report write cut short by a kill

@@ -151,7 +151,7 @@ def _collect(ray, refs: dict[Any, int], owner: dict[Any, Any], args: list[str],
 
 def _check_parts_visible(results: list[InputResult], settings: Settings, parts_dir: Path) -> None:
     missing = [r.path for r in results if r.status == "ok" and r.clips
-               and not (parts_dir / f"{r.sha256}-{settings.key()}.parquet").is_file()]
+               and not (parts_dir / f"{r.part}.parquet").is_file()]
     if missing:
         raise RuntimeError(
             f"{len(missing)} part file(s) written by Ray workers are not visible from the driver under "

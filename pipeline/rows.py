@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pyarrow as pa
+from animgan.adapters.base import printable
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Provenance
 from animgan.ops.kinematics import forward_kinematics
@@ -18,21 +19,27 @@ def derived_id(parents: list[str], operator: str, salt: str | int = 0) -> str:
     return hashlib.sha256(key.encode()).hexdigest()[:20]
 
 
+def _text(s: str | None) -> str | None:
+    return None if s is None else printable(s)
+
+
 def clips_to_table(clips: list[Clip]) -> pa.Table:
+    """Rows of `clips`; text from file names is made valid UTF-8 (see adapters.base.printable)."""
     rows: dict[str, list] = {f.name: [] for f in SCHEMA}
     for c in clips:
         p = c.provenance
         jp = forward_kinematics(c.rotations, c.root_position).astype(np.float32)
         values = {
-            "seq_id": c.seq_id, "source": p.source, "dataset": p.dataset, "source_path": p.source_path,
+            "seq_id": c.seq_id, "source": p.source, "dataset": _text(p.dataset), "source_path": _text(p.source_path),
             "source_sha256": p.source_sha256, "start_time": c.start_time, "source_fps": c.source_fps,
             "fps": c.fps, "n_frames": c.n_frames,
             "rotations": c.rotations.reshape(c.n_frames, -1), "root_position": c.root_position,
             "joint_positions": jp.reshape(c.n_frames, -1),
-            "label": p.label, "style": p.style, "subject": p.subject, "split": c.split, "kind": c.kind,
+            "label": _text(p.label), "style": _text(p.style), "subject": _text(p.subject), "split": c.split,
+            "kind": c.kind,
             "parents": list(c.parents), "operator": c.operator, "clip_index": c.clip_index,
             "n_clips_in_take": c.n_clips_in_take, "track": p.track, "group_id": p.group_id,
-            "text": list(p.text), "tags": list(p.tags),
+            "text": [printable(t) for t in p.text], "tags": [printable(t) for t in p.tags],
             "meta_json": json.dumps(p.meta, sort_keys=True, default=str),
         }
         for k, v in values.items():

@@ -46,13 +46,21 @@ class ShardWriter:
         data = buf.getvalue().to_pybytes()
         digest = hashlib.sha256(data).hexdigest()
         name = f"part-{len(self.written):05d}-{digest[:12]}.parquet"
-        mf.atomic_write_bytes(self.folder / SHARDS / name, data)
+        if not _same_file(self.folder / SHARDS / name, data, digest):   # a no-op rebuild writes nothing
+            mf.atomic_write_bytes(self.folder / SHARDS / name, data)
         self.written.append({"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest})
         self.pending, self.n_pending = [], 0
 
     def close(self) -> list[dict]:
         self.flush()
         return self.written
+
+
+def _same_file(path: Path, data: bytes, digest: str) -> bool:
+    try:
+        return path.stat().st_size == len(data) and mf.file_sha256(path) == digest
+    except OSError:
+        return False
 
 
 def remove_unlisted(folder: Path, shards: list[dict]) -> None:

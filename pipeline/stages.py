@@ -18,7 +18,7 @@ import numpy as np
 from animgan.schemas import manifest as mf
 
 EMBEDDING_DIR = "embedding"
-STAGE_FILE = "stage.json"
+STAGE_FILE = mf.STAGE_RECORD
 
 
 class StageSkipped(RuntimeError):
@@ -76,7 +76,8 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     report = emb.train(emb.sample_poses(train, cfg.max_poses, cfg.seed),
                        emb.sample_poses(val, max(1, cfg.max_poses // 10), cfg.seed + 1),
                        folder, cfg, progress=progress)
-    rec = {"key": key, "model": str(model), "sha256": mf.file_sha256(model), "trained": True,
+    rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "model": str(model), "sha256": mf.file_sha256(model),
+           "trained": True,
            "report": asdict(report), "seconds": round(time.time() - t0, 2)}
     mf.atomic_write_json(folder / STAGE_FILE, rec)
     return rec
@@ -132,7 +133,8 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
         return rec
     clips = table_to_clips(mf.read_table(out))
     new, report = aug.augment(clips, Embedder(emb["model"]), st.seed, opts)
-    m = write_shard_set(folder, [clips_to_table(new)] if new else [], {"stage": "augment", "key": key})
+    m = write_shard_set(folder, [clips_to_table(new)] if new else [],
+                        {"stage": "augment", "key": key, "ingest": mf.ingest_id(mf.load(out))})
     mf.atomic_write_json(folder / "balance.json", report)
     rec = {"key": key, "clips": m["totals"]["clips"], "report": {k: report[k] for k in report if "entropy" in k or "ratio" in k}}
     mf.atomic_write_json(folder / STAGE_FILE, rec)
@@ -151,7 +153,8 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     if rec and rec.get("key") == key and (folder / mf.MANIFEST).is_file():
         return rec
     new = neg.negatives(table_to_clips(mf.read_table(out)), st.seed, options=opts)
-    m = write_shard_set(folder, [clips_to_table(new)] if new else [], {"stage": "negatives", "key": key})
+    m = write_shard_set(folder, [clips_to_table(new)] if new else [],
+                        {"stage": "negatives", "key": key, "ingest": mf.ingest_id(mf.load(out))})
     ops: dict[str, int] = {}
     for c in new:
         ops[c.operator] = ops.get(c.operator, 0) + 1
@@ -183,7 +186,7 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
         raise StageSkipped("no label or style with two classes of two takes each to learn main joints from")
     train, y, dropped = mj.training_set(real, field)
     model = mj.fit(train, y, cfg, groups=[mj.take_key(c) for c in train])
-    pool = real + (table_to_clips(mf.read_table(aug)) if aug_key else [])
+    pool = real + (table_to_clips(mf.read_stage_table(out, aug)) if aug_key else [])
     pred, weights, sets = mj.predict(model, pool)
     folder.mkdir(parents=True, exist_ok=True)
     buf = pa.BufferOutputStream()
@@ -193,7 +196,7 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     model.save(tmp)
     tmp.replace(folder / "model.npz")
     report = mj.evaluate(real, field, cfg, eval_splits=("val", "test"))
-    rec = {"key": key, "clips": len(pool), "label_field": field,
+    rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "clips": len(pool), "label_field": field,
            "report": {k: v for k, v in report.items() if k not in ("config",)}}
     mf.atomic_write_json(folder / STAGE_FILE, json.loads(json.dumps(rec, default=str)))
     return rec

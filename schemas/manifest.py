@@ -21,13 +21,29 @@ class ManifestError(ValueError):
     pass
 
 
+def tmp_name(path: Path) -> Path:
+    """The temporary beside `path` (hidden, with the writer's pid); a long name is shortened so
+    the temporary fits NAME_MAX when `path` itself does."""
+    name = path.name if len(path.name.encode(errors="surrogateescape")) <= 200 else \
+        hashlib.sha256(path.name.encode(errors="surrogateescape")).hexdigest()[:16]
+    return path.with_name(f".{name}.{os.getpid()}.tmp")
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """Write to a temporary, fsync, rename: a reader sees the old file or the new one, never part
+    of one; whatever stops the write (a full disk, Ctrl-C) removes the temporary."""
+    tmp = tmp_name(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError) and not e.filename:   # name the file a full disk stopped
+            raise OSError(e.errno, e.strerror, str(path)) from None
+        raise
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
@@ -56,7 +72,71 @@ def load(out: Path) -> dict:
     if major != SCHEMA_VERSION.split(".")[0]:
         raise ManifestError(f"{path}: schema version {m.get('schema_version')} is not readable by "
                             f"this animgan (schema {SCHEMA_VERSION})")
+    problem = _shape_problem(m)
+    if problem:
+        raise ManifestError(f"{path}: malformed manifest: {problem}")
     return m
+
+
+def _shape_problem(m: dict) -> str | None:
+    """What is wrong with the manifest's structure (every reader indexes these fields)."""
+    if not isinstance(m["shards"], list):
+        return "'shards' is not a list"
+    for k, s in enumerate(m["shards"]):
+        if not isinstance(s, dict):
+            return f"shard {k} is not an object"
+        if not isinstance(s.get("path"), str) or not s["path"]:
+            return f"shard {k} has no path"
+        if not isinstance(s.get("rows"), int) or isinstance(s.get("rows"), bool) or s["rows"] < 0:
+            return f"shard {k} ({s['path']}) has no row count"
+        sha = s.get("sha256")
+        if not (isinstance(sha, str) and len(sha) == 64 and all(c in "0123456789abcdef" for c in sha)):
+            return f"shard {k} ({s['path']}) has no SHA-256"
+    for key in ("totals", "settings"):
+        if key in m and not isinstance(m[key], dict):
+            return f"'{key}' is not an object"
+    if "inputs" in m and not (isinstance(m["inputs"], list) and all(isinstance(i, dict) for i in m["inputs"])):
+        return "'inputs' is not a list of objects"
+    return None
+
+
+def ingest_id(manifest: dict) -> str:
+    """The identity of an ingest shard set: what every stage output records it was made from."""
+    return hashlib.sha256(json.dumps([s["sha256"] for s in manifest["shards"]]).encode()).hexdigest()
+
+
+STAGE_RECORD = "stage.json"
+
+
+def stage_ingest(folder: Path) -> str | None:
+    """The ingest set a stage output says it was made from (its shard manifest, else its
+    stage.json); None when it records none (made before stages recorded it) or is unreadable."""
+    for name in (MANIFEST, STAGE_RECORD):
+        f = Path(folder) / name
+        try:
+            rec = json.loads(f.read_text()) if f.is_file() else None
+        except (OSError, ValueError):
+            rec = None
+        if isinstance(rec, dict) and isinstance(rec.get("ingest"), str):
+            return rec["ingest"]
+    return None
+
+
+def check_stage(out: Path, folder: Path) -> None:
+    """Refuse a stage output that was not made from OUT's current ingest shards (stale after the
+    inputs changed, or from a build killed between ingest and stages)."""
+    want = ingest_id(load(out))
+    got = stage_ingest(folder)
+    if got != want:
+        how = "records no ingest set" if got is None else "was made from other ingest shards"
+        raise ManifestError(f"{folder}: {how} than {Path(out) / MANIFEST} lists (stale: the inputs changed "
+                            "since the stage ran); rerun `animgan build` with its stages, or remove the folder")
+
+
+def read_stage_table(out: Path, folder: Path, verify: bool = True, columns: list[str] | None = None) -> pa.Table:
+    """A stage's shard set (augmented, negatives), refused when stale against OUT's ingest set."""
+    check_stage(out, folder)
+    return read_table(folder, verify=verify, columns=columns)
 
 
 def shard_paths(out: Path, manifest: dict | None = None) -> list[Path]:
@@ -66,27 +146,61 @@ def shard_paths(out: Path, manifest: dict | None = None) -> list[Path]:
     for s in m["shards"]:
         p = (out / s["path"]).resolve()
         if out not in p.parents:
-            raise ManifestError(f"shard path {s['path']!r} leaves the data set folder")
+            raise ManifestError(f"{out / MANIFEST}: shard path {s['path']!r} leaves the data set folder")
         paths.append(p)
     return paths
 
 
 def read_table(out: Path, verify: bool = True, columns: list[str] | None = None) -> pa.Table:
-    """All shards as one table, each checked against the manifest's hash and row count."""
+    """All shards as one table, each checked against the manifest's hash and row count.
+
+    A matching hash says only that the shard is the one the manifest lists, not that it is safe
+    to decode: a tampered shard (manifest fixed up to match) of 874 KB decoded into 1.6 GB before
+    the schema check saw it.  So the Parquet footer is checked first, cheaply: schema, row count,
+    and the bytes it decodes to against a bound per row."""
+    from animgan.schemas.shards import MAX_FRAMES
     m = load(out)
+    settings = m.get("settings") if isinstance(m.get("settings"), dict) else {}
+    frames = settings.get("max_frames")
+    frames = frames if isinstance(frames, int) and not isinstance(frames, bool) and frames > 0 else MAX_FRAMES
+    # A row holds at most `frames` frames of 150 float32 (84 rotation + 3 root + 63 joint position
+    # values), x2 headroom (list offsets, levels), + 1 MiB for its text columns (labels, meta_json).
+    per_row = frames * 150 * 4 * 2 + 2**20
+    # bytes a value of each Parquet physical type decodes to (BYTE_ARRAY: its offset; the bytes
+    # themselves are in the chunk's uncompressed size)
+    width = {"BOOLEAN": 1, "INT32": 4, "FLOAT": 4, "INT64": 8, "DOUBLE": 8, "INT96": 12, "BYTE_ARRAY": 4}
+    want = SCHEMA if columns is None else pa.schema([SCHEMA.field(c) for c in columns])
     tables = []
     for s, p in zip(m["shards"], shard_paths(out, m)):
         if not p.is_file():
-            raise ManifestError(f"{p}: listed in the manifest but missing")
+            raise ManifestError(f"{p}: listed in the manifest but missing (if a build of this folder is "
+                                "running, read it again when the build ends)")
         if verify and file_sha256(p) != s["sha256"]:
             raise ManifestError(f"{p}: content does not match the manifest's SHA-256 (corrupted or modified)")
+        try:
+            with pq.ParquetFile(p) as pf:
+                schema, meta = pf.schema_arrow, pf.metadata
+        except (pa.ArrowInvalid, OSError) as e:
+            raise ManifestError(f"{p}: unreadable Parquet: {e}") from None
+        have = schema if columns is None else pa.schema([schema.field(c) for c in columns if c in schema.names])
+        if not have.equals(want, check_metadata=False):
+            raise ManifestError(f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} "
+                                "(wrong or tampered shard)")
+        if meta.num_rows != s["rows"]:
+            raise ManifestError(f"{p}: {meta.num_rows} rows, manifest says {s['rows']}")
+        # Decoded size per column chunk: its uncompressed size, or its value count x value width
+        # when larger (dictionary / RLE pages: 672 MB of zeros declare 12 MB uncompressed).
+        chunks = (meta.row_group(g).column(k) for g in range(meta.num_row_groups) for k in range(meta.num_columns))
+        size = sum(max(c.total_uncompressed_size, c.num_values * width.get(c.physical_type, 1)) for c in chunks)
+        if size > s["rows"] * per_row:
+            raise ManifestError(f"{p}: decodes to {size} bytes, over the bound of {s['rows'] * per_row} for "
+                                f"{s['rows']} rows (wrong or tampered shard)")
         try:
             t = pq.read_table(p, columns=columns)
         except (pa.ArrowInvalid, OSError) as e:
             raise ManifestError(f"{p}: unreadable Parquet: {e}") from None
         if t.num_rows != s["rows"]:
             raise ManifestError(f"{p}: {t.num_rows} rows, manifest says {s['rows']}")
-        want = SCHEMA if columns is None else pa.schema([SCHEMA.field(c) for c in columns])
         if not t.schema.equals(want, check_metadata=False):
             raise ManifestError(f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} "
                                 "(wrong or tampered shard)")

@@ -20,7 +20,7 @@ def _two_formats(sample_corpus: Path, tmp_path: Path) -> Path:
     base = tmp_path / "base"
     for fmt in ("bvh", "ntu"):
         shutil.copytree(sample_corpus / fmt, base / fmt)
-        files, _ = list_inputs([base / fmt])
+        files, _, _ = list_inputs([base / fmt])
         for extra in files[2:]:        # two inputs per format (their sidecars may stay)
             extra.unlink()
     return base
@@ -29,7 +29,7 @@ def _two_formats(sample_corpus: Path, tmp_path: Path) -> Path:
 def test_copies_are_distinct_inputs_and_child_reports(sample_corpus, tmp_path):
     base = _two_formats(sample_corpus, tmp_path)
     copies = bench_build.make_copies(base, tmp_path / "x", 3)
-    files, _ = list_inputs(copies)
+    files, _, _ = list_inputs(copies)
     assert len(files) == 3 * len(list_inputs([base])[0])
     assert len({sha256_file(f) for f in files}) == len(files)
     one = bench_build.child_build(copies[:1], tmp_path / "out1", 1)

@@ -86,7 +86,9 @@ def test_unreadable_files_failed_when_named_and_listed_when_found(sample_corpus,
     printed = capsys.readouterr().out
     report = json.loads((out / mf.REPORT).read_text())
     sidecar = next(src.glob("*.labels.json")).name
-    assert sorted(Path(p).name for p in report["ignored"]) == sorted(["README.txt", "export_take3.csv", sidecar])
+    # the take's label sidecar is read with it (a companion), not left out
+    assert sorted(Path(p).name for p in report["ignored"]) == sorted(["README.txt", "export_take3.csv"])
+    assert json.loads((out / mf.MANIFEST).read_text())["totals"]["companion_files"] == 1
     assert f"{bad}: no adapter reads this file: its extension is read by" in printed
     assert "optitrack" in printed and "1 .txt" in printed
     assert "README.txt:" not in printed and f"{sidecar}:" not in printed    # counted, not listed

@@ -169,6 +169,34 @@ def test_lifter_found_by_env_var(tiny_lifter, tmp_path, monkeypatch):
     assert len(list(op.read_takes(files[0]))) == 1
 
 
+def test_lifter_found_through_the_environment_is_in_the_cache_key(tiny_lifter, tmp_path, monkeypatch):
+    """$ANIMGAN_LIFTER pointed elsewhere, or the model file retrained in place: the build
+    rebuilds the 2D clips with the model now found (before: the first model's clips were kept)."""
+    from animgan.pipeline.build import build
+    from animgan.schemas import manifest as mf
+    uv, _ = _project(_motion(), _camera())
+    _write_openpose(tmp_path / "clip", [[u] for u in uv])
+    first, second = tmp_path / "first.onnx", tmp_path / "second.onnx"
+    shutil.copy(tiny_lifter[0], first)
+    cfg = L.LifterConfig(hidden=256, blocks=1, epochs=3, cameras_per_frame=3, dropout=0.1)
+    L.train_lifter([tiny_lifter[0].parent / "shards"], second, cfg=cfg, epochs=3, seed=1)
+
+    def rotations(out):
+        return mf.read_table(out, columns=["rotations"]).column("rotations").to_pylist()
+    out = tmp_path / "out"
+    for model, fresh in ((first, "fresh_first"), (second, "fresh_second")):
+        monkeypatch.setenv(op.ENV_VAR, str(model))
+        build([tmp_path / "clip"], out, progress=False, workers=1)
+        build([tmp_path / "clip"], tmp_path / fresh, progress=False, workers=1)
+        assert rotations(out) == rotations(tmp_path / fresh)
+    assert rotations(tmp_path / "fresh_first") != rotations(tmp_path / "fresh_second")
+    monkeypatch.setenv(op.ENV_VAR, str(first))
+    build([tmp_path / "clip"], out, progress=False, workers=1)
+    shutil.copy(second, first)                                 # retrained in place
+    build([tmp_path / "clip"], out, progress=False, workers=1)
+    assert rotations(out) == rotations(tmp_path / "fresh_second")
+
+
 # ------------------------------------------------------------------------------ the adapter
 def test_sniff_claims_only_the_first_frame(tmp_path):
     uv, _ = _project(_motion(), _camera(), seconds=0.5)

@@ -19,7 +19,7 @@ def _small_corpus(sample_corpus: Path) -> list[Path]:
     """The first files of every format of the sample corpus (several adapters, a few seconds)."""
     picked = []
     for folder in sorted(p for p in sample_corpus.iterdir() if p.is_dir()):
-        files, _ = list_inputs([folder])
+        files, _, _ = list_inputs([folder])
         picked += files[:PER_FORMAT]
     assert len({adapter_for(f).name for f in picked}) >= 4, picked
     return picked
