@@ -815,9 +815,12 @@ def labels_for(path: Path) -> dict:
         except (json.JSONDecodeError, UnicodeDecodeError):
             meta = None
         if isinstance(meta, dict):
-            out.update(dataset="animgan-sample",
-                       **{k: str(meta[k]) for k in ("label", "style", "subject") if meta.get(k) is not None})
-            out["meta"]["sample_rig"] = str(meta.get("rig"))
+            # a user's sidecar names its own data set (else the folder does); the sample writers name theirs
+            out.update(**{k: str(meta[k]) for k in ("dataset", "label", "style", "subject") if meta.get(k) is not None})
+            if meta.get("rig") is not None:
+                out["meta"]["sample_rig"] = str(meta["rig"])
+            if isinstance(meta.get("take"), str) and meta["take"]:
+                out["meta"]["take_id"] = meta["take"]     # the take across files and formats (splits)
             return out
     out["label"] = stem
     return out
@@ -954,6 +957,6 @@ def write_sample(motion, folder: Path) -> list[Path]:
     path = Path(folder) / f"{motion.name}.bvh"
     write(path, rig_bvh(motion.rotations, motion.root_position, motion.fps, rig))
     sidecar = path.with_suffix(".labels.json")
-    sidecar.write_text(json.dumps({"label": motion.label, "style": motion.style, "subject": motion.subject,
+    sidecar.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
                                    "rig": rig}))
     return [path, sidecar]

@@ -280,6 +280,6 @@ def write_sample(motion, folder: Path) -> list[Path]:
     mp = path.with_suffix(".mapping.json")
     mp.write_text(json.dumps(mapping, indent=1))
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"label": motion.label, "style": motion.style, "subject": motion.subject,
+    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
                                 "rig": f"joint-csv-{units}-{up}up"}))
     return [path, mp, side]

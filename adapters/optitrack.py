@@ -375,6 +375,6 @@ def write_sample(motion, folder: Path) -> list[Path]:
     tmp.write_text(format_motive(motion, units=units, with_parent=parent, rotation_type=rtype))
     tmp.replace(path)
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"label": motion.label, "style": motion.style, "subject": motion.subject,
+    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
                                 "rig": f"motive-{units.lower()}-{rtype.lower()}"}))
     return [path, side]

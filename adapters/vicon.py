@@ -474,6 +474,6 @@ def write_sample(motion, folder: Path) -> list[Path]:
         tmp.write_text(format_nexus_csv(labels, xyz, rate))
         tmp.replace(path)
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"label": motion.label, "style": motion.style, "subject": motion.subject,
+    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
                                 "rig": "plug-in-gait-c3d" if as_c3d else "plug-in-gait-nexus-csv"}))
     return [path, side]

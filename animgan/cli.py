@@ -43,7 +43,7 @@ def _build_and_stages(a, out: Path, settings) -> int:
     try:
         m = build(a.paths, out, settings=settings, workers=a.workers, shard_rows=a.shard_rows,
                   progress=not a.quiet, executor=a.executor, address=a.address, timeout_s=a.timeout,
-                  max_memory_mb=a.max_memory, lock=False)
+                  max_memory_mb=a.max_memory, lock=False, split_by=a.split_by, keep_duplicates=a.keep_duplicates)
     except KeyboardInterrupt as e:
         done = f"{e.done} of {e.total} inputs read and kept; " if hasattr(e, "done") else ""
         raise Interrupted(f"build of {out} interrupted: {done}rerun the same command to resume") from None
@@ -54,6 +54,12 @@ def _build_and_stages(a, out: Path, settings) -> int:
     dups = [i for i in m["inputs"] if i["status"] == "duplicate"]
     for i in dups:
         print(f"  duplicate: {i['error']}")
+    near = t.get("near_duplicates", 0)
+    if near:
+        how = "kept, linked by group_id" if a.keep_duplicates else "the first kept, the others left out"
+        print(f"  {near} clip(s) repeat a clip of another input ({how}; listed in {out / mf.REPORT})")
+    sp = m.get("split", {})
+    print(f"  splits by {sp.get('rule')}: {sp.get('groups')} group(s) of takes, clips {sp.get('clips')}")
     if failed:
         print(f"{len(failed)} input(s) refused (also in {Path(a.out) / mf.REPORT}):")
         for i in failed:
@@ -209,6 +215,7 @@ def _models(a) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
+    from animgan.pipeline.splits import RULES as SPLIT_RULES
     p = argparse.ArgumentParser(prog="animgan", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--debug", action="store_true", help="print the traceback of a failure")
@@ -237,6 +244,11 @@ def parser() -> argparse.ArgumentParser:
                    help="memory one input may take (default: 512 MB + 16 x its size; 0: no limit)")
     b.add_argument("--wait", action="store_true",
                    help="if another build holds OUT, wait for it instead of exiting (code 75)")
+    b.add_argument("--split-by", choices=list(SPLIT_RULES), default=SPLIT_RULES[0],
+                   help="what a split is assigned to: official (the source's benchmark split, else subject, "
+                        "else take; default), subject (else take), take")
+    b.add_argument("--keep-duplicates", action="store_true",
+                   help="keep near-identical clips of different inputs (linked by group_id; default: the first)")
     b.add_argument("--strict", action="store_true", help="exit 1 if any input was refused")
     b.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     b.add_argument("--stages", default="all",

@@ -53,7 +53,8 @@ if a["executor"] == "ray":
     ray_startup = time.perf_counter() - t
 import_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t, c = time.perf_counter(), time.process_time()
-m = build(a["paths"], a["out"], workers=a["workers"], progress=False, executor=a["executor"])
+# copies of one corpus are near-duplicates of each other: kept, so the figures scale with the copies
+m = build(a["paths"], a["out"], workers=a["workers"], progress=False, executor=a["executor"], keep_duplicates=True)
 seconds, cpu = time.perf_counter() - t, time.process_time() - c
 if a["executor"] == "ray":
     ray.shutdown()

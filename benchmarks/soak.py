@@ -145,7 +145,8 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
         mutator.join()
     if "Traceback" in err:
         problems.append(f"round {k}: {action} build printed a traceback: {err.strip()[-300:]}")
-    expected = {"plain": (0,), "rewrite": (0,), "race": (0,), "kill": (0, -9), "interrupt": (0, 130)}[action]
+    # -2: SIGINT before the interpreter set its handlers (the first milliseconds): nothing was done
+    expected = {"plain": (0,), "rewrite": (0,), "race": (0,), "kill": (0, -9), "interrupt": (0, 130, -2)}[action]
     if rc_ not in expected:
         problems.append(f"round {k}: {action} build exited {rc_}: {err.strip()[-300:]}")
     # the world is quiet now: the same build once more, then what a user checks

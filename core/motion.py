@@ -7,6 +7,10 @@ from typing import Any
 import numpy as np
 
 
+# The splits and their cumulative shares (80/10/10): the `split` column's values.
+SPLIT_SHARES = (("train", 0.8), ("val", 0.9), ("test", 1.0))
+
+
 @dataclass
 class Provenance:
     """Where a take came from and what is known about it."""

@@ -5,7 +5,7 @@ import hashlib
 
 import numpy as np
 from animgan.core import skeleton as sk
-from animgan.core.motion import Clip, Take
+from animgan.core.motion import SPLIT_SHARES, Clip, Take
 from animgan.ops import contacts, kinematics, resample, retarget
 from animgan.ops import quaternion as quat
 
@@ -13,7 +13,7 @@ MAX_FRAMES = 300
 MIN_FRAMES = 2
 MAX_GAP_S = 0.5          # gaps in a point's track up to this long are interpolated
 MAX_DIG_M = 0.02         # how far an ankle or ball may sink into the floor standing the feet flat
-SPLITS = (("train", 0.8), ("val", 0.9), ("test", 1.0))
+SPLITS = SPLIT_SHARES
 
 
 class ClipError(ValueError):

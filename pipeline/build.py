@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -32,12 +33,14 @@ import signal
 import stat
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from pebble import ProcessExpired, ProcessPool
@@ -46,7 +49,7 @@ from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters,
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops.retarget import RetargetError
-from animgan.pipeline import outlock
+from animgan.pipeline import duplicates, outlock, splits
 from animgan.pipeline.rows import clips_to_table
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
 from animgan.schemas import manifest as mf
@@ -559,21 +562,124 @@ def _mark_duplicates(results: list[InputResult]) -> None:
             first[r.sha256] = r.path
 
 
-def part_table(out: Path, r: InputResult) -> pa.Table:
+@dataclass
+class RowPlan:
+    """What the whole build decides about the rows of the parts, before any shard is written:
+    each row's split (pipeline.splits: group-disjoint), and the near-duplicates left out."""
+    split: list[str]
+    dropped: set[int]
+    near_duplicates: list[dict]
+    linked: dict[int, str]               # kept near-duplicates (--keep-duplicates): row -> group_id
+    summary: dict
+    dropped_frames: int = 0
+
+
+PLAN_COLUMNS = ["seq_id", "source", "dataset", "source_path", "source_sha256", "subject", "meta_json",
+                "n_frames", "joint_positions", "root_position"]
+
+
+def _flat(column: pa.ChunkedArray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """list<fixed_size_list<float32, width>> -> (frames (F, width), row starts (n + 1,))."""
+    arr = column.combine_chunks()
+    starts = np.asarray(arr.offsets.to_numpy(zero_copy_only=False), np.int64) - arr.offset
+    values = arr.flatten().flatten().to_numpy(zero_copy_only=False).reshape(-1, width)
+    return values, starts - starts[0]
+
+
+def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_RULE,
+              keep_duplicates: bool = False) -> RowPlan:
+    """Read the parts' grouping columns and fingerprints (in input order), find near-duplicates
+    across inputs, and assign each group one split."""
+    takes: list[splits.Take] = []
+    prints: list[duplicates.Print] = []
+    where: list[tuple[int, int]] = []             # global row -> (result index, row in its part)
+    ids: list[str] = []
+    for k, r in enumerate(results):
+        if r.status != "ok" or not r.clips:
+            continue
+        t = part_table(out, r, columns=PLAN_COLUMNS)
+        d = t.select(["source", "dataset", "source_path", "subject", "meta_json", "n_frames", "seq_id"]).to_pydict()
+        jp, jps = _flat(t.column("joint_positions"), 63)
+        root, rs = _flat(t.column("root_position"), 3)
+        for i in range(t.num_rows):
+            meta = splits.meta_of(d["meta_json"][i])
+            takes.append(splits.take_of(d["source"][i], d["dataset"][i], d["source_path"][i], d["subject"][i],
+                                        meta, rule))
+            prints.append(duplicates.Print(len(where), r.sha256, d["n_frames"][i],
+                                           duplicates.fingerprint(jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]])))
+            where.append((k, i))
+            ids.append(d["seq_id"][i])
+
+    def load(row: int) -> tuple[np.ndarray, np.ndarray]:
+        k, i = where[row]
+        t = _plan_part(out, results[k].part, results[k].clips)
+        jp, jps = _flat(t.column("joint_positions"), 63)
+        root, rs = _flat(t.column("root_position"), 3)
+        return jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]]
+
+    pairs = duplicates.find(prints, load)
+    _plan_part.cache_clear()
+    split, summary = splits.assign(takes, [(p["a"], p["b"]) for p in pairs])
+    first = duplicates.first_of_sets(pairs)
+    dropped = set() if keep_duplicates else set(first)
+    error = {(p["a"], p["b"]): p for p in pairs}
+    found = []
+    for row, rep in sorted(first.items()):
+        p = error.get((rep, row)) or next(q for q in pairs if row in (q["a"], q["b"]))
+        found.append({"seq_id": ids[row], "path": results[where[row][0]].path,
+                      "same_as_seq_id": ids[rep], "same_as_path": results[where[rep][0]].path,
+                      "pose_error_cm": round(100 * p["pose_m"], 2), "root_error_cm": round(100 * p["root_m"], 2),
+                      "kept": keep_duplicates, "split": split[row]})
+    summary["clips"] = dict(Counter(s for i, s in enumerate(split) if i not in dropped))   # as written
+    summary = {"rule": rule, **summary, "near_duplicate_clips": len(first), "near_duplicates_kept": keep_duplicates}
+    linked = {}
+    if keep_duplicates:
+        linked = {row: f"dup:{ids[rep]}" for row, rep in first.items()}
+        linked.update({rep: f"dup:{ids[rep]}" for rep in first.values()})
+    return RowPlan(split, dropped, found, linked, summary, sum(prints[i].n_frames for i in dropped))
+
+
+def _link_duplicates(t: pa.Table, rows: range, plan: RowPlan) -> pa.Table:
+    """group_id "dup:<first seq_id of the set>" on kept near-duplicates, where the clip is not
+    already in an interaction group (the people of one recording)."""
+    at = t.schema.get_field_index("group_id")
+    old = t.column("group_id").to_pylist()
+    new = [plan.linked.get(i) if g is None else g for g, i in zip(old, rows)]
+    return t.set_column(at, t.schema.field(at), pa.array(new, pa.string()))
+
+
+@functools.lru_cache(maxsize=8)
+def _plan_part(out: Path, part: str, clips: int) -> pa.Table:
+    return pq.read_table(out / PARTS / f"{part}.parquet", columns=["joint_positions", "root_position"])
+
+
+def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> pa.Table:
     """An input's cached clips, checked to be that input's (every row names its content hash)."""
-    t = pq.read_table(out / PARTS / f"{r.part}.parquet")
+    t = pq.read_table(out / PARTS / f"{r.part}.parquet", columns=columns)
     if t.num_rows != r.clips or set(t.column("source_sha256").to_pylist()) - {r.sha256}:
         raise RuntimeError(f"{out / PARTS / r.part}.parquet: does not hold the clips its record says "
                            f"({r.path}); remove {out / PARTS} and rebuild")
     return t
 
 
-def assemble(out: Path, results: list[InputResult], settings: Settings, shard_rows: int) -> list[dict]:
-    """Stream the parts, in input order, into shards of at most `shard_rows` rows."""
+def assemble(out: Path, results: list[InputResult], settings: Settings, shard_rows: int,
+             plan: RowPlan | None = None) -> list[dict]:
+    """Stream the parts, in input order, into shards of at most `shard_rows` rows, with the
+    plan's splits and without its dropped near-duplicates."""
+    plan = plan or plan_rows(out, results)
     writer = ShardWriter(out, shard_rows)
+    row = 0
     for r in results:
         if r.status == "ok" and r.clips:
-            writer.add(part_table(out, r))
+            t = part_table(out, r)
+            rows = range(row, row + t.num_rows)
+            row += t.num_rows
+            at = t.schema.get_field_index("split")
+            t = t.set_column(at, t.schema.field(at), pa.array([plan.split[i] for i in rows], pa.string()))
+            if any(i in plan.linked for i in rows):     # kept near-duplicates: linked by group_id
+                t = _link_duplicates(t, rows, plan)
+            keep = [j for j, i in enumerate(rows) if i not in plan.dropped]
+            writer.add(t if len(keep) == t.num_rows else t.take(pa.array(keep, pa.int64())))
     return writer.close()
 
 
@@ -581,26 +687,30 @@ def build(paths: list[str | Path], out: str | Path, settings: Settings | None = 
           workers: int | None = None, shard_rows: int = DEFAULT_SHARD_ROWS,
           progress: bool = True, executor: str = "local", address: str | None = None,
           timeout_s: float | None = None, max_memory_mb: float | None = None, wait_lock: bool = False,
-          lock: bool = True) -> dict:
+          lock: bool = True, split_by: str = splits.DEFAULT_RULE, keep_duplicates: bool = False) -> dict:
     """Build (or resume, or update) the data set in `out`.  Returns the manifest.
 
     One build at a time per `out` (pipeline.outlock: another raises OutBusy, or is waited for
     with `wait_lock`; `lock=False`: the caller holds it).  `executor="ray"` runs the per-input work as Ray tasks (`address` of an existing
     cluster, or a local Ray instance); everything else, and the output, is the same as a local
     build.  `timeout_s` limits each input of a local build (None: by its size, see input_timeout;
-    0: none), `max_memory_mb` its memory (None: by its size, see memory_limit; 0: none)."""
+    0: none), `max_memory_mb` its memory (None: by its size, see memory_limit; 0: none).
+    `split_by` is the split rule (pipeline.splits.RULES); near-duplicate clips across inputs are
+    kept once unless `keep_duplicates` (pipeline.duplicates)."""
     out = Path(out)
+    if split_by not in splits.RULES:
+        raise ValueError(f"split rule {split_by!r} is not one of {', '.join(splits.RULES)}")
     outlock.prepare(out)
+    args = (paths, out, settings or Settings(), workers, shard_rows, progress, executor, address, timeout_s,
+            max_memory_mb, split_by, keep_duplicates)
     if not lock:     # the caller holds OUT's lock (the CLI, across ingest and stages)
-        return _build_locked(paths, out, settings or Settings(), workers, shard_rows, progress, executor,
-                             address, timeout_s, max_memory_mb)
+        return _build_locked(*args)
     with outlock.hold(out, wait=wait_lock):
-        return _build_locked(paths, out, settings or Settings(), workers, shard_rows, progress, executor,
-                             address, timeout_s, max_memory_mb)
+        return _build_locked(*args)
 
 
 def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, progress, executor, address,
-                  timeout_s, max_memory_mb) -> dict:
+                  timeout_s, max_memory_mb, split_by, keep_duplicates) -> dict:
     (out / PARTS).mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     files, ignored, refused = list_inputs(paths)
@@ -622,9 +732,10 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     results = refused + results
     ignored, companions = _split_companions(ignored, results)
     _mark_duplicates(results)
-    shards = assemble(out, results, settings, shard_rows)
+    plan = plan_rows(out, results, split_by, keep_duplicates)
+    shards = assemble(out, results, settings, shard_rows, plan)
     failures = [{"path": r.path, "reason": r.error} for r in results if r.status == "failed"]
-    duplicates = [{"path": r.path, "reason": r.error} for r in results if r.status == "duplicate"]
+    byte_duplicates = [{"path": r.path, "reason": r.error} for r in results if r.status == "duplicate"]
     manifest = {
         "schema_version": SCHEMA_VERSION,
         "pipeline_version": PIPELINE_VERSION,
@@ -632,15 +743,19 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
         "settings": {**asdict(settings), "shard_rows": shard_rows, "key": settings.key()},
         "shards": shards,
         "totals": {"inputs": len(results), "ok": sum(r.status == "ok" for r in results),
-                   "failed": len(failures), "duplicates": len(duplicates),
+                   "failed": len(failures), "duplicates": len(byte_duplicates),
                    "clips": sum(s["rows"] for s in shards),
-                   "frames": sum(r.frames for r in results if r.status == "ok"),
-                   "ignored_files": len(ignored), "companion_files": companions},
+                   "frames": sum(r.frames for r in results if r.status == "ok") - plan.dropped_frames,
+                   "ignored_files": len(ignored), "companion_files": companions,
+                   "near_duplicates": len(plan.near_duplicates),
+                   "near_duplicates_dropped": len(plan.dropped)},
+        "split": plan.summary,
         "inputs": [{"path": r.path, "sha256": r.sha256, "adapter": r.adapter, "status": r.status,
                     "clips": r.clips, "source_frames": r.source_frames, "error": r.error}
                    for r in results],
     }
-    report = {"failures": failures, "duplicates": duplicates, "ignored": [printable(str(p)) for p in ignored],
+    report = {"failures": failures, "duplicates": byte_duplicates, "near_duplicates": plan.near_duplicates,
+              "ignored": [printable(str(p)) for p in ignored],
               "warnings": {r.path: r.warnings for r in results if r.warnings},
               "seconds": round(time.time() - t0, 3)}
     mf.atomic_write_json(out / mf.REPORT, report)

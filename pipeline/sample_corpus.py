@@ -156,7 +156,7 @@ def motions(seed: int = 0, per_action: int = 3) -> list[SampleMotion]:
             seconds = float(rng.uniform(6, 14)) if k % 7 else 75.0  # one long take: split into clips
             rot, root = make_motion(action, style, fps, seconds, rng)
             out.append(SampleMotion(name=f"{action}_{style}_{i:02d}", label=action, style=style,
-                                    subject=f"synthetic{(k % 4) + 1:02d}", fps=fps,
+                                    subject=f"synthetic{k + 1:02d}", fps=fps,   # one performer a take
                                     rotations=rot, root_position=root))
             k += 1
     return out

@@ -100,7 +100,8 @@ def test_negatives_stage(corpus):
         parent = sources[c.parents[0]]                        # never from test
         assert c.kind == "negative" and c.split == parent.split and len(c.parents) == 1
         assert c.provenance.meta["negative_of"] == c.parents and c.provenance.label == parent.provenance.label
-    assert {c.split for c in neg} == {"train", "val"}
+    assert {c.split for c in neg} <= {"train", "val"}
+    assert {c.split for c in negatives(corpus, seed=5, fraction=1.0)} == {"train", "val"}   # val's clips too
     table = rows.clips_to_table(corpus + neg)
     assert validate_table(table) == [] and check_positions(table) == []
     again = negatives(corpus, seed=5, fraction=0.5)
