@@ -105,6 +105,27 @@ def bone_lengths() -> np.ndarray:
     return out
 
 
+def describe(fps: float = 5.0) -> dict:
+    """The skeleton and the conventions of the data, as plain JSON-able values: what a reader
+    without animgan needs to do FK with numpy alone (it travels in every shard's schema metadata
+    and in the manifest)."""
+    return {
+        "joints": list(JOINTS),
+        "parents": list(PARENTS),
+        "offsets_m": [[round(float(x), 6) for x in row] for row in OFFSETS],
+        "end_sites_m": {JOINTS[j]: [round(float(x), 6) for x in v] for j, v in END_SITES.items()},
+        "rotations": "local unit quaternions (w, x, y, z) per joint, rotating the joint's frame relative "
+                     "to its parent's; world rotation G_j = G_parent(j) @ R_j",
+        "fk": "p_root = root_position; p_j = p_parent(j) + G_parent(j) @ offsets_m[j]; an end site "
+              "of joint j is p_j + G_j @ end_sites_m[j]",
+        "axes": "right-handed, Y up; the rest pose is a T-pose facing +Z, the character's left is +X",
+        "units": "metres",
+        "rest_pose": "all rotations identity",
+        "fps": float(fps),
+        "height_m": HEIGHT_M,
+    }
+
+
 @dataclass(frozen=True)
 class Bone:
     parent: str

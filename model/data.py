@@ -161,9 +161,12 @@ def clip_arrays(table: pa.Table, embedder=None, vocab: list[str] | None = None,
     ids = table.column("seq_id").to_pylist()
     vocab = vocab or label_vocabulary(table, label_field)
     index = {v: i for i, v in enumerate(vocab)}
-    labels = np.array([index.get(NO_LABEL if x is None else x, 0)
-                       for x in table.column(_check_field(label_field)).to_pylist()],
-                      dtype=np.int64)
+    names = [NO_LABEL if x is None else x for x in table.column(_check_field(label_field)).to_pylist()]
+    missing = sorted(set(names) - set(index))
+    if missing:     # never another label's class
+        raise ValueError(f"{sum(n in missing for n in names)} clip(s) carry {label_field}(s) the vocabulary "
+                         f"({len(vocab)} entries) does not have: {', '.join(missing[:10])}")
+    labels = np.array([index[n] for n in names], dtype=np.int64)
     parents = table.column("parents").to_pylist()
     uniform = np.ones(sk.N_JOINTS, np.float32)
     w = np.stack([
@@ -290,7 +293,8 @@ def load_training_data(out: str | Path, model: str = "stc", embedding: str | Pat
     train_t = training_rows(table, "train")
     if train_t.num_rows == 0:
         raise ValueError(f"{out}: no real/augmented clips in the train split")
-    vocab = label_vocabulary(train_t, label_field)
+    # every label of the data set has its class (one only in val is still that label, never class 0)
+    vocab = label_vocabulary(table, label_field)
     train = clip_arrays(train_t, embedder, vocab, weights, label_field)
     return TrainingData(
         train=train,

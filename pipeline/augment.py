@@ -157,14 +157,17 @@ def swap_sides(s: str | None) -> str | None:
 def child_clip(parents: list[Clip], operator: str, rotations: np.ndarray, root: np.ndarray,
                salt: str, kind: str = "augmented", start_offset: int = 0,
                info: dict | None = None, text: list[str] | None = None) -> Clip:
-    """A derived clip: re-normalised, id from its parents and operator, provenance of parents[0]."""
+    """A derived clip: re-normalised, id from its parents and operator, provenance of parents[0].
+    Its row says so: meta `label_from` is the parent whose label, style and subject it carries,
+    and a crossover of two differently labelled parents is tagged `mixed-labels`."""
     rot, pos = clipops.normalise(np.asarray(rotations, np.float64), np.asarray(root, np.float64))
     p = parents[0]
     ids = [c.seq_id for c in parents]
     key = "augmented_from" if kind == "augmented" else "negative_of"
-    meta = {**p.provenance.meta, key: ids, kind: {"operator": operator, **(info or {})}}
+    meta = {**p.provenance.meta, key: ids, kind: {"operator": operator, **(info or {})}, "label_from": p.seq_id}
+    mixed = len({c.provenance.label for c in parents}) > 1
     prov = replace(p.provenance, meta=meta, text=list(p.provenance.text if text is None else text),
-                   tags=list(p.provenance.tags))
+                   tags=list(p.provenance.tags) + (["mixed-labels"] if mixed else []))
     if operator == "mirror":
         prov = replace(prov, label=swap_sides(prov.label), style=swap_sides(prov.style),
                        text=[swap_sides(t) for t in prov.text])

@@ -46,6 +46,7 @@ import pyarrow.parquet as pq
 from pebble import ProcessExpired, ProcessPool
 from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters, companions_of, is_file, memory_bound, printable,
                                    sha256_file, why_unread)
+from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops.retarget import RetargetError
@@ -502,19 +503,24 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
             bar.update(1)
 
     pending: dict[Future, tuple[int, int]] = {}
+    finished = False
     try:
         pending.update(submit(k, 0) for k in range(len(args)))
         while pending:
             done_now, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done_now:
                 settle(fut, *pending.pop(fut))
+        finished = True
     except KeyboardInterrupt:
         _wind_down(pool, pending, results)
         raise BuildInterrupted(sum(r is not None for r in results), len(args)) from None
     finally:
         if bar is not None:
             bar.close()
-        pool.stop()
+        if finished:
+            pool.close()     # no work left: let every worker exit (stopping one still starting up
+        else:                # makes it print a traceback: its semaphores are already gone)
+            pool.stop()
         pool.join()
     return results  # type: ignore[return-value]
 
@@ -741,6 +747,7 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
         "pipeline_version": PIPELINE_VERSION,
         "created_unix": round(time.time(), 3),
         "settings": {**asdict(settings), "shard_rows": shard_rows, "key": settings.key()},
+        "skeleton": sk.describe(),
         "shards": shards,
         "totals": {"inputs": len(results), "ok": sum(r.status == "ok" for r in results),
                    "failed": len(failures), "duplicates": len(byte_duplicates),

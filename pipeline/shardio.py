@@ -9,8 +9,9 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from animgan.core import skeleton as sk
 from animgan.schemas import manifest as mf
-from animgan.schemas.shards import SCHEMA_VERSION
+from animgan.schemas.shards import SCHEMA, SCHEMA_VERSION
 
 SHARDS = "shards"
 
@@ -40,7 +41,8 @@ class ShardWriter:
     def flush(self) -> None:
         if not self.n_pending:
             return
-        table = pa.concat_tables(self.pending)
+        # this version's schema metadata (the skeleton), whatever cached part the rows came from
+        table = pa.concat_tables(self.pending).replace_schema_metadata(SCHEMA.metadata)
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf, compression="zstd", row_group_size=64)
         data = buf.getvalue().to_pybytes()
@@ -77,7 +79,8 @@ def write_shard_set(folder: Path, tables: list[pa.Table], extra: dict[str, Any],
     for t in tables:
         w.add(t)
     shards = w.close()
-    manifest = {"schema_version": SCHEMA_VERSION, "created_unix": round(time.time(), 3), "shards": shards,
+    manifest = {"schema_version": SCHEMA_VERSION, "created_unix": round(time.time(), 3), "skeleton": sk.describe(),
+                "shards": shards,
                 "totals": {"clips": sum(s["rows"] for s in shards)}, **extra}
     mf.atomic_write_json(Path(folder) / mf.MANIFEST, manifest)
     remove_unlisted(folder, shards)

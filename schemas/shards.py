@@ -53,7 +53,9 @@ FIELDS: list[tuple[str, pa.DataType, bool, str]] = [
 ]
 SCHEMA = pa.schema(
     [pa.field(n, t, nullable=nullable, metadata={"doc": doc}) for n, t, nullable, doc in FIELDS],
-    metadata={"animgan_schema_version": SCHEMA_VERSION, "skeleton": json.dumps(list(sk.JOINTS))},
+    # "skeleton": the joint names (readers since 1.0); "animgan_skeleton": everything FK needs
+    metadata={"animgan_schema_version": SCHEMA_VERSION, "skeleton": json.dumps(list(sk.JOINTS)),
+              "animgan_skeleton": json.dumps(sk.describe(FPS))},
 )
 REQUIRED = [n for n, _, nullable, _ in FIELDS if not nullable]
 

@@ -8,7 +8,7 @@ from animgan.core import skeleton as sk
 from animgan.ops import augment as aug
 from animgan.ops import kinematics, quaternion as quat
 from animgan.pipeline import rows
-from animgan.pipeline.augment import (OPERATORS, AugmentOptions, augment, augment_table, clip_features,
+from animgan.pipeline.augment import (OPERATORS, AugmentOptions, apply_operator, augment, augment_table, clip_features,
                                       normalised_entropy, swap_sides)
 from animgan.schemas.shards import check_positions, validate_table
 
@@ -182,6 +182,12 @@ def test_crossover_children_keep_parent_halves(corpus):
         assert same_rotation(c.rotations[:, list(sk.LOWER_BODY[1:])], lower.rotations[lo:lo + n, list(sk.LOWER_BODY[1:])])
         assert same_rotation(c.rotations[:, list(sk.UPPER_BODY)], upper.rotations[up:up + n, list(sk.UPPER_BODY)])
         assert c.provenance.label == lower.provenance.label and c.provenance.text == []
+        assert c.provenance.meta["label_from"] == lower.seq_id          # the row says whose label it is
+        assert ("mixed-labels" in c.provenance.tags) == (lower.provenance.label != upper.provenance.label)
+    a, b = next((x, y) for x in corpus for y in corpus if x.provenance.label != y.provenance.label)
+    child = apply_operator("crossover", a, b, np.random.default_rng(0), OPTS, "t")
+    assert "mixed-labels" in child.provenance.tags and child.provenance.meta["label_from"] == a.seq_id
+    assert child.provenance.label == a.provenance.label
 
 
 def test_balance_report_improves_on_one_clustering(corpus, augmented):

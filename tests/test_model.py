@@ -118,6 +118,14 @@ def test_dataset_reads_shards(dataset):
     assert it["mask"].sum() == lengths[short] and (it["rotations"][-1] == it["rotations"][-4]).all()
 
 
+def test_a_label_outside_the_vocabulary_is_an_error_not_class_0(corpus):
+    table = clips_to_table(corpus)
+    labels = sorted({c.provenance.label for c in corpus})
+    assert len(mdata.clip_arrays(table, vocab=labels).labels) == len(corpus)
+    with pytest.raises(ValueError, match="vocabulary"):
+        mdata.clip_arrays(table, vocab=labels[1:])
+
+
 def test_main_joint_weights_file(tmp_path):
     assert mdata.load_main_joint_weights(tmp_path) is None
     (tmp_path / "main_joints").mkdir()

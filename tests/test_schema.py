@@ -72,3 +72,30 @@ def test_schema_documents_every_column():
     for f in shards.SCHEMA:
         assert f.metadata and f.metadata[b"doc"]
     assert json.loads(shards.SCHEMA.metadata[b"skeleton"])[0] == "Hips"
+
+
+def test_fk_from_the_shard_metadata_alone(corpus, tmp_path):
+    """A reader with pyarrow and numpy only: the skeleton in the schema metadata reproduces the
+    joint_positions column (quaternions w, x, y, z; offsets in metres; parents before children)."""
+    import pyarrow.parquet as pq
+
+    from animgan.pipeline import rows
+    path = tmp_path / "clips.parquet"
+    pq.write_table(rows.clips_to_table(corpus[:5]), path)
+    meta = json.loads(pq.read_schema(path).metadata[b"animgan_skeleton"])
+    parents, offsets = meta["parents"], np.asarray(meta["offsets_m"])
+    table = pq.read_table(path)
+    for r in range(table.num_rows):
+        q = np.asarray(table.column("rotations")[r].as_py(), np.float64).reshape(-1, len(parents), 4)
+        root = np.asarray(table.column("root_position")[r].as_py(), np.float64)
+        w, x, y, z = np.moveaxis(q, -1, 0)
+        rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+        g, p = np.zeros_like(rot), np.zeros(q.shape[:2] + (3,))
+        for j, pa_ in enumerate(parents):
+            g[:, j] = rot[:, j] if pa_ < 0 else g[:, pa_] @ rot[:, j]
+            p[:, j] = root if pa_ < 0 else p[:, pa_] + g[:, pa_] @ offsets[j]
+        want = np.asarray(table.column("joint_positions")[r].as_py()).reshape(p.shape)
+        np.testing.assert_allclose(p, want, atol=2e-5)
+    assert meta["units"] == "metres" and meta["fps"] == 5.0 and meta["joints"][0] == "Hips"
