@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 from torch.utils.data import Dataset
 
 from animgan.core import skeleton as sk
@@ -32,7 +31,7 @@ log = logging.getLogger(__name__)
 
 TRAINING_KINDS = ("real", "augmented")
 NO_LABEL = "<none>"
-MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.parquet"
+MAIN_JOINTS_FILE = Path("main_joints")     # the main-joint table's folder (pipeline.stages.read_main_joints)
 NEGATIVES_DIR = "negatives"
 AUGMENTED_DIR = "augmented"
 EMBEDDING_FILE = Path("embedding") / "pose_embedding.onnx"
@@ -89,18 +88,18 @@ def _flat_frames(column: pa.ChunkedArray, width: int) -> tuple[np.ndarray, np.nd
 
 
 def load_main_joint_weights(out: Path, uniform_mix: float = 0.0) -> dict[str, np.ndarray] | None:
-    """seq_id -> 21 joint weights (mean 1) from OUT/main_joints/main_joints.parquet, or None.
+    """seq_id -> 21 joint weights (mean 1) from OUT's main-joint table (pipeline.stages.
+    read_main_joints: the stage's main_joints.arrow, or a user's own main_joints.parquet), or None.
 
     Accepts a `weights` or `joint_weights` column of 21 numbers, or only a `main_joints` list
     (indices or joint names: weight 1 on those joints, 0 elsewhere).  `uniform_mix` blends in
     equal weights (w = (1 - a) w_main + a), so joints outside the main set keep some conditioning:
     ST-NBNN's weights are sharp (two hands ~0.45 each for the hand-waving classes)."""
-    path = Path(out) / MAIN_JOINTS_FILE
-    if not path.is_file():
+    from animgan.pipeline.stages import read_main_joints
+    t = read_main_joints(out)
+    if t is None:
         return None
-    if (path.parent / mf.STAGE_RECORD).is_file():    # a stage's output, not a user's own weights file
-        mf.check_stage(out, path.parent)
-    t = pq.read_table(path)
+    path = Path(out) / MAIN_JOINTS_FILE
     ids = t.column("seq_id").to_pylist()
     col = next((c for c in ("weights", "joint_weights") if c in t.column_names), None)
     if col is not None:

@@ -233,14 +233,10 @@ def _read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
 
 
 def _main_joints(shards: Path) -> dict[str, list[int]]:
-    import pyarrow.parquet as pq
-    from animgan.schemas import manifest as mf
-    path = Path(shards) / "main_joints" / "main_joints.parquet"
-    if not path.is_file():
+    from animgan.pipeline.stages import read_main_joints
+    t = read_main_joints(Path(shards), columns=["seq_id", "main_joints"])
+    if t is None:
         return {}
-    if (path.parent / mf.STAGE_RECORD).is_file():    # a stage's output, not a user's own file
-        mf.check_stage(shards, path.parent)
-    t = pq.read_table(path, columns=["seq_id", "main_joints"])
     return {i: [int(j) for j in js] for i, js in zip(t.column("seq_id").to_pylist(), t.column("main_joints").to_pylist()) if js}
 
 

@@ -41,7 +41,7 @@ settings, each from 12-epoch pilots on Bandai-Namco set 2 (README has the table)
   stops pushing once samples are as diverse as the data, where MSGAN's unbounded ratio made
   the clips move (FID 26) but drowned the label (agreement 0.18).
 STC-GAN keeps the paper's D settings: its reference conditioning already gives G motion to make.
-Main joints: per-clip weights from OUT/main_joints/main_joints.parquet (ST-NBNN; an augmented clip
+Main joints: per-clip weights from OUT/main_joints/main_joints.arrow (ST-NBNN; an augmented clip
 takes its first parent's), blended with `main_joint_mix` = 0.25 of equal weights so the rest of the
 body is not left to the adversarial term alone; without that file every joint weighs the same
 (logged).

@@ -50,13 +50,16 @@ from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops.retarget import RetargetError
-from animgan.pipeline import duplicates, outlock, splits
+from animgan.pipeline import duplicates, hub, outlock, splits
 from animgan.pipeline.rows import clips_to_table
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
 from animgan.schemas import manifest as mf
-from animgan.schemas.shards import SCHEMA_VERSION, validate_table
+from animgan.schemas.shards import SCHEMA_VERSION, SPLITS, validate_table
 
 PARTS = ".parts"
+# A part is Parquet, but not named *.parquet: a recursive glob over OUT finds every clip once
+# (in the shards), never again in the build's private cache.
+PART_SUFFIX = ".part"
 # Per-input time limit unless --timeout sets one: generous, so only a hang reaches it (a long
 # video on the CPU reads at ~30 frames/s: 10 min + 20 s per MB covers an hour of 1080p).
 TIMEOUT_BASE_S = 600.0
@@ -236,11 +239,21 @@ def _cached(stem: str, parts_dir: Path, content: str, path: str) -> InputResult 
         return None
     if res.status == "ok" and res.clips:
         try:
-            if mf.file_sha256(parts_dir / f"{stem}.parquet") != rec.get("part_sha256"):
+            if mf.file_sha256(parts_dir / f"{stem}{PART_SUFFIX}") != rec.get("part_sha256"):
                 return None
         except OSError:
             return None
     return res
+
+
+def cached_result(path: Path, settings: Settings, parts_dir: Path) -> InputResult | None:
+    """The intact cached result of `path` with these settings, or None (read it)."""
+    adapter = adapter_for(path)
+    try:
+        content, ident = identify(path, adapter)
+    except OSError:
+        return None
+    return _cached(f"{ident}-{settings.key_for(adapter)}", parts_dir, content, printable(str(path)))
 
 
 def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
@@ -292,7 +305,7 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf, compression="zstd")
         data = buf.getvalue().to_pybytes()
-        mf.atomic_write_bytes(parts / f"{stem}.parquet", data)
+        mf.atomic_write_bytes(parts / f"{stem}{PART_SUFFIX}", data)
     except AdapterError as e:
         result.status, result.error = "failed", printable(str(e))
         keep_record = "changed while it was being read" not in result.error
@@ -656,14 +669,14 @@ def _link_duplicates(t: pa.Table, rows: range, plan: RowPlan) -> pa.Table:
 
 @functools.lru_cache(maxsize=8)
 def _plan_part(out: Path, part: str, clips: int) -> pa.Table:
-    return pq.read_table(out / PARTS / f"{part}.parquet", columns=["joint_positions", "root_position"])
+    return pq.read_table(out / PARTS / f"{part}{PART_SUFFIX}", columns=["joint_positions", "root_position"])
 
 
 def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> pa.Table:
     """An input's cached clips, checked to be that input's (every row names its content hash)."""
-    t = pq.read_table(out / PARTS / f"{r.part}.parquet", columns=columns)
+    t = pq.read_table(out / PARTS / f"{r.part}{PART_SUFFIX}", columns=columns)
     if t.num_rows != r.clips or set(t.column("source_sha256").to_pylist()) - {r.sha256}:
-        raise RuntimeError(f"{out / PARTS / r.part}.parquet: does not hold the clips its record says "
+        raise RuntimeError(f"{out / PARTS / r.part}{PART_SUFFIX}: does not hold the clips its record says "
                            f"({r.path}); remove {out / PARTS} and rebuild")
     return t
 
@@ -671,9 +684,11 @@ def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> p
 def assemble(out: Path, results: list[InputResult], settings: Settings, shard_rows: int,
              plan: RowPlan | None = None) -> list[dict]:
     """Stream the parts, in input order, into shards of at most `shard_rows` rows, with the
-    plan's splits and without its dropped near-duplicates."""
+    plan's splits and without its dropped near-duplicates.  Each shard holds one split
+    (`shards/<split>-NNNNN-<hash>.parquet`), so a split is a set of files: what Hugging Face
+    `datasets` and any glob-based reader need (see pipeline.hub)."""
     plan = plan or plan_rows(out, results)
-    writer = ShardWriter(out, shard_rows)
+    writers = {s: ShardWriter(out, shard_rows, prefix=s, split=s) for s in SPLITS}
     row = 0
     for r in results:
         if r.status == "ok" and r.clips:
@@ -684,9 +699,11 @@ def assemble(out: Path, results: list[InputResult], settings: Settings, shard_ro
             t = t.set_column(at, t.schema.field(at), pa.array([plan.split[i] for i in rows], pa.string()))
             if any(i in plan.linked for i in rows):     # kept near-duplicates: linked by group_id
                 t = _link_duplicates(t, rows, plan)
-            keep = [j for j, i in enumerate(rows) if i not in plan.dropped]
-            writer.add(t if len(keep) == t.num_rows else t.take(pa.array(keep, pa.int64())))
-    return writer.close()
+            for s, w in writers.items():
+                keep = [j for j, i in enumerate(rows) if i not in plan.dropped and plan.split[i] == s]
+                if keep:
+                    w.add(t if len(keep) == t.num_rows else t.take(pa.array(keep, pa.int64())))
+    return [entry for w in writers.values() for entry in w.close()]
 
 
 def build(paths: list[str | Path], out: str | Path, settings: Settings | None = None,
@@ -722,20 +739,24 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     files, ignored, refused = list_inputs(paths)
     settings = resolve_dependencies(settings, files)
     workers = workers if workers is not None else min(os.cpu_count() or 1, 8)
+    # inputs whose parts are cached and intact need no worker: a no-op rebuild starts no pool
+    known = [cached_result(f, settings, out / PARTS) for f in files]
+    todo = [f for f, r in zip(files, known) if r is None]
     try:
         if executor == "ray":
             from animgan.pipeline.executors import run_inputs_ray
-            results = run_inputs_ray(files, settings, out / PARTS, address=address, progress=progress)
+            read = run_inputs_ray(todo, settings, out / PARTS, address=address, progress=progress)
         elif executor == "local":
-            results = run_inputs(files, settings, out / PARTS, workers, progress, timeout_s,
-                                 max_memory_mb=max_memory_mb)
+            read = run_inputs(todo, settings, out / PARTS, workers, progress, timeout_s,
+                              max_memory_mb=max_memory_mb)
         else:
             raise ValueError(f"unknown executor {executor!r} (local or ray)")
-    except BuildInterrupted:
-        raise
+    except BuildInterrupted as e:
+        raise BuildInterrupted(e.done + len(files) - len(todo), len(files)) from None
     except KeyboardInterrupt:       # Ray's: its tasks are gone with it; finished parts are kept
-        raise BuildInterrupted(0, len(files)) from None
-    results = refused + results
+        raise BuildInterrupted(len(files) - len(todo), len(files)) from None
+    fresh = iter(read)
+    results = refused + [r if r is not None else next(fresh) for r in known]
     ignored, companions = _split_companions(ignored, results)
     _mark_duplicates(results)
     plan = plan_rows(out, results, split_by, keep_duplicates)
@@ -768,6 +789,7 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     mf.atomic_write_json(out / mf.REPORT, report)
     mf.atomic_write_json(out / mf.MANIFEST, manifest)
     drop_stale_stages(out, mf.ingest_id(manifest))
+    hub.write_readme(out)
     _remove_unlisted(out, shards, results)
     return manifest
 
@@ -798,9 +820,9 @@ def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult]) 
     temporaries of writers that are gone (this build holds OUT's lock, so no other build's)."""
     remove_unlisted(out, shards)
     live = {r.part for r in results if r.part}
+    keep = {f"{s}{PART_SUFFIX}" for s in live} | {f"{s}.json" for s in live}
     for f in (out / PARTS).iterdir():
-        stem = f.name.rsplit(".", 1)[0] if not f.name.startswith(".") else ""
-        if stem not in live:
+        if f.name not in keep:      # other inputs', temporaries, and parts of older layouts
             f.unlink(missing_ok=True)
     for f in out.glob(".*.tmp"):   # a manifest or report write cut short by a kill
         f.unlink(missing_ok=True)

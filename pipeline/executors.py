@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from animgan.adapters.base import Adapter, adapter_for
-from animgan.pipeline.build import InputResult, Settings, process_input
+from animgan.pipeline.build import PART_SUFFIX, InputResult, Settings, process_input
 
 INSTALL_HINT = "the Ray executor needs Ray: pip install 'animgan[ray]'"
 TASK_RETRIES = 1          # a worker that died (OOM kill, segfault) is retried once, then reported
@@ -151,7 +151,7 @@ def _collect(ray, refs: dict[Any, int], owner: dict[Any, Any], args: list[str],
 
 def _check_parts_visible(results: list[InputResult], settings: Settings, parts_dir: Path) -> None:
     missing = [r.path for r in results if r.status == "ok" and r.clips
-               and not (parts_dir / f"{r.part}.parquet").is_file()]
+               and not (parts_dir / f"{r.part}{PART_SUFFIX}").is_file()]
     if missing:
         raise RuntimeError(
             f"{len(missing)} part file(s) written by Ray workers are not visible from the driver under "

@@ -20,9 +20,10 @@ class ShardWriter:
     """Stream tables in; shards of at most `shard_rows` rows come out under `folder/shards/`,
     each written to a temporary name and renamed, named by its content hash."""
 
-    def __init__(self, folder: Path, shard_rows: int = 256):
+    def __init__(self, folder: Path, shard_rows: int = 256, prefix: str = "part", split: str | None = None):
         self.folder = Path(folder)
         self.shard_rows = shard_rows
+        self.prefix, self.split = prefix, split
         (self.folder / SHARDS).mkdir(parents=True, exist_ok=True)
         self.pending: list[pa.Table] = []
         self.n_pending = 0
@@ -47,10 +48,11 @@ class ShardWriter:
         pq.write_table(table, buf, compression="zstd", row_group_size=64)
         data = buf.getvalue().to_pybytes()
         digest = hashlib.sha256(data).hexdigest()
-        name = f"part-{len(self.written):05d}-{digest[:12]}.parquet"
+        name = f"{self.prefix}-{len(self.written):05d}-{digest[:12]}.parquet"
         if not _same_file(self.folder / SHARDS / name, data, digest):   # a no-op rebuild writes nothing
             mf.atomic_write_bytes(self.folder / SHARDS / name, data)
-        self.written.append({"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest})
+        entry = {"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest}
+        self.written.append(entry if self.split is None else {**entry, "split": self.split})
         self.pending, self.n_pending = [], 0
 
     def close(self) -> list[dict]:

@@ -18,6 +18,10 @@ import numpy as np
 from animgan.schemas import manifest as mf
 
 EMBEDDING_DIR = "embedding"
+# Arrow IPC (Feather v2), not Parquet: a side table with its own schema stays out of a recursive
+# *.parquet glob over OUT, which then finds clips only (pandas.read_feather, polars.read_ipc).
+MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.arrow"
+USER_MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.parquet"    # a user's own weights file
 STAGE_FILE = mf.STAGE_RECORD
 
 
@@ -83,6 +87,22 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     return rec
 
 
+def read_main_joints(out: Path, columns: list[str] | None = None):
+    """OUT's per-clip main-joint table (the stage's, refused when stale; else a user's own
+    main_joints.parquet), or None."""
+    import pyarrow.feather as feather
+    import pyarrow.parquet as pq
+    out = Path(out)
+    if (out / MAIN_JOINTS_FILE).is_file():
+        mf.check_stage(out, (out / MAIN_JOINTS_FILE).parent)
+        return feather.read_table(out / MAIN_JOINTS_FILE, columns=columns)
+    if (out / USER_MAIN_JOINTS_FILE).is_file():
+        if (out / USER_MAIN_JOINTS_FILE).with_name(STAGE_FILE).is_file():
+            mf.check_stage(out, (out / USER_MAIN_JOINTS_FILE).parent)   # an older build's stage output
+        return pq.read_table(out / USER_MAIN_JOINTS_FILE, columns=columns)
+    return None
+
+
 def clip_embeddings(embedder, rotations: list[np.ndarray]) -> list[np.ndarray]:
     """The embedding of each clip: the sequence of its pose codes (T, 20), one batched call."""
     if not rotations:
@@ -107,6 +127,8 @@ def run_stages(out: Path, st: StageSettings, progress: bool = True, only: list[s
         except StageSkipped as e:
             results[name] = {"status": "skipped", "reason": str(e)}
     mf.atomic_write_json(out / "stages.json", results)
+    from animgan.pipeline.hub import write_readme
+    write_readme(out)          # the Hugging Face configs now list the stage sets too
     return results
 
 
@@ -164,10 +186,10 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
 
 
 def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
-    """ST-NBNN main joints of every real and augmented clip, in OUT/main_joints/main_joints.parquet
+    """ST-NBNN main joints of every real and augmented clip, in OUT/main_joints/main_joints.arrow
     (seq_id, predicted class, 21 joint weights, main joint indices and names)."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow.feather as feather
 
     from animgan.pipeline import main_joints as mj
     from animgan.pipeline.rows import table_to_clips
@@ -178,7 +200,7 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     cfg = mj.Config()
     key = _key("main_joints", _input_key(out), aug_key, asdict(cfg))
     rec = _record(folder)
-    if rec and rec.get("key") == key and (folder / "main_joints.parquet").is_file():
+    if rec and rec.get("key") == key and (out / MAIN_JOINTS_FILE).is_file():
         return rec
     real = table_to_clips(mf.read_table(out))
     field = next((f for f in ("label", "style") if len(set(mj.training_set(real, f)[1])) >= 2), None)
@@ -190,8 +212,8 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     pred, weights, sets = mj.predict(model, pool)
     folder.mkdir(parents=True, exist_ok=True)
     buf = pa.BufferOutputStream()
-    pq.write_table(mj.main_joints_table(pool, pred, weights, sets), buf)
-    mf.atomic_write_bytes(folder / "main_joints.parquet", buf.getvalue().to_pybytes())
+    feather.write_feather(mj.main_joints_table(pool, pred, weights, sets), buf, compression="zstd")
+    mf.atomic_write_bytes(out / MAIN_JOINTS_FILE, buf.getvalue().to_pybytes())
     tmp = folder / ".model.npz"
     model.save(tmp)
     tmp.replace(folder / "model.npz")

@@ -127,7 +127,7 @@ def test_incremental_change_and_removal(sample_corpus, tmp_path):
     t = mf.read_table(out)
     assert not removed_ids & set(t.column("seq_id").to_pylist())
     assert m["totals"]["inputs"] == 3 and m["totals"]["failed"] == 0
-    assert len(list((out / ".parts").glob("*.parquet"))) == 3
+    assert len(list((out / ".parts").glob("*.part"))) == 3
     assert len(list((out / "shards").glob("*.parquet"))) == len(m["shards"])
 
 

@@ -233,10 +233,11 @@ def test_long_motive_csv_within_a_few_times_its_size(motion, tmp_path):
 def built(tmp_path_factory) -> Path:
     from animgan.pipeline.build import build
     src = tmp_path_factory.mktemp("memsrc")
-    for m in rc.small_motions(2.0)[:4]:
+    for m in rc.small_motions(2.0)[:10]:
         bvh.write_sample(m, src)
     out = tmp_path_factory.mktemp("memout") / "ds"
     build([src], out, workers=0, shard_rows=3, progress=False)
+    # shards hold one split each: shard 0 is the train split's first, full with 10 takes
     assert mf.load(out)["shards"][0]["rows"] == 3
     return out
 

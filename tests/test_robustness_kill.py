@@ -119,7 +119,7 @@ def test_rebuild_over_a_finished_build_changes_nothing(corpus, reference, tmp_pa
     assert not leftovers(out)
 
 
-STALE = {"shards": ".part-00000-0123456789ab.parquet.4242.tmp", ".parts": ".0abc-def.parquet.4242.tmp",
+STALE = {"shards": ".train-00000-0123456789ab.parquet.4242.tmp", ".parts": ".0abc-def.part.4242.tmp",
          ".": ".manifest.json.4242.tmp"}
 
 

@@ -43,9 +43,12 @@ def test_every_stage_ran_and_validates(built):
 
 
 def test_main_joints_cover_every_training_clip(built):
-    import pyarrow.parquet as pq
+    import pyarrow.feather as feather
+
+    from animgan.pipeline.stages import MAIN_JOINTS_FILE, read_main_joints
     out, res = built
-    mj = pq.read_table(out / "main_joints" / "main_joints.parquet")
+    mj = feather.read_table(out / MAIN_JOINTS_FILE)           # Arrow IPC: out of a *.parquet glob's way
+    assert read_main_joints(out).equals(mj)
     real = set(mf.read_table(out).column("seq_id").to_pylist())
     aug = set(mf.read_table(out / "augmented").column("seq_id").to_pylist())
     assert set(mj.column("seq_id").to_pylist()) == real | aug
