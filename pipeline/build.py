@@ -79,11 +79,14 @@ class Settings:
     # adapter -> [[path, sha256 or None, size, mtime_ns], ...] of the files it depends on beyond
     # its input (models found through options or the environment): see resolve_dependencies
     deps: dict[str, list] = field(default_factory=dict)
+    # the input roots named on the command line: rows carry source_path relative to them
+    roots: list[str] = field(default_factory=list)
 
     def key(self) -> str:
-        """The settings every input shares (not the per-adapter dependencies)."""
-        blob = json.dumps({**{k: v for k, v in asdict(self).items() if k != "deps"}, "v": PIPELINE_VERSION},
-                          sort_keys=True)
+        """The settings every input shares (not the per-adapter dependencies, nor the roots: an
+        input's own path is in its identity)."""
+        blob = json.dumps({**{k: v for k, v in asdict(self).items() if k not in ("deps", "roots")},
+                           "v": PIPELINE_VERSION}, sort_keys=True)
         for f in (self.joint_map, self.lifter):
             if f:
                 blob += sha256_file(f)
@@ -216,14 +219,28 @@ def _refused(path: Path, why: str) -> InputResult:
     return InputResult(printable(str(path)), "", "?", "failed", error=f"{printable(str(path))}: {why}")
 
 
-def identify(path: Path, adapter: Adapter | None) -> tuple[str, str]:
+def portable_path(path: str | Path, roots: list[str]) -> str:
+    """`path` as rows carry it: relative to the input root it was found under, that root's own
+    name first (`mocap/walk/01.bvh` for /data/mocap/walk/01.bvh found in /data/mocap); a file named
+    on its own is its name.  The build machine's absolute paths neither travel nor leak."""
+    p = Path(path)
+    for root in sorted(roots, key=len, reverse=True):
+        r = Path(root)
+        if p == r:
+            return printable(p.name)
+        if p.is_relative_to(r):
+            return printable((Path(r.name or r.resolve().name) / p.relative_to(r)).as_posix())
+    return printable(p.name)
+
+
+def identify(path: Path, adapter: Adapter | None, portable: str = "") -> tuple[str, str]:
     """(content hash, identity) of an input.  The content hash (the adapter's fingerprint, else the
     file's SHA-256) names the take in its rows and finds byte-identical inputs; the identity adds
-    what else decides its clips - the path as given (rows carry it, and the folder names the data
-    set) and the companion files beside it, present or not - and names the cached part."""
+    what else decides its clips - the path as given (folders name data sets), the path rows carry
+    (`portable`) and the companion files beside it, present or not - and names the cached part."""
     content = adapter.fingerprint(path) if adapter is not None and adapter.fingerprint else sha256_file(path)
     companions = [[c.name, sha256_file(c) if is_file(c) else None] for c in companions_of(adapter, path)]
-    blob = json.dumps([printable(str(path)), content, companions])
+    blob = json.dumps([printable(str(path)), portable, content, companions])
     return content, hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
@@ -250,8 +267,8 @@ def cached_result(path: Path, settings: Settings, parts_dir: Path) -> InputResul
     """The intact cached result of `path` with these settings, or None (read it)."""
     adapter = adapter_for(path)
     try:
-        content, ident = identify(path, adapter)
-    except OSError:
+        content, ident = identify(path, adapter, portable_path(path, settings.roots))
+    except (OSError, ValueError):
         return None
     return _cached(f"{ident}-{settings.key_for(adapter)}", parts_dir, content, printable(str(path)))
 
@@ -267,7 +284,8 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     adapter = adapter_for(path_p)
     name = adapter.name if adapter else "?"
     try:
-        content, ident = identify(path_p, adapter)
+        portable = portable_path(path, settings.roots)
+        content, ident = identify(path_p, adapter, portable)
     except OSError as e:
         return InputResult(shown, "", name, "failed", error=f"{shown}: cannot read: {e.strerror or e}")
     stem = f"{ident}-{settings.key_for(adapter)}"
@@ -288,11 +306,12 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
             if take.provenance.source_sha256 != content:
                 raise AdapterError(shown, "changed while it was being read (its content hash moved during the "
                                           "read); it is not used this time: rerun the build")
+            take.provenance.source_path = portable
             try:
                 clips += clipops.take_to_clips(take, max_frames=settings.max_frames)
             except (clipops.ClipError, RetargetError) as e:
                 raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
-        if identify(path_p, adapter) != (content, ident) or _deps_moved(settings, adapter):
+        if identify(path_p, adapter, portable) != (content, ident) or _deps_moved(settings, adapter):
             raise AdapterError(shown, "changed while it was being read (it, a sidecar beside it or a model "
                                       "it uses was rewritten during the build); it is not used this time: "
                                       "rerun the build")
@@ -737,7 +756,7 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     (out / PARTS).mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     files, ignored, refused = list_inputs(paths)
-    settings = resolve_dependencies(settings, files)
+    settings = dataclasses.replace(resolve_dependencies(settings, files), roots=[str(p) for p in paths])
     workers = workers if workers is not None else min(os.cpu_count() or 1, 8)
     # inputs whose parts are cached and intact need no worker: a no-op rebuild starts no pool
     known = [cached_result(f, settings, out / PARTS) for f in files]

@@ -27,7 +27,7 @@ FIELDS: list[tuple[str, pa.DataType, bool, str]] = [
     ("seq_id", pa.string(), False, "stable id: the same input gives the same id"),
     ("source", pa.string(), False, "adapter that read the file"),
     ("dataset", pa.string(), False, "collection the file belongs to"),
-    ("source_path", pa.string(), False, "input path as given to the build"),
+    ("source_path", pa.string(), False, "input path relative to its input root (the root's name first)"),
     ("source_sha256", pa.string(), False, "SHA-256 of the input file"),
     ("start_time", pa.float64(), False, "seconds into the source take"),
     ("source_fps", pa.float64(), False, "frame rate of the source"),

@@ -129,3 +129,15 @@ def test_near_duplicate_search_finds_noisy_copies_only():
     pairs = duplicates.find(prints, lambda row: clips[row])
     assert [(p["a"], p["b"]) for p in pairs] == [(0, 1), (1, 3)]
     assert duplicates.first_of_sets(pairs) == {1: 0, 3: 0}
+
+
+def test_rows_carry_paths_relative_to_the_input_root(sample_corpus, tmp_path):
+    """The build machine's absolute paths do not travel in the rows; the manifest keeps them."""
+    f = sorted((sample_corpus / "bvh").glob("*.bvh"))[0]
+    single = tmp_path / "single.bvh"
+    single.write_bytes(f.read_bytes() + b"\n")          # other bytes, the same motion: kept here
+    m = build([sample_corpus / "bvh", single], tmp_path / "out", progress=False, workers=1, keep_duplicates=True)
+    paths = mf.read_table(tmp_path / "out", columns=["source_path"]).column("source_path").to_pylist()
+    assert f"bvh/{f.name}" in paths and "single.bvh" in paths
+    assert not any(str(tmp_path) in p or p.startswith("/") for p in paths)
+    assert any(i["path"] == str(single) for i in m["inputs"])
