@@ -128,25 +128,29 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL if action == "kill" else signal.SIGINT)
             tally["kills" if action == "kill" else "interrupts"] += 1
-    elif action == "race":
+    rq = None
+    if action == "race":
         time.sleep(rng.uniform(0.0, 1.5))
         q = start(world.root, out, stages, workers, wait=rng.random() < 0.5)
         rq, err = finish(q)
         tally["races"] += 1
-        if rq == 75:
-            tally["race_refused"] += 1
-        elif rq != 0:
+        if rq not in (0, 75):
             problems.append(f"round {k}: racing build exited {rq}: {err.strip()[-300:]}")
         if "Traceback" in err:
             problems.append(f"round {k}: racing build printed a traceback")
     rc_, err = finish(p)
+    if action == "race":
+        # whichever of the two reached the lock second is refused (75) unless it waits: never both
+        tally["race_refused"] += (rc_ == 75) + (rq == 75)
+        if rc_ == 75 and rq == 75:
+            problems.append(f"round {k}: both racing builds were refused")
     stop.set()
     if mutator is not None:
         mutator.join()
     if "Traceback" in err:
         problems.append(f"round {k}: {action} build printed a traceback: {err.strip()[-300:]}")
     # -2: SIGINT before the interpreter set its handlers (the first milliseconds): nothing was done
-    expected = {"plain": (0,), "rewrite": (0,), "race": (0,), "kill": (0, -9), "interrupt": (0, 130, -2)}[action]
+    expected = {"plain": (0,), "rewrite": (0,), "race": (0, 75), "kill": (0, -9), "interrupt": (0, 130, -2)}[action]
     if rc_ not in expected:
         problems.append(f"round {k}: {action} build exited {rc_}: {err.strip()[-300:]}")
     # the world is quiet now: the same build once more, then what a user checks
