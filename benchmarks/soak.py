@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     res = {"rounds": a.rounds, **tally, "problems": len(problems), "seconds": round(time.monotonic() - t0, 1)}
     print(f"soak: {a.rounds} rounds ({tally['plain']} plain, {tally['rewrite']} with {tally['rewrites_during']} "
           f"rewrites during the build, {tally['kills']} SIGKILLs, {tally['interrupts']} SIGINTs, {tally['races']} "
-          f"races of which {tally['race_refused']} refused with 75); mismatches with a fresh build: "
+          f"races in which {tally['race_refused']} builds were refused with 75); mismatches with a fresh build: "
           f"{tally['mismatches']}; problems: {len(problems)}; {res['seconds']} s")
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
