@@ -90,14 +90,19 @@ def test_killed_builds_resume_to_the_same_shards(corpus, reference, tmp_path):
     assert len(ref_shards) > 1 and ref_table.num_rows > 0
     rng = random.Random(1234)
     killed, attempts = 0, 0
+    scale = 1.0     # halved after a build that finished before its kill: the machine got faster
     for r in range(max(1, KILLS // 2)):
         out = tmp_path / f"out{r}"
         # Kill points spread over a whole build (imports, ingest, assembly, manifest), then a
         # second kill while it resumes from the first one's parts.
-        for _ in range(2):
+        landed = 0
+        while landed < 2 and attempts < 6 * KILLS:
             attempts += 1
-            killed += killed_build(corpus, out, rng.uniform(0.05, 0.95) * ref_s)
+            got = killed_build(corpus, out, rng.uniform(0.05, 0.95) * ref_s * scale)
+            landed += got
+            scale = scale if got else scale * 0.5
             reader_view_is_sound(out)
+        killed += landed
         run_build(corpus, out)
         assert reader_view_is_sound(out) == "complete"
         assert shard_list(out) == ref_shards
