@@ -25,6 +25,7 @@ import pyarrow.compute as pc
 from torch.utils.data import Dataset
 
 from animgan.core import skeleton as sk
+from animgan.pipeline.rows import frames_flat
 from animgan.schemas import manifest as mf
 
 log = logging.getLogger(__name__)
@@ -78,13 +79,7 @@ def negative_rows(table: pa.Table, split: str | None = "train") -> pa.Table:
     return negative_pool(table, split)
 
 
-def _flat_frames(column: pa.ChunkedArray, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """list<fixed_size_list<float32, width>> -> (all frames (F, width) float32, row starts (n+1,))."""
-    arr = column.combine_chunks()
-    lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False).astype(np.int64)
-    values = arr.flatten().flatten()            # respects slicing, unlike .values
-    flat = values.to_numpy(zero_copy_only=False).reshape(-1, width)
-    return flat, np.concatenate([[0], np.cumsum(lengths)])
+
 
 
 def load_main_joint_weights(out: Path, uniform_mix: float = 0.0) -> dict[str, np.ndarray] | None:
@@ -152,8 +147,8 @@ def label_vocabulary(table: pa.Table, field: str = "label") -> list[str]:
 
 def clip_arrays(table: pa.Table, embedder=None, vocab: list[str] | None = None,
                 weights: dict[str, np.ndarray] | None = None, label_field: str = "label") -> ClipArrays:
-    rot, starts = _flat_frames(table.column("rotations"), sk.N_JOINTS * 4)
-    root, _ = _flat_frames(table.column("root_position"), 3)
+    rot, starts = frames_flat(table.column("rotations"), sk.N_JOINTS * 4)
+    root, _ = frames_flat(table.column("root_position"), 3)
     rot = rot.reshape(-1, sk.N_JOINTS, 4)
     codes = (embedder(rot).astype(np.float32) if embedder is not None and len(rot)
              else np.zeros((len(rot), 20), np.float32))

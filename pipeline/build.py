@@ -51,7 +51,7 @@ from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops.retarget import RetargetError
 from animgan.pipeline import duplicates, hub, outlock, splits
-from animgan.pipeline.rows import clips_to_table
+from animgan.pipeline.rows import clips_to_table, frames_flat
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import SCHEMA_VERSION, SPLITS, validate_table
@@ -616,14 +616,6 @@ PLAN_COLUMNS = ["seq_id", "source", "dataset", "source_path", "source_sha256", "
                 "n_frames", "joint_positions", "root_position"]
 
 
-def _flat(column: pa.ChunkedArray, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """list<fixed_size_list<float32, width>> -> (frames (F, width), row starts (n + 1,))."""
-    arr = column.combine_chunks()
-    starts = np.asarray(arr.offsets.to_numpy(zero_copy_only=False), np.int64) - arr.offset
-    values = arr.flatten().flatten().to_numpy(zero_copy_only=False).reshape(-1, width)
-    return values, starts - starts[0]
-
-
 def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_RULE,
               keep_duplicates: bool = False) -> RowPlan:
     """Read the parts' grouping columns and fingerprints (in input order), find near-duplicates
@@ -637,8 +629,8 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
             continue
         t = part_table(out, r, columns=PLAN_COLUMNS)
         d = t.select(["source", "dataset", "source_path", "subject", "meta_json", "n_frames", "seq_id"]).to_pydict()
-        jp, jps = _flat(t.column("joint_positions"), 63)
-        root, rs = _flat(t.column("root_position"), 3)
+        jp, jps = frames_flat(t.column("joint_positions"), 63)
+        root, rs = frames_flat(t.column("root_position"), 3)
         for i in range(t.num_rows):
             meta = splits.meta_of(d["meta_json"][i])
             takes.append(splits.take_of(d["source"][i], d["dataset"][i], d["source_path"][i], d["subject"][i],
@@ -651,8 +643,8 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
     def load(row: int) -> tuple[np.ndarray, np.ndarray]:
         k, i = where[row]
         t = _plan_part(out, results[k].part, results[k].clips)
-        jp, jps = _flat(t.column("joint_positions"), 63)
-        root, rs = _flat(t.column("root_position"), 3)
+        jp, jps = frames_flat(t.column("joint_positions"), 63)
+        root, rs = frames_flat(t.column("root_position"), 3)
         return jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]]
 
     pairs = duplicates.find(prints, load)

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 from animgan.adapters.base import printable
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Provenance
@@ -62,6 +63,15 @@ def frames_column(items: list[np.ndarray], width: int) -> pa.Array:
             if items else np.zeros(0, np.float32))
     inner = pa.FixedSizeListArray.from_arrays(pa.array(flat, type=pa.float32()), width)
     return pa.ListArray.from_arrays(pa.array(offsets), inner)
+
+
+def frames_flat(column: pa.ChunkedArray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """list<fixed_size_list<float32, width>> -> (all frames (F, width) float32, row starts (n+1,))."""
+    arr = column.combine_chunks()
+    lengths = pc.list_value_length(arr).to_numpy(zero_copy_only=False).astype(np.int64)
+    values = arr.flatten().flatten()            # respects slicing, unlike .values
+    flat = values.to_numpy(zero_copy_only=False).reshape(-1, width)
+    return flat, np.concatenate([[0], np.cumsum(lengths)])
 
 
 def table_to_clips(table: pa.Table) -> list[Clip]:
