@@ -89,7 +89,7 @@ class Settings:
                            "v": PIPELINE_VERSION}, sort_keys=True)
         for f in (self.joint_map, self.lifter):
             if f:
-                blob += sha256_file(f)
+                blob += _sha256_of_version(f)
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
     def options(self) -> dict:
@@ -110,6 +110,18 @@ class Settings:
             return self.key()
         blob = self.key() + json.dumps([[d[0], d[1]] for d in deps])
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def _sha256_of_version(path: str) -> str:
+    """sha256_file, computed once per version (size, mtime) of the file: key() runs for every
+    input, in the driver and in the workers, and a lifter is megabytes."""
+    st = os.stat(path)
+    return _sha256_cached(os.path.realpath(path), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=32)
+def _sha256_cached(path: str, size: int, mtime_ns: int) -> str:
+    return sha256_file(path)
 
 
 def dependency_stamps(adapter: Adapter, options: dict, content: bool = True) -> list[list]:
@@ -263,14 +275,29 @@ def _cached(stem: str, parts_dir: Path, content: str, path: str) -> InputResult 
     return res
 
 
+@dataclass(frozen=True)
+class Located:
+    """Where an input's cached part is: its content hash, the path its rows carry, the part's stem."""
+    content: str
+    ident: str
+    portable: str
+    stem: str
+
+
+def locate(path: Path, adapter: Adapter | None, settings: Settings) -> Located:
+    """Hash the input (and its companions) and name its part; OSError when it cannot be read."""
+    portable = portable_path(path, settings.roots)
+    content, ident = identify(path, adapter, portable)
+    return Located(content, ident, portable, f"{ident}-{settings.key_for(adapter)}")
+
+
 def cached_result(path: Path, settings: Settings, parts_dir: Path) -> InputResult | None:
     """The intact cached result of `path` with these settings, or None (read it)."""
-    adapter = adapter_for(path)
     try:
-        content, ident = identify(path, adapter, portable_path(path, settings.roots))
+        at = locate(path, adapter_for(path), settings)
     except (OSError, ValueError):
         return None
-    return _cached(f"{ident}-{settings.key_for(adapter)}", parts_dir, content, printable(str(path)))
+    return _cached(at.stem, parts_dir, at.content, printable(str(path)))
 
 
 def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
@@ -284,11 +311,10 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     adapter = adapter_for(path_p)
     name = adapter.name if adapter else "?"
     try:
-        portable = portable_path(path, settings.roots)
-        content, ident = identify(path_p, adapter, portable)
+        at = locate(path_p, adapter, settings)
     except OSError as e:
         return InputResult(shown, "", name, "failed", error=f"{shown}: cannot read: {e.strerror or e}")
-    stem = f"{ident}-{settings.key_for(adapter)}"
+    content, ident, portable, stem = at.content, at.ident, at.portable, at.stem
     parts = Path(parts_dir)
     cached = _cached(stem, parts, content, shown)
     if cached is not None:
