@@ -1,6 +1,7 @@
 """Source-format adapters: one module per format, each registering itself on import.
 
-To add a format, copy `bvh.py`'s adapter section into `adapters/<format>.py`: read the file, hand
+To add a format, start from `humanml3d.py` (a short, complete adapter: sniff, read, companions,
+register, write_sample) in `adapters/<format>.py`: read the file, hand
 world positions (metres, Y up) of named body points (`animgan.ops.retarget.BODY_POINTS`) to the
 shared retargeting stage as a `Take`, raise `AdapterError(path, reason)` for anything unusable,
 `register(Adapter(...))`, and give the module a `write_sample(motion, folder)` so the bundled

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,6 +104,22 @@ def is_file(path: str | os.PathLike) -> bool:
         return Path(path).is_file()
     except (OSError, ValueError):
         return False
+
+
+MAX_SIDECAR_BYTES = 65536
+
+
+def labels_sidecar(path: str | os.PathLike) -> dict:
+    """animgan's own `<stem>.labels.json` beside an input ({"dataset", "label", "style",
+    "subject", "take", ...}); {} when absent, too large or not a JSON object."""
+    side = Path(path).with_suffix(".labels.json")
+    if not is_file(side) or side.stat().st_size > MAX_SIDECAR_BYTES:
+        return {}
+    try:
+        meta = json.loads(side.read_text())
+    except (ValueError, UnicodeDecodeError):
+        return {}
+    return meta if isinstance(meta, dict) else {}
 
 
 def printable(text: str) -> str:

@@ -29,7 +29,7 @@ from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
 from animgan.ops import kinematics, resample, retarget
-from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION  # the canonical Spine/Chest along hips -> neck
+from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain  # the canonical Spine/Chest along hips -> neck
 
 FPS = 30.0                        # Kinect v2 skeleton stream
 N_JOINTS = 25
@@ -381,20 +381,6 @@ def denoise(bodies: list[Body]) -> tuple[list[tuple[Body, int]], list[Dropped]]:
 
 
 # ------------------------------------------------------------------------------------ geometry
-def along_chain(points: list[np.ndarray], fraction: float) -> np.ndarray:
-    """The point at `fraction` of the arc length of a polyline of (T, 3) tracks, per frame."""
-    seg = np.stack([np.linalg.norm(b - a, axis=-1) for a, b in zip(points[:-1], points[1:])], axis=-1)
-    total = seg.sum(axis=-1, keepdims=True)
-    target = fraction * total
-    before = np.concatenate([np.zeros_like(total), np.cumsum(seg, axis=-1)[:, :-1]], axis=-1)
-    k = np.clip((target >= before).sum(axis=-1) - 1, 0, len(seg[0]) - 1)
-    rows = np.arange(len(k))
-    a = np.stack(points[:-1], axis=1)[rows, k]
-    b = np.stack(points[1:], axis=1)[rows, k]
-    u = (target[:, 0] - before[rows, k]) / np.where(seg[rows, k] > 1e-12, seg[rows, k], 1.0)
-    return a + u[:, None] * (b - a)
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.where(n > 1e-12, n, np.nan)

@@ -13,7 +13,7 @@ frame files.  Frame files are grouped by folder and by name with the frame numbe
 of digits) taken out - `clip_000000000012_keypoints.json` and `012.json` both work, and several
 videos' frames can share a folder.  `sniff` claims only the first frame file (lowest number) of
 each group, and reading it (or any frame of the group) reads the whole group as one clip; the
-other frame files are not claimed, so the build lists them as ignored.  The build caches and
+other frame files are its companions: counted as read, not listed as unreadable.  The build caches and
 de-duplicates a clip by `fingerprint`: the hash of every frame file of the group, which is also
 the take's `source_sha256`, so a changed later frame is picked up.
 
@@ -440,10 +440,12 @@ def fingerprint(path: Path) -> str:
 
 
 def companions(path: Path) -> list[Path]:
-    """The folder's label sidecars and Kinetics' label-name table."""
+    """The folder's label sidecars, Kinetics' label-name table and, for an OpenPose clip, its
+    later frame files (read with the first: counted as read, never listed as unreadable)."""
     folder = Path(path).parent
+    frames = list(frame_group(Path(path))[1:]) if content_kind(Path(path)) == "openpose" else []
     return [folder / "labels.json", folder.with_name(folder.name + ".labels.json"),
-            Path(path).with_name("kinetics_skeleton_label_name.txt")]
+            Path(path).with_name("kinetics_skeleton_label_name.txt")] + frames
 
 
 def lifter_path(options: dict) -> Path:

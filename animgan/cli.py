@@ -26,8 +26,13 @@ class Interrupted(Exception):
 def _build(a) -> int:
     from animgan.pipeline import outlock
     from animgan.pipeline.build import Settings
-    settings = Settings(unit=a.unit, up=a.up, joint_map=a.joint_map, max_frames=a.max_frames, lifter=a.lifter)
-    for opt, f in (("--joint-map", a.joint_map), ("--lifter", a.lifter)):
+    if not a.fps > 0 or a.fps > 240:
+        raise UsageError(f"--fps {a.fps:g}: give a rate above 0 and at most 240")
+    if a.max_frames < 2:
+        raise UsageError(f"--max-frames {a.max_frames}: a clip needs at least 2 frames")
+    settings = Settings(unit=a.unit, up=a.up, joint_map=a.joint_map, max_frames=a.max_frames, fps=a.fps,
+                        lifter=a.lifter, body_model=a.body_model)
+    for opt, f in (("--joint-map", a.joint_map), ("--lifter", a.lifter), ("--body-model", a.body_model)):
         if f and not Path(f).is_file():
             raise UsageError(f"{opt} {f}: no such file")
     out = Path(a.out)
@@ -54,10 +59,12 @@ def _build_and_stages(a, out: Path, settings) -> int:
     dups = [i for i in m["inputs"] if i["status"] == "duplicate"]
     for i in dups:
         print(f"  duplicate: {i['error']}")
-    near = t.get("near_duplicates", 0)
+    near, left_out = t.get("near_duplicates", 0), t.get("near_duplicates_dropped", 0)
     if near:
-        how = "kept, linked by group_id" if a.keep_duplicates else "the first kept, the others left out"
-        print(f"  {near} clip(s) repeat a clip of another input ({how}; listed in {out / mf.REPORT})")
+        how = (f"{left_out} left out as copies from another collection, {near - left_out} kept" if left_out
+               else "all kept")
+        print(f"  {near} clip(s) repeat a clip of another input ({how}; each set in one split; listed in "
+              f"{out / mf.REPORT})")
     sp = m.get("split", {})
     print(f"  splits by {sp.get('rule')}: {sp.get('groups')} group(s) of takes, clips {sp.get('clips')}")
     if failed:
@@ -116,6 +123,11 @@ def _validate(a) -> int:
     from animgan.schemas.shards import check_positions, validate_table
     out = Path(a.out)
     sets = [out] + [out / s for s in ("augmented", "negatives") if (out / s / mf.MANIFEST).is_file()]
+    try:
+        fps, max_frames = mf.rate(mf.load(out))     # the build's settings, not the defaults
+    except mf.ManifestError as e:
+        print(f"invalid: {e}", file=sys.stderr)
+        return 1
     bad = 0
     ids: set[str] = set()
     for folder in sets:
@@ -124,7 +136,7 @@ def _validate(a) -> int:
         except mf.ManifestError as e:
             print(f"invalid: {e}", file=sys.stderr)
             return 1
-        problems = validate_table(table)
+        problems = validate_table(table, fps, max_frames)
         if not problems and a.fk:
             problems = check_positions(table)
         dup = ids & set(table.column("seq_id").to_pylist())
@@ -160,7 +172,8 @@ def _info(a) -> int:
     frames = sum(d["n_frames"])
     info = {
         "schema_version": m["schema_version"], "shards": len(m["shards"]), "clips": t.num_rows,
-        "frames": frames, "hours": round(frames / 5.0 / 3600, 3),
+        "fps": mf.rate(m)[0], "max_frames": mf.rate(m)[1],
+        "frames": frames, "hours": round(frames / mf.rate(m)[0] / 3600, 3),
         "by_source": dict(Counter(d["source"])), "by_dataset": dict(Counter(d["dataset"])),
         "by_split": dict(Counter(d["split"])), "by_kind": dict(Counter(d["kind"])),
         "labels": len(set(x for x in d["label"] if x)), "inputs": m.get("totals", {}),
@@ -236,9 +249,15 @@ def parser() -> argparse.ArgumentParser:
                    help="length unit of the sources (default: detected from leg length)")
     b.add_argument("--up", choices=["y", "z"], default=None, help="up axis (default: detected)")
     b.add_argument("--joint-map", default=None, help="JSON: canonical body point -> rig joint name")
-    b.add_argument("--max-frames", type=int, default=300, help="frames per clip (longer takes are cut)")
+    b.add_argument("--fps", type=float, default=5.0,
+                   help="frame rate of the data set (default 5, the method's; the anti-alias cutoff is 0.4 x it)")
+    b.add_argument("--max-frames", type=int, default=300,
+                   help="frames per clip at most (default 300; longer takes are cut into equal pieces)")
     b.add_argument("--lifter", default=None, help="2D -> 3D lifting model (ONNX) for OpenPose/Kinetics JSON "
                                                  "(default: $ANIMGAN_LIFTER or ~/.cache/animgan/models/lifter.onnx)")
+    b.add_argument("--body-model", default=None, metavar="NPZ",
+                   help="your SMPL / SMPL-H / SMPL-X model (.npz with v_template, shapedirs, J_regressor): SMPL "
+                        "parameters get each subject's own joints from its betas (default: a mean-shape template)")
     b.add_argument("--shard-rows", type=int, default=256, help="clips per shard")
     b.add_argument("--max-memory", type=float, default=None, metavar="MB",
                    help="memory one input may take (default: 512 MB + 16 x its size; 0: no limit)")

@@ -36,7 +36,7 @@ MAIN_JOINTS_FILE = Path("main_joints")     # the main-joint table's folder (pipe
 NEGATIVES_DIR = "negatives"
 AUGMENTED_DIR = "augmented"
 EMBEDDING_FILE = Path("embedding") / "pose_embedding.onnx"
-COLUMNS = ["seq_id", "label", "style", "split", "kind", "parents", "n_frames", "rotations", "root_position"]
+COLUMNS = ["seq_id", "label", "style", "split", "kind", "derived_from", "n_frames", "rotations", "root_position"]
 LABEL_FIELDS = ("label", "style")   # what a C-GAN / recogniser may be conditioned on
 
 
@@ -161,7 +161,7 @@ def clip_arrays(table: pa.Table, embedder=None, vocab: list[str] | None = None,
         raise ValueError(f"{sum(n in missing for n in names)} clip(s) carry {label_field}(s) the vocabulary "
                          f"({len(vocab)} entries) does not have: {', '.join(missing[:10])}")
     labels = np.array([index[n] for n in names], dtype=np.int64)
-    parents = table.column("parents").to_pylist()
+    parents = table.column("derived_from").to_pylist()
     uniform = np.ones(sk.N_JOINTS, np.float32)
     w = np.stack([
         (weights.get(i) if weights and i in weights else
@@ -216,6 +216,7 @@ class TrainingData:
     main_joints: bool
     pose_spread: float = 1.0       # m^2, see `pose_spread`
     label_spread: float = 0.0      # m, see `label_spread`
+    fps: float = 5.0               # the data set's rate (its manifest's settings)
 
 
 def pose_spread(clips: ClipArrays) -> float:
@@ -295,4 +296,4 @@ def load_training_data(out: str | Path, model: str = "stc", embedding: str | Pat
         val=clip_arrays(training_rows(table, "val"), embedder, vocab, weights, label_field),
         negatives=clip_arrays(negative_rows(table, "train"), embedder, vocab, weights, label_field),
         vocab=vocab, embedding=str(emb_path) if emb_path else None, main_joints=weights is not None,
-        pose_spread=pose_spread(train), label_spread=label_spread(train))
+        pose_spread=pose_spread(train), label_spread=label_spread(train), fps=mf.rate(mf.load(out))[0])

@@ -3,7 +3,14 @@
 Feature metrics follow Action2Motion / ACTOR (ALGORITHMS.md 8.2) on the penultimate features of
 `model.recogniser` (trained on the real train split):  FID (against the real train clips),
 Diversity, Multimodality, recogniser agreement.  Kinematic metrics work on world / hip-relative
-joint positions from `ops.kinematics.forward_kinematics` at the shards' 5 fps.
+joint positions from `ops.kinematics.forward_kinematics` at the data set's rate (its manifest's
+`fps`, 5 by default).
+
+References come from the test split of the data set the runs were trained on, or, with
+`references=OTHER` (`--references`), from the real clips of a separate build: takes the runs
+never saw (a clip whose input is also in the training build is left out, by content hash), with
+labels matched to the runs' and the recogniser's vocabularies by name (a reference whose label
+they lack is left out and counted, never given another label's class).
 
 Candidates, per reference clip of the test split:
 * real       - the reference itself (the ceiling; its similarity columns are trivially perfect);
@@ -38,7 +45,7 @@ from animgan.ops import contacts, kinematics
 
 log = logging.getLogger(__name__)
 
-FPS = 5.0
+FPS = 5.0          # the default rate; evaluate() uses the data set's
 FOOT_JOINTS = (sk.INDEX["LeftFoot"], sk.INDEX["RightFoot"], sk.INDEX["LeftToeBase"], sk.INDEX["RightToeBase"])
 CONTACT_MARGIN_M = contacts.CONTACT_HEIGHT_M   # a foot joint within 5 cm of its rest height is "on the ground"
 CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
@@ -192,8 +199,10 @@ class Sampler:
         from animgan.model.train import EMBEDDING_COPY, TrainConfig
         self.run = Path(run_dir)
         self.foot_cleanup = foot_cleanup
+        from animgan.model.generate import run_fps
         self.g, ck, _ = load_generator(self.run)
         self.cfg = TrainConfig.from_dict(ck["config"])
+        self.fps = run_fps(ck)
         self.vocab = list(ck["vocab"])
         self.embedder = None
         if self.cfg.model == "stc":
@@ -208,14 +217,17 @@ class Sampler:
         codes = (self.embedder(ref.rotations).astype(np.float32) if self.embedder is not None
                  else np.zeros((t, 20), np.float32))
         label = getattr(ref.provenance, self.cfg.label_field)
-        lab = self.vocab.index(label) if label in self.vocab else 0
+        if label not in self.vocab:      # never another label's class
+            raise ValueError(f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
+                             "which this run was not trained on")
+        lab = self.vocab.index(label)
         gen = torch.Generator().manual_seed(int(seed))
         with torch.no_grad():
             z = sample_noise(n, t, gen, self.cfg.noise)
             c = torch.from_numpy(codes)[None].expand(n, -1, -1)
             rot = self.g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
         root = _root_track(self.cfg.model, ref, t)
-        return [finish_clip(rot[i], root, self.foot_cleanup) for i in range(n)]
+        return [finish_clip(rot[i], root, self.foot_cleanup, fps=self.fps) for i in range(n)]
 
 
 # ------------------------------------------------------------------------------------ evaluation
@@ -261,18 +273,18 @@ def get_recogniser(clips: list[Clip], manifest: dict, path: Path, epochs: int = 
     return model, meta
 
 
-def _clip_metrics(rot, root, ref_hr, main) -> dict:
+def _clip_metrics(rot, root, ref_hr, main, fps: float = FPS) -> dict:
     pos = kinematics.forward_kinematics(rot, root)
     hr = pos - pos[:, :1]
-    ref_speed = mean_speed(ref_hr)
-    return {"speed": mean_speed(hr), "speed_ratio": mean_speed(hr) / ref_speed if ref_speed > 0 else float("nan"),
-            "dtw_main": dtw(hr[:, main], ref_hr[:, main]), "jitter": jitter(pos), "skating": foot_skating(pos), "contact": foot_contact(pos),
-            "bone_error": bone_length_error(pos)}
+    ref_speed = mean_speed(ref_hr, fps)
+    return {"speed": mean_speed(hr, fps), "speed_ratio": mean_speed(hr, fps) / ref_speed if ref_speed > 0 else float("nan"),
+            "dtw_main": dtw(hr[:, main], ref_hr[:, main]), "jitter": jitter(pos, fps),
+            "skating": foot_skating(pos, fps), "contact": foot_contact(pos), "bone_error": bone_length_error(pos)}
 
 
 def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]]], refs: list[Clip],
                      model, vocab: list[str], train_feats: np.ndarray, main: dict[str, list[int]],
-                     rng: np.random.Generator, field: str = "label") -> dict[str, dict[str, float]]:
+                     rng: np.random.Generator, field: str = "label", fps: float = FPS) -> dict[str, dict[str, float]]:
     """One repeat: samples[candidate][i] = list of (rotations, root) for reference i (first one
     scored; the second, when present, gives the intra-reference spread).  -> metric means."""
     ref_seqs = [rec.hip_relative(r.rotations, r.root_position) for r in refs]
@@ -285,7 +297,7 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
         first = [s[0] for s in per_ref]
         feats, pred = rec.predict(model, [rec.hip_relative(r, p) for r, p in first])
         per = [_clip_metrics(r, p, ref_pos[i] - ref_pos[i][:, :1],
-                             main.get(refs[i].seq_id, list(range(sk.N_JOINTS))))
+                             main.get(refs[i].seq_id, list(range(sk.N_JOINTS))), fps)
                for i, (r, p) in enumerate(first)]
         with warnings.catch_warnings():      # a metric undefined for every clip stays NaN ("n/a")
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -304,14 +316,39 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
     return out
 
 
+def outside_references(references: str | Path, field: str, manifest: dict, vocabularies: list[list[str]],
+                       fps: float) -> tuple[list[Clip], dict, dict]:
+    """The real clips of a separate build that can serve as references: not made from an input
+    of the training build (`manifest`, by content hash), with a `field` value every vocabulary
+    in `vocabularies` has (matched by name).  -> (clips, that build's manifest, counts left out)."""
+    other, other_m = _read_clips(Path(references), field)
+    from animgan.schemas import manifest as mf
+    if mf.rate(other_m)[0] != fps:
+        raise ValueError(f"{references}: built at {mf.rate(other_m)[0]:g} fps, the training data at {fps:g} fps")
+    seen = {i.get("sha256") for i in manifest.get("inputs", [])}
+    known = set.intersection(*(set(v) for v in vocabularies))
+    left_out = {"in_training_build": 0, "label_unknown_to_the_runs": 0}
+    keep = []
+    for c in other:
+        if c.provenance.source_sha256 in seen:
+            left_out["in_training_build"] += 1
+        elif label_of(c, field) not in known:
+            left_out["label_unknown_to_the_runs"] += 1
+        else:
+            keep.append(c)
+    return keep, other_m, left_out
+
+
 def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Path, out_dir: str | Path,
              n_refs: int = 50, seed: int = 0, repeats: int = 10, noise_sigma: float = 0.1,
              recogniser_epochs: int = 60, figures: bool = True, label_field: str | None = None,
-             foot_cleanup: bool = True) -> dict:
-    """Score the candidates on up to `n_refs` test references; write REPORT_DIR/report.md,
-    results.json, metrics.png, clips.png and recogniser.pt.  Labels (recogniser, agreement,
-    retrieval, multimodality) come from `label_field`, by default the one the C-GAN was trained on
-    ("label" without a C-GAN run).  Returns the results dict."""
+             foot_cleanup: bool = True, references: str | Path | None = None) -> dict:
+    """Score the candidates on up to `n_refs` references (the test split of `shards`, or the
+    real clips of the separate build `references`); write REPORT_DIR/report.md, results.json,
+    metrics.png, clips.png and recogniser.pt.  Labels (recogniser, agreement, retrieval,
+    multimodality) come from `label_field`, by default the one the C-GAN was trained on ("label"
+    without a C-GAN run).  Returns the results dict."""
+    from animgan.schemas import manifest as mf
     torch.set_num_threads(1)
     shards, out = Path(shards), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -325,18 +362,36 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     clips, manifest = _read_clips(shards, field)
     if not clips:
         raise ValueError(f"{shards}: no real clip has a {field!r} value to evaluate against")
+    fps = mf.rate(manifest)[0]
+    for s in samplers.values():
+        if s.fps != fps:
+            raise ValueError(f"{s.run}: trained at {s.fps:g} fps, {shards} is built at {fps:g} fps")
     name = "recogniser.pt" if field == "label" else f"recogniser_{field}.pt"
     model, meta = get_recogniser(clips, manifest, out / name, epochs=recogniser_epochs, seed=seed, field=field)
     vocab = list(meta["vocab"])
+    vocabularies = [vocab] + [s.vocab for s in samplers.values()]
     train = [c for c in clips if c.split == "train"]
-    tests = [c for c in clips if c.split == "test"]
-    if not tests:
-        raise ValueError(f"{shards}: no test clips to evaluate on")
+    if references is None:
+        known = set.intersection(*(set(v) for v in vocabularies))
+        in_split = [c for c in clips if c.split == "test"]
+        tests = [c for c in in_split if label_of(c, field) in known]
+        ref_from = {"build": str(shards), "split": "test",
+                    "left_out": {"label_unknown_to_the_runs": len(in_split) - len(tests)}}
+        main = _main_joints(shards)
+        if not tests:
+            raise ValueError(f"{shards}: no test clips to evaluate on")
+    else:
+        tests, other_m, left_out = outside_references(references, field, manifest, vocabularies, fps)
+        ref_from = {"build": str(references), "split": "all", "dataset_version": rec.dataset_version(other_m),
+                    "left_out": left_out}
+        main = _main_joints(Path(references))
+        if not tests:
+            raise ValueError(f"{references}: no real clip outside the training build with a {field!r} the runs "
+                             f"know ({left_out})")
     rng0 = np.random.default_rng(seed)
     refs = [tests[i] for i in np.sort(rng0.choice(len(tests), min(n_refs, len(tests)), replace=False))]
     train_feats, _ = rec.predict(model, [rec.hip_relative(c.rotations, c.root_position) for c in train])
     by_label = {lab: [c for c in train if label_of(c, field) == lab] for lab in vocab}
-    main = _main_joints(shards)
     per_repeat, keep = [], None
     for r in range(repeats):
         rng = np.random.default_rng((seed, r))
@@ -350,7 +405,7 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
             samples[name] = [s.sample(c, 2, seed * 100_003 + r * 1009 + i) for i, c in enumerate(refs)]
         samples["noisy"] = [[(add_rotation_noise(c.rotations.astype(np.float64), noise_sigma, rng),
                               c.root_position.astype(np.float64)) for _ in range(2)] for c in refs]
-        per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field))
+        per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field, fps))
         keep = keep or samples
     names = [n for n in CANDIDATES if n in per_repeat[0]]
     keys = list(per_repeat[0]["real"])
@@ -358,7 +413,7 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     results = {"shards": str(shards), "dataset_version": rec.dataset_version(manifest), "run_stc": str(run_stc),
                "run_cgan": None if run_cgan is None else str(run_cgan), "n_refs": len(refs), "repeats": repeats,
                "seed": seed, "noise_sigma": noise_sigma, "label_field": field, "foot_cleanup": foot_cleanup,
-               "references": [c.seq_id for c in refs],
+               "fps": fps, "references": [c.seq_id for c in refs], "references_from": ref_from,
                "recogniser": {k: v for k, v in meta.items() if k != "vocab"} | {"vocab": vocab},
                "summary": summary, "verdict": verdict(summary), "per_repeat": per_repeat}
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
@@ -396,12 +451,20 @@ def _fmt(iv: dict) -> str:
     return f"{m:.3g} ± {h:.2g}"
 
 
+def _ref_words(results: dict) -> str:
+    src = results.get("references_from") or {}
+    left = ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in (src.get("left_out") or {}).items() if n)
+    where = ("test references" if src.get("split", "test") == "test"
+             else f"references from the separate build `{src.get('build')}`")
+    return where + (f" ({left} left out)" if left else "")
+
+
 def markdown_report(results: dict, figures: bool = True) -> str:
     s, rg = results["summary"], results["recogniser"]
     names = list(s)
     lines = ["# animgan evaluation", "",
              f"Data set `{results['shards']}` (version {results['dataset_version'][:12]}), "
-             f"{results['n_refs']} test references, {results['repeats']} repeats (mean ± 95% half-width, "
+             f"{results['n_refs']} {_ref_words(results)}, {results['repeats']} repeats (mean ± 95% half-width, "
              f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component; "
              f"labels from the `{results.get('label_field', 'label')}` column; generated feet "
              + ("planted (`animgan generate`'s foot cleanup)." if results.get("foot_cleanup", False)
@@ -521,6 +584,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="animgan evaluate", description="Evaluate an STC-GAN run (and a C-GAN run).")
     p.add_argument("run", help="STC-GAN run folder")
     p.add_argument("--shards", required=True, help="built data set folder the runs were trained on")
+    p.add_argument("--references", default=None, metavar="OTHER_BUILD",
+                   help="take the references from this separate build (takes the runs never saw; labels "
+                        "matched by name) instead of the test split of --shards")
     p.add_argument("--cgan-run", help="C-GAN run folder to compare against")
     p.add_argument("-o", "--out", required=True, help="report folder")
     p.add_argument("--n-refs", type=int, default=50)
@@ -538,7 +604,8 @@ def evaluate_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
         res = evaluate(a.run, a.cgan_run, a.shards, a.out, n_refs=a.n_refs, seed=a.seed, repeats=a.repeats,
-                       noise_sigma=a.noise_sigma, label_field=a.label_field, foot_cleanup=not a.no_foot_cleanup)
+                       noise_sigma=a.noise_sigma, label_field=a.label_field, foot_cleanup=not a.no_foot_cleanup,
+                       references=a.references)
     except (ValueError, FileNotFoundError) as e:
         print(f"animgan evaluate: {e}", file=sys.stderr)
         return 2

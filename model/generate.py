@@ -14,8 +14,8 @@ height without a reference).  Every generated clip is then normalised like any c
 quaternions), its feet are planted where they touch the ground (`ops.contacts.clean_foot_skating`:
 leg IK holds a slow foot on the floor still; `foot_cleanup=False` / `--no-foot-cleanup` skips
 it) and checked against the shard contract (`schemas.shards.validate_table` and
-`check_positions`) before it is written: kind "augmented", parents [reference seq_id], operator
-"stc-gan" / "c-gan" (kind "real" without parents for a C-GAN clip made without a reference).
+`check_positions`) before it is written: kind "augmented", derived_from [reference seq_id], operator
+"stc-gan" / "c-gan" (kind "real" with no derived_from for a C-GAN clip made without a reference).
 """
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ from animgan.schemas.manifest import file_sha256
 from animgan.schemas.shards import check_positions, validate_table
 
 OPERATORS = {"stc": "stc-gan", "cgan": "c-gan"}
-FRAME_TIME = 0.2
+DEFAULT_FPS = 5.0      # a checkpoint saved before runs recorded their data set's rate
 
 
 class GenerationError(ValueError):
@@ -94,13 +94,18 @@ def _root_track(model: str, ref: Clip | None, n_frames: int) -> np.ndarray:
     return np.tile([0.0, height, 0.0], (n_frames, 1))
 
 
+def run_fps(ck: dict) -> float:
+    """The frame rate of the data a checkpoint was trained on: what its clips play at."""
+    return float(ck.get("fps", DEFAULT_FPS))
+
+
 def finish_clip(rotations: np.ndarray, root: np.ndarray, foot_cleanup: bool = True,
-                report: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+                report: list | None = None, fps: float = DEFAULT_FPS) -> tuple[np.ndarray, np.ndarray]:
     """A generator output made a clip: normalised, then (by default) its feet planted.  What the
     cleanup did is appended to `report`."""
     r, p = normalise(rotations, root)
     if foot_cleanup:
-        r, done = clean_foot_skating(r, p, 1.0 / FRAME_TIME)
+        r, done = clean_foot_skating(r, p, fps)
         if report is not None:
             report.append(done)
     return r, p
@@ -117,6 +122,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     run, out = Path(run_dir), Path(out_dir)
     g, ck, ck_path = load_generator(run, checkpoint)
     cfg = TrainConfig.from_dict(ck["config"])
+    fps = run_fps(ck)
     shards = ck["config"].get("shards")
     ref = reference_clip(reference, shards) if reference is not None else None
     if cfg.model == "stc" and ref is None:
@@ -147,7 +153,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     sha = file_sha256(ck_path)
     clips, cleanup = [], []
     for i in range(n):
-        r, p = finish_clip(rot[i], root, foot_cleanup, cleanup)
+        r, p = finish_clip(rot[i], root, foot_cleanup, cleanup, fps)
         labels = {"label": ref.provenance.label if ref else None, "style": ref.provenance.style if ref else None}
         if cfg.model == "cgan":
             labels[field] = label
@@ -159,11 +165,11 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
         clips.append(Clip(
             seq_id=derived_id(parents or [f"label:{label}"], op, f"{sha[:12]}:{seed}:{i}"),
             rotations=r.astype(np.float32), root_position=p.astype(np.float32), start_time=0.0,
-            clip_index=i, n_clips_in_take=n, source_fps=1.0 / FRAME_TIME, provenance=prov,
-            kind="augmented" if parents else "real", parents=parents, operator=op,
+            clip_index=i, n_clips_in_take=n, source_fps=fps, provenance=prov, fps=fps,
+            kind="augmented" if parents else "real", derived_from=parents, operator=op,
             split=ref.split if ref is not None else "test"))
     table = clips_to_table(clips)
-    problems = validate_table(table) + check_positions(table)
+    problems = validate_table(table, fps) + check_positions(table)
     if problems:
         raise GenerationError("generated clips break the shard contract: " + "; ".join(map(str, problems[:5])))
     out.mkdir(parents=True, exist_ok=True)
@@ -181,15 +187,15 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     for i, c in enumerate(clips):
         f = out / f"{stem}_{i:02d}.bvh"
         if template is not None:
-            bvh.write(f, rig_export.to_bvh(c.rotations, c.root_position, template, up, fps=1.0 / FRAME_TIME))
+            bvh.write(f, rig_export.to_bvh(c.rotations, c.root_position, template, up, fps=fps))
         else:
-            bvh.write(f, bvh.clip_to_bvh(c.rotations, c.root_position, fps=1.0 / FRAME_TIME))
+            bvh.write(f, bvh.clip_to_bvh(c.rotations, c.root_position, fps=fps))
         files.append(str(f))
     gif = None
     if preview:
-        gif = str(write_preview(out / f"{stem}_preview.gif", ref, clips))
+        gif = str(write_preview(out / f"{stem}_preview.gif", ref, clips, fps=fps))
     summary = {"model": cfg.model, "checkpoint": str(ck_path), "reference": None if ref is None else ref.seq_id,
-               "label": label if cfg.model == "cgan" else getattr(ref.provenance, field), "label_field": field, "seed": seed, "frames": n_frames, "files": files, "preview": gif,
+               "label": label if cfg.model == "cgan" else getattr(ref.provenance, field), "label_field": field, "seed": seed, "frames": n_frames, "fps": fps, "files": files, "preview": gif,
                "seq_ids": [c.seq_id for c in clips], "valid": True,
                "foot_cleanup": cleanup if foot_cleanup else None}
     (out / f"{stem}_generation.json").write_text(json.dumps(summary, indent=2))
@@ -201,8 +207,9 @@ _BONES = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0] + [
     (sk.N_JOINTS + k, j) for k, j in enumerate(sk.END_SITES)]
 
 
-def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: int = 5, view_deg: float = 30.0) -> Path:
-    """A GIF at 5 fps: stick figures of the reference and the generated clips side by side,
+def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: int = 5, view_deg: float = 30.0,
+                  fps: float = DEFAULT_FPS) -> Path:
+    """A GIF at the clips' rate: stick figures of the reference and the generated clips side by side,
     drawn in an oblique view (rotated `view_deg` about Y) so depth stays readable in 2D."""
     import matplotlib
     matplotlib.use("Agg")
@@ -238,7 +245,7 @@ def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: i
 
     anim = FuncAnimation(fig, draw, frames=n_frames, blit=True)
     tmp = path.with_name(f".{path.stem}.tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=int(round(1.0 / FRAME_TIME))))
+    anim.save(tmp, writer=PillowWriter(fps=max(1, int(round(fps)))))
     plt.close(fig)
     tmp.replace(path)
     return path

@@ -126,7 +126,7 @@ class TrainConfig:
     label_field: str = "label"         # the C-GAN's condition: "label" (content/action) or "style"
     epochs: int = 30
     batch_size: int = 32
-    frames: int = 32                   # training window T at 5 fps (6.4 s)
+    frames: int = 32                   # training window T in frames of the data (6.4 s at 5 fps)
     seed: int = 0
     device: str = "cpu"
     threads: int = 1                   # small networks: one thread is fastest on a busy machine
@@ -519,6 +519,8 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
                                   cfg.main_joint_mix, cfg.label_field)
     if ck and ck["vocab"] != td.vocab:
         raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's")
+    if ck and float(ck.get("fps", 5.0)) != td.fps:
+        raise ValueError(f"{shards}: built at {td.fps:g} fps, the checkpoint was trained at {ck.get('fps', 5.0):g} fps")
     cfg.embedding = td.embedding
     cfg.shards = str(shards.resolve())
     settle_config(cfg, td.pose_spread, td.label_spread)
@@ -598,7 +600,7 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
         metrics.close()
     summary = {"model": cfg.model, "epochs": cfg.epochs, "steps": step, "seconds": round(time.time() - t0, 2),
                "train_clips": len(td.train), "negatives": len(td.negatives), "labels": len(td.vocab),
-               "main_joints": td.main_joints, "last": last}
+               "main_joints": td.main_joints, "fps": td.fps, "last": last}
     if start_epoch >= cfg.epochs and (run / "summary.json").is_file():
         return json.loads((run / "summary.json").read_text())   # nothing left to train: keep the record
     if dist.main:
@@ -633,7 +635,7 @@ def _checkpoint(run: Path, epoch: int, step: int, cfg: TrainConfig, td: mdata.Tr
             return
     state = {
         "format": CHECKPOINT_FORMAT, "epoch": epoch, "step": step, "config": _plain(asdict(cfg)),
-        "vocab": list(td.vocab), "main_joints": bool(td.main_joints),
+        "vocab": list(td.vocab), "main_joints": bool(td.main_joints), "fps": float(td.fps),
         "G": getattr(g, "module", g).state_dict(), "D": getattr(d, "module", d).state_dict(),
         "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
         "sched_g": sched_g.state_dict(), "sched_d": sched_d.state_dict(),
@@ -745,7 +747,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="column the C-GAN is conditioned on: label (content/action) or style")
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--frames", type=int, default=d.frames, help="training window length at 5 fps")
+    p.add_argument("--frames", type=int, default=d.frames, help="training window length in frames of the data set's rate (32 = 6.4 s at 5 fps)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", default=d.device, help="cpu (default) or cuda")
     p.add_argument("--threads", type=int, default=d.threads)

@@ -89,8 +89,9 @@ def normalise(rotations: np.ndarray, root: np.ndarray,
 RESAMPLE_VALUES = 1 << 18   # source-rate float64 values low-passed at once (2 MB; a 3,000-frame take in one pass)
 
 
-def _resampled(take: Take, names: list[str], times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The gap-filled points `names` at 5 fps: (new times, (T', len(names), 3)).
+def _resampled(take: Take, names: list[str], times: np.ndarray,
+               fps: float = resample.TARGET_FPS) -> tuple[np.ndarray, np.ndarray]:
+    """The gap-filled points `names` at `fps`: (new times, (T', len(names), 3)).
 
     A few points at a time: the low-pass makes several source-rate copies of what it filters,
     and filtering every point at once peaked at 3.7x the take's points (330 MB on a 93 MB BVH).
@@ -100,13 +101,15 @@ def _resampled(take: Take, names: list[str], times: np.ndarray) -> tuple[np.ndar
     for k in range(0, len(names), per):
         stack = np.stack([fill_gaps(np.asarray(take.points[n], dtype=np.float64), times)
                           for n in names[k:k + per]], axis=1)
-        new_t, pts = resample.resample(stack, times, take.source_fps)
+        new_t, pts = resample.resample(stack, times, take.source_fps, fps)
         parts.append(pts)
     return new_t, parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 
-def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MIN_FRAMES) -> list[Clip]:
-    """Retarget a take onto the canonical skeleton and cut it into normalised 5 fps clips."""
+def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MIN_FRAMES,
+                  fps: float = resample.TARGET_FPS) -> list[Clip]:
+    """Retarget a take onto the canonical skeleton and cut it into normalised clips at `fps`
+    (the method's 5 by default) of at most `max_frames` frames."""
     times = np.asarray(take.times, dtype=np.float64)
     if times.ndim != 1 or len(times) < 1 or not np.all(np.diff(times) > 0):
         raise ClipError("frame times must be strictly increasing")
@@ -114,14 +117,14 @@ def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MI
     # gap filling keeps a track's finite values, so the raw points answer this
     if not any(np.isfinite(take.points[n]).any() for n in retarget.REQUIRED if n in names):
         raise ClipError("no frame has the required body points")
-    new_t, pts = _resampled(take, names, times)
+    new_t, pts = _resampled(take, names, times, fps)
     if len(new_t) < min_frames:
         raise ClipError(f"take too short: {times[-1] - times[0]:.2f} s gives {len(new_t)} frame(s) "
-                        f"at {resample.TARGET_FPS:g} fps (need {min_frames})")
+                        f"at {fps:g} fps (need {min_frames})")
     points = {n: pts[:, i] for i, n in enumerate(names)}
-    # both measured on the 5 fps points the clip is made of (the low-pass blurs a stance)
+    # both measured on the resampled points the clip is made of (the low-pass blurs a stance)
     pitch = take.foot_pitch if take.foot_pitch is not None else retarget.flat_foot_pitch(points)
-    planted = contacts.source_contacts(points, resample.TARGET_FPS)
+    planted = contacts.source_contacts(points, fps)
     toes_measured = all(s + "ToeEnd" in points for s in ("Left", "Right"))
     rotations, hips = retarget.solve(points, foot_pitch=pitch)
     scale = retarget.CANONICAL_LEG / retarget.leg_length(take.points)
@@ -139,7 +142,7 @@ def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MI
             seq_id=seq_id(prov.source_sha256, prov.track, i),
             rotations=rot.astype(np.float32), root_position=pos.astype(np.float32),
             start_time=float(new_t[a] - times[0]), clip_index=i, n_clips_in_take=len(bounds),
-            source_fps=float(take.source_fps), provenance=prov,
+            source_fps=float(take.source_fps), provenance=prov, fps=float(fps),
             split=split_of(prov.source_sha256),
         ))
     return clips

@@ -1,4 +1,5 @@
-"""Resampling by time to the canonical 5 fps, with an anti-alias low-pass before decimation."""
+"""Resampling by time to the data set's rate (5 fps by default), with an anti-alias low-pass
+before decimation whose cutoff follows that rate."""
 from __future__ import annotations
 
 from functools import lru_cache
@@ -8,9 +9,11 @@ from scipy import signal
 from scipy.interpolate import interp1d
 
 TARGET_FPS = 5.0
-# Zero-phase Butterworth, order 4 run forwards and backwards (effective order 8).  2.0 Hz sits
-# below the 2.5 Hz Nyquist frequency of 5 fps: content that would alias is down > 40 dB at 5 Hz.
-CUTOFF_HZ = 2.0
+# Zero-phase Butterworth, order 4 run forwards and backwards (effective order 8), cut off at 0.4x
+# the output rate: 2.0 Hz at 5 fps sits below its 2.5 Hz Nyquist frequency, and content that
+# would alias is down > 40 dB at 5 Hz (8 Hz at 20 fps, and so on).
+CUTOFF_FRACTION = 0.4
+CUTOFF_HZ = CUTOFF_FRACTION * TARGET_FPS
 ORDER = 4
 
 
@@ -64,7 +67,7 @@ def resample(data: np.ndarray, times: np.ndarray, source_fps: float,
     new_t = target_times(times, fps)
     if len(times) == 1:
         return new_t, np.asarray(data, dtype=np.float64)[:1].copy()
-    filtered = lowpass(data, source_fps, cutoff_hz=min(CUTOFF_HZ, 0.4 * fps))
+    filtered = lowpass(data, source_fps, cutoff_hz=CUTOFF_FRACTION * fps)
     f = interp1d(times, filtered, axis=0, kind="linear", assume_sorted=True,
                  bounds_error=False, fill_value=(filtered[0], filtered[-1]))
     return new_t, f(new_t)

@@ -11,24 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 from animgan.core import skeleton as sk
+# the body points an adapter hands over: the contract, defined beside `Take`
+from animgan.core.motion import BODY_POINTS, OPTIONAL, POINT_DEFINITIONS, REQUIRED  # noqa: F401
 from animgan.ops import quaternion as quat
-
-# Points an adapter may hand over (world positions, metres, Y up).  REQUIRED must be present;
-# the rest refine the result when the source has them.
-REQUIRED = (
-    "Hips", "Neck", "Head",
-    "LeftArm", "LeftForeArm", "LeftHand", "RightArm", "RightForeArm", "RightHand",
-    "LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot",
-)
-OPTIONAL = (
-    "Spine", "Chest",                     # else placed along Hips -> Neck
-    "LeftShoulder", "RightShoulder",      # clavicle (sternal end); else the neck base
-    "LeftToeBase", "RightToeBase",        # ball of the foot
-    "LeftToeEnd", "RightToeEnd", "HeadTop", "LeftHandEnd", "RightHandEnd",
-    "HeadFront",                          # a point in front of the face: head yaw
-    "LeftHandUp", "RightHandUp",          # a point off the back of the hand: hand roll
-)
-BODY_POINTS = REQUIRED + OPTIONAL
 
 SPINE_FRACTION = float(np.linalg.norm(sk.OFFSETS[sk.INDEX["Spine"]]) /
                         (sk.rest_positions()[sk.INDEX["Neck"], 1] - sk.rest_positions()[0, 1]))
@@ -39,6 +24,21 @@ X, Y, Z = np.eye(3)
 # rest-pose bone direction of each joint (joint -> first child), and the parent of every joint but the root
 _REST_DIR = {j: sk.rest_positions()[c] - sk.rest_positions()[j] for j in range(sk.N_JOINTS) for c in sk.children(j)[:1]}
 _PARENT_IDX = np.array(sk.PARENTS[1:])
+
+
+def along_chain(points: list[np.ndarray], fraction: float) -> np.ndarray:
+    """The point at `fraction` of the arc length of a polyline of (T, 3) tracks, per frame."""
+    seg = np.stack([np.linalg.norm(b - a, axis=-1) for a, b in zip(points[:-1], points[1:])], axis=-1)
+    total = seg.sum(axis=-1, keepdims=True)
+    target = fraction * total
+    before = np.concatenate([np.zeros_like(total), np.cumsum(seg, axis=-1)[:, :-1]], axis=-1)
+    k = np.clip((target >= before).sum(axis=-1) - 1, 0, len(seg[0]) - 1)
+    rows = np.arange(len(k))
+    a = np.stack(points[:-1], axis=1)[rows, k]
+    b = np.stack(points[1:], axis=1)[rows, k]
+    u = (target[:, 0] - before[rows, k]) / np.where(seg[rows, k] > 1e-12, seg[rows, k], 1.0)
+    return a + u[:, None] * (b - a)
+
 
 
 class RetargetError(ValueError):

@@ -175,7 +175,7 @@ def child_clip(parents: list[Clip], operator: str, rotations: np.ndarray, root: 
                 root_position=pos.astype(np.float32),
                 start_time=float(p.start_time + start_offset / p.fps), clip_index=p.clip_index,
                 n_clips_in_take=p.n_clips_in_take, source_fps=p.source_fps, provenance=prov,
-                fps=p.fps, kind=kind, parents=ids, operator=operator, split=p.split)
+                fps=p.fps, kind=kind, derived_from=ids, operator=operator, split=p.split)
 
 
 def apply_operator(op: str, a: Clip, b: Clip | None, rng: np.random.Generator,

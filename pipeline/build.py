@@ -49,10 +49,12 @@ from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters,
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
+from animgan.ops import resample
 from animgan.ops.retarget import RetargetError
 from animgan.pipeline import duplicates, hub, outlock, splits
 from animgan.pipeline.rows import clips_to_table, frames_flat
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
+from animgan.pipeline.statistics import FeatureStats
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import SCHEMA_VERSION, SPLITS, validate_table
 
@@ -66,7 +68,8 @@ TIMEOUT_BASE_S = 600.0
 TIMEOUT_PER_MB_S = 20.0
 CRASH_RETRIES = 1
 DEFAULT_SHARD_ROWS = 256          # <= 256 x 300 frames x 150 floats: about 45 MB a shard
-PIPELINE_VERSION = "3"            # bump when the output of the same input changes (3: foot pitch)
+# bump when the output of the same input changes (3: foot pitch; 4: schema 2, `derived_from`)
+PIPELINE_VERSION = "4"
 
 
 @dataclass
@@ -75,7 +78,9 @@ class Settings:
     up: str | None = None
     joint_map: str | None = None
     max_frames: int = clipops.MAX_FRAMES
+    fps: float = resample.TARGET_FPS      # the data set's rate (the method's 5 fps)
     lifter: str | None = None            # 2D -> 3D lifting model for 2D keypoint files
+    body_model: str | None = None        # a user's SMPL-family model (.npz) for SMPL parameters
     # adapter -> [[path, sha256 or None, size, mtime_ns], ...] of the files it depends on beyond
     # its input (models found through options or the environment): see resolve_dependencies
     deps: dict[str, list] = field(default_factory=dict)
@@ -97,6 +102,8 @@ class Settings:
         options = {"unit": self.unit, "up": self.up, "joint_map": self.joint_map}
         if self.lifter:
             options["lifter"] = self.lifter
+        if self.body_model:
+            options["body_model"] = self.body_model
         return options
 
     def key_for(self, adapter: Adapter | None) -> str:
@@ -334,7 +341,7 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
                                           "read); it is not used this time: rerun the build")
             take.provenance.source_path = portable
             try:
-                clips += clipops.take_to_clips(take, max_frames=settings.max_frames)
+                clips += clipops.take_to_clips(take, max_frames=settings.max_frames, fps=settings.fps)
             except (clipops.ClipError, RetargetError) as e:
                 raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
         if identify(path_p, adapter, portable) != (content, ident) or _deps_moved(settings, adapter):
@@ -342,7 +349,7 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
                                       "it uses was rewritten during the build); it is not used this time: "
                                       "rerun the build")
         table = clips_to_table(clips)
-        problems = validate_table(table)
+        problems = validate_table(table, settings.fps, settings.max_frames)
         if problems:
             raise AdapterError(shown, f"output fails validation: {problems[0]}")
         result.clips = table.num_rows
@@ -650,6 +657,7 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
     prints: list[duplicates.Print] = []
     where: list[tuple[int, int]] = []             # global row -> (result index, row in its part)
     ids: list[str] = []
+    collection: list[tuple[str, str]] = []       # (adapter, dataset) of each row
     for k, r in enumerate(results):
         if r.status != "ok" or not r.clips:
             continue
@@ -662,9 +670,11 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
             takes.append(splits.take_of(d["source"][i], d["dataset"][i], d["source_path"][i], d["subject"][i],
                                         meta, rule))
             prints.append(duplicates.Print(len(where), r.sha256, d["n_frames"][i],
-                                           duplicates.fingerprint(jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]])))
+                                           duplicates.fingerprint(jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]]),
+                                           f"{d['source'][i]}\0{d['dataset'][i]}"))
             where.append((k, i))
             ids.append(d["seq_id"][i])
+            collection.append((d["source"][i], d["dataset"][i]))
 
     def load(row: int) -> tuple[np.ndarray, np.ndarray]:
         k, i = where[row]
@@ -677,7 +687,12 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
     _plan_part.cache_clear()
     split, summary = splits.assign(takes, [(p["a"], p["b"]) for p in pairs])
     first = duplicates.first_of_sets(pairs)
-    dropped = set() if keep_duplicates else set(first)
+    # Within one collection (same adapter and data set) a near-identical pair is as likely two
+    # takes of one gesture by one performer (Bandai-Namco set 2's repeats: 0.5 cm apart) as one
+    # take twice: both are kept, in one split group.  Across collections it is the same take
+    # arriving twice, and the first is kept unless keep_duplicates.
+    same = {row: collection[row] == collection[rep] for row, rep in first.items()}
+    dropped = set() if keep_duplicates else {row for row in first if not same[row]}
     error = {(p["a"], p["b"]): p for p in pairs}
     found = []
     for row, rep in sorted(first.items()):
@@ -685,13 +700,14 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
         found.append({"seq_id": ids[row], "path": results[where[row][0]].path,
                       "same_as_seq_id": ids[rep], "same_as_path": results[where[rep][0]].path,
                       "pose_error_cm": round(100 * p["pose_m"], 2), "root_error_cm": round(100 * p["root_m"], 2),
-                      "kept": keep_duplicates, "split": split[row]})
+                      "same_collection": same[row], "kept": row not in dropped, "split": split[row]})
     summary["clips"] = dict(Counter(s for i, s in enumerate(split) if i not in dropped))   # as written
-    summary = {"rule": rule, **summary, "near_duplicate_clips": len(first), "near_duplicates_kept": keep_duplicates}
+    summary = {"rule": rule, **summary, "near_duplicate_clips": len(first), "near_duplicates_kept": keep_duplicates,
+               "near_duplicates_within_a_collection": sum(same.values())}
     linked = {}
-    if keep_duplicates:
-        linked = {row: f"dup:{ids[rep]}" for row, rep in first.items()}
-        linked.update({rep: f"dup:{ids[rep]}" for rep in first.values()})
+    if keep_duplicates:        # cross-collection copies kept: linked by group_id
+        linked = {row: f"dup:{ids[rep]}" for row, rep in first.items() if not same[row]}
+        linked.update({first[row]: f"dup:{ids[first[row]]}" for row in linked.copy()})
     return RowPlan(split, dropped, found, linked, summary, sum(prints[i].n_frames for i in dropped))
 
 
@@ -719,13 +735,14 @@ def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> p
 
 
 def assemble(out: Path, results: list[InputResult], settings: Settings, shard_rows: int,
-             plan: RowPlan | None = None) -> list[dict]:
+             plan: RowPlan | None = None, stats: FeatureStats | None = None) -> list[dict]:
     """Stream the parts, in input order, into shards of at most `shard_rows` rows, with the
     plan's splits and without its dropped near-duplicates.  Each shard holds one split
     (`shards/<split>-NNNNN-<hash>.parquet`), so a split is a set of files: what Hugging Face
-    `datasets` and any glob-based reader need (see pipeline.hub)."""
+    `datasets` and any glob-based reader need (see pipeline.hub).  `stats` accumulates the train
+    split's feature statistics."""
     plan = plan or plan_rows(out, results)
-    writers = {s: ShardWriter(out, shard_rows, prefix=s, split=s) for s in SPLITS}
+    writers = {s: ShardWriter(out, shard_rows, prefix=s, split=s, fps=settings.fps) for s in SPLITS}
     row = 0
     for r in results:
         if r.status == "ok" and r.clips:
@@ -739,7 +756,10 @@ def assemble(out: Path, results: list[InputResult], settings: Settings, shard_ro
             for s, w in writers.items():
                 keep = [j for j, i in enumerate(rows) if i not in plan.dropped and plan.split[i] == s]
                 if keep:
-                    w.add(t if len(keep) == t.num_rows else t.take(pa.array(keep, pa.int64())))
+                    part = t if len(keep) == t.num_rows else t.take(pa.array(keep, pa.int64()))
+                    w.add(part)
+                    if stats is not None and s == "train":
+                        stats.add(part)
     return [entry for w in writers.values() for entry in w.close()]
 
 
@@ -797,7 +817,8 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     ignored, companions = _split_companions(ignored, results)
     _mark_duplicates(results)
     plan = plan_rows(out, results, split_by, keep_duplicates)
-    shards = assemble(out, results, settings, shard_rows, plan)
+    stats = FeatureStats(settings.fps)
+    shards = assemble(out, results, settings, shard_rows, plan, stats)
     failures = [{"path": r.path, "reason": r.error} for r in results if r.status == "failed"]
     byte_duplicates = [{"path": r.path, "reason": r.error} for r in results if r.status == "duplicate"]
     manifest = {
@@ -805,7 +826,7 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
         "pipeline_version": PIPELINE_VERSION,
         "created_unix": round(time.time(), 3),
         "settings": {**asdict(settings), "shard_rows": shard_rows, "key": settings.key()},
-        "skeleton": sk.describe(),
+        "skeleton": sk.describe(settings.fps),
         "shards": shards,
         "totals": {"inputs": len(results), "ok": sum(r.status == "ok" for r in results),
                    "failed": len(failures), "duplicates": len(byte_duplicates),
@@ -815,6 +836,7 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
                    "near_duplicates": len(plan.near_duplicates),
                    "near_duplicates_dropped": len(plan.dropped)},
         "split": plan.summary,
+        "statistics": stats.result(),
         "inputs": [{"path": r.path, "sha256": r.sha256, "adapter": r.adapter, "status": r.status,
                     "clips": r.clips, "source_frames": r.source_frames, "error": r.error}
                    for r in results],

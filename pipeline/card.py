@@ -29,7 +29,7 @@ def _stage_tables(out: Path) -> dict[str, object]:
         folder = out / name
         if (folder / mf.MANIFEST).is_file():
             try:
-                found[name] = mf.read_stage_table(out, folder, columns=["seq_id", "kind", "operator", "split", "n_frames", "label", "parents"])
+                found[name] = mf.read_stage_table(out, folder, columns=["seq_id", "kind", "operator", "split", "n_frames", "label", "derived_from"])
             except mf.ManifestError as e:
                 found[name] = e
     return found

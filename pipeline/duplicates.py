@@ -1,25 +1,53 @@
 """Near-identical canonical clips from different inputs: one take arriving twice (CMU as BVH and
-inside another collection, one motion exported in two formats, a re-export with other channels).
+inside another collection, one motion exported in two formats, a re-export with other channels,
+a copy trimmed by a few frames).
 
 Byte-identical inputs are caught by their hashes in the build; these are not byte-identical, so
-they are found on the canonical clips themselves: a fingerprint per clip (its length, and its
-hips-relative joint positions and root track at KEY_FRAMES evenly spaced frames) finds
-candidates with a radius search among clips of the same length, and each candidate pair is then
-verified on every frame: mean hips-relative joint distance under POSE_TOL_M and mean root
-distance under ROOT_TOL_M.  Measured on the sample corpus (each motion written in several
-formats and rigs): the same motion's clips differ by 0.0-2.9 cm in pose and 0.0-6.1 cm at the
-root, different motions of the same length by far more.
+they are found on the canonical clips themselves.  A clip's fingerprint is the mean and spread
+over its frames of heading-free features (each joint's height above the hips and horizontal
+distance from them, the hips' height) and the joints' mean speed about the hips: it does not
+depend on the clip's first-frame normalisation and hardly on a frame more or less, so a radius
+search (cKDTree) over all fingerprints finds the candidates among clips whose lengths differ by
+at most max_shift frames.  Each candidate pair is verified frame by frame: at the whole-frame
+start offset (up to max_shift) where the features differ least, and at quarter frames within
+half a frame of it (the other clip interpolated, Catmull-Rom: a trimmed copy's 5 fps frames fall
+between the original's), after the turn about the vertical and the horizontal shift that best
+fit one clip onto the other over the frames they share (each clip is normalised at its own first
+frame, so a copy that starts later is turned and shifted): mean hips-relative joint distance
+under POSE_TOL_M and mean root distance under ROOT_TOL_M.  A clip pairs with at most one clip of
+each other input, its closest (ties kept), so a long take's pieces are not linked crosswise.
+
+Tolerances.  Within one collection (same adapter and data set) POSE_TOL_M = 3 cm: two
+performances of one actor can come close (Xia's proud and neutral takes of content clip 22:
+4.8 cm; Bandai-Namco's bow_giant and bow_chimpira 4.1 cm, bye_sad and byebye_sad 5.0 cm), and
+repeated takes of one simple gesture are as close as a re-export (Bandai-Namco set 2,
+raise-up-left-hand_normal_004 and _005: 0.5 cm), so such pairs are linked for the splits but both
+kept (pipeline.build.plan_rows).  Across collections CROSS_POSE_TOL_M = 5 cm: the same take read
+through another format's point set (Kinect joints, MMM markers) retargets a few cm apart.
+
+Measured at 5 fps after the fit: the same motion in the sample corpus's formats and rigs differs
+by 0.0-2.9 cm in pose (its Kinect copies the most) and 0.0-6.8 cm at the root; real BVH takes
+(Xia, Bandai-Namco, CMU) re-saved with other number formats, cut by one source frame, half a 5 fps
+frame or a whole one at the start, or by a 5 fps frame at the end, by 0.0-2.0 cm in pose and
+0.0-3.0 cm at the root.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-KEY_FRAMES = 8
-POSE_TOL_M = 0.05
+POSE_TOL_M = 0.03            # within one collection (same adapter and data set)
+CROSS_POSE_TOL_M = 0.05      # across collections: another format's point set retargets a few cm apart
 ROOT_TOL_M = 0.10
+SHIFT_FRACTION = 0.1        # start offsets and length differences up to 10% of a clip (at least a frame)
+SUBFRAME = (-0.5, -0.25, 0.25, 0.5)     # quarter frames either side of the best whole-frame offset
+# candidate radius: RMS difference per fingerprint value, generous against the pose tolerance
+# (the fingerprint of a trimmed short clip moves with the frames it lost)
+KEY_RMS_M = 2 * CROSS_POSE_TOL_M
+TIE_M = 1e-6
 
 
 @dataclass
@@ -28,52 +56,157 @@ class Print:
     row: int                     # index in the build's row order
     source: str                  # the input's content hash: clips of one input are never duplicates
     n_frames: int
-    key: np.ndarray              # (KEY_FRAMES * 22 * 3,) float32
+    key: np.ndarray              # fingerprint(): (5 * joints - 3,) float32 (102 for 21 joints)
+    collection: str = ""         # adapter and data set: sets the pose tolerance (see find)
+
+
+def _features(joint_positions: np.ndarray, root: np.ndarray) -> np.ndarray:
+    """(n, 3 J) joint positions, (n, 3) root -> (n, 2 (J - 1) + 1) heading-free features."""
+    jp = np.asarray(joint_positions, np.float64).reshape(len(joint_positions), -1, 3)
+    rel = jp[:, 1:] - jp[:, :1]
+    return np.concatenate([rel[..., 1], np.hypot(rel[..., 0], rel[..., 2]),
+                           np.asarray(root, np.float64)[:, 1:2]], axis=1)
 
 
 def fingerprint(joint_positions: np.ndarray, root: np.ndarray) -> np.ndarray:
-    """(n, 63) joint positions and (n, 3) root -> the key-frame fingerprint."""
-    jp = np.asarray(joint_positions, np.float32).reshape(len(joint_positions), -1, 3)
-    idx = np.linspace(0, len(jp) - 1, KEY_FRAMES).round().astype(int)
-    rel = jp[idx] - jp[idx, :1]
-    return np.concatenate([rel.reshape(KEY_FRAMES, -1), np.asarray(root, np.float32)[idx]], axis=1).ravel()
+    """(n, 63) joint positions and (n, 3) root -> the clip's fingerprint: the mean and spread of
+    its heading-free features over its frames, and the joints' mean speed about the hips."""
+    f = _features(joint_positions, root)
+    jp = np.asarray(joint_positions, np.float64).reshape(len(joint_positions), -1, 3)
+    rel = jp[:, 1:] - jp[:, :1]
+    speed = np.linalg.norm(np.diff(rel, axis=0), axis=-1).mean(axis=0) if len(rel) > 1 else np.zeros(rel.shape[1])
+    return np.concatenate([f.mean(axis=0), f.std(axis=0), speed]).astype(np.float32)
 
 
-def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray) -> tuple[float, float]:
-    """(mean hips-relative joint distance, mean root distance) in metres over the common frames."""
-    n = min(len(a_jp), len(b_jp))
-    a = np.asarray(a_jp[:n], np.float32).reshape(n, -1, 3)
-    b = np.asarray(b_jp[:n], np.float32).reshape(n, -1, 3)
-    pose = float(np.linalg.norm((a - a[:, :1]) - (b - b[:, :1]), axis=-1).mean())
-    root = float(np.linalg.norm(np.asarray(a_root[:n]) - np.asarray(b_root[:n]), axis=-1).mean())
+def max_shift(n_frames: int) -> int:
+    """Frames of start offset (and of length difference) a copy of an n-frame clip may have."""
+    return max(1, round(SHIFT_FRACTION * n_frames))
+
+
+def _fit(a: np.ndarray, a_root: np.ndarray, b: np.ndarray, b_root: np.ndarray,
+         ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """a (m, J, 3) and a_root (m, 3) against K versions of b taken as the same instants: b
+    (K, m, J, 3), b_root (K, m, 3), ok (K, m) the frames each version has.  Per version: (mean
+    hips-relative joint distance, mean root distance) over its frames, after the turn about the
+    vertical and horizontal shift that best fit it onto a (least squares over every joint of
+    every frame)."""
+    w = ok.astype(np.float64)
+    frames = w.sum(axis=1)
+    joints = a.shape[1]
+    wj = w[:, :, None, None]
+    pa, pb = a[None, ..., [0, 2]], b[..., [0, 2]]
+    p = pa - (wj * pa).sum(axis=(1, 2), keepdims=True) / (frames * joints)[:, None, None, None]
+    q = pb - (wj * pb).sum(axis=(1, 2), keepdims=True) / (frames * joints)[:, None, None, None]
+    cross = (wj[..., 0] * (q[..., 0] * p[..., 1] - q[..., 1] * p[..., 0])).sum(axis=(1, 2))
+    dot = (wj * q * p).sum(axis=(1, 2, 3))
+    th = np.arctan2(cross, dot)
+    c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
+
+    def turned(v: np.ndarray) -> np.ndarray:               # (K, ..., 3) turned by th about y
+        c_, s_ = c.reshape((-1,) + (1,) * (v.ndim - 2)), s.reshape((-1,) + (1,) * (v.ndim - 2))
+        return np.stack([c_ * v[..., 0] - s_ * v[..., 2], v[..., 1], s_ * v[..., 0] + c_ * v[..., 2]], axis=-1)
+    rel_a, rel_b = a - a[:, :1], turned(b - b[:, :, :1])
+    pose = (w * np.linalg.norm(rel_a[None] - rel_b, axis=-1).mean(axis=-1)).sum(axis=1) / frames
+    d = a_root[None] - turned(b_root)
+    shift = (w[..., None] * d).sum(axis=1) / frames[:, None]
+    shift[:, 1] = 0.0                            # the floor is each clip's own: no vertical shift
+    root = (w * np.linalg.norm(d - shift[:, None], axis=-1)).sum(axis=1) / frames
     return pose, root
 
 
+def _between(frames: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """frames (n, D) at fractional frame times t (any shape, within [0, n - 1]): Catmull-Rom, the
+    cubic through each stretch's two frames with the slopes of their neighbours (ends repeated)."""
+    n = len(frames)
+    i = np.clip(np.floor(t).astype(int), 0, max(n - 2, 0))
+    u = (t - i)[..., None]
+    p0, p1 = frames[np.clip(i - 1, 0, n - 1)], frames[i]
+    p2, p3 = frames[np.clip(i + 1, 0, n - 1)], frames[np.clip(i + 2, 0, n - 1)]
+    return p1 + 0.5 * u * ((p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0)))
+
+
+def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray) -> tuple[float, float, float]:
+    """(mean hips-relative joint distance, mean root distance, offset) in metres and frames of b's
+    frames against a's, frame i of a being b at i + offset: at the whole-frame offset (up to
+    max_shift) where the heading-free features differ least (a lower bound of the pose error),
+    and the quarter frames within half a frame of it: the one best against the tolerances."""
+    a = np.asarray(a_jp, np.float64).reshape(len(a_jp), -1, 3)
+    b = np.asarray(b_jp, np.float64).reshape(len(b_jp), -1, 3)
+    ar, br = np.asarray(a_root, np.float64), np.asarray(b_root, np.float64)
+    na, nb = len(a), len(b)
+    shift = max_shift(max(na, nb))
+    need = max(2, max(na, nb) - shift - 1)
+
+    def frames_at(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.arange(na)[None, :] + offsets[:, None]
+        ok = (t >= -1e-9) & (t <= nb - 1 + 1e-9)
+        use = ok.sum(axis=1) >= need
+        return np.clip(t[use], 0, nb - 1), ok[use], offsets[use]
+
+    # whole frames, on the features: per joint max(|height diff|, |reach diff|) <= its distance
+    t, ok, offsets = frames_at(np.arange(-shift, shift + 1, dtype=np.float64))
+    if not len(offsets):
+        return math.inf, math.inf, 0.0
+    fa, fb = _features(a, ar)[:, :-1], _features(b, br)[:, :-1]
+    half = fa.shape[1] // 2
+    d = np.abs(fa[None] - fb[t.round().astype(int)])
+    bound = (ok[..., None] * np.maximum(d[..., :half], d[..., half:])).sum(axis=(1, 2)) / (ok.sum(axis=1) * a.shape[1])
+    k = int(np.argmin(bound))
+    if bound[k] > 3 * POSE_TOL_M:
+        return float(bound[k]), math.inf, float(offsets[k])
+    t, ok, offsets = frames_at(offsets[k] + np.array((0.0,) + SUBFRAME))
+    v = _between(np.concatenate([b.reshape(nb, -1), br], axis=1), t)
+    pose, root = _fit(a, ar, v[..., :-3].reshape(v.shape[:2] + (-1, 3)), v[..., -3:], ok)
+    k = int(np.argmin(np.maximum(pose / POSE_TOL_M, root / ROOT_TOL_M)))
+    return float(pose[k]), float(root[k]), float(offsets[k])
+
+
+def _candidates(prints: list[Print]) -> np.ndarray:
+    """(k, 2) index pairs into prints: fingerprints within the radius, other inputs, lengths close."""
+    from scipy.spatial import cKDTree
+    if len(prints) < 2:
+        return np.zeros((0, 2), int)
+    keys = np.stack([p.key for p in prints]).astype(np.float64)
+    pairs = cKDTree(keys).query_pairs(KEY_RMS_M * math.sqrt(keys.shape[1]), output_type="ndarray")
+    if not len(pairs):
+        return np.zeros((0, 2), int)
+    n = np.array([p.n_frames for p in prints])
+    src = np.array([p.source for p in prints], dtype=object)
+    longer = np.maximum(n[pairs[:, 0]], n[pairs[:, 1]])
+    slack = np.maximum(1, np.round(SHIFT_FRACTION * longer))
+    keep = (np.abs(n[pairs[:, 0]] - n[pairs[:, 1]]) <= slack) & (src[pairs[:, 0]] != src[pairs[:, 1]])
+    pairs = pairs[keep]
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+
+
 def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[dict]:
-    """Verified near-duplicate pairs {"a", "b", "pose_m", "root_m"} (a < b in row order), from the
-    fingerprints and `load(row) -> (joint_positions, root)` for the frame-by-frame check."""
-    from sklearn.neighbors import NearestNeighbors
-    by_len: dict[int, list[Print]] = {}
-    for p in prints:
-        by_len.setdefault(p.n_frames, []).append(p)
-    pairs = []
-    for _, group in sorted(by_len.items()):
-        if len(group) < 2:
-            continue
-        keys = np.stack([p.key for p in group])
-        points = keys.shape[1] // 3
-        # radius on the RMS per point at twice the pose tolerance: a generous first pass
-        radius = 2 * POSE_TOL_M * np.sqrt(points)
-        nn = NearestNeighbors(radius=radius).fit(keys)
-        for i, hits in enumerate(nn.radius_neighbors(keys, return_distance=False)):
-            for j in hits:
-                if j <= i or group[i].source == group[j].source:
-                    continue
-                a, b = group[i], group[j]
-                pose, root = errors(*load(a.row), *load(b.row))
-                if pose < POSE_TOL_M and root < ROOT_TOL_M:
-                    lo, hi = sorted((a.row, b.row))
-                    pairs.append({"a": lo, "b": hi, "pose_m": round(pose, 4), "root_m": round(root, 4)})
+    """Verified near-duplicate pairs {"a", "b", "pose_m", "root_m", "offset"} (a < b in row order),
+    from the fingerprints and `load(row) -> (joint_positions, root)` for the frame-by-frame check."""
+    cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def clip(row: int) -> tuple[np.ndarray, np.ndarray]:
+        if row not in cache:
+            if len(cache) > 4096:
+                cache.clear()
+            cache[row] = load(row)
+        return cache[row]
+    found = []
+    for i, j in _candidates(prints):
+        a, b = prints[i], prints[j]
+        if a.row > b.row:
+            a, b = b, a
+        pose, root, offset = errors(*clip(a.row), *clip(b.row))
+        tol = POSE_TOL_M if a.collection == b.collection else CROSS_POSE_TOL_M
+        if pose < tol and root < ROOT_TOL_M:
+            found.append((a, b, pose, root, offset))
+    # a clip pairs with its closest clip of each other input (ties kept)
+    closest: dict[tuple[int, str], float] = {}
+    for a, b, pose, _, _ in found:
+        for k in ((a.row, b.source), (b.row, a.source)):
+            closest[k] = min(closest.get(k, math.inf), pose)
+    pairs = [{"a": a.row, "b": b.row, "pose_m": round(pose, 4), "root_m": round(root, 4), "offset": offset}
+             for a, b, pose, root, offset in found
+             if pose <= closest[(a.row, b.source)] + TIE_M and pose <= closest[(b.row, a.source)] + TIE_M]
     return sorted(pairs, key=lambda d: (d["a"], d["b"]))
 
 

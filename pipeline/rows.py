@@ -11,7 +11,7 @@ from animgan.adapters.base import printable
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Provenance
 from animgan.ops.kinematics import forward_kinematics
-from animgan.schemas.shards import SCHEMA, frames_array
+from animgan.schemas.shards import SCHEMA, frames_array, schema_for
 
 
 def derived_id(parents: list[str], operator: str, salt: str | int = 0) -> str:
@@ -38,7 +38,7 @@ def clips_to_table(clips: list[Clip]) -> pa.Table:
             "joint_positions": jp.reshape(c.n_frames, -1),
             "label": _text(p.label), "style": _text(p.style), "subject": _text(p.subject), "split": c.split,
             "kind": c.kind,
-            "parents": list(c.parents), "operator": c.operator, "clip_index": c.clip_index,
+            "derived_from": list(c.derived_from), "operator": c.operator, "clip_index": c.clip_index,
             "n_clips_in_take": c.n_clips_in_take, "track": p.track, "group_id": p.group_id,
             "text": [printable(t) for t in p.text], "tags": [printable(t) for t in p.tags],
             "meta_json": json.dumps(p.meta, sort_keys=True, default=str),
@@ -51,7 +51,8 @@ def clips_to_table(clips: list[Clip]) -> pa.Table:
             arrays.append(frames_column(rows[f.name], f.type.value_type.list_size))
         else:
             arrays.append(pa.array(rows[f.name], type=f.type))
-    return pa.Table.from_arrays(arrays, schema=SCHEMA)
+    # the schema metadata records the data set's rate (every clip of a build has the same)
+    return pa.Table.from_arrays(arrays, schema=schema_for(clips[0].fps) if clips else SCHEMA)
 
 
 def frames_column(items: list[np.ndarray], width: int) -> pa.Array:
@@ -91,6 +92,6 @@ def table_to_clips(table: pa.Table) -> list[Clip]:
             root_position=frames_array(cols["root_position"], r, 3),
             start_time=d["start_time"][r], clip_index=d["clip_index"][r],
             n_clips_in_take=d["n_clips_in_take"][r], source_fps=d["source_fps"][r], provenance=prov,
-            fps=d["fps"][r], kind=d["kind"][r], parents=list(d["parents"][r] or []),
+            fps=d["fps"][r], kind=d["kind"][r], derived_from=list(d["derived_from"][r] or []),
             operator=d["operator"][r], split=d["split"][r]))
     return out

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 
 from animgan.core import skeleton as sk
 from animgan.schemas import manifest as mf
-from animgan.schemas.shards import SCHEMA, SCHEMA_VERSION
+from animgan.schemas.shards import DEFAULT_FPS, SCHEMA_VERSION, schema_for
 
 SHARDS = "shards"
 
@@ -20,8 +20,10 @@ class ShardWriter:
     """Stream tables in; shards of at most `shard_rows` rows come out under `folder/shards/`,
     each written to a temporary name and renamed, named by its content hash."""
 
-    def __init__(self, folder: Path, shard_rows: int = 256, prefix: str = "part", split: str | None = None):
+    def __init__(self, folder: Path, shard_rows: int = 256, prefix: str = "part", split: str | None = None,
+                 fps: float = DEFAULT_FPS):
         self.folder = Path(folder)
+        self.metadata = schema_for(fps).metadata
         self.shard_rows = shard_rows
         self.prefix, self.split = prefix, split
         (self.folder / SHARDS).mkdir(parents=True, exist_ok=True)
@@ -42,8 +44,8 @@ class ShardWriter:
     def flush(self) -> None:
         if not self.n_pending:
             return
-        # this version's schema metadata (the skeleton), whatever cached part the rows came from
-        table = pa.concat_tables(self.pending).replace_schema_metadata(SCHEMA.metadata)
+        # this version's schema metadata (the skeleton, the rate), whatever cached part the rows came from
+        table = pa.concat_tables(self.pending).replace_schema_metadata(self.metadata)
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf, compression="zstd", row_group_size=64)
         data = buf.getvalue().to_pybytes()
@@ -75,13 +77,15 @@ def remove_unlisted(folder: Path, shards: list[dict]) -> None:
             f.unlink(missing_ok=True)
 
 
-def write_shard_set(folder: Path, tables: list[pa.Table], extra: dict[str, Any], shard_rows: int = 256) -> dict:
-    """Write `tables` as one shard set with its manifest (the same format as the build's)."""
-    w = ShardWriter(folder, shard_rows)
+def write_shard_set(folder: Path, tables: list[pa.Table], extra: dict[str, Any], shard_rows: int = 256,
+                    fps: float = DEFAULT_FPS) -> dict:
+    """Write `tables` as one shard set with its manifest (the same format as the build's); `fps`
+    is the rate of the data set they were made from."""
+    w = ShardWriter(folder, shard_rows, fps=fps)
     for t in tables:
         w.add(t)
     shards = w.close()
-    manifest = {"schema_version": SCHEMA_VERSION, "created_unix": round(time.time(), 3), "skeleton": sk.describe(),
+    manifest = {"schema_version": SCHEMA_VERSION, "created_unix": round(time.time(), 3), "skeleton": sk.describe(fps),
                 "shards": shards,
                 "totals": {"clips": sum(s["rows"] for s in shards)}, **extra}
     mf.atomic_write_json(Path(folder) / mf.MANIFEST, manifest)

@@ -5,7 +5,8 @@ performance re-exported, the camera views of one NTU performance, the tracks of 
 subject (under the `subject` and `official` rules) or a near-duplicate set (pipeline.duplicates)
 are one group, so no performer and no motion sits on both sides of an evaluation.  A group's
 split is the source's official one where it has one (`official`: NTU RGB+D cross-subject, from
-its published training-subject list: test otherwise, val drawn from the training subjects), else
+its published training-subject list: test otherwise, val drawn from the training subjects;
+HumanML3D's train/val/test lists as they are), else
 80/10/10 by a hash of the group's key: deterministic, independent of the worker count, and keyed
 on identity (names, subjects), not bytes, so re-saving a file does not move it.  A small build
 whose hashing leaves val or test empty moves the nearest hashed group there (see _fill_empty).
@@ -27,6 +28,7 @@ from pathlib import Path
 from animgan.core.motion import SPLIT_SHARES as SPLITS
 
 RULES = ("official", "subject", "take")
+TRAIN_AND_VAL = "train+val"
 DEFAULT_RULE = "official"
 # NTU has train/test only: the share of its training subjects (by subject hash) that becomes val,
 # so val is ~10% of the whole as elsewhere (0.1 / 0.8 of the training side... rounded to 1/9).
@@ -39,7 +41,9 @@ class Take:
     """What decides one row's group: its take, its subject, an official split."""
     take: str
     subject: str | None = None
-    official: str | None = None          # "train" or "test" from the source's benchmark split
+    # the source's benchmark split: "train", "val" or "test" as its lists say, or TRAIN_AND_VAL
+    # (a benchmark with train and test only: val is drawn from its training side)
+    official: str | None = None
     links: list[str] = field(default_factory=list)
 
 
@@ -55,7 +59,12 @@ def take_of(source: str, dataset: str, source_path: str, subject: str | None, me
         take = f"{dataset}:take:{Path(source_path).parent.name}"   # a folder of frame files
     else:
         take = f"{dataset}:take:{_SUFFIXES.sub('', Path(source_path).name).lower()}"
-    official = meta.get("xsub_split") if rule == "official" and meta.get("xsub_split") in ("train", "test") else None
+    official = None
+    if rule == "official":
+        if meta.get("official_split") in ("train", "val", "test"):    # a source's own lists (HumanML3D)
+            official = meta["official_split"]
+        elif meta.get("xsub_split") in ("train", "test"):             # NTU: val is drawn from train
+            official = "test" if meta["xsub_split"] == "test" else TRAIN_AND_VAL
     return Take(take=take, subject=f"{dataset}:subject:{subject}" if subject and rule != "take" else None,
                 official=official)
 
@@ -129,8 +138,12 @@ def assign(takes: list[Take], duplicate_pairs: list[tuple[int, int]] = ()) -> tu
         officials = {takes[i].official for i in rows} - {None}
         if officials:
             official.add(g)
-            if "test" in officials:
+            if "test" in officials:        # a group any list puts in test is test: nothing of it trains
                 group_split[g] = "test"
+            elif "val" in officials:
+                group_split[g] = "val"
+            elif "train" in officials:
+                group_split[g] = "train"
             else:
                 group_split[g] = "val" if hashed_split(key, (("val", NTU_VAL_SHARE), ("train", 1.0))) == "val" \
                     else "train"

@@ -132,6 +132,13 @@ def run_stages(out: Path, st: StageSettings, progress: bool = True, only: list[s
     return results
 
 
+def _rate_of(out: Path) -> dict:
+    """What a stage's shard manifest records of the ingest set: its identity and its rate."""
+    m = mf.load(out)
+    fps, max_frames = mf.rate(m)
+    return {"ingest": mf.ingest_id(m), "settings": {"fps": fps, "max_frames": max_frames}}
+
+
 def _input_key(out: Path) -> list[str]:
     """What a later stage depends on: the ingest shards' hashes."""
     return [s["sha256"] for s in mf.load(out)["shards"]]
@@ -156,7 +163,7 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
     clips = table_to_clips(mf.read_table(out))
     new, report = aug.augment(clips, Embedder(emb["model"]), st.seed, opts)
     m = write_shard_set(folder, [clips_to_table(new)] if new else [],
-                        {"stage": "augment", "key": key, "ingest": mf.ingest_id(mf.load(out))})
+                        {"stage": "augment", "key": key, **_rate_of(out)}, fps=mf.rate(mf.load(out))[0])
     mf.atomic_write_json(folder / "balance.json", report)
     rec = {"key": key, "clips": m["totals"]["clips"], "report": {k: report[k] for k in report if "entropy" in k or "ratio" in k}}
     mf.atomic_write_json(folder / STAGE_FILE, rec)
@@ -176,7 +183,7 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
         return rec
     new = neg.negatives(table_to_clips(mf.read_table(out)), st.seed, options=opts)
     m = write_shard_set(folder, [clips_to_table(new)] if new else [],
-                        {"stage": "negatives", "key": key, "ingest": mf.ingest_id(mf.load(out))})
+                        {"stage": "negatives", "key": key, **_rate_of(out)}, fps=mf.rate(mf.load(out))[0])
     ops: dict[str, int] = {}
     for c in new:
         ops[c.operator] = ops.get(c.operator, 0) + 1

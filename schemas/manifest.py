@@ -11,7 +11,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from animgan.schemas.shards import SCHEMA, SCHEMA_VERSION
+from animgan.schemas.shards import DEFAULT_FPS, MAX_FRAMES, SCHEMA, SCHEMA_VERSION, renamed_columns
 
 MANIFEST = "manifest.json"
 REPORT = "report.json"
@@ -70,8 +70,11 @@ def load(out: Path) -> dict:
         raise ManifestError(f"{path}: not an animgan manifest")
     major = str(m.get("schema_version", "0")).split(".")[0]
     if major != SCHEMA_VERSION.split(".")[0]:
+        why = (" (2.0 renamed the clip-lineage column `parents` to `derived_from` and records the "
+               "frame rate)" if major == "1" else "")
         raise ManifestError(f"{path}: schema version {m.get('schema_version')} is not readable by "
-                            f"this animgan (schema {SCHEMA_VERSION})")
+                            f"this animgan (schema {SCHEMA_VERSION}){why}; rebuild the folder with "
+                            "`animgan build` of this version")
     problem = _shape_problem(m)
     if problem:
         raise ManifestError(f"{path}: malformed manifest: {problem}")
@@ -98,6 +101,20 @@ def _shape_problem(m: dict) -> str | None:
     if "inputs" in m and not (isinstance(m["inputs"], list) and all(isinstance(i, dict) for i in m["inputs"])):
         return "'inputs' is not a list of objects"
     return None
+
+
+def _positive(value, kind: type, default):
+    return value if isinstance(value, kind) and not isinstance(value, bool) and value > 0 else default
+
+
+def rate(manifest: dict) -> tuple[float, int]:
+    """(fps, max_frames) the data set was built with: its settings, as validator, trainer,
+    evaluation and export read them (the method's 5 fps and 300 frames when not recorded)."""
+    settings = manifest.get("settings") if isinstance(manifest.get("settings"), dict) else {}
+    fps = _positive(settings.get("fps"), (int, float), None)
+    if fps is None and isinstance(manifest.get("skeleton"), dict):
+        fps = _positive(manifest["skeleton"].get("fps"), (int, float), None)
+    return float(fps or DEFAULT_FPS), _positive(settings.get("max_frames"), int, MAX_FRAMES)
 
 
 def ingest_id(manifest: dict) -> str:
@@ -158,11 +175,8 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
     to decode: a tampered shard (manifest fixed up to match) of 874 KB decoded into 1.6 GB before
     the schema check saw it.  So the Parquet footer is checked first, cheaply: schema, row count,
     and the bytes it decodes to against a bound per row."""
-    from animgan.schemas.shards import MAX_FRAMES
     m = load(out)
-    settings = m.get("settings") if isinstance(m.get("settings"), dict) else {}
-    frames = settings.get("max_frames")
-    frames = frames if isinstance(frames, int) and not isinstance(frames, bool) and frames > 0 else MAX_FRAMES
+    frames = rate(m)[1]
     # A row holds at most `frames` frames of 150 float32 (84 rotation + 3 root + 63 joint position
     # values), x2 headroom (list offsets, levels), + 1 MiB for its text columns (labels, meta_json).
     per_row = frames * 150 * 4 * 2 + 2**20
@@ -184,8 +198,10 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
             raise ManifestError(f"{p}: unreadable Parquet: {e}") from None
         have = schema if columns is None else pa.schema([schema.field(c) for c in columns if c in schema.names])
         if not have.equals(want, check_metadata=False):
+            old = renamed_columns(schema.names)
             raise ManifestError(f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} "
-                                "(wrong or tampered shard)")
+                                + (f"({'; '.join(old)}: rebuild with this animgan)" if old
+                                   else "(wrong or tampered shard)"))
         if meta.num_rows != s["rows"]:
             raise ManifestError(f"{p}: {meta.num_rows} rows, manifest says {s['rows']}")
         # Decoded size per column chunk: its uncompressed size, or its value count x value width

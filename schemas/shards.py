@@ -14,11 +14,14 @@ import pyarrow as pa
 
 from animgan.core import skeleton as sk
 
-SCHEMA_VERSION = "1.0.0"
+# 2.0.0: the clip-lineage column `parents` is `derived_from` (it read like the skeleton's parent
+# joints); the frame rate is a build setting (`--fps`), recorded in the schema metadata.
+SCHEMA_VERSION = "2.0.0"
 KINDS = ("real", "augmented", "negative")
 SPLITS = ("train", "val", "test")
-FPS = 5.0
-MAX_FRAMES = 300
+DEFAULT_FPS = 5.0           # the method's rate
+MAX_FRAMES = 300            # the method's clip length (the default of --max-frames)
+RENAMED = {"parents": "derived_from"}    # old column -> new (schema 1 -> 2)
 NORM_TOL = 1e-3
 
 _frames = lambda width: pa.list_(pa.list_(pa.float32(), width))  # noqa: E731
@@ -31,8 +34,8 @@ FIELDS: list[tuple[str, pa.DataType, bool, str]] = [
     ("source_sha256", pa.string(), False, "SHA-256 of the input file"),
     ("start_time", pa.float64(), False, "seconds into the source take"),
     ("source_fps", pa.float64(), False, "frame rate of the source"),
-    ("fps", pa.float64(), False, "always 5.0"),
-    ("n_frames", pa.int32(), False, "frames in this clip (1..300)"),
+    ("fps", pa.float64(), False, "the data set's frame rate (the build's --fps, 5 by default)"),
+    ("n_frames", pa.int32(), False, "frames in this clip (1..the build's --max-frames, 300 by default)"),
     ("rotations", _frames(84), False, "n_frames x 21 x 4 local unit quaternions (w, x, y, z)"),
     ("root_position", _frames(3), False, "n_frames x 3 hips position, metres"),
     ("joint_positions", _frames(63), False, "n_frames x 21 x 3 world joint positions, metres"),
@@ -41,7 +44,7 @@ FIELDS: list[tuple[str, pa.DataType, bool, str]] = [
     ("subject", pa.string(), True, "performer id"),
     ("split", pa.string(), False, "train / val / test, take-disjoint"),
     ("kind", pa.string(), False, "real / augmented / negative"),
-    ("parents", pa.list_(pa.string()), False, "seq_ids this clip was made from (empty if real)"),
+    ("derived_from", pa.list_(pa.string()), False, "seq_ids of the clips this clip was made from (empty if real)"),
     ("operator", pa.string(), True, "augmentation / negative operator"),
     ("clip_index", pa.int32(), False, "index of this clip within its take"),
     ("n_clips_in_take", pa.int32(), False, "clips the take was cut into"),
@@ -51,12 +54,35 @@ FIELDS: list[tuple[str, pa.DataType, bool, str]] = [
     ("tags", pa.list_(pa.string()), False, "free tags"),
     ("meta_json", pa.string(), False, "adapter metadata as a JSON object"),
 ]
-SCHEMA = pa.schema(
-    [pa.field(n, t, nullable=nullable, metadata={"doc": doc}) for n, t, nullable, doc in FIELDS],
-    # "skeleton": the joint names (readers since 1.0); "animgan_skeleton": everything FK needs
-    metadata={"animgan_schema_version": SCHEMA_VERSION, "skeleton": json.dumps(list(sk.JOINTS)),
-              "animgan_skeleton": json.dumps(sk.describe(FPS))},
-)
+
+
+def schema_for(fps: float = DEFAULT_FPS) -> pa.Schema:
+    """The shard schema of a data set built at `fps`: "skeleton" holds the joint names (readers
+    since 1.0), "animgan_skeleton" everything FK needs and the frame rate."""
+    return pa.schema(
+        [pa.field(n, t, nullable=nullable, metadata={"doc": doc}) for n, t, nullable, doc in FIELDS],
+        metadata={"animgan_schema_version": SCHEMA_VERSION, "skeleton": json.dumps(list(sk.JOINTS)),
+                  "animgan_skeleton": json.dumps(sk.describe(fps))})
+
+
+SCHEMA = schema_for(DEFAULT_FPS)
+
+
+def schema_fps(schema: pa.Schema) -> float | None:
+    """The frame rate a table's schema metadata records, or None."""
+    try:
+        fps = json.loads((schema.metadata or {})[b"animgan_skeleton"])["fps"]
+    except (KeyError, TypeError, ValueError):
+        return None
+    return float(fps) if isinstance(fps, (int, float)) and not isinstance(fps, bool) and fps > 0 else None
+
+
+def renamed_columns(names: list[str]) -> list[str]:
+    """A sentence for each column of an older schema that this one renamed ([] when none)."""
+    return [f"column {old!r} is {new!r} since shard schema 2.0" for old, new in RENAMED.items()
+            if old in names and new not in names]
+
+
 REQUIRED = [n for n, _, nullable, _ in FIELDS if not nullable]
 
 
@@ -79,13 +105,18 @@ def frames_array(column: pa.ChunkedArray | pa.Array, row: int, width: int) -> np
     return item.flatten().to_numpy(zero_copy_only=False).reshape(-1, width)
 
 
-def validate_table(table: pa.Table) -> list[Problem]:
-    """Every reason a table breaks the contract (empty list = valid)."""
+def validate_table(table: pa.Table, fps: float | None = None, max_frames: int = MAX_FRAMES) -> list[Problem]:
+    """Every reason a table breaks the contract (empty list = valid).  `fps`: the data set's
+    rate (None: what the table's schema metadata records, else the default); `max_frames`: the
+    build's clip length limit (the manifest's settings)."""
     problems: list[Problem] = []
     have = set(table.column_names)   # the property builds a new list on every access
     missing = [f.name for f in SCHEMA if f.name not in have]
     if missing:
-        return [Problem(None, -1, f"missing columns: {', '.join(missing)}")]
+        old = renamed_columns(list(have))
+        return [Problem(None, -1, f"missing columns: {', '.join(missing)}"
+                        + (f" ({'; '.join(old)}: rebuild with this animgan)" if old else ""))]
+    fps = float(fps) if fps is not None else (schema_fps(table.schema) or DEFAULT_FPS)
     for f in SCHEMA:
         got = table.schema.field(f.name).type
         if got != f.type:
@@ -108,21 +139,21 @@ def validate_table(table: pa.Table) -> list[Problem]:
             bad("duplicate seq_id")
         seen.add(sid)
         nf = cols["n_frames"][r].as_py()
-        if nf is None or not 1 <= nf <= MAX_FRAMES:
-            bad(f"n_frames {nf} outside 1..{MAX_FRAMES}")
+        if nf is None or not 1 <= nf <= max_frames:
+            bad(f"n_frames {nf} outside 1..{max_frames}")
             continue
-        if cols["fps"][r].as_py() != FPS:
-            bad(f"fps {cols['fps'][r].as_py()} is not {FPS}")
+        if cols["fps"][r].as_py() != fps:
+            bad(f"fps {cols['fps'][r].as_py():g} is not the data set's {fps:g}")
         if cols["split"][r].as_py() not in SPLITS:
             bad(f"split {cols['split'][r].as_py()!r} not one of {SPLITS}")
         kind = cols["kind"][r].as_py()
         if kind not in KINDS:
             bad(f"kind {kind!r} not one of {KINDS}")
-        parents = cols["parents"][r].as_py() or []
+        parents = cols["derived_from"][r].as_py() or []
         if kind == "real" and parents:
-            bad("a real clip has parents")
+            bad("a real clip is derived_from other clips")
         if kind in ("augmented", "negative") and not parents:
-            bad(f"an {kind} clip has no parents")
+            bad(f"an {kind} clip has no derived_from (the clips it was made from)")
         if kind in ("augmented", "negative") and not cols["operator"][r].as_py():
             bad(f"an {kind} clip has no operator")
         try:

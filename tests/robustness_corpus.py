@@ -311,6 +311,67 @@ def c3d_mutations(path: Path, rng: random.Random) -> list[Bad]:
     return [Bad(k, src, v, s) for k, v in cases.items()]
 
 
+def _npy_bytes(shape: tuple, dtype: str = "<f4", data: bytes = b"") -> bytes:
+    """An .npy file whose header declares `shape` and `dtype`, followed by `data` (need not fit)."""
+    import io
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False, "shape": shape})
+    return buf.getvalue() + data
+
+
+def _pickled_npy() -> bytes:
+    import io
+    buf = io.BytesIO()
+    np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    return buf.getvalue()
+
+
+def npy_mutations(path: Path) -> list[Bad]:
+    """A binary array file: headers claiming 10^9 frames or another shape, a pickled array."""
+    src, s = str(path), ".npy"
+    good = np.load(path, allow_pickle=False)
+    body = good.tobytes()
+    cases = {
+        "npy-frames-huge": _npy_bytes((10**9,) + good.shape[1:], good.dtype.str, body),
+        "npy-data-short": _npy_bytes((len(good) * 4,) + good.shape[1:], good.dtype.str, body),
+        "npy-pickled": _pickled_npy(),
+        "npy-dtype-text": _npy_bytes(good.shape, "<U8", body),
+        "npy-header-garbage": path.read_bytes()[:10] + b"{'descr': ((((((((" + body,
+    }
+    return [Bad(k, src, v, s) for k, v in cases.items()]
+
+
+def npz_mutations(path: Path, rng: random.Random) -> list[Bad]:
+    """A zip of arrays: a damaged member, a member's header claiming 10^9 frames, a pickled member."""
+    import io
+    import zipfile
+    src, s = str(path), ".npz"
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    first = next(n for n in members if n in ("poses.npy", "global_orient.npy")) if \
+        any(n in members for n in ("poses.npy", "global_orient.npy")) else next(iter(members))
+
+    def zipped(replace: dict[str, bytes], drop: str | None = None) -> bytes:
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as z:
+            for n, b in {**members, **replace}.items():
+                if n != drop:
+                    z.writestr(n, b)
+        return buf.getvalue()
+    good = np.load(io.BytesIO(members[first]), allow_pickle=False)
+    stored = bytearray(zipped({}))
+    at = stored.find(members[first][:16]) + 200
+    damaged = bytes(stored[:at]) + rng.randbytes(64) + bytes(stored[at + 64:])
+    cases = {
+        "npz-member-frames-huge": zipped({first: _npy_bytes((10**9,) + good.shape[1:], good.dtype.str,
+                                                            good.tobytes())}),
+        "npz-member-pickled": zipped({first: _pickled_npy()}),
+        "npz-member-damaged": damaged,                     # its CRC no longer matches
+        "npz-member-missing": zipped({}, drop=first),
+    }
+    return [Bad(k, src, v, s) for k, v in cases.items()]
+
+
 def all_bad_inputs(good: dict[str, list[Path]], seed: int = 0, n_trunc: int = 12) -> list[Bad]:
     """Every kind of bad input, from each good file (one or two per format keeps it quick)."""
     rng = random.Random(seed)
@@ -326,6 +387,10 @@ def all_bad_inputs(good: dict[str, list[Path]], seed: int = 0, n_trunc: int = 12
                 out += ntu_mutations(f)
             elif fmt == "c3d":
                 out += c3d_mutations(f, rng)
+            elif f.suffix.lower() == ".npy":
+                out += npy_mutations(f)
+            elif f.suffix.lower() == ".npz":
+                out += npz_mutations(f, rng)
             elif f.suffix.lower() == ".csv":
                 out += csv_mutations(f, rng)
     return out

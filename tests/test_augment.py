@@ -146,16 +146,16 @@ def test_augmented_clips_come_from_train_only(corpus, augmented):
     ids = {c.seq_id for c in corpus}
     for c in new:
         assert c.kind == "augmented" and c.split == "train" and c.seq_id not in ids
-        assert c.parents and all(p in real_train for p in c.parents), c.parents
-        assert len(c.parents) == (2 if c.operator == "crossover" else 1)
-        first = real_train[c.parents[0]]
-        assert c.provenance.meta["augmented_from"] == c.parents
+        assert c.derived_from and all(p in real_train for p in c.derived_from), c.derived_from
+        assert len(c.derived_from) == (2 if c.operator == "crossover" else 1)
+        first = real_train[c.derived_from[0]]
+        assert c.provenance.meta["augmented_from"] == c.derived_from
         label = first.provenance.label
         assert c.provenance.label == (swap_sides(label) if c.operator == "mirror" else label)
         assert c.provenance.source_sha256 == first.provenance.source_sha256
     assert len({c.seq_id for c in new}) == len(new)
     # the deterministic operators are never applied twice to one parent (no duplicate clips)
-    once = [(c.operator, c.parents[0]) for c in new if c.operator in ("halve", "mirror")]
+    once = [(c.operator, c.derived_from[0]) for c in new if c.operator in ("halve", "mirror")]
     assert len(once) == len(set(once))
 
 
@@ -173,7 +173,7 @@ def test_crossover_children_keep_parent_halves(corpus):
     assert new and {c.operator for c in new} == {"crossover"}
     real = {c.seq_id: c for c in corpus}
     for c in new:
-        lower, upper = (real[p] for p in c.parents)
+        lower, upper = (real[p] for p in c.derived_from)
         info = c.provenance.meta["augmented"]
         assert info["lower_body_from"] == lower.seq_id and info["upper_body_from"] == upper.seq_id
         lo, up, n = info["lower_body_start_frame"], info["upper_body_start_frame"], c.n_frames

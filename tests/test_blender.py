@@ -47,7 +47,9 @@ def _run_blender(path: Path) -> tuple[dict, dict, dict]:
     out = path.with_suffix(".heads.json")
     tails = path.with_suffix(".tails.json")
     meta = path.with_suffix(".meta.json")
-    cmd = [BLENDER, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(SCRIPT),
+    blender = shutil.which("blender")      # at call time: other modules' tests call this too
+    assert blender, "blender is not installed"
+    cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(SCRIPT),
            "--", str(path), str(out), "--tails", str(tails), "--meta", str(meta)]
     r = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=BLENDER_TIMEOUT_S)
     assert r.returncode == 0 and out.is_file(), \

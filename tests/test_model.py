@@ -215,7 +215,7 @@ def test_generate_from_seq_id_and_bvh(dataset, stc_run, tmp_path, sample_corpus)
         r, p = bvh.bvh_to_canonical(bvh.parse(open(f).read()))
         r, p = normalise(r, p)
         clips.append(replace(base, seq_id=f"gen{i}", rotations=r.astype(np.float32), root_position=p.astype(np.float32),
-                             kind="augmented", parents=[ref], operator="stc-gan"))
+                             kind="augmented", derived_from=[ref], operator="stc-gan"))
     assert validate_table(clips_to_table(clips)) == []
     # a BVH file as the reference
     src = sorted((sample_corpus / "bvh").rglob("*.bvh"))[0]

@@ -97,9 +97,9 @@ def test_negatives_stage(corpus):
     sources = {c.seq_id: c for c in corpus if c.kind == "real" and c.split in ("train", "val")}
     assert len(neg) == round(0.5 * len(sources)) and {c.operator for c in neg} == set(OPERATORS)
     for c in neg:
-        parent = sources[c.parents[0]]                        # never from test
-        assert c.kind == "negative" and c.split == parent.split and len(c.parents) == 1
-        assert c.provenance.meta["negative_of"] == c.parents and c.provenance.label == parent.provenance.label
+        parent = sources[c.derived_from[0]]                        # never from test
+        assert c.kind == "negative" and c.split == parent.split and len(c.derived_from) == 1
+        assert c.provenance.meta["negative_of"] == c.derived_from and c.provenance.label == parent.provenance.label
     assert {c.split for c in neg} <= {"train", "val"}
     assert {c.split for c in negatives(corpus, seed=5, fraction=1.0)} == {"train", "val"}   # val's clips too
     table = rows.clips_to_table(corpus + neg)

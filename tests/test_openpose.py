@@ -313,3 +313,18 @@ def test_treadmill_folders(shared_data, tiny_lifter, tmp_path, folder):
     for c in clips:
         j = kinematics.forward_kinematics(c.rotations, c.root_position)
         assert (j[:, sk.INDEX["Head"], 1] > j[:, 0, 1] + 0.3).all()       # upright
+
+
+def test_a_frame_folder_build_lists_no_frame_file_as_unread(shared_data, tiny_lifter, tmp_path):
+    """The later frame files of an OpenPose clip are its companions: counted, never listed as
+    unreadable (they used to be: one line per frame)."""
+    from animgan.pipeline.build import Settings, build
+    from animgan.schemas import manifest as mf
+    src = shared_data / "openpose" / TREADMILL[0]
+    if not src.is_dir():
+        pytest.skip(f"{src} not present")
+    shutil.copytree(src, tmp_path / "in" / src.name)
+    m = build([tmp_path / "in"], tmp_path / "out", Settings(lifter=str(tiny_lifter[0])), progress=False, workers=0)
+    frames = len(list(src.glob("*.json")))
+    assert m["totals"]["ok"] == 1 and m["totals"]["companion_files"] == frames - 1
+    assert json.loads((tmp_path / "out" / mf.REPORT).read_text())["ignored"] == []

@@ -74,3 +74,11 @@ def test_fidelity_check_can_fail():
 def test_quaternion_helpers_used_by_solve_are_consistent():
     q = quat.normalize(np.random.default_rng(0).normal(size=(5, 4)))
     np.testing.assert_allclose(quat.from_matrix(quat.to_matrix(q)) * np.sign(q[:, :1]) * np.sign(quat.from_matrix(quat.to_matrix(q))[:, :1]), q, atol=1e-9)
+
+
+def test_every_body_point_has_an_anatomical_definition():
+    """The adapter contract: each point a Take may carry is defined in words beside Take."""
+    from animgan.core import motion
+    assert set(motion.POINT_DEFINITIONS) == set(motion.BODY_POINTS)
+    assert set(motion.REQUIRED) <= set(motion.BODY_POINTS) and len(set(motion.BODY_POINTS)) == len(motion.BODY_POINTS)
+    assert all(len(d) > 20 for d in motion.POINT_DEFINITIONS.values())

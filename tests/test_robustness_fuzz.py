@@ -45,7 +45,9 @@ def read_all(adapter: str, seed: Path, data: bytes) -> None:
             assert str(p) in str(e), f"error does not name the file: {e}"
 
 
-ADAPTERS = ["bvh", "ntu", "mmm", "optitrack", "vicon", "c3d", "joint_csv"]
+# every registered adapter, so a new one is fuzzed without editing this file; video (a decoder
+# and pose models per example) and openpose (needs a trained lifter) have their own bad-file tests
+ADAPTERS = sorted(set(adapters()) - {"video", "openpose"})
 
 
 @pytest.mark.parametrize("adapter", ADAPTERS)

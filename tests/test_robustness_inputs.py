@@ -34,13 +34,15 @@ def checked(small, tmp_path_factory):
 
 def test_corpus_covers_every_format_and_kind(small, checked):
     pairs, _ = checked
-    assert {"bvh", "ntu", "mmm", "optitrack", "vicon", "joint_csv"} <= set(small)
+    from animgan.adapters import adapters
+    assert set(adapters()) - {"video", "openpose"} <= set(small)      # every writer-backed adapter
     kinds = {b.kind for b, _ in pairs}
     for k in ("truncated", "empty", "garbage", "utf-16", "latin-1-bytes", "value-nan", "value-inf",
               "frames-huge", "frame-time-zero", "frame-time-negative", "channels-count-wrong",
               "cycle-joint-reuses-root-name", "duplicate-names", "brace-unbalanced-open",
               "xml-billion-laughs", "xml-external-file", "xml-external-http", "csv-ragged-short",
-              "ntu-frames-huge", "ntu-joints-wrong"):
+              "ntu-frames-huge", "ntu-joints-wrong", "npy-frames-huge", "npy-pickled", "npz-member-pickled",
+              "npz-member-frames-huge", "npz-member-damaged"):
         assert k in kinds, k
     assert len(pairs) > 300
 

@@ -43,8 +43,9 @@ def _rot_with(table, row, fn):
     (lambda t: _replace(t, "fps", [30.0] * t.num_rows), "fps"),
     (lambda t: _replace(t, "split", ["holdout"] + t.column("split").to_pylist()[1:]), "split"),
     (lambda t: _replace(t, "kind", ["fake"] + t.column("kind").to_pylist()[1:]), "kind"),
-    (lambda t: _replace(t, "kind", ["augmented"] + t.column("kind").to_pylist()[1:]), "no parents"),
-    (lambda t: _replace(t, "parents", [["x"]] + t.column("parents").to_pylist()[1:]), "real clip has parents"),
+    (lambda t: _replace(t, "kind", ["augmented"] + t.column("kind").to_pylist()[1:]), "no derived_from"),
+    (lambda t: _replace(t, "derived_from", [["x"]] + t.column("derived_from").to_pylist()[1:]),
+     "real clip is derived_from"),
     (lambda t: _replace(t, "seq_id", [t.column("seq_id")[1].as_py()] + t.column("seq_id").to_pylist()[1:]), "duplicate"),
     (lambda t: _replace(t, "n_frames", [t.column("n_frames")[0].as_py() + 1] + t.column("n_frames").to_pylist()[1:]), "frames"),
     (lambda t: _replace(t, "n_frames", [301] + t.column("n_frames").to_pylist()[1:]), "n_frames"),
@@ -59,6 +60,24 @@ def test_each_violation_is_caught(table, mutate, reason):
     problems = shards.validate_table(mutate(table))
     assert problems, reason
     assert any(reason in str(p) for p in problems), [str(p) for p in problems]
+
+
+def test_the_old_lineage_column_is_refused_by_name(table):
+    """Schema 2.0 renamed `parents` (read as the skeleton's parent joints) to `derived_from`."""
+    old = table.rename_columns(["parents" if n == "derived_from" else n for n in table.column_names])
+    problems = shards.validate_table(old)
+    assert problems and "'parents' is 'derived_from' since shard schema 2.0" in str(problems[0])
+
+
+def test_the_rate_is_the_data_sets(table):
+    """Every row's fps must be the rate the data set records (schema metadata or the caller's)."""
+    assert shards.schema_fps(table.schema) == shards.DEFAULT_FPS
+    assert any("fps 5 is not the data set's 20" in str(p) for p in shards.validate_table(table, fps=20.0))
+    at20 = _replace(table, "fps", [20.0] * table.num_rows).replace_schema_metadata(shards.schema_for(20.0).metadata)
+    assert shards.schema_fps(at20.schema) == 20.0 and shards.validate_table(at20) == []
+    long = _replace(table, "n_frames", [301] + table.column("n_frames").to_pylist()[1:])
+    assert any("outside 1..300" in str(p) for p in shards.validate_table(long))
+    assert all("outside" not in str(p) for p in shards.validate_table(long, max_frames=400))
 
 
 def test_positions_must_match_fk(table):

@@ -32,12 +32,12 @@ def test_every_stage_ran_and_validates(built):
     for name, kind in (("augmented", "augmented"), ("negatives", "negative")):
         t = mf.read_table(out / name)
         assert t.num_rows > 0 and validate_table(t) == []
-        for r in t.select(["kind", "parents", "operator", "split", "seq_id"]).to_pylist():
-            assert r["kind"] == kind and r["operator"] and r["parents"]
-            assert set(r["parents"]) <= ids            # provenance links to real parents
+        for r in t.select(["kind", "derived_from", "operator", "split", "seq_id"]).to_pylist():
+            assert r["kind"] == kind and r["operator"] and r["derived_from"]
+            assert set(r["derived_from"]) <= ids            # provenance links to real parents
             assert r["seq_id"] not in ids
             if kind == "augmented":
-                assert r["split"] == "train" and set(r["parents"]) <= train_ids   # no leak into val/test
+                assert r["split"] == "train" and set(r["derived_from"]) <= train_ids   # no leak into val/test
     b = json.loads((out / "augmented" / "balance.json").read_text())
     assert b["entropy_after"] >= b["entropy_before"]
 

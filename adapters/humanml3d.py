@@ -1,0 +1,224 @@
+"""HumanML3D joint positions: `new_joints/<id>.npy`, T x 22 x 3 float world positions (metres,
+Y up, 20 fps) of the SMPL body joints, as HumanML3D's motion_representation step writes them:
+
+    pelvis, left hip, right hip, spine1, left knee, right knee, spine2, left ankle, right ankle,
+    spine3, left foot, right foot, neck, left collar, right collar, head, left shoulder,
+    right shoulder, left elbow, right elbow, left wrist, right wrist
+
+Beside the folder (HumanML3D's layout):
+- `texts/<id>.txt`: captions, one per line as `caption#tokens#start#end` (start/end in seconds,
+  0 and 0 for the whole motion) -> `text`, with each caption's interval in `meta_json`;
+- `train.txt`, `val.txt`, `test.txt`: the official split lists (one id a line) -> the split
+  under `--split-by official`.  `M<id>` is HumanML3D's mirrored copy of `<id>`: one take.
+A `<id>.labels.json` sidecar (animgan's own: dataset, label, style, subject, take) may add labels.
+
+Read with `allow_pickle=False`: an object array is refused, never unpickled.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from tokenize import TokenError
+from typing import Iterator
+
+import numpy as np
+
+from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, register, sha256_file
+from animgan.core.motion import Provenance, Take
+from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
+
+FPS = 20.0
+JOINTS = ("pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
+          "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
+          "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")
+J = {n: i for i, n in enumerate(JOINTS)}
+# canonical body point <- SMPL joint (SMPL's "foot" is the ball of the foot; its collar the
+# sternal end of the clavicle); Spine and Chest are placed along pelvis-spine1-2-3-neck
+POINT_JOINTS = {
+    "Hips": "pelvis", "Neck": "neck", "Head": "head",
+    "LeftShoulder": "left_collar", "LeftArm": "left_shoulder", "LeftForeArm": "left_elbow", "LeftHand": "left_wrist",
+    "RightShoulder": "right_collar", "RightArm": "right_shoulder", "RightForeArm": "right_elbow",
+    "RightHand": "right_wrist",
+    "LeftUpLeg": "left_hip", "LeftLeg": "left_knee", "LeftFoot": "left_ankle", "LeftToeBase": "left_foot",
+    "RightUpLeg": "right_hip", "RightLeg": "right_knee", "RightFoot": "right_ankle", "RightToeBase": "right_foot",
+}
+SPINE_CHAIN = ("pelvis", "spine1", "spine2", "spine3", "neck")
+SPLIT_FILES = {"train": "train.txt", "val": "val.txt", "test": "test.txt"}
+MAX_FRAMES = 1_000_000                 # 14 hours at 20 fps: a header beyond it is not a motion
+MAX_TEXT_BYTES = 1 << 20
+MAX_LIST_BYTES = 64 << 20
+
+
+def _header(path: Path) -> tuple[np.dtype, tuple[int, ...]] | None:
+    """The .npy header (dtype, shape), read without loading or unpickling; None if not an .npy."""
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+            if version not in read:
+                return None
+            shape, _, dtype = read[version](f)
+    except (OSError, ValueError, SyntaxError, TypeError, TokenError):   # numpy parses the header as Python
+        return None
+    return dtype, shape
+
+
+def sniff(path: Path) -> bool:
+    """An .npy of floats shaped (T, 22, 3): other .npy files (NTU's pickled dicts, HumanML3D's
+    263-wide feature vectors) are not this adapter's."""
+    h = _header(path)
+    return h is not None and h[0].kind == "f" and len(h[1]) == 3 and h[1][1:] == (22, 3)
+
+
+def dataset_root(path: Path) -> Path:
+    """The HumanML3D folder: the parent of `new_joints/`, else the file's own folder."""
+    return path.parent.parent if path.parent.name == "new_joints" else path.parent
+
+
+def take_id(path: Path) -> str:
+    """The motion's id, its mirrored copy (`M<id>`) folded onto the original."""
+    stem = path.stem
+    return stem[1:] if stem.startswith("M") and stem[1:].isdigit() else stem
+
+
+def captions(path: Path) -> tuple[list[dict], list[str]]:
+    """([{"text", "tokens", "start", "end"}], warnings) from texts/<id>.txt."""
+    f = dataset_root(path) / "texts" / f"{path.stem}.txt"
+    if not is_file(f):
+        return [], []
+    if f.stat().st_size > MAX_TEXT_BYTES:
+        return [], [f"{f}: over {MAX_TEXT_BYTES} bytes, captions not read"]
+    out, warnings = [], []
+    for k, line in enumerate(f.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+        if not line.strip():
+            continue
+        parts = line.split("#")
+        try:
+            start = float(parts[2]) if len(parts) > 2 and parts[2].strip() else 0.0
+            end = float(parts[3]) if len(parts) > 3 and parts[3].strip() else 0.0
+        except ValueError:
+            warnings.append(f"{f}: line {k}: start/end are not numbers; caption kept for the whole motion")
+            start = end = 0.0
+        start, end = (0.0, 0.0) if not (np.isfinite(start) and np.isfinite(end)) else (start, end)
+        out.append({"text": parts[0].strip(), "tokens": parts[1].strip() if len(parts) > 1 else "",
+                    "start": start, "end": end})
+    return [c for c in out if c["text"]], warnings
+
+
+def official_split(path: Path) -> str | None:
+    """train / val / test when an official list beside the folder names this id."""
+    root = dataset_root(path)
+    for split, name in SPLIT_FILES.items():
+        f = root / name
+        if is_file(f) and f.stat().st_size <= MAX_LIST_BYTES:
+            ids = {ln.strip() for ln in f.read_text(encoding="utf-8", errors="replace").splitlines()}
+            if path.stem in ids:
+                return split
+    return None
+
+
+def joints_to_points(xyz: np.ndarray) -> dict[str, np.ndarray]:
+    """(T, 22, 3) SMPL joints -> canonical body points."""
+    pts = {bp: xyz[:, J[j]].astype(np.float64) for bp, j in POINT_JOINTS.items()}
+    chain = [xyz[:, J[j]].astype(np.float64) for j in SPINE_CHAIN]
+    pts["Spine"] = along_chain(chain, SPINE_FRACTION)
+    pts["Chest"] = along_chain(chain, CHEST_FRACTION)
+    return pts
+
+
+def read_joints(path: Path) -> np.ndarray:
+    h = _header(path)
+    if h is None:
+        raise AdapterError(path, "not a NumPy .npy file (bad magic or header)")
+    dtype, shape = h
+    if dtype.hasobject:
+        raise AdapterError(path, "holds Python objects (needs pickle, which animgan never loads)")
+    if not (dtype.kind == "f" and len(shape) == 3 and shape[1:] == (22, 3)):
+        raise AdapterError(path, f"array {dtype} {shape}, expected float (T, 22, 3) HumanML3D joints")
+    if not 1 <= shape[0] <= MAX_FRAMES:
+        raise AdapterError(path, f"{shape[0]} frames (limit {MAX_FRAMES})")
+    try:
+        xyz = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as e:
+        raise AdapterError(path, f"unreadable array: {e}") from None
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if not np.isfinite(xyz).all(axis=(1, 2)).any():
+        raise AdapterError(path, "no frame has finite joint positions")
+    return xyz
+
+
+def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
+    """Adapter entry point: one HumanML3D joints file -> one take (20 fps, metres, Y up)."""
+    path = Path(path)
+    xyz = read_joints(path)
+    caps, warnings = captions(path)
+    side = labels_sidecar(path)
+    split = official_split(path)
+    meta = {"humanml3d_id": path.stem, "take_id": str(side.get("take") or take_id(path)),
+            "mirrored": path.stem != take_id(path), "source_frames": len(xyz),
+            "captions": [{k: c[k] for k in ("text", "start", "end")} for c in caps]}
+    if split:
+        meta["official_split"] = split
+    prov = Provenance(source="humanml3d", dataset=str(side.get("dataset") or "humanml3d"), source_path=str(path),
+                      source_sha256=sha256_file(path), label=side.get("label"), style=side.get("style"),
+                      subject=side.get("subject"), text=[c["text"] for c in caps], meta=meta)
+    yield Take(points=joints_to_points(xyz), times=np.arange(len(xyz)) / FPS, source_fps=FPS,
+               provenance=prov, warnings=warnings)
+
+
+def companions(path: Path) -> list[Path]:
+    """The captions, the official split lists and the labels sidecar: an edit relabels or
+    re-splits the take."""
+    root = dataset_root(path)
+    return ([root / "texts" / f"{path.stem}.txt", path.with_suffix(".labels.json")]
+            + [root / name for name in SPLIT_FILES.values()])
+
+
+ADAPTER = register(Adapter(name="humanml3d", extensions=(".npy",), read=read_takes, sniff=sniff,
+                           companions=companions))
+
+
+# ------------------------------------------------------------------------------ sample corpus
+SAMPLE_TAKE = "_01"
+_CANONICAL = {"pelvis": "Hips", "neck": "Neck", "head": "Head", "left_collar": "LeftShoulder",
+              "right_collar": "RightShoulder", "left_shoulder": "LeftArm", "right_shoulder": "RightArm",
+              "left_elbow": "LeftForeArm", "right_elbow": "RightForeArm", "left_wrist": "LeftHand",
+              "right_wrist": "RightHand", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg",
+              "left_knee": "LeftLeg", "right_knee": "RightLeg", "left_ankle": "LeftFoot",
+              "right_ankle": "RightFoot", "left_foot": "LeftToeBase", "right_foot": "RightToeBase"}
+
+
+def sample_joints(motion) -> np.ndarray:
+    """A sample motion as HumanML3D joints: (T', 22, 3) float32 at 20 fps."""
+    pts = motion.points()
+    t = motion.times
+    new_t = np.arange(0.0, t[-1] + 1e-9, 1.0 / FPS)
+    spine = [pts["Hips"], pts["Spine"], pts["Chest"], pts["Neck"]]
+    named = dict({j: pts[c] for j, c in _CANONICAL.items()},
+                 spine1=pts["Spine"], spine2=along_chain(spine[1:3], 0.5), spine3=pts["Chest"])
+    xyz = np.stack([named[j] for j in JOINTS], axis=1)                    # (T, 22, 3)
+    flat = xyz.reshape(len(t), -1)
+    out = np.stack([np.interp(new_t, t, flat[:, k]) for k in range(flat.shape[1])], axis=1)
+    return out.reshape(len(new_t), 22, 3).astype(np.float32)
+
+
+def write_sample(motion, folder: Path) -> list[Path]:
+    """Sample-corpus writer: the second motion of each action in HumanML3D's layout, with a
+    caption file and animgan's labels sidecar."""
+    if not motion.name.endswith(SAMPLE_TAKE):
+        return []
+    joints_dir, texts_dir = Path(folder) / "new_joints", Path(folder) / "texts"
+    joints_dir.mkdir(parents=True, exist_ok=True)
+    texts_dir.mkdir(parents=True, exist_ok=True)
+    path = joints_dir / f"{motion.name}.npy"
+    tmp = path.with_name(f".{path.stem}.tmp.npy")
+    np.save(tmp, sample_joints(motion), allow_pickle=False)
+    tmp.replace(path)
+    words = f"a person does a {motion.style} {motion.label}"
+    text = texts_dir / f"{motion.name}.txt"
+    text.write_text(f"{words}#{'/'.join(words.split())}#0.0#0.0\n"
+                    f"someone performs {motion.label}#someone/performs/{motion.label}#0.0#0.0\n")
+    side = path.with_suffix(".labels.json")
+    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label,
+                                "style": motion.style, "subject": motion.subject, "rig": "humanml3d-smpl22"}))
+    return [path, text, side]
