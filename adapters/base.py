@@ -22,11 +22,21 @@ class AdapterError(Exception):
         super().__init__(f"{self.path}: {reason}")
 
 
+# The read options the build passes to every adapter (`animgan build --unit/--up/--joint-map/
+# --lifter/--body-model`): unit ("m", "cm", ...: the source's length unit, else detected), up ("y"
+# or "z": the source's up axis, else detected), joint_map (a JSON file: canonical body point ->
+# the rig's joint name), lifter (the 2D -> 3D model for 2D keypoints), body_model (a SMPL-family
+# model for SMPL parameters).  Only those set are passed.  An adapter honours the ones its read()
+# names as parameters (`honoured_options`); the build reports a set option that a used adapter
+# does not take, instead of letting it pass silently.
+BUILD_OPTIONS = ("unit", "up", "joint_map", "lifter", "body_model")
+
+
 @dataclass(frozen=True)
 class Adapter:
     name: str
     extensions: tuple[str, ...]
-    read: Callable[..., Iterator[Take]]          # read(path, **options) -> takes
+    read: Callable[..., Iterator[Take]]          # read(path, **options) -> takes (options: BUILD_OPTIONS)
     sniff: Callable[[Path], bool] | None = None  # content check when the extension is shared
     # The identity of the take a file stands for, when that is more than the file itself (a
     # folder of per-frame files): the build caches and de-duplicates by it.  Default: sha256_file.
@@ -41,6 +51,12 @@ class Adapter:
     # Peak memory one input may take above the worker's own (bytes, from the file size); the
     # local build enforces it, so a hostile file fails by itself.  Default: memory_bound.
     memory: Callable[[int], int] | None = None
+
+
+def honoured_options(adapter: Adapter) -> set[str]:
+    """The BUILD_OPTIONS the adapter's read() takes by name (the rest it ignores)."""
+    import inspect
+    return set(inspect.signature(adapter.read).parameters) & set(BUILD_OPTIONS)
 
 
 _REGISTRY: dict[str, Adapter] = {}

@@ -826,6 +826,20 @@ def labels_for(path: Path) -> dict:
     return out
 
 
+def cmu_description(folders: list[Path], subject: int, trial: int) -> str | None:
+    """The CMU trial description from the first `*CMU*data*.csv` table in `folders` that has it."""
+    for folder in folders:
+        desc = _cmu_descriptions(folder).get((subject, trial))
+        if desc:
+            return desc
+    return None
+
+
+def cmu_tables(folders: list[Path]) -> list[Path]:
+    """The CMU description tables in `folders` (companions of a take they may label)."""
+    return [f for folder in folders for f in sorted(folder.glob("*CMU*data*.csv"))]
+
+
 def _cmu_descriptions(folder: Path) -> dict[tuple[int, int], str]:
     """(subject, trial) -> description, from the CMU table(s) in `folder`."""
     table: dict[tuple[int, int], str] = {}

@@ -9,6 +9,8 @@ hands 90; T x 66 body only; T x 72 SMPL; T x 165 SMPL-X: root, body, jaw, eyes, 
 Video mocap (`*.npz` with `global_orient` (T x 3), `body_pose` (T x 63 / 69 or T x 21|23 x 3),
 `transl` (T x 3), optional `betas`, `fps`, `frame` ("world", Y up; or "camera": x right, y down,
 z forward) and `up` ("y" or "z")): a leading person axis (P x T x ...) gives one track a person.
+The same in a torch file (`*.pt`, GVHMR's `smpl_params_global` / `smpl_params_incam` nesting
+included), loaded with `torch.load(weights_only=True)` only: tensors and plain containers.
 
 Joint positions come from FK of the axis-angle rotations over a joint template: the mean-shape
 SMPL template shipped as `smpl_template.json` (origin cited there), or, with the read option
@@ -29,6 +31,7 @@ from typing import Iterator
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from animgan.adapters import bvh
 from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, register, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
@@ -158,8 +161,28 @@ def _members(path: Path) -> set[str]:
         return set()
 
 
+TORCH_SUFFIXES = (".pt", ".pth")
+
+
+def _torch_pickle(path: Path) -> bytes | None:
+    """The raw pickle stream of a torch.save zip (`<name>/data.pkl`), read as bytes, never run."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            name = next((n for n in z.namelist() if n.endswith("/data.pkl") or n == "data.pkl"), None)
+            if name is None or z.getinfo(name).file_size > 1 << 20:
+                return None
+            return z.read(name)
+    except (OSError, zipfile.BadZipFile, KeyError):
+        return None
+
+
 def sniff(path: Path) -> bool:
-    """An .npz with AMASS's or the video-mocap layout's arrays (read from the zip directory)."""
+    """An .npz with AMASS's or the video-mocap layout's arrays (read from the zip directory), or
+    a torch file whose pickle names the SMPL parameters (GVHMR's `smpl_params_global`, ...):
+    another model's checkpoint is not claimed."""
+    if path.suffix.lower() in TORCH_SUFFIXES:
+        raw = _torch_pickle(path)
+        return raw is not None and all(k.encode() in raw for k in VIDEO_KEYS)
     keys = _members(path)
     return AMASS_KEYS <= keys or VIDEO_KEYS <= keys
 
@@ -175,7 +198,39 @@ def _frames_in(z: zipfile.ZipFile, member: str) -> int:
     return shape[0] if shape else 1
 
 
+def _load_torch(path: Path) -> dict[str, np.ndarray]:
+    """A torch file of SMPL parameters, with `torch.load(weights_only=True)` (tensors and plain
+    containers only: anything else in it is refused, never built).  GVHMR's layout nests them:
+    `smpl_params_global` (world, Y up) is used, else `smpl_params_incam` (the camera's frame)."""
+    try:
+        import torch
+    except ImportError:
+        raise AdapterError(path, "reading a torch file needs torch (pip install 'animgan[train]')") from None
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:     # torch raises UnpicklingError, RuntimeError, EOFError, zip errors, ...
+        raise AdapterError(path, f"not loadable as plain tensors (weights_only): {str(e).splitlines()[0][:200]}") \
+            from None
+    if not isinstance(obj, dict):
+        raise AdapterError(path, f"holds a {type(obj).__name__}, not a dict of SMPL parameters")
+    params, frame = obj, None
+    for key, where in (("smpl_params_global", "world"), ("smpl_params_incam", "camera")):
+        if isinstance(obj.get(key), dict):
+            params, frame = obj[key], where
+            break
+    out = {k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
+           for k, v in params.items() if isinstance(v, (torch.Tensor, int, float, str))}
+    for k in ("fps", "frame", "up"):
+        if k in obj and k not in out and isinstance(obj[k], (int, float, str)):
+            out[k] = np.asarray(obj[k])
+    if frame is not None:
+        out["frame"] = np.asarray(frame)
+    return out
+
+
 def _load(path: Path) -> dict[str, np.ndarray]:
+    if path.suffix.lower() in TORCH_SUFFIXES:
+        return _load_torch(path)
     try:
         with zipfile.ZipFile(path) as z:
             unpacked = sum(i.file_size for i in z.infolist())
@@ -250,7 +305,8 @@ def _poses(path: Path, d: dict) -> tuple[np.ndarray, np.ndarray, float, str, str
     return rot, trans, fps, POSE_LAYOUTS[poses.shape[1]], "z"
 
 
-def _video_tracks(path: Path, d: dict, up: str | None) -> Iterator[tuple[np.ndarray, np.ndarray, float, str, str]]:
+def _video_tracks(path: Path, d: dict, up: str | None,
+                  fps: float | None = None) -> Iterator[tuple[np.ndarray, np.ndarray, float, str, str]]:
     go = np.asarray(d["global_orient"], dtype=np.float64)
     body = np.asarray(d["body_pose"], dtype=np.float64)
     transl = np.asarray(d["transl"], dtype=np.float64)
@@ -264,9 +320,10 @@ def _video_tracks(path: Path, d: dict, up: str | None) -> Iterator[tuple[np.ndar
     if body.shape[-1] not in (63, 69) or transl.shape != (P, T, 3):
         raise AdapterError(path, f"body_pose {np.asarray(d['body_pose']).shape} / transl "
                                  f"{np.asarray(d['transl']).shape} do not fit global_orient {go.shape}")
-    fps = _scalar(d, "fps", "mocap_framerate", "mocap_frame_rate", "frame_rate")
+    fps = _scalar(d, "fps", "mocap_framerate", "mocap_frame_rate", "frame_rate") or _scalar({"fps": fps}, "fps")
     if fps is None:
-        raise AdapterError(path, "no frame rate (fps, mocap_framerate or frame_rate)")
+        raise AdapterError(path, "no frame rate (an fps, mocap_framerate or frame_rate array, or \"fps\" in "
+                                 f"{path.with_suffix('.labels.json').name})")
     frame = (_text(d, "frame") or "world").lower()
     if frame not in ("world", "camera"):
         raise AdapterError(path, f"frame {frame!r} is neither world nor camera")
@@ -286,23 +343,31 @@ def read_takes(path: str | Path, up: str | None = None, body_model: str | Path |
     path = Path(path)
     d = _load(path)
     model = load_body_model(body_model) if body_model else None
-    betas = np.asarray(d["betas"], dtype=np.float64).ravel() if "betas" in d else None
+    betas = None
+    if "betas" in d:                # per take, or per frame (video mocap): their mean
+        b = np.asarray(d["betas"], dtype=np.float64)
+        betas = b.reshape(-1, b.shape[-1]).mean(axis=0) if b.ndim > 1 else b.ravel()
     if AMASS_KEYS <= d.keys():
         tracks = [_poses(path, d)]
         kind = "amass"
         if up not in (None, "z"):
             tracks = [(r, t, f, lay, up) for r, t, f, lay, _ in tracks]
     elif VIDEO_KEYS <= d.keys():
-        tracks = list(_video_tracks(path, d, up))
+        tracks = list(_video_tracks(path, d, up, labels_sidecar(path).get("fps")))
         kind = "video-smpl"
-        if betas is not None and betas.ndim == 1 and len(tracks) > 1 and len(betas) % len(tracks) == 0:
-            betas = betas.reshape(len(tracks), -1)[0]
     else:
         raise AdapterError(path, "neither AMASS (poses, trans) nor SMPL parameters (global_orient, body_pose, transl)")
     lab = layout_labels(path) if kind == "amass" else {"dataset": path.parent.name or "smpl", "subject": None,
                                                        "take": path.stem}
     side = labels_sidecar(path)            # animgan's own labels (the sample corpus writes them)
     lab.update({k: str(side[k]) for k in ("dataset", "subject", "take") if side.get(k)})
+    text: list[str] = []
+    cmu = _cmu_trial(path)
+    if cmu and not side.get("label"):       # AMASS's CMU takes keep CMU's trial descriptions
+        desc = bvh.cmu_description(_cmu_folders(path), *cmu)
+        if desc:
+            side = {**side, "label": desc}
+            text = [desc]
     rest = rest_joints(model, betas)
     digest = sha256_file(path)
     for track, (rot, trans, fps, layout, axis) in enumerate(tracks):
@@ -320,22 +385,37 @@ def read_takes(path: str | Path, up: str | None = None, body_model: str | Path |
             meta["official_split"] = lab["official_split"]
         prov = Provenance(source="smpl", dataset=lab["dataset"], source_path=str(path), source_sha256=digest,
                           subject=lab["subject"], label=side.get("label"), style=side.get("style"),
-                          track=track, meta=meta,
+                          text=list(text), track=track, meta=meta,
                           group_id=f"{digest[:16]}:persons" if len(tracks) > 1 else None)
         yield Take(points=to_points(pos, world, frame), times=np.arange(len(rot)) / fps, source_fps=fps,
                    provenance=prov)
 
 
+def _cmu_trial(path: Path) -> tuple[int, int] | None:
+    """(subject, trial) of an AMASS CMU take (`CMU/<subject>/<subject>_<trial>_poses.npz`)."""
+    if path.parent.parent.name.upper() != "CMU":
+        return None
+    m = bvh.CMU_STEM.match(path.stem[:-len("_poses")] if path.stem.endswith("_poses") else path.stem)
+    return (int(m.group(1)), int(m.group(2))) if m else None
+
+
+def _cmu_folders(path: Path) -> list[Path]:
+    """Where a CMU description table may sit: the subject's folder, the CMU folder, AMASS's root."""
+    return [path.parent, path.parent.parent, path.parent.parent.parent]
+
+
 def companions(path: Path) -> list[Path]:
-    """AMASS's per-subject `shape.npz` (betas) beside the takes, and animgan's labels sidecar."""
-    return [path.parent / "shape.npz", path.with_suffix(".labels.json")]
+    """AMASS's per-subject `shape.npz` (betas) beside the takes, animgan's labels sidecar and,
+    for a CMU take, the CMU description tables that may label it."""
+    files = [path.parent / "shape.npz", path.with_suffix(".labels.json")]
+    return files + (bvh.cmu_tables(_cmu_folders(path)) if _cmu_trial(path) else [])
 
 
 def dependencies(options: dict) -> list[Path]:
     return [Path(options["body_model"])] if options.get("body_model") else []
 
 
-ADAPTER = register(Adapter(name="smpl", extensions=(".npz",), read=read_takes, sniff=sniff,
+ADAPTER = register(Adapter(name="smpl", extensions=(".npz",) + TORCH_SUFFIXES, read=read_takes, sniff=sniff,
                            companions=companions, dependencies=dependencies))
 
 

@@ -71,8 +71,11 @@ def _build_and_stages(a, out: Path, settings) -> int:
         print(f"{len(failed)} input(s) refused (also in {Path(a.out) / mf.REPORT}):")
         for i in failed:
             print(f"  {i['error']}")
-    _print_ignored(json.loads((Path(a.out) / mf.REPORT).read_text()).get("ignored", []),
-                   [i["path"] for i in m["inputs"]])
+    report = json.loads((Path(a.out) / mf.REPORT).read_text())
+    _print_ignored(report.get("ignored", []), [i["path"] for i in m["inputs"]])
+    for opt, names in (report.get("options_not_used") or {}).items():
+        print(f"note: --{opt.replace('_', '-')} does not apply to the {', '.join(names)} input(s): "
+              "those formats carry that themselves")
     if a.stages != "none":
         from animgan.pipeline.card import write_card
         from animgan.pipeline.stages import StageSettings, run_stages

@@ -44,8 +44,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from pebble import ProcessExpired, ProcessPool
-from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters, companions_of, is_file, memory_bound, printable,
-                                   sha256_file, why_unread)
+from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters, companions_of, honoured_options,
+                                   is_file, memory_bound, printable, sha256_file, why_unread)
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
@@ -842,6 +842,7 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
                    for r in results],
     }
     report = {"failures": failures, "duplicates": byte_duplicates, "near_duplicates": plan.near_duplicates,
+              "options_not_used": options_not_used(settings, results),
               "ignored": [printable(str(p)) for p in ignored],
               "warnings": {r.path: r.warnings for r in results if r.warnings},
               "seconds": round(time.time() - t0, 3)}
@@ -851,6 +852,15 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     hub.write_readme(out)
     _remove_unlisted(out, shards, results)
     return manifest
+
+
+def options_not_used(settings: Settings, results: list[InputResult]) -> dict[str, list[str]]:
+    """Each read option this build set -> the adapters of its inputs that do not take it (the
+    option had no effect on their files)."""
+    known = adapters()
+    used = sorted({r.adapter for r in results if r.adapter in known})
+    return {k: names for k, v in settings.options().items()
+            if v and (names := [a for a in used if k not in honoured_options(known[a])])}
 
 
 STAGE_DIRS = ("embedding", "augmented", "negatives", "main_joints")

@@ -161,3 +161,13 @@ def test_bad_files_are_refused_by_name(tmp_path):
     m = build([tmp_path], tmp_path / "out", progress=False, workers=0)
     failed = {i["path"].rsplit("/", 1)[-1]: i["error"] for i in m["inputs"] if i["status"] == "failed"}
     assert {"cut.npy", "nan.npy"} <= set(failed)
+
+
+def test_an_option_the_format_does_not_take_is_reported(written, tmp_path, capsys):
+    """--unit on HumanML3D files (metres by definition) had no effect: the build says so."""
+    from animgan.adapters.base import honoured_options
+    from animgan.cli import main
+    assert "unit" not in honoured_options(h.ADAPTER)
+    assert main(["build", str(written[0]), "-o", str(tmp_path / "out"), "--unit", "cm", "--stages", "none", "-q"]) == 0
+    assert json.loads((tmp_path / "out" / mf.REPORT).read_text())["options_not_used"] == {"unit": ["humanml3d"]}
+    assert "--unit does not apply to the humanml3d input(s)" in capsys.readouterr().out

@@ -127,9 +127,14 @@ def test_an_amass_folder_tree_with_shape_files(shared_data, tmp_path):
         d = {k: (v[cut:] if k in ("poses", "trans", "dmpls", "marker_data") else v) for k, v in d.items()}
         np.savez(folder / f"{take}_poses.npz", **d)
         np.savez(folder / "shape.npz", betas=d["betas"], gender=d["gender"])
+    (root / "CMU" / "cmu_CMU_data.csv").write_bytes((shared_data / "bvh" / "cmu_iclone_CMU_data.csv").read_bytes())
     m = build([root], tmp_path / "out", progress=False, workers=0)
     report = json.loads((tmp_path / "out" / mf.REPORT).read_text())
-    assert m["totals"]["failed"] == 0 and report["ignored"] == [] and m["totals"]["companion_files"] == 2
+    # the two shape.npz and the CMU description table: companions, never listed as unread
+    assert m["totals"]["failed"] == 0 and report["ignored"] == [] and m["totals"]["companion_files"] == 3
+    labels = {json.loads(r["meta_json"])["take_id"]: r["label"] for r in mf.read_table(tmp_path / "out").to_pylist()}
+    assert labels["CMU/01/01_01"] == "playground - forward jumps, turn around" and labels["CMU/01/01_02"] == \
+        "playground - climb" and labels["BMLrub/rub001/0001_walk"] is None
     rows = mf.read_table(tmp_path / "out").to_pylist()
     got = {json.loads(r["meta_json"])["take_id"]: (r["dataset"], r["subject"], r["split"]) for r in rows}
     assert got["CMU/01/01_01"][:2] == ("CMU", "01") and got["BMLrub/rub001/0001_walk"][:2] == ("BMLrub", "rub001")
@@ -283,3 +288,37 @@ def test_a_zip_bomb_is_refused_before_it_unpacks(tmp_path):
     assert (tmp_path / "bomb.npz").stat().st_size < 1 << 20
     with pytest.raises(AdapterError, match="zip bomb"):
         list(smpl.read_takes(tmp_path / "bomb.npz"))
+
+
+class NotATensor:
+    """An object a torch file may pickle, which weights_only loading must refuse."""
+
+
+def test_torch_files_of_smpl_parameters_load_as_tensors_only(shared_data, tmp_path):
+    """GVHMR-style `.pt` (smpl_params_global / smpl_params_incam) through
+    torch.load(weights_only=True): the same joints as the .npz layout; a file holding other
+    objects is refused, and another model's checkpoint is not claimed."""
+    torch = pytest.importorskip("torch")
+    d = np.load(shared_data / "amass" / "amass_sample.npz", allow_pickle=False)
+    poses, trans = d["poses"][:240:4], d["trans"][:240:4]
+    go = (Rotation.from_matrix(smpl.Z_UP_TO_Y_UP) * Rotation.from_rotvec(poses[:, :3])).as_rotvec()
+    transl = (trans + smpl.MEAN_REST[0]) @ smpl.Z_UP_TO_Y_UP.T - smpl.MEAN_REST[0]
+    params = {"global_orient": torch.tensor(go), "body_pose": torch.tensor(poses[:, 3:66]),
+              "transl": torch.tensor(transl), "betas": torch.zeros(60, 10)}
+    torch.save({"smpl_params_global": params, "smpl_params_incam": params, "K_fullimg": torch.eye(3)},
+               tmp_path / "hmr4d_results.pt")
+    (tmp_path / "hmr4d_results.labels.json").write_text(json.dumps({"fps": 30, "label": "walk"}))
+    np.savez(tmp_path / "same.npz", global_orient=go, body_pose=poses[:, 3:66], transl=transl, fps=np.float64(30.0))
+    assert adapter_for(tmp_path / "hmr4d_results.pt") is smpl.ADAPTER
+    pt, npz = next(smpl.read_takes(tmp_path / "hmr4d_results.pt")), next(smpl.read_takes(tmp_path / "same.npz"))
+    assert pt.source_fps == 30.0 and pt.provenance.label == "walk" and pt.provenance.meta["up_axis"] == "y"
+    for name in ("Hips", "LeftHand", "RightFoot", "HeadTop"):
+        np.testing.assert_allclose(pt.points[name], npz.points[name], atol=1e-9)
+    torch.save({"smpl_params_global": params, "extra": NotATensor()}, tmp_path / "objects.pt")
+    with pytest.raises(AdapterError, match="weights_only"):
+        list(smpl.read_takes(tmp_path / "objects.pt"))
+    torch.save({"conv.weight": torch.zeros(3, 3)}, tmp_path / "model.pt")
+    assert adapter_for(tmp_path / "model.pt") is None
+    (tmp_path / "hmr4d_results.labels.json").unlink()
+    with pytest.raises(AdapterError, match="no frame rate"):
+        list(smpl.read_takes(tmp_path / "hmr4d_results.pt"))
