@@ -19,7 +19,8 @@ from animgan.pipeline.rows import clips_to_table
 from animgan.schemas.shards import validate_table
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-REAL = {"ntu": "ntu", "mmm": "kit", "optitrack": "csv", "vicon": "csv", "c3d": "csv", "bvh": "bvh"}
+REAL = {"ntu": "ntu", "mmm": "kit", "optitrack": "csv", "vicon": "csv", "c3d": "csv", "bvh": "bvh",
+        "smpl": "amass", "humanml3d": "humanml3d"}
 COLUMNS = ["case", "files", "source_frames", "read_fps", "read_cpu_fps", "e2e_fps", "e2e_cpu_fps", "vs_bvh"]
 
 
