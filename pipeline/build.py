@@ -722,12 +722,14 @@ def _link_duplicates(t: pa.Table, rows: range, plan: RowPlan) -> pa.Table:
 
 @functools.lru_cache(maxsize=8)
 def _plan_part(out: Path, part: str, clips: int) -> pa.Table:
-    return pq.read_table(out / PARTS / f"{part}{PART_SUFFIX}", columns=["joint_positions", "root_position"])
+    with pq.ParquetFile(out / PARTS / f"{part}{PART_SUFFIX}") as pf:
+        return pf.read(columns=["joint_positions", "root_position"])
 
 
 def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> pa.Table:
     """An input's cached clips, checked to be that input's (every row names its content hash)."""
-    t = pq.read_table(out / PARTS / f"{r.part}{PART_SUFFIX}", columns=columns)
+    with pq.ParquetFile(out / PARTS / f"{r.part}{PART_SUFFIX}") as pf:     # no dataset layer (pandas)
+        t = pf.read(columns=columns)
     if t.num_rows != r.clips or set(t.column("source_sha256").to_pylist()) - {r.sha256}:
         raise RuntimeError(f"{out / PARTS / r.part}{PART_SUFFIX}: does not hold the clips its record says "
                            f"({r.path}); remove {out / PARTS} and rebuild")

@@ -212,7 +212,8 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
             raise ManifestError(f"{p}: decodes to {size} bytes, over the bound of {s['rows'] * per_row} for "
                                 f"{s['rows']} rows (wrong or tampered shard)")
         try:
-            t = pq.read_table(p, columns=columns)
+            with pq.ParquetFile(p) as pf:      # not pq.read_table: its dataset layer imports pandas (0.3 s)
+                t = pf.read(columns=columns)
         except (pa.ArrowInvalid, OSError) as e:
             raise ManifestError(f"{p}: unreadable Parquet: {e}") from None
         if t.num_rows != s["rows"]:
