@@ -48,6 +48,14 @@ SUBFRAME = (-0.5, -0.25, 0.25, 0.5)     # quarter frames either side of the best
 # (the fingerprint of a trimmed short clip moves with the frames it lost)
 KEY_RMS_M = 2 * CROSS_POSE_TOL_M
 TIE_M = 1e-6
+# A pair whose whole-frame feature bound is over this many pose tolerances is not fitted.  The
+# bound is a lower bound of the pose error at whole-frame offsets only: a quarter-frame shift can
+# bring a trimmed copy well below it.  Measured over the 619 pairs verified on the sample corpus
+# and the re-exports of tests/test_duplicates_corpora.py: bound at most 3.7 cm (pose 1.5 cm), so
+# 2x (6 cm within a collection, 10 cm across) keeps them all.  Against the earlier fixed 9 cm, a
+# no-op rebuild of Bandai-Namco set 2 (630 clips, all one collection) took 15 s instead of 29 s,
+# with the same 373 pairs found.
+BOUND_MARGIN = 2.0
 
 
 @dataclass
@@ -125,7 +133,8 @@ def _between(frames: np.ndarray, t: np.ndarray) -> np.ndarray:
     return p1 + 0.5 * u * ((p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0)))
 
 
-def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray) -> tuple[float, float, float]:
+def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray,
+           pose_tol: float = POSE_TOL_M) -> tuple[float, float, float]:
     """(mean hips-relative joint distance, mean root distance, offset) in metres and frames of b's
     frames against a's, frame i of a being b at i + offset: at the whole-frame offset (up to
     max_shift) where the heading-free features differ least (a lower bound of the pose error),
@@ -152,7 +161,7 @@ def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.nd
     d = np.abs(fa[None] - fb[t.round().astype(int)])
     bound = (ok[..., None] * np.maximum(d[..., :half], d[..., half:])).sum(axis=(1, 2)) / (ok.sum(axis=1) * a.shape[1])
     k = int(np.argmin(bound))
-    if bound[k] > 3 * POSE_TOL_M:
+    if bound[k] > BOUND_MARGIN * pose_tol:    # sub-frame offsets can lower it, not by this much
         return float(bound[k]), math.inf, float(offsets[k])
     t, ok, offsets = frames_at(offsets[k] + np.array((0.0,) + SUBFRAME))
     v = _between(np.concatenate([b.reshape(nb, -1), br], axis=1), t)
@@ -195,8 +204,8 @@ def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray
         a, b = prints[i], prints[j]
         if a.row > b.row:
             a, b = b, a
-        pose, root, offset = errors(*clip(a.row), *clip(b.row))
         tol = POSE_TOL_M if a.collection == b.collection else CROSS_POSE_TOL_M
+        pose, root, offset = errors(*clip(a.row), *clip(b.row), pose_tol=tol)
         if pose < tol and root < ROOT_TOL_M:
             found.append((a, b, pose, root, offset))
     # a clip pairs with its closest clip of each other input (ties kept)
