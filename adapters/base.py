@@ -6,7 +6,8 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterator
+from tokenize import TokenError
+from typing import Any, BinaryIO, Callable, Iterator
 
 from animgan.core.motion import Take
 
@@ -146,6 +147,22 @@ def printable(text: str) -> str:
         return text
     except UnicodeEncodeError:
         return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+
+
+def npy_header(f: BinaryIO) -> tuple[Any, tuple[int, ...]] | None:
+    """(dtype, shape) an .npy stream's header declares, read without loading or unpickling its
+    data; None when it is not a readable .npy header (numpy parses the header as a Python
+    literal, so a damaged one raises any of these)."""
+    import numpy as np
+    try:
+        version = np.lib.format.read_magic(f)
+        read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+        if version not in read:
+            return None
+        shape, _, dtype = read[version](f)
+    except (OSError, ValueError, SyntaxError, TypeError, TokenError):
+        return None
+    return dtype, tuple(shape)
 
 
 def sha256_file(path: str | os.PathLike) -> str:

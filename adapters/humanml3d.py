@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from tokenize import TokenError
 from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, npy_header, register, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
@@ -53,14 +52,9 @@ def _header(path: Path) -> tuple[np.dtype, tuple[int, ...]] | None:
     """The .npy header (dtype, shape), read without loading or unpickling; None if not an .npy."""
     try:
         with open(path, "rb") as f:
-            version = np.lib.format.read_magic(f)
-            read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
-            if version not in read:
-                return None
-            shape, _, dtype = read[version](f)
-    except (OSError, ValueError, SyntaxError, TypeError, TokenError):   # numpy parses the header as Python
+            return npy_header(f)
+    except OSError:
         return None
-    return dtype, shape
 
 
 def sniff(path: Path) -> bool:

@@ -32,7 +32,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from animgan.adapters import bvh
-from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, npy_header, register, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
@@ -190,9 +190,10 @@ def sniff(path: Path) -> bool:
 def _frames_in(z: zipfile.ZipFile, member: str) -> int:
     """The first dimension an .npz member's header declares, without reading its data."""
     with z.open(member + ".npy") as f:
-        version = np.lib.format.read_magic(f)
-        reader = np.lib.format.read_array_header_2_0 if version >= (2, 0) else np.lib.format.read_array_header_1_0
-        shape, _, dtype = reader(f)
+        header = npy_header(f)
+    if header is None:
+        raise ValueError(f"{member} has no readable array header")
+    dtype, shape = header
     if dtype.hasobject:
         raise ValueError(f"{member} holds Python objects")
     return shape[0] if shape else 1

@@ -316,17 +316,17 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
     return out
 
 
-def outside_references(references: str | Path, field: str, manifest: dict, vocabularies: list[list[str]],
+def outside_references(references: str | Path, field: str, manifest: dict, known: set[str],
                        fps: float) -> tuple[list[Clip], dict, dict]:
     """The real clips of a separate build that can serve as references: not made from an input
-    of the training build (`manifest`, by content hash), with a `field` value every vocabulary
-    in `vocabularies` has (matched by name).  -> (clips, that build's manifest, counts left out)."""
+    of the training build (`manifest`, by content hash), with a `field` value in `known` (the
+    labels the runs and the recogniser share, matched by name).  -> (clips, that build's
+    manifest, counts left out)."""
     other, other_m = _read_clips(Path(references), field)
     from animgan.schemas import manifest as mf
     if mf.rate(other_m)[0] != fps:
         raise ValueError(f"{references}: built at {mf.rate(other_m)[0]:g} fps, the training data at {fps:g} fps")
     seen = {i.get("sha256") for i in manifest.get("inputs", [])}
-    known = set.intersection(*(set(v) for v in vocabularies))
     left_out = {"in_training_build": 0, "label_unknown_to_the_runs": 0}
     keep = []
     for c in other:
@@ -369,10 +369,9 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     name = "recogniser.pt" if field == "label" else f"recogniser_{field}.pt"
     model, meta = get_recogniser(clips, manifest, out / name, epochs=recogniser_epochs, seed=seed, field=field)
     vocab = list(meta["vocab"])
-    vocabularies = [vocab] + [s.vocab for s in samplers.values()]
+    known = set(vocab).intersection(*(s.vocab for s in samplers.values()))   # labels every model has
     train = [c for c in clips if c.split == "train"]
     if references is None:
-        known = set.intersection(*(set(v) for v in vocabularies))
         in_split = [c for c in clips if c.split == "test"]
         tests = [c for c in in_split if label_of(c, field) in known]
         ref_from = {"build": str(shards), "split": "test",
@@ -381,7 +380,7 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
         if not tests:
             raise ValueError(f"{shards}: no test clips to evaluate on")
     else:
-        tests, other_m, left_out = outside_references(references, field, manifest, vocabularies, fps)
+        tests, other_m, left_out = outside_references(references, field, manifest, known, fps)
         ref_from = {"build": str(references), "split": "all", "dataset_version": rec.dataset_version(other_m),
                     "left_out": left_out}
         main = _main_joints(Path(references))
