@@ -657,7 +657,6 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
     prints: list[duplicates.Print] = []
     where: list[tuple[int, int]] = []             # global row -> (result index, row in its part)
     ids: list[str] = []
-    collection: list[tuple[str, str]] = []       # (adapter, dataset) of each row
     for k, r in enumerate(results):
         if r.status != "ok" or not r.clips:
             continue
@@ -674,7 +673,6 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
                                            f"{d['source'][i]}\0{d['dataset'][i]}"))
             where.append((k, i))
             ids.append(d["seq_id"][i])
-            collection.append((d["source"][i], d["dataset"][i]))
 
     def load(row: int) -> tuple[np.ndarray, np.ndarray]:
         k, i = where[row]
@@ -691,7 +689,7 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
     # takes of one gesture by one performer (Bandai-Namco set 2's repeats: 0.5 cm apart) as one
     # take twice: both are kept, in one split group.  Across collections it is the same take
     # arriving twice, and the first is kept unless keep_duplicates.
-    same = {row: collection[row] == collection[rep] for row, rep in first.items()}
+    same = {row: prints[row].collection == prints[rep].collection for row, rep in first.items()}
     dropped = set() if keep_duplicates else {row for row in first if not same[row]}
     error = {(p["a"], p["b"]): p for p in pairs}
     found = []
