@@ -59,9 +59,15 @@ def training_rows(table: pa.Table, split: str | None = "train") -> pa.Table:
 def read_all(out: Path, columns: list[str] | None = COLUMNS) -> pa.Table:
     """The ingest shards plus the stage outputs OUT/augmented/ and OUT/negatives/ when built
     (each through its manifest, hashes checked, a stage set refused when it was not made from
-    these ingest shards); a seq_id seen twice is kept once: `animgan.data.load` of every kind."""
-    from animgan.data import load
-    return load(out, kinds=None, columns=columns)
+    these ingest shards); a seq_id seen twice is kept once."""
+    parts = [mf.read_table(out, columns=columns)]
+    for sub in (AUGMENTED_DIR, NEGATIVES_DIR):
+        if (Path(out) / sub / mf.MANIFEST).is_file():
+            parts.append(mf.read_stage_table(out, Path(out) / sub, columns=columns).cast(parts[0].schema))
+    merged = pa.concat_tables(parts)
+    ids = np.asarray(merged.column("seq_id").to_pylist(), dtype=object)
+    _, first = np.unique(ids, return_index=True)
+    return merged if len(first) == len(ids) else merged.take(pa.array(np.sort(first)))
 
 
 def negative_rows(table: pa.Table, split: str | None = "train") -> pa.Table:
