@@ -16,7 +16,6 @@ Read with `allow_pickle=False`: an object array is refused, never unpickled.
 """
 from __future__ import annotations
 
-import functools
 import json
 from pathlib import Path
 from typing import Iterator
@@ -105,18 +104,11 @@ def official_split(path: Path) -> str | None:
     root = dataset_root(path)
     for split, name in SPLIT_FILES.items():
         f = root / name
-        if is_file(f):
-            st = f.stat()
-            if st.st_size <= MAX_LIST_BYTES and path.stem in _list_ids(str(f), st.st_size, st.st_mtime_ns):
+        if is_file(f) and f.stat().st_size <= MAX_LIST_BYTES:
+            ids = {ln.strip() for ln in f.read_text(encoding="utf-8", errors="replace").splitlines()}
+            if path.stem in ids:
                 return split
     return None
-
-
-@functools.lru_cache(maxsize=8)
-def _list_ids(path: str, size: int, mtime_ns: int) -> frozenset[str]:
-    """The ids of a split list, read once per version of the file (size, mtime), not once for
-    each of the 29,000 motions it names."""
-    return frozenset(ln.strip() for ln in Path(path).read_text(encoding="utf-8", errors="replace").splitlines())
 
 
 def joints_to_points(xyz: np.ndarray) -> dict[str, np.ndarray]:

@@ -275,14 +275,9 @@ def _text(d: dict, key: str) -> str | None:
     return (v.decode(errors="replace") if isinstance(v, bytes) else str(v)).strip() or None
 
 
-def _take_stem(path: Path) -> str:
-    """The take's name: AMASS's `<take>_poses.npz` less its suffix."""
-    return path.stem[:-len("_poses")] if path.stem.endswith("_poses") else path.stem
-
-
 def layout_labels(path: Path) -> dict:
     """Sub-dataset, subject and take from AMASS's folder layout (`CMU/01/01_01_poses.npz`)."""
-    stem = _take_stem(path)
+    stem = path.stem[:-len("_poses")] if path.stem.endswith("_poses") else path.stem
     subject_dir, sub_dir = path.parent, path.parent.parent
     # AMASS names its takes *_poses.npz and keeps a shape.npz per subject folder
     amass_layout = path.stem.endswith("_poses") or (subject_dir / "shape.npz").is_file()
@@ -292,9 +287,8 @@ def layout_labels(path: Path) -> dict:
     return {"dataset": subject_dir.name or "amass", "subject": None, "take": stem}
 
 
-def _poses(path: Path, d: dict, up: str | None) -> tuple[np.ndarray, np.ndarray, float, str, str]:
-    """-> (rotvec (T, 24, 3), trans (T, 3), fps, layout, up axis) of an AMASS file (Z up unless
-    the build's `up` says otherwise)."""
+def _poses(path: Path, d: dict) -> tuple[np.ndarray, np.ndarray, float, str, str]:
+    """-> (rotvec (T, 24, 3), trans (T, 3), fps, layout, up axis) of an AMASS file."""
     poses = np.asarray(d["poses"], dtype=np.float64)
     trans = np.asarray(d["trans"], dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] not in POSE_LAYOUTS:
@@ -309,7 +303,7 @@ def _poses(path: Path, d: dict, up: str | None) -> tuple[np.ndarray, np.ndarray,
     rot[:, :BODY_JOINTS] = poses[:, :BODY_JOINTS * 3].reshape(-1, BODY_JOINTS, 3)
     if poses.shape[1] == 72:                       # SMPL's own hand joints
         rot[:, BODY_JOINTS:] = poses[:, 66:72].reshape(-1, 2, 3)
-    return rot, trans, fps, POSE_LAYOUTS[poses.shape[1]], up or "z"
+    return rot, trans, fps, POSE_LAYOUTS[poses.shape[1]], "z"
 
 
 def _video_tracks(path: Path, d: dict, up: str | None,
@@ -354,17 +348,19 @@ def read_takes(path: str | Path, up: str | None = None, body_model: str | Path |
     if "betas" in d:                # per take, or per frame (video mocap): their mean
         b = np.asarray(d["betas"], dtype=np.float64)
         betas = b.reshape(-1, b.shape[-1]).mean(axis=0) if b.ndim > 1 else b.ravel()
-    side = labels_sidecar(path)            # animgan's own labels (the sample corpus writes them)
     if AMASS_KEYS <= d.keys():
-        tracks = [_poses(path, d, up)]
+        tracks = [_poses(path, d)]
         kind = "amass"
+        if up not in (None, "z"):
+            tracks = [(r, t, f, lay, up) for r, t, f, lay, _ in tracks]
     elif VIDEO_KEYS <= d.keys():
-        tracks = list(_video_tracks(path, d, up, side.get("fps")))
+        tracks = list(_video_tracks(path, d, up, labels_sidecar(path).get("fps")))
         kind = "video-smpl"
     else:
         raise AdapterError(path, "neither AMASS (poses, trans) nor SMPL parameters (global_orient, body_pose, transl)")
     lab = layout_labels(path) if kind == "amass" else {"dataset": path.parent.name or "smpl", "subject": None,
                                                        "take": path.stem}
+    side = labels_sidecar(path)            # animgan's own labels (the sample corpus writes them)
     lab.update({k: str(side[k]) for k in ("dataset", "subject", "take") if side.get(k)})
     text: list[str] = []
     cmu = _cmu_trial(path)
@@ -400,7 +396,7 @@ def _cmu_trial(path: Path) -> tuple[int, int] | None:
     """(subject, trial) of an AMASS CMU take (`CMU/<subject>/<subject>_<trial>_poses.npz`)."""
     if path.parent.parent.name.upper() != "CMU":
         return None
-    m = bvh.CMU_STEM.match(_take_stem(path))
+    m = bvh.CMU_STEM.match(path.stem[:-len("_poses")] if path.stem.endswith("_poses") else path.stem)
     return (int(m.group(1)), int(m.group(2))) if m else None
 
 
