@@ -165,6 +165,13 @@ def npy_header(f: BinaryIO) -> tuple[Any, tuple[int, ...]] | None:
     return dtype, tuple(shape)
 
 
+def file_version(st: os.stat_result) -> tuple[int, int, int, int, int]:
+    """What names one version of a file for a cache key: device, inode, size, mtime and ctime.  A
+    replaced file has a new inode, a file written in place a new ctime (which no tool can set
+    back); size and mtime alone miss a same-size rewrite within the clock's tick."""
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
 def sha256_file(path: str | os.PathLike) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -192,9 +199,26 @@ def read_bytes_checked(path: str | os.PathLike, limit: int = MAX_FILE_BYTES, kin
     return Path(path).read_bytes()
 
 
-def read_text(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> str:
-    """Read a text file with a size check first; undecodable bytes are an AdapterError."""
-    data = read_bytes_checked(path, limit)
+@dataclass(frozen=True)
+class Source:
+    """The bytes of a source file as read once, and their SHA-256.  An adapter that parses these
+    bytes names its take by this hash, not by hashing the file again: a file rewritten between the
+    two reads (and back) would otherwise give one version's motion under another's name."""
+    path: str
+    data: bytes
+    sha256: str
+
+    def text(self) -> str:
+        return decode_text(self.data, self.path)
+
+
+def read_source(path: str | os.PathLike, limit: int = MAX_FILE_BYTES, kind: str = "") -> Source:
+    data = read_bytes_checked(path, limit, kind)
+    return Source(str(path), data, hashlib.sha256(data).hexdigest())
+
+
+def decode_text(data: bytes, path: str | os.PathLike) -> str:
+    """Text of a file's bytes (UTF-8, else Latin-1); binary data is an AdapterError."""
     if b"\x00" in data[:65536]:
         raise AdapterError(path, "binary data where text was expected")
     for enc in ("utf-8-sig", "latin-1"):
@@ -203,6 +227,11 @@ def read_text(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> str:
         except UnicodeDecodeError:
             continue
     raise AdapterError(path, "not decodable as text")  # pragma: no cover (latin-1 decodes all)
+
+
+def read_text(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> str:
+    """Read a text file with a size check first; undecodable bytes are an AdapterError."""
+    return decode_text(read_bytes_checked(path, limit), path)
 
 
 def read_label_sidecar(*candidates: Path) -> dict:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from animgan.adapters.base import Adapter, AdapterError, is_file, read_text, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, Source, file_version, is_file, read_source, register
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import rigmap
@@ -287,11 +287,14 @@ def _parse_motion_header(text: str, pos: int = 0) -> tuple[int, float, int]:
 
 def read(path: str | Path) -> Bvh:
     """Read a BVH file; errors name the file."""
-    text = read_text(path)
+    return parse_source(read_source(path))
+
+
+def parse_source(src: Source) -> Bvh:
     try:
-        return parse(text)
+        return parse(src.text())
     except BvhFormatError as e:
-        raise AdapterError(path, f"BVH: {e}") from None
+        raise AdapterError(src.path, f"BVH: {e}") from None
 
 
 # ---------------------------------------------------------------------------------- kinematics
@@ -849,12 +852,12 @@ def _cmu_descriptions(folder: Path) -> dict[tuple[int, int], str]:
         except OSError:
             continue
         if st.st_size <= 50_000_000:
-            table.update(_cmu_table(str(csv_path), st.st_size, st.st_mtime_ns))
+            table.update(_cmu_table(str(csv_path), file_version(st)))
     return table
 
 
 @functools.lru_cache(maxsize=8)
-def _cmu_table(csv_path: str, size: int, mtime_ns: int) -> dict[tuple[int, int], str]:
+def _cmu_table(csv_path: str, version: tuple[int, ...]) -> dict[tuple[int, int], str]:
     """One description table, read once per build (keyed by size and mtime, so an edited table
     is read again): reading it for every take cost 13 ms a file on a CMU folder (profiled)."""
     import csv
@@ -875,7 +878,9 @@ def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path 
                up: str | None = None, **_: object) -> Iterator[Take]:
     """The adapter entry point: one BVH file -> one take of body points."""
     path = Path(path)
-    bvh = read(path)
+    src = read_source(path)
+    bvh, sha = parse_source(src), src.sha256
+    del src
     try:
         user_map = load_user_map(joint_map)
     except (ValueError, OSError) as e:
@@ -888,7 +893,7 @@ def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path 
     lab = labels_for(path)
     fps = 1.0 / frame_time
     prov = Provenance(
-        source="bvh", dataset=lab["dataset"], source_path=str(path), source_sha256=sha256_file(path),
+        source="bvh", dataset=lab["dataset"], source_path=str(path), source_sha256=sha,
         label=lab["label"], style=lab["style"], subject=lab["subject"], text=lab["text"],
         tags=lab["tags"], meta={**lab["meta"], **info, "source_frames": n_frames},
     )

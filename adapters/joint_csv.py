@@ -32,7 +32,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from animgan.adapters import markersets as ms
-from animgan.adapters.base import Adapter, AdapterError, is_file, read_head, read_text, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_head, read_source, register
 from animgan.adapters.bvh import label_files, labels_for
 from animgan.core.motion import Provenance, Take
 from animgan.ops import retarget
@@ -121,15 +121,16 @@ def _load_json(p: Path, path: Path):
 
 
 def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
-                   joint_map: str | Path | None = None, fps: float | None = None) -> tuple[dict, np.ndarray, float, dict]:
-    """(canonical points (m, Y up), times, fps, info)."""
+                   joint_map: str | Path | None = None, fps: float | None = None,
+                   src: Source | None = None) -> tuple[dict, np.ndarray, float, dict]:
+    """(canonical points (m, Y up), times, fps, info) of the file, or of `src` (its bytes as read once)."""
     mapping = load_mapping(path)
     if joint_map and not mapping.get("joints"):   # the file's own mapping is the more specific
         user = _load_json(Path(joint_map), path)
         if not isinstance(user, dict):
             raise AdapterError(path, "joint_map must be a JSON object of body point -> joint name")
         mapping["joints"] = user
-    text = read_text(path, limit=MAX_BYTES)
+    text = (src or read_source(path, limit=MAX_BYTES)).text()
     # Lines up to the header (of the first 64), length-checked and read by position: splitting
     # the text copied all of it.  `ends`: where each line read ends.
     ends: list[int] = []
@@ -193,10 +194,13 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
                joint_map: str | Path | None = None, fps: float | None = None, **_: object) -> Iterator[Take]:
     """Adapter entry point: one joint CSV -> one take."""
     path = Path(path)
-    pts, times, rate, info = read_joint_csv(path, unit=unit, up=up, joint_map=joint_map, fps=fps)
+    src = read_source(path, limit=MAX_BYTES)
+    pts, times, rate, info = read_joint_csv(path, unit=unit, up=up, joint_map=joint_map, fps=fps, src=src)
+    sha = src.sha256
+    del src
     lab = labels_for(path)
     prov = Provenance(source="joint_csv", dataset=lab["dataset"], source_path=str(path),
-                      source_sha256=sha256_file(path), label=lab["label"], style=lab["style"],
+                      source_sha256=sha, label=lab["label"], style=lab["style"],
                       subject=lab["subject"], text=lab["text"], tags=lab["tags"],
                       meta={**lab["meta"], **info, "source_frames": len(times)})
     yield Take(points=pts, times=times, source_fps=rate, provenance=prov)

@@ -64,7 +64,8 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from animgan.adapters.base import Adapter, AdapterError, is_file, read_bytes_checked, read_head, register, sha256_file
+from animgan.adapters.base import (Adapter, AdapterError, Source, is_file, read_bytes_checked, read_head, read_source,
+                                   register, sha256_file)
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics
@@ -512,11 +513,14 @@ def parse_motion(root: ET.Element) -> MmmMotion:
 
 
 def read(path: str | os.PathLike) -> MmmMotion:
-    root = parse_xml(path)
+    return parse_source(read_source(path, MAX_XML_BYTES, " for XML"))
+
+
+def parse_source(src: Source) -> MmmMotion:
     try:
-        return parse_motion(root)
+        return parse_motion(parse_xml_bytes(src.data, src.path))
     except MmmFormatError as e:
-        raise AdapterError(path, f"MMM: {e}") from None
+        raise AdapterError(src.path, f"MMM: {e}") from None
 
 
 # ----------------------------------------------------------------------------- body points
@@ -590,7 +594,9 @@ def sidecars(path: Path) -> dict:
 def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     """The adapter entry point: one MMM file -> one take (its first Motion)."""
     path = Path(path)
-    m = read(path)
+    src = read_source(path, MAX_XML_BYTES, " for XML")
+    m, sha = parse_source(src), src.sha256
+    del src
     pts, notes = body_points(m, path)
     side = sidecars(path)
     times = m.times - m.times[0]
@@ -606,7 +612,7 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     dataset = "kit-ml" if kit else "animgan-sample" if sample else (path.parent.name or "mmm")
     style = side["kit_meta"].get("style") if sample else None
     prov = Provenance(
-        source="mmm", dataset=dataset, source_path=str(path), source_sha256=sha256_file(path),
+        source="mmm", dataset=dataset, source_path=str(path), source_sha256=sha,
         label=side["label"], style=style if isinstance(style, str) else None,
         subject=sm.group(1) if sm else None, text=side["text"], tags=side["tags"], meta=meta,
     )

@@ -24,7 +24,7 @@ from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters.base import Adapter, AdapterError, read_text, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, Source, read_source, register
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
@@ -278,11 +278,14 @@ def _body_ids(data: np.ndarray, a: np.ndarray, b: np.ndarray, lines: np.ndarray)
 
 
 def read(path: str | Path) -> Skeleton:
-    text = read_text(path, limit=MAX_BYTES)
+    return parse_source(read_source(path, limit=MAX_BYTES))
+
+
+def parse_source(src: Source) -> Skeleton:
     try:
-        return parse(text)
+        return parse(src.text())
     except NtuFormatError as e:
-        raise AdapterError(path, f"NTU skeleton: {e}") from None
+        raise AdapterError(src.path, f"NTU skeleton: {e}") from None
 
 
 # --------------------------------------------------------------------------------------- bodies
@@ -493,7 +496,9 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     if m and m.group(0) in missing_skeletons():
         raise AdapterError(path, f"listed in NTU's missing-skeleton samples ({m.group(0)}: missing or "
                                  "incomplete skeleton data, to be ignored per the NTU README)")
-    skel = read(path)
+    src = read_source(path, limit=MAX_BYTES)
+    skel, sha = parse_source(src), src.sha256
+    del src
     bodies, warnings = group_bodies(skel)
     kept, dropped = denoise(bodies)
     if not kept:
@@ -507,7 +512,6 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
         warnings.append(f"up estimate {tilt:.0f} degrees from the camera's Y ({how}) is not a camera "
                         "pitch; camera axes kept")
         R, how, tilt = np.eye(3), "camera", 0.0
-    sha = sha256_file(path)
     # the shortest stretch the clip stage accepts: MIN_FRAMES output frames at 5 fps
     min_span = int(np.ceil((clipops.MIN_FRAMES - 1) / resample.TARGET_FPS * FPS - 1e-9))
     takes: list[tuple[Body, int, int, int]] = []

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from animgan.adapters import markersets as ms
-from animgan.adapters.base import Adapter, AdapterError, read_head, read_text, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register
 from animgan.adapters.bvh import label_files, labels_for
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
@@ -127,9 +127,11 @@ def _cols(cols: dict[str, int], axes: str) -> list[int] | None:
     return [cols[a] for a in axes] if all(a in cols for a in axes) else None
 
 
-def read_motive(path: Path, unit: str | None = None, up: str | None = None) -> tuple[list[dict], dict]:
-    """Parse a Motive CSV: tracks [{name, kind, points (m, Y up), up, unit_scale}], times, fps, info."""
-    text = read_text(path, limit=MAX_BYTES)
+def read_motive(path: Path, unit: str | None = None, up: str | None = None,
+                src: Source | None = None) -> tuple[list[dict], dict]:
+    """Parse a Motive CSV (or `src`, its bytes as read once): tracks [{name, kind, points (m, Y up),
+    up, unit_scale}], times, fps, info."""
+    text = (src or read_source(path, limit=MAX_BYTES)).text()
     if not text.startswith("Format Version"):
         raise AdapterError(path, "Motive CSV: first cell is not 'Format Version'")
     meta, rows, start, data_at = _split_header(path, text)
@@ -281,10 +283,12 @@ def _marker_tracks(path, groups, data, scale: float | None) -> tuple[list[dict],
 def read_takes(path: str | Path, unit: str | None = None, up: str | None = None, **_: object) -> Iterator[Take]:
     """The adapter entry point: one Motive CSV -> one take per skeleton (or marker subject)."""
     path = Path(path)
-    tracks, info = read_motive(path, unit=unit, up=up)
+    src = read_source(path, limit=MAX_BYTES)
+    tracks, info = read_motive(path, unit=unit, up=up, src=src)
+    sha = src.sha256
+    del src
     times, fps = info.pop("times"), info.pop("fps")
     lab = labels_for(path)
-    sha = sha256_file(path)
     group = sha[:16] if len(tracks) > 1 else None
     for k, tr in enumerate(tracks):
         prov = Provenance(

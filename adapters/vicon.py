@@ -27,7 +27,7 @@ from typing import Iterator
 import numpy as np
 
 from animgan.adapters import markersets as ms
-from animgan.adapters.base import Adapter, AdapterError, read_head, read_text, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register, sha256_file
 from animgan.adapters.bvh import label_files, labels_for
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
@@ -60,11 +60,12 @@ def sniff_csv(path: Path) -> bool:
 _BLANK = re.compile(r"^[ ,\t]*\r?$", re.MULTILINE)
 
 
-def read_nexus_csv(path: Path) -> tuple[list[str], np.ndarray, float, str, np.ndarray]:
-    """(marker labels, xyz (T, n, 3) file units, rate, unit word, frame numbers).
+def read_nexus_csv(path: Path, src: Source | None = None) -> tuple[list[str], np.ndarray, float, str, np.ndarray]:
+    """(marker labels, xyz (T, n, 3) file units, rate, unit word, frame numbers) of the file, or of
+    `src` (its bytes as read once).
 
     Sections are found with regular expressions over the whole text, not a loop over lines."""
-    text = read_text(path, limit=MAX_BYTES)
+    text = (src or read_source(path, limit=MAX_BYTES)).text()
     m = re.search(r"^Trajectories[ ,\t]*\r?$", text, re.MULTILINE)
     if m is None:
         titles = re.findall(r"^([A-Z][A-Za-z ]+?)[ ,\t]*\r?$", text[:1 << 20], re.MULTILINE)
@@ -350,14 +351,13 @@ def _measurements(params: dict) -> ms.Measurements:
 
 
 # ---------------------------------------------------------------------------------------- takes
-def _takes(path: Path, fmt: str, labels, xyz, rate, unit_word, meas, unit, up) -> Iterator[Take]:
+def _takes(path: Path, fmt: str, labels, xyz, rate, unit_word, meas, unit, up, sha: str) -> Iterator[Take]:
     if not np.isfinite(rate) or rate <= 0 or rate > 10000:
         raise AdapterError(path, f"{fmt}: frame rate {rate!r} is not usable")
     scale = ms.unit_scale(path, unit or unit_word)
     found = ms.pig_takes_points(path, labels, xyz, scale, meas)
     times = np.arange(len(xyz)) / rate
     lab = labels_for(path)
-    sha = sha256_file(path)
     group = sha[:16] if len(found) > 1 else None
     for k, (subj, pts) in enumerate(found):
         pts, axis = ms.orient(path, pts, up, "z")        # labs are usually Z up
@@ -375,15 +375,19 @@ def _takes(path: Path, fmt: str, labels, xyz, rate, unit_word, meas, unit, up) -
 def read_takes_csv(path: str | Path, unit: str | None = None, up: str | None = None, **_: object) -> Iterator[Take]:
     """Adapter entry point: a Nexus CSV -> one take per Plug-in Gait subject."""
     path = Path(path)
-    labels, xyz, rate, unit_word, _frames = read_nexus_csv(path)
-    yield from _takes(path, "Vicon CSV", labels, xyz, rate, unit_word, None, unit, up)
+    src = read_source(path, limit=MAX_BYTES)
+    labels, xyz, rate, unit_word, _frames = read_nexus_csv(path, src)
+    sha = src.sha256
+    del src
+    yield from _takes(path, "Vicon CSV", labels, xyz, rate, unit_word, None, unit, up, sha)
 
 
 def read_takes_c3d(path: str | Path, unit: str | None = None, up: str | None = None, **_: object) -> Iterator[Take]:
     """Adapter entry point: a C3D file -> one take per Plug-in Gait subject."""
     path = Path(path)
-    labels, xyz, rate, unit_word, meas = read_c3d(path)
-    yield from _takes(path, "C3D", labels, xyz, rate, unit_word, meas, unit, up)
+    labels, xyz, rate, unit_word, meas = read_c3d(path)     # ezc3d reads the file by its path:
+    # the build's before-and-after stat of the file guards against a rewrite during that read
+    yield from _takes(path, "C3D", labels, xyz, rate, unit_word, meas, unit, up, sha256_file(path))
 
 
 ADAPTER = register(Adapter(name="vicon", extensions=(".csv",), read=read_takes_csv, sniff=sniff_csv,

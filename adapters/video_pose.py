@@ -18,7 +18,7 @@ from typing import Iterable
 import numpy as np
 
 from animgan.adapters import video_models as vm
-from animgan.adapters.base import AdapterError
+from animgan.adapters.base import AdapterError, file_version
 
 DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256
@@ -177,9 +177,9 @@ def warp_crop(rgb: np.ndarray, crop: Crop, size: int = LANDMARK_SIZE) -> np.ndar
 
 # ------------------------------------------------------------------------------ sessions
 @functools.lru_cache(maxsize=8)
-def _session(path: str, size: int, mtime_ns: int, threads: int):
-    """One InferenceSession per model file and thread count for the whole process (size and
-    mtime in the key, so a replaced file is checked and loaded again)."""
+def _session(path: str, version: tuple[int, ...], threads: int):
+    """One InferenceSession per model file and thread count for the whole process (its
+    file_version in the key, so a replaced file is checked and loaded again)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -193,7 +193,7 @@ def _session(path: str, size: int, mtime_ns: int, threads: int):
 
 
 @functools.lru_cache(maxsize=16)
-def _verified(path: str, size: int, mtime_ns: int) -> str:
+def _verified(path: str, version: tuple[int, ...]) -> str:
     got = vm.sha256_of(path)
     ok = vm.trusted_sha256(Path(path))
     if got not in ok:
@@ -206,8 +206,8 @@ def _verified(path: str, size: int, mtime_ns: int) -> str:
 def load_session(path: Path, threads: int = 2):
     """The checked, cached session for a model file: sha256 first, then onnxruntime."""
     st = path.stat()
-    _verified(str(path), st.st_size, st.st_mtime_ns)
-    return _session(str(path), st.st_size, st.st_mtime_ns, int(threads))
+    _verified(str(path), file_version(st))
+    return _session(str(path), file_version(st), int(threads))
 
 
 def resolve_model(name: str, models_dir: str | os.PathLike | None = None) -> Path:

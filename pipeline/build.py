@@ -44,8 +44,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 from pebble import ProcessExpired, ProcessPool
-from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters, companions_of, honoured_options,
-                                   is_file, memory_bound, printable, sha256_file, why_unread)
+from animgan.adapters.base import (Adapter, AdapterError, adapter_for, adapters, companions_of, file_version,
+                                   honoured_options, is_file, memory_bound, printable, sha256_file, why_unread)
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
@@ -120,14 +120,13 @@ class Settings:
 
 
 def _sha256_of_version(path: str) -> str:
-    """sha256_file, computed once per version (size, mtime) of the file: key() runs for every
+    """sha256_file, computed once per version (file_version) of the file: key() runs for every
     input, in the driver and in the workers, and a lifter is megabytes."""
-    st = os.stat(path)
-    return _sha256_cached(os.path.realpath(path), st.st_size, st.st_mtime_ns)
+    return _sha256_cached(os.path.realpath(path), file_version(os.stat(path)))
 
 
 @functools.lru_cache(maxsize=32)
-def _sha256_cached(path: str, size: int, mtime_ns: int) -> str:
+def _sha256_cached(path: str, version: tuple[int, ...]) -> str:
     return sha256_file(path)
 
 
@@ -310,13 +309,15 @@ def cached_result(path: Path, settings: Settings, parts_dir: Path) -> InputResul
 def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     """Read one input into its part file (or an error record).  Runs in a worker process.
 
-    The input and its companions are hashed before and after the read: a file rewritten while
-    it was read is refused (and nothing is cached for it), so a part never holds another
-    version's motion under this version's name."""
+    The input and its companions are hashed before and after the read, and their inode, size and
+    times are compared: a file rewritten while it was read is refused (and nothing is cached for
+    it), so a part never holds another version's motion under this version's name - also when it
+    was rewritten and set back during the read, which the hashes alone cannot see."""
     path_p = Path(path)
     shown = printable(path)
     adapter = adapter_for(path_p)
     name = adapter.name if adapter else "?"
+    before = file_stamps(path_p, adapter)
     try:
         at = locate(path_p, adapter, settings)
     except OSError as e:
@@ -344,7 +345,8 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
                 clips += clipops.take_to_clips(take, max_frames=settings.max_frames, fps=settings.fps)
             except (clipops.ClipError, RetargetError) as e:
                 raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
-        if identify(path_p, adapter, portable) != (content, ident) or _deps_moved(settings, adapter):
+        if (identify(path_p, adapter, portable) != (content, ident) or file_stamps(path_p, adapter) != before
+                or _deps_moved(settings, adapter)):
             raise AdapterError(shown, "changed while it was being read (it, a sidecar beside it or a model "
                                       "it uses was rewritten during the build); it is not used this time: "
                                       "rerun the build")
@@ -383,6 +385,20 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         rec["part_sha256"] = hashlib.sha256(data).hexdigest() if data else None
         mf.atomic_write_json(parts / f"{stem}.json", rec)
     return result
+
+
+def file_stamps(path: Path, adapter: Adapter | None) -> list[tuple[int, ...] | None]:
+    """file_version of the input and of each companion (None: absent): whatever its bytes, a file
+    replaced or written to since has another."""
+    out: list[tuple[int, ...] | None] = []
+    for f in [path, *companions_of(adapter, path)]:
+        try:
+            st = os.stat(f)
+        except OSError:
+            out.append(None)
+            continue
+        out.append(file_version(st))
+    return out
 
 
 def _deps_moved(settings: Settings, adapter: Adapter | None) -> bool:

@@ -5,9 +5,11 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
+from animgan.adapters.base import file_version
+
 
 @lru_cache(maxsize=16)
-def _session(path: str, threads: int, stamp: tuple[int, int]):
+def _session(path: str, threads: int, stamp: tuple[int, ...]):
     """Cached per (path, threads, file identity): a retrained model at the same path reloads."""
     import onnxruntime as ort
     opts = ort.SessionOptions()
@@ -21,4 +23,4 @@ def session(path: str | Path, threads: int = 1):
     """The cached onnxruntime session of `path` (raises onnxruntime's errors for a non-model)."""
     p = str(Path(path).resolve())
     st = Path(p).stat()
-    return _session(p, threads, (st.st_mtime_ns, st.st_size))
+    return _session(p, threads, file_version(st))

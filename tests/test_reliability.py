@@ -81,6 +81,72 @@ def test_input_rewritten_during_a_build_never_poisons_the_cache(sample_corpus, t
     assert cli("validate", out).returncode == 0
 
 
+def _swapped_during(target: Path, other: bytes):
+    """A wrapper for a reader: around its first read of `target` the file is replaced by `other`
+    and then set back (os.replace both times), so the file's hash before and after agree."""
+    own, done = target.read_bytes(), []
+
+    def put(data: bytes) -> None:
+        tmp = target.with_name(".swap")
+        tmp.write_bytes(data)
+        os.replace(tmp, target)
+
+    def wrap(read):
+        def swapping(*args, **kwargs):
+            if done or not args or Path(args[0]) != target:
+                return read(*args, **kwargs)
+            done.append(True)
+            put(other)
+            try:
+                return read(*args, **kwargs)
+            finally:
+                put(own)
+        return swapping
+    return wrap, done
+
+
+@pytest.mark.parametrize("guard", ["both", "source hash only"])
+def test_file_rewritten_and_set_back_during_its_read_is_refused(sample_corpus, tmp_path, monkeypatch, guard):
+    """The race the swap test above finds now and then, made certain: the input is version A when
+    the build hashes it, B while the adapter reads it, and A again when the build hashes it after.
+    The BVH adapter names the take by the hash of the bytes it parsed, and the build compares the
+    file's inode and times: each guard alone refuses the file, and nothing is cached for it."""
+    from animgan.pipeline import build as b
+    a, other = sample_bvhs(sample_corpus)[:2]
+    src = tmp_path / "in"
+    src.mkdir()
+    target = src / "take.bvh"
+    shutil.copyfile(a, target)
+    wrap, done = _swapped_during(target, other.read_bytes())
+    monkeypatch.setattr(Path, "read_bytes", wrap(Path.read_bytes))
+    if guard == "source hash only":
+        monkeypatch.setattr(b, "file_stamps", lambda path, adapter: [])
+    parts = tmp_path / "parts"
+    parts.mkdir()
+    res = b.process_input(str(target), b.Settings(), str(parts))
+    assert done, "the swap never ran: the test no longer reaches the adapter's read"
+    assert res.status == "failed" and "changed while it was being read" in res.error, res
+    assert list(parts.iterdir()) == []
+    monkeypatch.undo()
+    again = b.process_input(str(target), b.Settings(), str(parts))     # set back for good: read it
+    assert again.status == "ok" and again.sha256 == res.sha256
+
+
+def test_file_swapped_during_a_read_by_path_is_refused(sample_corpus, tmp_path, monkeypatch):
+    """Readers that open the file by its path (numpy here, like ezc3d and OpenCV) hash it apart from
+    what they parse: the build's inode and time comparison is what refuses the file."""
+    import numpy
+    from animgan.pipeline import build as b
+    src = tmp_path / "humanml3d"
+    shutil.copytree(sample_corpus / "humanml3d", src)
+    joints = sorted((src / "new_joints").glob("*.npy"))
+    target, other = joints[0], joints[1]
+    wrap, done = _swapped_during(target, other.read_bytes())
+    monkeypatch.setattr(numpy, "load", wrap(numpy.load))
+    res = b.process_input(str(target), b.Settings(), str(tmp_path))
+    assert done and res.status == "failed" and "changed while it was being read" in res.error, res
+
+
 def _built(src: Path, out: Path) -> Path:
     build([src], out, progress=False, workers=1)
     return out
