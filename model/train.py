@@ -256,6 +256,16 @@ def init_distributed(device: str) -> Dist:
     return Dist(world, dist.get_rank(), int(os.environ.get("LOCAL_RANK", "0")))
 
 
+def close_distributed() -> None:
+    """Wait for every rank (rank 0 writes the last plots and summary after the others finish),
+    then close the process group: a rank that exits with gloo's threads still running aborts
+    ("terminate called without an active exception"), which torchrun reports as a failure."""
+    import torch.distributed as dist
+    if dist.is_available() and dist.is_initialized():
+        dist.barrier()
+        dist.destroy_process_group()
+
+
 def pick_device(name: str, d: Dist) -> torch.device:
     if name.startswith("cuda"):
         if torch.cuda.is_available():
@@ -787,6 +797,7 @@ def train_main(argv: list[str] | None = None) -> int:
                     g_hidden=a.g_hidden, d_channels=a.d_channels, dropout=a.dropout, d_dropout=a.d_dropout,
                     max_steps_per_epoch=a.max_steps_per_epoch, embedding=a.embedding,
                     progress=not a.no_progress)
+    close_distributed()
     if int(os.environ.get("RANK", "0")) == 0:
         print(json.dumps(summary, indent=2))
     return 0
