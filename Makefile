@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-10)
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,bench,train,video,ray]'
+	$(BIN)/python -m pip install -q -e '.[test,bench,train,video,ray,lint]'
 	rm -f $(VENV)/.installed-*
 	touch $@
 
@@ -62,9 +62,13 @@ eval-cgan:
 	$(TRAIN) -o $(EVAL)/cgan-$(LABEL) --model cgan --label-field $(LABEL) > $(EVAL)/cgan-$(LABEL).log 2>&1 \
 		|| (tail -n 20 $(EVAL)/cgan-$(LABEL).log; exit 1)
 
+# Pinned tools (the `lint` extra): ruff's rules and import order, the formatter, the import
+# layers (tools/check_layers.py) and the type checker (tools/typecheck.py).
 lint: venv
-	$(BIN)/python -m pip install -q ruff
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/python tools/check_layers.py
+	$(BIN)/python tools/typecheck.py
 
 clean:
 	rm -rf data/ bench-results/ .pytest_cache .hypothesis

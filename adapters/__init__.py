@@ -1,28 +1,30 @@
-"""Source-format adapters: one module per format, each registering itself on import.
+"""Source-format adapters (`animgan.adapters`): one module per format, file -> takes.
 
 To add a format, start from `humanml3d.py` (a short, complete adapter: sniff, read, companions,
-register, write_sample) in `adapters/<format>.py`: read the file, hand
-world positions (metres, Y up) of named body points (`animgan.ops.retarget.BODY_POINTS`) to the
-shared retargeting stage as a `Take`, raise `AdapterError(path, reason)` for anything unusable,
-`register(Adapter(...))`, and give the module a `write_sample(motion, folder)` so the bundled
-sample corpus covers the format.  Every module in this package is imported here, so a new file
-is picked up without touching any other file.
+register, write_sample) in `adapters/<format>.py`: read the file, hand world positions (metres,
+Y up) of named body points (`animgan.core.motion.BODY_POINTS`) to the shared retargeting stage
+as a `Take`, raise `AdapterError(path, reason)` for anything unusable, `register(Adapter(...))`,
+give the module a `write_sample(motion, folder)` so the bundled sample corpus covers the format,
+and add the module's name to `ADAPTER_MODULES` below.  The other modules here are helpers the
+adapters share (marker sets, the lifter, video pose models), not formats.
 """
 import importlib
-import pkgutil
 import warnings
 
 from animgan.adapters.base import Adapter, AdapterError, adapter_for, adapters
 
+# The format modules, in the order files are offered to them: the first whose extension and
+# content check accept a file reads it (the three CSV dialects sniff their own header).
+ADAPTER_MODULES = ("bvh", "humanml3d", "joint_csv", "mmm", "ntu", "openpose", "optitrack", "smpl", "vicon",
+                   "video")
+
 UNAVAILABLE: dict[str, str] = {}   # adapter module -> why it could not be loaded
 
-for _m in pkgutil.iter_modules(__path__):
-    if _m.name == "base":
-        continue
+for _name in ADAPTER_MODULES:
     try:
-        importlib.import_module(f"{__name__}.{_m.name}")
+        importlib.import_module(f"{__name__}.{_name}")
     except ImportError as _e:  # an optional dependency is missing: the other formats still work
-        UNAVAILABLE[_m.name] = str(_e)
-        warnings.warn(f"animgan adapter {_m.name!r} unavailable: {_e}", stacklevel=1)
+        UNAVAILABLE[_name] = str(_e)
+        warnings.warn(f"animgan adapter {_name!r} unavailable: {_e}", stacklevel=1)
 
-__all__ = ["Adapter", "AdapterError", "adapter_for", "adapters"]
+__all__ = ["ADAPTER_MODULES", "Adapter", "AdapterError", "adapter_for", "adapters"]

@@ -165,21 +165,6 @@ def npy_header(f: BinaryIO) -> tuple[Any, tuple[int, ...]] | None:
     return dtype, tuple(shape)
 
 
-def file_version(st: os.stat_result) -> tuple[int, int, int, int, int]:
-    """What names one version of a file for a cache key: device, inode, size, mtime and ctime.  A
-    replaced file has a new inode, a file written in place a new ctime (which no tool can set
-    back); size and mtime alone miss a same-size rewrite within the clock's tick."""
-    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def read_head(path: str | os.PathLike, n: int) -> bytes:
     """The first `n` bytes of a file, for a cheap content check (b"" when it cannot be read)."""
     try:

@@ -22,7 +22,8 @@ from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, npy_header, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, npy_header, register
+from animgan.core.files import atomic_open, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
@@ -205,9 +206,8 @@ def write_sample(motion, folder: Path) -> list[Path]:
     joints_dir.mkdir(parents=True, exist_ok=True)
     texts_dir.mkdir(parents=True, exist_ok=True)
     path = joints_dir / f"{motion.name}.npy"
-    tmp = path.with_name(f".{path.stem}.tmp.npy")
-    np.save(tmp, sample_joints(motion), allow_pickle=False)
-    tmp.replace(path)
+    with atomic_open(path) as f:
+        np.save(f, sample_joints(motion), allow_pickle=False)
     words = f"a person does a {motion.style} {motion.label}"
     text = texts_dir / f"{motion.name}.txt"
     text.write_text(f"{words}#{'/'.join(words.split())}#0.0#0.0\n"

@@ -34,6 +34,7 @@ import numpy as np
 from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_head, read_source, register
 from animgan.adapters.bvh import label_files, labels_for
+from animgan.core.files import atomic_write_text
 from animgan.core.motion import Provenance, Take
 from animgan.ops import retarget
 
@@ -275,9 +276,7 @@ def write_sample(motion, folder: Path) -> list[Path]:
     if v == 1:   # upper-case axis letters, as many tools write them
         first, _, rest = text.partition("\n")
         text = re.sub(r"\.([xyz])(?=,|$)", lambda m: "." + m.group(1).upper(), first) + "\n" + rest
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write_text(path, text)
     mapping = {"units": units, "up": up, "joints": SAMPLE_NAMES}
     if not tcol:
         mapping["fps"] = motion.fps

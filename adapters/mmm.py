@@ -65,8 +65,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from animgan.adapters.base import (Adapter, AdapterError, Source, is_file, read_bytes_checked, read_head, read_source,
-                                   register, sha256_file)
+                                   register)
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_write_text, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics
 
@@ -777,12 +778,6 @@ def format_mmm(name: str, times: np.ndarray, root_mm: np.ndarray, rpy: np.ndarra
     return out.getvalue()
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
 def write_sample(motion, folder: Path) -> list[Path]:
     """Sample-corpus writer: the motion at 100 Hz as an MMM 1.x file on the reference model's
     44 KIT-ML joints, plus `<name>_annotations.json` holding its label."""
@@ -792,9 +787,9 @@ def write_sample(motion, folder: Path) -> list[Path]:
     angles, root_mm, rpy = canonical_to_mmm(rot, root)
     times = np.arange(len(rot)) / SAMPLE_FPS
     path = folder / f"{motion.name}_mmm.xml"
-    _atomic_write(path, format_mmm(f"subject_id_{motion.subject}", times, root_mm, rpy, angles, sk.HEIGHT_M))
+    atomic_write_text(path, format_mmm(f"subject_id_{motion.subject}", times, root_mm, rpy, angles, sk.HEIGHT_M))
     ann = folder / f"{motion.name}_annotations.json"
-    _atomic_write(ann, json.dumps([motion.label]))
+    atomic_write_text(ann, json.dumps([motion.label]))
     meta = folder / f"{motion.name}_meta.json"
-    _atomic_write(meta, json.dumps({SAMPLE_META_KEY: True, "style": motion.style}))
+    atomic_write_text(meta, json.dumps({SAMPLE_META_KEY: True, "style": motion.style}))
     return [path, ann, meta]

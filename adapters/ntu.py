@@ -26,6 +26,7 @@ import numpy as np
 
 from animgan.adapters.base import Adapter, AdapterError, Source, read_source, register
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_write_text
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
 from animgan.ops import kinematics, resample, retarget
@@ -687,7 +688,5 @@ def write_sample(motion, folder: Path) -> list[Path]:
     cam = world @ rot.T + off
     body = KinectBody(str(72057594037927936 + sum(map(ord, motion.name))), np.arange(len(t)), cam)
     path = Path(folder) / f"{stem}.skeleton"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(format_skeleton(len(t), [body]))
-    tmp.replace(path)
+    atomic_write_text(path, format_skeleton(len(t), [body]))
     return [path]

@@ -23,7 +23,7 @@ track's size); each track is one take.  Tracks shorter than `min_track_s` (1 s) 
 OpenPose's spurious partial detections come and go within a few frames.
 
 Lifting: the 2D track is sampled by time to the lifter's rate (5 fps, linear, over gaps of up
-to `max_gap_s`), lifted by `animgan.pipeline.lifting.Lifter` (ONNX, onnxruntime), and the 25
+to `max_gap_s`), lifted by `animgan.adapters.lifter.Lifter` (ONNX, onnxruntime), and the 25
 lifted points become body points.  The lifter is found by the `lifter=` option, the
 ANIMGAN_LIFTER environment variable, or ~/.cache/animgan/models/lifter.onnx; it is never trained
 here.  The lifted points are inferred for the whole body, hand and toe tips included, but the
@@ -53,8 +53,8 @@ from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters.base import (Adapter, AdapterError, is_file, read_head, read_label_sidecar, read_text, register,
-                                   sha256_file)
+from animgan.adapters.base import Adapter, AdapterError, is_file, read_head, read_label_sidecar, read_text, register
+from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
 
 ENV_VAR = "ANIMGAN_LIFTER"
@@ -285,7 +285,7 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 # ------------------------------------------------------------------------------ lifting
 def find_lifter(path: Path, lifter: str | os.PathLike | None):
-    from animgan.pipeline.lifting import Lifter
+    from animgan.adapters.lifter import Lifter
 
     model = lifter_path({"lifter": lifter})
     if not model.is_file():
@@ -327,7 +327,7 @@ def root_track(kp: np.ndarray, rel: dict[str, np.ndarray], image_size: tuple[flo
 
 def lift_track(lifter, times: np.ndarray, kp: np.ndarray, image_size: tuple[float, float], fov_deg: float,
                root_motion: str) -> dict[str, np.ndarray]:
-    from animgan.pipeline.lifting import OUTPUT_POINTS
+    from animgan.ops.pose2d import OUTPUT_POINTS
 
     out = lifter.lift(kp).astype(np.float64)
     rel = {n: out[:, i] for i, n in enumerate(OUTPUT_POINTS)}

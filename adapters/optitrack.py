@@ -31,6 +31,7 @@ from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register
 from animgan.adapters.bvh import label_files, labels_for
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_write_text
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics, retarget
 
@@ -375,9 +376,7 @@ def write_sample(motion, folder: Path) -> list[Path]:
     units, parent, rtype = (("Millimeters", True, "Quaternion"), ("Meters", False, "Quaternion"),
                             ("Centimeters", True, "XYZ"))[variant]
     path = Path(folder) / f"{motion.name}_motive.csv"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(format_motive(motion, units=units, with_parent=parent, rotation_type=rtype))
-    tmp.replace(path)
+    atomic_write_text(path, format_motive(motion, units=units, with_parent=parent, rotation_type=rtype))
     side = path.with_suffix(".labels.json")
     side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
                                 "rig": f"motive-{units.lower()}-{rtype.lower()}"}))

@@ -32,7 +32,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from animgan.adapters import bvh
-from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, npy_header, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, npy_header, register
+from animgan.core.files import atomic_open, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
@@ -500,11 +501,10 @@ def write_sample(motion, folder: Path) -> list[Path]:
     take_dir = Path(folder) / "SampleSet" / motion.subject
     take_dir.mkdir(parents=True, exist_ok=True)
     path = take_dir / f"{motion.name}_poses.npz"
-    tmp = path.with_name(f".{path.stem}.tmp.npz")
     betas = np.zeros(16)
-    np.savez(tmp, poses=poses, trans=trans, betas=betas, mocap_framerate=np.float64(motion.fps),
-             gender=np.str_("neutral"))
-    tmp.replace(path)
+    with atomic_open(path) as f:
+        np.savez(f, poses=poses, trans=trans, betas=betas, mocap_framerate=np.float64(motion.fps),
+                 gender=np.str_("neutral"))
     shape = take_dir / "shape.npz"
     np.savez(shape, betas=betas, gender=np.str_("neutral"))
     side = path.with_suffix(".labels.json")

@@ -27,9 +27,10 @@ from typing import Iterator
 import numpy as np
 
 from animgan.adapters import markersets as ms
-from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register
 from animgan.adapters.bvh import label_files, labels_for
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_path, atomic_write_text, sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops import kinematics
 
@@ -451,9 +452,8 @@ def write_c3d(path: Path, labels: list[str], xyz: np.ndarray, rate: float, meas:
             c.add_parameter("PROCESSING", f"{s}AnkleWidth", [meas.ankle_width[s] * 1000.0])
             c.add_parameter("PROCESSING", f"{s}ElbowWidth", [meas.elbow_width[s] * 1000.0])
         c.add_parameter("PROCESSING", "MarkerDiameter", [meas.marker_diameter * 1000.0])
-    tmp = path.with_name(f".{path.stem}.tmp.c3d")      # ezc3d wants the .c3d ending
-    c.write(str(tmp))
-    tmp.replace(path)
+    with atomic_path(path, suffix=".c3d") as tmp:      # ezc3d wants the .c3d ending
+        c.write(str(tmp))
 
 
 def _have_ezc3d() -> bool:
@@ -474,9 +474,7 @@ def write_sample(motion, folder: Path) -> list[Path]:
     if as_c3d:
         write_c3d(path, labels, xyz, rate, ms.sample_measurements())
     else:
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(format_nexus_csv(labels, xyz, rate))
-        tmp.replace(path)
+        atomic_write_text(path, format_nexus_csv(labels, xyz, rate))
     side = path.with_suffix(".labels.json")
     side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
                                 "rig": "plug-in-gait-c3d" if as_c3d else "plug-in-gait-nexus-csv"}))

@@ -43,7 +43,8 @@ from typing import Iterator
 import numpy as np
 
 from animgan.adapters import video_models as vm, video_pose as vp
-from animgan.adapters.base import Adapter, AdapterError, read_label_sidecar, register, sha256_file
+from animgan.adapters.base import Adapter, AdapterError, read_label_sidecar, register
+from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops, retarget
 

@@ -18,7 +18,8 @@ from typing import Iterable
 import numpy as np
 
 from animgan.adapters import video_models as vm
-from animgan.adapters.base import AdapterError, file_version
+from animgan.adapters.base import AdapterError
+from animgan.core.files import file_version
 
 DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256

@@ -25,7 +25,7 @@ class Interrupted(Exception):
 
 def _build(a) -> int:
     from animgan.pipeline import outlock
-    from animgan.pipeline.build import Settings
+    from animgan.pipeline.ingest import Settings
     if not a.fps > 0 or a.fps > 240:
         raise UsageError(f"--fps {a.fps:g}: give a rate above 0 and at most 240")
     if a.max_frames < 2:
@@ -192,7 +192,8 @@ def _info(a) -> int:
 def _export_bvh(a) -> int:
     import pyarrow.compute as pc
 
-    from animgan.adapters import bvh
+    from animgan.formats import bvh as bvh_format
+    from animgan.ops import canonical_bvh
     from animgan.schemas import manifest as mf
     from animgan.schemas.shards import frames_array
     t = mf.read_table(Path(a.out), columns=["seq_id", "rotations", "root_position", "fps"])
@@ -202,7 +203,7 @@ def _export_bvh(a) -> int:
         return 1
     rot = frames_array(hit.column("rotations"), 0, 84).reshape(-1, 21, 4)
     root = frames_array(hit.column("root_position"), 0, 3)
-    bvh.write(a.output, bvh.clip_to_bvh(rot, root, fps=hit.column("fps")[0].as_py()))
+    bvh_format.write(a.output, canonical_bvh.clip_to_bvh(rot, root, fps=hit.column("fps")[0].as_py()))
     print(f"wrote {a.output} ({len(rot)} frames)")
     return 0
 

@@ -6,7 +6,7 @@ and the summary's CPU-time ratios, which stay meaningful when other jobs share t
 
   animgan_e2e    file -> bvh.read_takes -> clips.take_to_clips -> build.clips_to_table ->
                  shards.validate_table: the whole way to validated shard rows
-  animgan_parse  bvh.read + bvh.world: parse and world positions of every node
+  animgan_parse  bvh.read + bvh_kinematics.world: parse and world positions of every node
   pybvh          pybvh.read_bvh_file + Bvh.node_positions() (world positions of every node)
   pybvh_parse    pybvh.read_bvh_file alone (the issue's target reads "pybvh at parsing alone";
                  its "about 40,000 frames/s" matches parse plus positions, so both are shown)
@@ -32,10 +32,12 @@ from typing import Callable
 import numpy as np
 
 from animgan.adapters import bvh
+from animgan.formats import bvh as bvh_format
+from animgan.ops import bvh_kinematics
 from animgan.adapters.base import AdapterError
 from animgan.ops.clips import ClipError, take_to_clips
 from animgan.ops.retarget import RetargetError
-from animgan.pipeline.build import clips_to_table
+from animgan.pipeline.rows import clips_to_table
 from animgan.schemas.shards import validate_table
 
 REPO = Path(__file__).resolve().parents[1]
@@ -102,7 +104,7 @@ def _reason(e: BaseException, path: Path) -> str:
 
 # ---------------------------------------------------------------------------------- the paths
 def animgan_e2e(path: Path) -> tuple[int, int]:
-    """Source frames and validated rows, the way pipeline.build.process_input makes them."""
+    """Source frames and validated rows, the way pipeline.ingest.process_input makes them."""
     clips, frames = [], 0
     for take in bvh.read_takes(path):
         frames += len(take.times)
@@ -114,9 +116,9 @@ def animgan_e2e(path: Path) -> tuple[int, int]:
     return frames, table.num_rows
 
 
-def animgan_parse(path: Path) -> tuple[bvh.Bvh, np.ndarray]:
+def animgan_parse(path: Path) -> tuple[bvh_format.Bvh, np.ndarray]:
     parsed = bvh.read(path)
-    pos, _ = bvh.world(parsed)
+    pos, _ = bvh_kinematics.world(parsed)
     return parsed, pos
 
 

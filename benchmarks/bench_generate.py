@@ -15,7 +15,8 @@ def run(quick: bool) -> list[dict]:
         import torch  # noqa: F401
     except ImportError as e:
         return [{"case": "generate", "seconds": None, "seconds_error": f"torch not installed: {e}"}]
-    from animgan.adapters import bvh
+    from animgan.formats import bvh as bvh_format
+    from animgan.ops import canonical_bvh
     from animgan.model.generate import generate
     from animgan.model.train import train
     from animgan.pipeline.build import build
@@ -50,7 +51,7 @@ def run(quick: bool) -> list[dict]:
         root = frames_array(t.column("root_position"), 0, 3)
         t0 = time.perf_counter()
         for i in range(n):
-            bvh.write(tmp / f"ref_{i}.bvh", bvh.clip_to_bvh(rot, root))
+            bvh_format.write(tmp / f"ref_{i}.bvh", canonical_bvh.clip_to_bvh(rot, root))
         dt = time.perf_counter() - t0
         rows.append({"case": "reference: write one BVH file", "seconds": round(dt, 3),
                      "per_item_ms": round(dt / n * 1e3, 2), "items": n})

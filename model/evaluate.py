@@ -211,7 +211,7 @@ class Sampler:
             self.embedder = Embedder(mdata.find_embedding(self.run, emb))
 
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        from animgan.model.generate import _root_track, finish_clip
+        from animgan.model.generate import root_track, finish_clip
         from animgan.model.networks import sample_noise
         t = ref.n_frames
         codes = (self.embedder(ref.rotations).astype(np.float32) if self.embedder is not None
@@ -226,7 +226,7 @@ class Sampler:
             z = sample_noise(n, t, gen, self.cfg.noise)
             c = torch.from_numpy(codes)[None].expand(n, -1, -1)
             rot = self.g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
-        root = _root_track(self.cfg.model, ref, t)
+        root = root_track(self.cfg.model, ref, t)
         return [finish_clip(rot[i], root, self.foot_cleanup, fps=self.fps) for i in range(n)]
 
 
@@ -554,7 +554,7 @@ def plot_clips(refs: list[Clip], samples: dict[str, list], path: Path, n_poses: 
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from animgan.model.generate import _BONES
+    from animgan.model.generate import BONES
     names = list(samples)
     a = np.radians(view_deg)
     fig, axes = plt.subplots(len(refs), len(names), figsize=(2.2 * len(names), 2.6 * len(refs)), squeeze=False)
@@ -566,7 +566,7 @@ def plot_clips(refs: list[Clip], samples: dict[str, list], path: Path, n_poses: 
             u, v = pos[..., 0] * np.cos(a) + pos[..., 2] * np.sin(a), pos[..., 1]
             ax = axes[r, c]
             for k, t in enumerate(np.linspace(0, len(pos) - 1, n_poses).round().astype(int)):
-                for j, q in _BONES:
+                for j, q in BONES:
                     ax.plot([u[t, j], u[t, q]], [v[t, j], v[t, q]], "-", lw=1.5,
                             color=plt.cm.viridis(k / max(n_poses - 1, 1)))
             ax.set_aspect("equal"), ax.set_xticks([]), ax.set_yticks([])

@@ -37,7 +37,7 @@ from animgan.ops import kinematics
 from animgan.ops.clips import normalise
 from animgan.ops.contacts import clean_foot_skating
 from animgan.pipeline.rows import clips_to_table, derived_id, table_to_clips
-from animgan.schemas.manifest import file_sha256
+from animgan.core.files import atomic_path, sha256_file
 from animgan.schemas.shards import check_positions, validate_table
 
 OPERATORS = {"stc": "stc-gan", "cgan": "c-gan"}
@@ -87,7 +87,7 @@ def reference_clip(reference: str | Path, shards: str | Path | None) -> Clip:
     return table_to_clips(hit)[0]
 
 
-def _root_track(model: str, ref: Clip | None, n_frames: int) -> np.ndarray:
+def root_track(model: str, ref: Clip | None, n_frames: int) -> np.ndarray:
     if model == "stc" and ref is not None:
         return ref.root_position.astype(np.float64)
     height = float(ref.root_position[:, 1].mean()) if ref is not None else float(sk.OFFSETS[0, 1])
@@ -119,6 +119,9 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     (files, clip ids, validation result).  With `rig` (a humanoid BVH: Mixamo, CMU, ...), the
     files use that rig's hierarchy, rest pose and channel orders (ops/rig_export.py)."""
     from animgan.adapters import bvh
+    from animgan.formats import bvh as bvh_format
+    from animgan.ops import bvh_kinematics
+    from animgan.ops import canonical_bvh
     run, out = Path(run_dir), Path(out_dir)
     g, ck, ck_path = load_generator(run, checkpoint)
     cfg = TrainConfig.from_dict(ck["config"])
@@ -148,9 +151,9 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
         rot = g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
 
     op = OPERATORS[cfg.model]
-    root = _root_track(cfg.model, ref, n_frames)
+    root = root_track(cfg.model, ref, n_frames)
     parents = [ref.seq_id] if ref is not None else []
-    sha = file_sha256(ck_path)
+    sha = sha256_file(ck_path)
     clips, cleanup = [], []
     for i in range(n):
         r, p = finish_clip(rot[i], root, foot_cleanup, cleanup, fps)
@@ -180,16 +183,16 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
         from animgan.ops import rig_export, rigmap
         try:
             template = bvh.read(rig)
-            rmap = rigmap.map_rig(template.rig())
+            rmap = rigmap.map_rig(rigmap.Rig.of(template))
         except (bvh.AdapterError, rigmap.RigError) as e:
             raise GenerationError(f"--rig {rig}: {e}") from None
-        up = bvh.detect_up(bvh.world(template)[0], rmap)
+        up = bvh.detect_up(bvh_kinematics.world(template)[0], rmap)
     for i, c in enumerate(clips):
         f = out / f"{stem}_{i:02d}.bvh"
         if template is not None:
-            bvh.write(f, rig_export.to_bvh(c.rotations, c.root_position, template, up, fps=fps))
+            bvh_format.write(f, rig_export.to_bvh(c.rotations, c.root_position, template, up, fps=fps))
         else:
-            bvh.write(f, bvh.clip_to_bvh(c.rotations, c.root_position, fps=fps))
+            bvh_format.write(f, canonical_bvh.clip_to_bvh(c.rotations, c.root_position, fps=fps))
         files.append(str(f))
     gif = None
     if preview:
@@ -203,7 +206,8 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
 
 
 # ----------------------------------------------------------------------------------------- preview
-_BONES = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0] + [
+# (joint, parent) pairs of the figure drawn in previews: bones and the end sites
+BONES = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0] + [
     (sk.N_JOINTS + k, j) for k, j in enumerate(sk.END_SITES)]
 
 
@@ -234,20 +238,21 @@ def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: i
         ax.set_aspect("equal"), ax.set_xticks([]), ax.set_yticks([]), ax.set_title(title, fontsize=9)
         ax.axhline(0.0, color="0.8", lw=0.8)
         lines.append([ax.plot([], [], "-", lw=2, color="tab:blue" if title == "reference" else "tab:red")[0]
-                      for _ in _BONES])
+                      for _ in BONES])
 
     def draw(t):
         for segs, p in zip(lines, proj):
             f = p[min(t, len(p) - 1)]
-            for line, (j, q) in zip(segs, _BONES):
+            for line, (j, q) in zip(segs, BONES):
                 line.set_data([f[j, 0], f[q, 0]], [f[j, 1], f[q, 1]])
         return [ln for segs in lines for ln in segs]
 
     anim = FuncAnimation(fig, draw, frames=n_frames, blit=True)
-    tmp = path.with_name(f".{path.stem}.tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=max(1, int(round(fps)))))
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_path(path, suffix=".gif") as tmp:    # Pillow picks the format by the ending
+            anim.save(tmp, writer=PillowWriter(fps=max(1, int(round(fps)))))
+    finally:
+        plt.close(fig)
     return path
 
 

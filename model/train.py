@@ -96,6 +96,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 from torch.utils.data.distributed import DistributedSampler
 
+from animgan.core.files import atomic_open
 from animgan.model import data as mdata
 from animgan.model.fk import forward_kinematics
 from animgan.model.networks import D_COND_MODES, NOISE_MODES, Discriminator, Generator, sample_noise
@@ -332,9 +333,8 @@ def _plain(obj):
 
 def save_checkpoint(path: Path, state: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic_open(path) as f:
+        torch.save(state, f)
 
 
 class CheckpointError(ValueError):

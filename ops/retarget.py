@@ -67,7 +67,7 @@ def _frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     return np.stack([e1, e2, e3], axis=-1)
 
 
-def _align(src_primary, src_secondary, rest_primary, rest_secondary) -> np.ndarray:
+def align_pairs(src_primary, src_secondary, rest_primary, rest_secondary) -> np.ndarray:
     """World rotation R (T, 3, 3) with R @ rest_primary || src_primary and the secondaries as
     close as that allows."""
     f_src = _frame(src_primary, src_secondary)
@@ -134,7 +134,7 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
     Positions are left in the source's metres; scaling and normalisation come later.
     `foot_pitch`: the source's flat-foot pitch (see CANONICAL_FOOT_PITCH); the canonical foot
     is flat where the source's foot points that far down.  None: the directions are copied.
-    The joints' world rotations are solved in three batches (one `_align` call each): a joint
+    The joints' world rotations are solved in three batches (one `align_pairs` call each): a joint
     whose twist reference is carried by its parent's rotation waits for the batch that solves
     the parent.  One call per joint cost ~1.5 ms a take in numpy call overhead (profiled)."""
     p = complete_points(points)
@@ -164,7 +164,7 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
         src_s = np.stack([np.broadcast_to(b[3], (T, 3)) for b in batch], axis=1)
         rest_p = np.array([b[2] for b in batch], dtype=np.float64)
         rest_s = np.array([b[4] for b in batch], dtype=np.float64)
-        g[:, js] = _align(src_p, src_s, rest_p, rest_s)
+        g[:, js] = align_pairs(src_p, src_s, rest_p, rest_s)
         batch.clear()
 
     def inherited(j, rest_secondary):

@@ -15,8 +15,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from animgan.core import skeleton as sk
+from animgan.formats.bvh import POSITION_CHANNELS, ROTATION_CHANNELS, Bvh
 from animgan.ops import kinematics, rigmap
-from animgan.ops.retarget import CANONICAL_LEG, _align
+from animgan.ops.retarget import CANONICAL_LEG, align_pairs
 
 
 
@@ -50,11 +51,11 @@ def _canonical_for(rmap: rigmap.RigMap, rig: rigmap.Rig) -> dict[int, tuple[int,
 
 
 def retarget_to_rig(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: np.ndarray):
-    """A canonical clip on the rig of the BVH `template` (an animgan.adapters.bvh.Bvh).
+    """A canonical clip on the rig of the BVH `template` (an animgan.formats.bvh.Bvh).
 
     `up_to_y` (3x3) takes the rig's axes to Y-up.  Returns the rig's local rotation matrices
     (T, N, 3, 3) and root translation (T, 3) in rig axes and units."""
-    rig = template.rig()
+    rig = rigmap.Rig.of(template)
     rmap = rigmap.map_rig(rig)
     C = np.asarray(up_to_y, dtype=np.float64)
     rest = rig.rest_positions() @ C.T                       # rest pose in Y-up, rig units
@@ -81,7 +82,7 @@ def retarget_to_rig(rotations: np.ndarray, root_position: np.ndarray, template, 
             # both rest poses (a rig's rest pose need not resemble the canonical T-pose)
             ur, uc = d_r / (np.linalg.norm(d_r) + 1e-12), d_c / (np.linalg.norm(d_c) + 1e-12)
             k = int(np.argmin(np.maximum(np.abs(body @ ur), np.abs(uc))))
-            b = _align(d_c[None], np.eye(3)[k][None], d_r[None], body[k][None])[0]   # rig rest -> canonical rest
+            b = align_pairs(d_c[None], np.eye(3)[k][None], d_r[None], body[k][None])[0]   # rig rest -> canonical rest
             g_r[:, i] = g_c[:, cj] @ b
         elif rig.parents[i] >= 0:
             g_r[:, i] = g_r[:, rig.parents[i]]              # identity local: keeps its rest pose
@@ -111,7 +112,6 @@ def to_bvh(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: 
     """The clip as a BVH on the template's hierarchy, offsets and Euler orders."""
     import warnings
 
-    from animgan.adapters.bvh import Bvh, _POS, _ROT
     local, root_pos = retarget_to_rig(rotations, root_position, template, up_to_y)
     T = len(rotations)
     cols, channels = [], []
@@ -119,10 +119,10 @@ def to_bvh(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: 
         if template.is_end[i]:
             channels.append([])
             continue
-        rot_ch = [c for c in chs if c in _ROT] or ["zrotation", "xrotation", "yrotation"]
-        order = "".join(_ROT[c] for c in rot_ch)
+        rot_ch = [c for c in chs if c in ROTATION_CHANNELS] or ["zrotation", "xrotation", "yrotation"]
+        order = "".join(ROTATION_CHANNELS[c] for c in rot_ch)
         is_root = template.parents[i] < 0
-        pos_ch = ["xposition", "yposition", "zposition"] if is_root or any(c in _POS for c in chs) else []
+        pos_ch = ["xposition", "yposition", "zposition"] if is_root or any(c in POSITION_CHANNELS for c in chs) else []
         channels.append(pos_ch + rot_ch)
         if pos_ch:
             cols.append(root_pos if is_root else np.broadcast_to(template.offsets[i], (T, 3)))

@@ -28,6 +28,12 @@ class Rig:
     offsets: np.ndarray              # (N, 3)
     is_end: tuple[bool, ...]
 
+    @classmethod
+    def of(cls, hierarchy) -> Rig:
+        """The rig of a hierarchy record with names, parents, offsets and is_end (a BVH file's
+        `animgan.formats.bvh.Bvh`)."""
+        return cls(tuple(hierarchy.names), tuple(hierarchy.parents), hierarchy.offsets, tuple(hierarchy.is_end))
+
     def children(self, i: int) -> list[int]:
         return [c for c, p in enumerate(self.parents) if p == i]
 

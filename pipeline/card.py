@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from animgan.core.files import atomic_write_text
 from animgan.schemas import manifest as mf
 
 CARD_DIR = "card"
@@ -157,7 +158,5 @@ def write_card(out: Path) -> Path:
     else:
         lines += ["None.", ""]
     path = folder / "README.md"
-    tmp = folder / ".README.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
+    atomic_write_text(path, "\n".join(lines) + "\n")
     return path

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from animgan.core import skeleton as sk
-from animgan.pipeline import onnx_runtime
-from animgan.schemas.manifest import file_sha256
+from animgan.core.files import atomic_path, sha256_file
+from animgan.core import onnx
 
 CODE_DIM = 20
 POSE_DIM = sk.N_JOINTS * 4
@@ -135,12 +135,11 @@ def train(train_poses: np.ndarray, val_poses: np.ndarray, out_dir: Path,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "pose_embedding.onnx"
-    tmp = out_dir / ".pose_embedding.onnx.tmp"
     dummy = torch.zeros(2, POSE_DIM)
-    torch.onnx.export(model, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=[CODE_NAME, RECON_NAME],
-                      dynamic_axes={INPUT_NAME: {0: "n"}, CODE_NAME: {0: "n"}, RECON_NAME: {0: "n"}},
-                      opset_version=17, dynamo=False)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:     # the exporter takes a file name
+        torch.onnx.export(model, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=[CODE_NAME, RECON_NAME],
+                          dynamic_axes={INPUT_NAME: {0: "n"}, CODE_NAME: {0: "n"}, RECON_NAME: {0: "n"}},
+                          opset_version=17, dynamo=False)
     emb = Embedder(path)
     code, rec = emb.run(val_poses)
     err = angle_error_deg(rec, val_poses) if len(val_poses) else np.zeros((0, 21))
@@ -151,7 +150,7 @@ def train(train_poses: np.ndarray, val_poses: np.ndarray, out_dir: Path,
         code_zero_fraction=float((code == 0).mean()) if code.size else float("nan"),
         code_active_per_pose=float((code != 0).sum(1).mean()) if code.size else float("nan"),
         seconds=round(time.time() - t0, 2), config=asdict(cfg))
-    (out_dir / "pose_embedding.json").write_text(json.dumps({**asdict(report), "sha256": file_sha256(path)}, indent=2))
+    (out_dir / "pose_embedding.json").write_text(json.dumps({**asdict(report), "sha256": sha256_file(path)}, indent=2))
     return report
 
 
@@ -161,7 +160,7 @@ class Embedder:
     def __init__(self, path: str | Path, threads: int = 1):
         self.path = str(Path(path).resolve())
         try:
-            self.session = onnx_runtime.session(self.path, threads)
+            self.session = onnx.session(self.path, threads)
         except Exception as e:  # onnxruntime raises its own types for a file that is not a model
             raise ValueError(f"{path}: not a usable pose-embedding model: {e}") from None
         names = [o.name for o in self.session.get_outputs()]

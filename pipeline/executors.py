@@ -1,6 +1,6 @@
 """Running the per-input work of `animgan build` on Ray (`animgan build --executor ray`).
 
-Each input is one Ray task calling the same `build.process_input` a local build runs, so a Ray
+Each input is one Ray task calling the same `ingest.process_input` a local build runs, so a Ray
 build writes the same parts and (assembled in input order by `build.assemble`) the same shards
 as a local one, whatever the scheduling.
 
@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from animgan.adapters.base import Adapter, adapter_for
-from animgan.pipeline.build import PART_SUFFIX, InputResult, Settings, process_input
+from animgan.pipeline.ingest import PART_SUFFIX, InputResult, Settings, process_input
 
 INSTALL_HINT = "the Ray executor needs Ray: pip install 'animgan[ray]'"
 TASK_RETRIES = 1          # a worker that died (OOM kill, segfault) is retried once, then reported
@@ -161,7 +161,7 @@ def _check_parts_visible(results: list[InputResult], settings: Settings, parts_d
 
 def run_inputs_ray(files: list[Path], settings: Settings, parts_dir: Path, address: str | None = None,
                    progress: bool = True, num_cpus: int | None = None) -> list[InputResult]:
-    """`build.run_inputs` on Ray: one task per input (an actor pool for heavy adapters), results
+    """`local_pool.run_inputs` on Ray: one task per input (an actor pool for heavy adapters), results
     in input order.  Connects to `address` when given, else starts a local Ray with `num_cpus`;
     an already initialised Ray (the caller's) is used as it is.  Only a Ray started here is shut
     down here."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from animgan.core.files import atomic_write_bytes
 from animgan.schemas import manifest as mf
 
 README = "README.md"
@@ -61,5 +62,5 @@ def write_readme(out: Path) -> Path:
     path = Path(out) / README
     text = readme_text(out)
     if not path.is_file() or path.read_text() != text:     # a no-op rebuild writes nothing
-        mf.atomic_write_bytes(path, text.encode())
+        atomic_write_bytes(path, text.encode())
     return path

@@ -44,58 +44,10 @@ from pathlib import Path
 import numpy as np
 
 from animgan.core import skeleton as sk
-from animgan.pipeline import onnx_runtime
-
-INPUT_NAME, OUTPUT_NAME = "keypoints", "joints"
-FPS = 5.0
-
-COCO18: tuple[str, ...] = (
-    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "RHip",
-    "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
-)
-N_KP = len(COCO18)
-KP = {n: i for i, n in enumerate(COCO18)}
-# BODY_25 index of each COCO-18 point (FORMATS.md 5.1 / 5.2: same order except MidHip at 8).
-BODY25_TO_COCO18 = (0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
-
-# COCO-18 points that are canonical joints.
-_JOINT_OF = {
-    "Neck": "Neck", "RShoulder": "RightArm", "RElbow": "RightForeArm", "RWrist": "RightHand",
-    "LShoulder": "LeftArm", "LElbow": "LeftForeArm", "LWrist": "LeftHand", "RHip": "RightUpLeg",
-    "RKnee": "RightLeg", "RAnkle": "RightFoot", "LHip": "LeftUpLeg", "LKnee": "LeftLeg", "LAnkle": "LeftFoot",
-}
-# Face points in the Head joint's frame (x = the head's left, y = up to the crown, z = forward),
-# metres from the Head joint (chin height): for a 1.75 m adult the eyes are ~0.11 m above the
-# chin and ~0.08 m in front of the neck axis, the ears ~0.075 m to each side just behind it.
-FACE_OFFSETS = {
-    "Nose": (0.0, 0.085, 0.105), "REye": (-0.032, 0.115, 0.08), "LEye": (0.032, 0.115, 0.08),
-    "REar": (-0.075, 0.10, -0.005), "LEar": (0.075, 0.10, -0.005),
-}
-END_SITE_NAMES = {"Head": "HeadTop", "LeftHand": "LeftHandEnd", "RightHand": "RightHandEnd",
-                  "LeftToeBase": "LeftToeEnd", "RightToeBase": "RightToeEnd"}
-# The 26 points forward kinematics gives (joints, then end sites), and the 25 the lifter predicts.
-POINT_NAMES: tuple[str, ...] = sk.JOINTS + tuple(END_SITE_NAMES[sk.JOINTS[j]] for j in sk.END_SITES)
-OUTPUT_POINTS: tuple[str, ...] = POINT_NAMES[1:]
-N_OUT = len(OUTPUT_POINTS)
-_HIP_L, _HIP_R, _NECK = KP["LHip"], KP["RHip"], KP["Neck"]
-
-
-def _swap_side(name: str) -> str:
-    """The left/right counterpart of a point name (canonical 'Left...' or OpenPose 'L...')."""
-    for a, b in (("Left", "Right"), ("Right", "Left")):
-        if name.startswith(a):
-            return b + name[len(a):]
-    if len(name) > 1 and name[0] in "LR" and name[1].isupper():
-        return {"L": "R", "R": "L"}[name[0]] + name[1:]
-    return name
-
-
-MIRROR_POINTS = [POINT_NAMES.index(_swap_side(n)) for n in POINT_NAMES]
-MIRROR_KP = [KP[_swap_side(n)] for n in COCO18]
-_NEVER_DROPPED = (_HIP_L, _HIP_R, _NECK)
-UP = np.array([0.0, 1.0, 0.0])
-CLIP = 8.0                    # normalised 2D coordinates are clipped to +-CLIP radii
-
+from animgan.core.files import atomic_path
+from animgan.adapters.lifter import Lifter
+from animgan.ops.pose2d import (FACE_OFFSETS, FPS, HIP_L, HIP_R, INPUT_NAME, JOINT_OF, KP, MIRROR_KP,
+                                 MIRROR_POINTS, NECK, NEVER_DROPPED, N_KP, N_OUT, OUTPUT_NAME, OUTPUT_POINTS, UP, normalise_2d, windows)
 
 @dataclass
 class LifterConfig:
@@ -143,7 +95,7 @@ def coco18_from_points(points: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     g_head = g_head.reshape(lead + (3, 3))
     head = points[..., sk.INDEX["Head"], :]
     out = np.empty(lead + (N_KP, 3))
-    for kp, joint in _JOINT_OF.items():
+    for kp, joint in JOINT_OF.items():
         out[..., KP[kp], :] = points[..., sk.INDEX[joint], :]
     for kp, off in FACE_OFFSETS.items():
         out[..., KP[kp], :] = head + np.einsum("...ij,j->...i", g_head, np.asarray(off))
@@ -208,39 +160,6 @@ def random_cameras(target: np.ndarray, rng: np.random.Generator) -> Cameras:
     return Cameras(rotation=jitter @ base, centre=centre, focal=500.0 / np.tan(fov / 2))
 
 
-# ------------------------------------------------------------------------------ 2D normalisation
-def normalise_2d(kp: np.ndarray) -> np.ndarray:
-    """Windows of 2D keypoints (N, W, 18, 3: x, y pixels, confidence; 0 = missing) -> the model
-    input (N, W, 18 * 3 + 2) float32: hip-centred points over the window's median body radius,
-    a 0/1 visibility flag, and the hip track relative to the centre frame."""
-    kp = np.asarray(kp, dtype=np.float64)
-    xy, seen = kp[..., :2], kp[..., 2] > 0
-    hips = 0.5 * (xy[..., _HIP_L, :] + xy[..., _HIP_R, :])                   # (N, W, 2)
-    ok = seen[..., _HIP_L] & seen[..., _HIP_R] & seen[..., _NECK]
-    # RMS radius of the seen points about the hips: unlike the torso length it does not collapse
-    # when the torso points at the camera (a person lying along the line of sight, bending over).
-    d2 = np.where(seen, np.sum((xy - hips[..., None, :]) ** 2, axis=-1), 0.0)
-    radius = np.sqrt(d2.sum(-1) / np.maximum(seen.sum(-1), 1))
-    radius = np.where(ok & (radius > 1e-6), radius, np.nan)
-    with np.errstate(all="ignore"):
-        scale = np.nanmedian(radius, axis=1)
-    scale = np.where(np.isfinite(scale) & (scale > 1e-6), scale, 1.0)[:, None, None]
-    rel = (xy - hips[..., None, :]) / scale[..., None]
-    rel = np.where(seen[..., None], rel, 0.0)
-    c = kp.shape[1] // 2
-    track = (hips - hips[:, c:c + 1]) / scale
-    track = np.where(ok[..., None], track, 0.0)
-    rel, track = np.clip(rel, -CLIP, CLIP), np.clip(track, -CLIP, CLIP)    # bounded input, bounded output
-    feats = np.concatenate([rel, seen[..., None].astype(np.float64)], axis=-1).reshape(kp.shape[:2] + (-1,))
-    return np.concatenate([feats, track], axis=-1).astype(np.float32)
-
-
-def windows(n: int, window: int) -> np.ndarray:
-    """(n, window) frame indices of the window centred on each frame, edges repeated."""
-    k = window // 2
-    return np.clip(np.arange(n)[:, None] + np.arange(-k, k + 1)[None, :], 0, n - 1)
-
-
 # ------------------------------------------------------------------------------ data
 @dataclass
 class LiftingData:
@@ -279,14 +198,14 @@ def make_samples(data: LiftingData, rng: np.random.Generator, noise: float | Non
     n, w = uv.shape[:2]
     conf = np.ones((n, w, N_KP))
     if noise:
-        hip_uv = 0.5 * (uv[:, :, _HIP_L] + uv[:, :, _HIP_R])
-        torso = np.median(np.linalg.norm(uv[:, :, _NECK] - hip_uv, axis=-1), axis=1)
+        hip_uv = 0.5 * (uv[:, :, HIP_L] + uv[:, :, HIP_R])
+        torso = np.median(np.linalg.norm(uv[:, :, NECK] - hip_uv, axis=-1), axis=1)
         sigma = rng.uniform(0, noise, n) * torso
         uv = uv + rng.normal(size=uv.shape) * sigma[:, None, None, None]
     if dropout:
         rate = rng.uniform(0, dropout, n)[:, None, None]
         drop = rng.random((n, w, N_KP)) < rate
-        drop[..., list(_NEVER_DROPPED)] = False
+        drop[..., list(NEVER_DROPPED)] = False
         conf[drop] = 0.0
         uv[drop] = 0.0
     x = normalise_2d(np.concatenate([uv, conf[..., None]], axis=-1))
@@ -422,46 +341,16 @@ def export_onnx(model, cfg: LifterConfig, path: Path) -> None:
     import torch
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("." + path.name + ".tmp")
     dummy = torch.zeros(2, cfg.window, N_KP * 3 + 2)
-    torch.onnx.export(model, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-                      dynamic_axes={INPUT_NAME: {0: "n"}, OUTPUT_NAME: {0: "n"}}, opset_version=17, dynamo=False)
-    m = onnx.load(str(tmp))
-    meta = {"animgan": "lifter", "window": str(cfg.window), "fps": str(FPS), "input_layout": "coco18",
-            "output_points": ",".join(OUTPUT_POINTS), "output_frame": "upright camera: X right, Y up, Z to camera"}
-    for k, v in meta.items():
-        m.metadata_props.add(key=k, value=v)
-    onnx.save(m, str(tmp))
-    tmp.replace(path)
-
-
-# ------------------------------------------------------------------------------ inference
-class Lifter:
-    """The exported lifter under onnxruntime; one session per process and model file."""
-
-    def __init__(self, path: str | Path, threads: int = 1):
-        self.path = str(Path(path).resolve())
-        try:
-            self.session = onnx_runtime.session(self.path, threads)
-        except Exception as e:  # onnxruntime raises its own types for a file that is not a model
-            raise ValueError(f"{path}: not a usable lifter model: {type(e).__name__}: {str(e)[:200]}") from None
-        meta = self.session.get_modelmeta().custom_metadata_map
-        if meta.get("animgan") != "lifter" or meta.get("output_points", "").split(",") != list(OUTPUT_POINTS):
-            raise ValueError(f"{path}: not an animgan lifter (or one for another skeleton)")
-        self.window = int(meta["window"])
-        self.fps = float(meta["fps"])
-
-    def run(self, x: np.ndarray, batch: int = 8192) -> np.ndarray:
-        """Normalised windows (N, W, 56) -> (N, 25, 3) hip-relative points."""
-        outs = [self.session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(x[i:i + batch], np.float32)})[0]
-                for i in range(0, len(x), batch)]
-        return np.concatenate(outs) if outs else np.zeros((0, N_OUT, 3), np.float32)
-
-    def lift(self, kp: np.ndarray) -> np.ndarray:
-        """A track of COCO-18 keypoints (T, 18, 3) at the lifter's rate -> (T, 25, 3) points
-        relative to the hips (upright camera frame, metres); windows repeat the edge frames."""
-        kp = np.asarray(kp, dtype=np.float64)
-        return self.run(normalise_2d(kp[windows(len(kp), self.window)]))
+    with atomic_path(path) as tmp:     # the exporter and onnx.save take a file name
+        torch.onnx.export(model, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
+                          dynamic_axes={INPUT_NAME: {0: "n"}, OUTPUT_NAME: {0: "n"}}, opset_version=17, dynamo=False)
+        m = onnx.load(str(tmp))
+        meta = {"animgan": "lifter", "window": str(cfg.window), "fps": str(FPS), "input_layout": "coco18",
+                "output_points": ",".join(OUTPUT_POINTS), "output_frame": "upright camera: X right, Y up, Z to camera"}
+        for k, v in meta.items():
+            m.metadata_props.add(key=k, value=v)
+        onnx.save(m, str(tmp))
 
 
 # ------------------------------------------------------------------------------ CLI

@@ -10,6 +10,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_write_bytes, atomic_write_json, sha256_file
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import DEFAULT_FPS, SCHEMA_VERSION, schema_for
 
@@ -52,7 +53,7 @@ class ShardWriter:
         digest = hashlib.sha256(data).hexdigest()
         name = f"{self.prefix}-{len(self.written):05d}-{digest[:12]}.parquet"
         if not _same_file(self.folder / SHARDS / name, data, digest):   # a no-op rebuild writes nothing
-            mf.atomic_write_bytes(self.folder / SHARDS / name, data)
+            atomic_write_bytes(self.folder / SHARDS / name, data)
         entry = {"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest}
         self.written.append(entry if self.split is None else {**entry, "split": self.split})
         self.pending, self.n_pending = [], 0
@@ -64,7 +65,7 @@ class ShardWriter:
 
 def _same_file(path: Path, data: bytes, digest: str) -> bool:
     try:
-        return path.stat().st_size == len(data) and mf.file_sha256(path) == digest
+        return path.stat().st_size == len(data) and sha256_file(path) == digest
     except OSError:
         return False
 
@@ -88,6 +89,6 @@ def write_shard_set(folder: Path, tables: list[pa.Table], extra: dict[str, Any],
     manifest = {"schema_version": SCHEMA_VERSION, "created_unix": round(time.time(), 3), "skeleton": sk.describe(fps),
                 "shards": shards,
                 "totals": {"clips": sum(s["rows"] for s in shards)}, **extra}
-    mf.atomic_write_json(Path(folder) / mf.MANIFEST, manifest)
+    atomic_write_json(Path(folder) / mf.MANIFEST, manifest)
     remove_unlisted(folder, shards)
     return manifest

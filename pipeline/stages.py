@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from animgan.core.files import atomic_path, atomic_write_bytes, atomic_write_json, sha256_file
 from animgan.schemas import manifest as mf
 
 EMBEDDING_DIR = "embedding"
@@ -64,7 +65,7 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     key = _key("embedding", ids, asdict(cfg))
     rec = _record(folder)
     model = folder / "pose_embedding.onnx"
-    if rec and rec.get("key") == key and model.is_file() and mf.file_sha256(model) == rec.get("sha256"):
+    if rec and rec.get("key") == key and model.is_file() and sha256_file(model) == rec.get("sha256"):
         return rec
     try:
         import torch  # noqa: F401
@@ -80,10 +81,10 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     report = emb.train(emb.sample_poses(train, cfg.max_poses, cfg.seed),
                        emb.sample_poses(val, max(1, cfg.max_poses // 10), cfg.seed + 1),
                        folder, cfg, progress=progress)
-    rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "model": str(model), "sha256": mf.file_sha256(model),
+    rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "model": str(model), "sha256": sha256_file(model),
            "trained": True,
            "report": asdict(report), "seconds": round(time.time() - t0, 2)}
-    mf.atomic_write_json(folder / STAGE_FILE, rec)
+    atomic_write_json(folder / STAGE_FILE, rec)
     return rec
 
 
@@ -126,7 +127,7 @@ def run_stages(out: Path, st: StageSettings, progress: bool = True, only: list[s
                              **{k: v for k, v in rec.items() if k in ("report", "clips", "trained", "model")}}
         except StageSkipped as e:
             results[name] = {"status": "skipped", "reason": str(e)}
-    mf.atomic_write_json(out / "stages.json", results)
+    atomic_write_json(out / "stages.json", results)
     from animgan.pipeline.hub import write_readme
     write_readme(out)          # the Hugging Face configs now list the stage sets too
     return results
@@ -151,7 +152,7 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
     from animgan.pipeline.rows import clips_to_table, table_to_clips
     from animgan.pipeline.shardio import write_shard_set
     folder = Path(out) / "augmented"
-    emb = _record(Path(out) / EMBEDDING_DIR) if not st.embedding_model else {"sha256": mf.file_sha256(Path(st.embedding_model)),
+    emb = _record(Path(out) / EMBEDDING_DIR) if not st.embedding_model else {"sha256": sha256_file(Path(st.embedding_model)),
                                                                                "model": st.embedding_model}
     if not emb or not Path(emb.get("model", "")).is_file():
         raise StageSkipped("no pose embedding (the embedding stage did not run)")
@@ -164,9 +165,9 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
     new, report = aug.augment(clips, Embedder(emb["model"]), st.seed, opts)
     m = write_shard_set(folder, [clips_to_table(new)] if new else [],
                         {"stage": "augment", "key": key, **_rate_of(out)}, fps=mf.rate(mf.load(out))[0])
-    mf.atomic_write_json(folder / "balance.json", report)
+    atomic_write_json(folder / "balance.json", report)
     rec = {"key": key, "clips": m["totals"]["clips"], "report": {k: report[k] for k in report if "entropy" in k or "ratio" in k}}
-    mf.atomic_write_json(folder / STAGE_FILE, rec)
+    atomic_write_json(folder / STAGE_FILE, rec)
     return rec
 
 
@@ -188,7 +189,7 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     for c in new:
         ops[c.operator] = ops.get(c.operator, 0) + 1
     rec = {"key": key, "clips": m["totals"]["clips"], "report": {"operators": ops}}
-    mf.atomic_write_json(folder / STAGE_FILE, rec)
+    atomic_write_json(folder / STAGE_FILE, rec)
     return rec
 
 
@@ -220,14 +221,13 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     folder.mkdir(parents=True, exist_ok=True)
     buf = pa.BufferOutputStream()
     feather.write_feather(mj.main_joints_table(pool, pred, weights, sets), buf, compression="zstd")
-    mf.atomic_write_bytes(out / MAIN_JOINTS_FILE, buf.getvalue().to_pybytes())
-    tmp = folder / ".model.npz"
-    model.save(tmp)
-    tmp.replace(folder / "model.npz")
+    atomic_write_bytes(out / MAIN_JOINTS_FILE, buf.getvalue().to_pybytes())
+    with atomic_path(folder / "model.npz") as tmp:   # Model.save opens the path itself
+        model.save(tmp)
     report = mj.evaluate(real, field, cfg, eval_splits=("val", "test"))
     rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "clips": len(pool), "label_field": field,
            "report": {k: v for k, v in report.items() if k not in ("config",)}}
-    mf.atomic_write_json(folder / STAGE_FILE, json.loads(json.dumps(rec, default=str)))
+    atomic_write_json(folder / STAGE_FILE, json.loads(json.dumps(rec, default=str)))
     return rec
 
 

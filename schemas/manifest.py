@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from pathlib import Path
-from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from animgan.core.files import sha256_file
 from animgan.schemas.shards import DEFAULT_FPS, MAX_FRAMES, SCHEMA, SCHEMA_VERSION, renamed_columns
 
 MANIFEST = "manifest.json"
@@ -19,43 +18,6 @@ REPORT = "report.json"
 
 class ManifestError(ValueError):
     pass
-
-
-def tmp_name(path: Path) -> Path:
-    """The temporary beside `path` (hidden, with the writer's pid); a long name is shortened so
-    the temporary fits NAME_MAX when `path` itself does."""
-    name = path.name if len(path.name.encode(errors="surrogateescape")) <= 200 else \
-        hashlib.sha256(path.name.encode(errors="surrogateescape")).hexdigest()[:16]
-    return path.with_name(f".{name}.{os.getpid()}.tmp")
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to a temporary, fsync, rename: a reader sees the old file or the new one, never part
-    of one; whatever stops the write (a full disk, Ctrl-C) removes the temporary."""
-    tmp = tmp_name(path)
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError) and not e.filename:   # name the file a full disk stopped
-            raise OSError(e.errno, e.strerror, str(path)) from None
-        raise
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def load(out: Path) -> dict:
@@ -189,7 +151,7 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
         if not p.is_file():
             raise ManifestError(f"{p}: listed in the manifest but missing (if a build of this folder is "
                                 "running, read it again when the build ends)")
-        if verify and file_sha256(p) != s["sha256"]:
+        if verify and sha256_file(p) != s["sha256"]:
             raise ManifestError(f"{p}: content does not match the manifest's SHA-256 (corrupted or modified)")
         try:
             with pq.ParquetFile(p) as pf:

@@ -445,7 +445,7 @@ def classify_one(path: str) -> dict:
                 "error": str(e)[:300] + ("" if named else "  [message does not name the file]")}
     except Exception as e:  # noqa: BLE001 - the point: anything but AdapterError is a bug
         return {"outcome": "crash", "adapter": a.name, "stage": "adapter", "error": f"{type(e).__name__}: {str(e)[:300]}"}
-    # What the build does next (pipeline.build.process_input): these refusals are clean too.
+    # What the build does next (pipeline.ingest.process_input): these refusals are clean too.
     for t in takes:   # NaN marks an unobserved point; infinity, or a NaN time, means nothing
         if np.isinf(np.stack(list(t.points.values()))).any() or not np.isfinite(t.times).all():
             return {"outcome": "crash", "adapter": a.name, "stage": "adapter",

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from animgan.adapters import bvh
+from animgan.formats import bvh as bvh_format
+from animgan.ops import canonical_bvh
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.ops.clips import take_to_clips
@@ -104,7 +106,7 @@ def first_clip(path: Path) -> Clip:
 
 
 def export(clip_rot: np.ndarray, clip_root: np.ndarray, path: Path) -> Path:
-    bvh.write(path, bvh.clip_to_bvh(clip_rot, clip_root))
+    bvh_format.write(path, canonical_bvh.clip_to_bvh(clip_rot, clip_root))
     return path
 
 
@@ -133,10 +135,10 @@ def test_comparison_catches_a_wrong_channel_order(sample_corpus, tmp_path):
     """Control: the same numbers labelled in another Euler order must fail the comparison, so a
     channel-order bug in the writer cannot pass unnoticed."""
     clip = first_clip(sample_file(sample_corpus, "wave_*.bvh"))
-    b = bvh.clip_to_bvh(clip.rotations, clip.root_position)
+    b = canonical_bvh.clip_to_bvh(clip.rotations, clip.root_position)
     b.channels = [ch if len(ch) != 3 else ["xrotation", "yrotation", "zrotation"] for ch in b.channels]
     path = tmp_path / "wrong_order.bvh"
-    bvh.write(path, b)
+    bvh_format.write(path, b)
     with pytest.raises(AssertionError, match="off by"):
         assert_blender_matches(path, clip.rotations, clip.root_position)
 

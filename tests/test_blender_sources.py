@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import interp1d
 
-from animgan.adapters import adapter_for, bvh
+from animgan.adapters import adapter_for
+from animgan.formats import bvh as bvh_format
 from animgan.core import skeleton as sk
-from animgan.ops import clips as clipops, retarget
+from animgan.ops import canonical_bvh, clips as clipops, retarget
 
 from test_blender import TO_BLENDER, _need_blender, assert_blender_matches, blender_import  # noqa: F401  (_need_blender: autouse skip)
 
@@ -39,7 +40,7 @@ def test_source_clip_in_blender(shared_data, tmp_path, rel):
         take = next(adapter_for(path).read(path))
     clip = clipops.take_to_clips(take)[0]
     f = tmp_path / "clip.bvh"
-    bvh.write(f, bvh.clip_to_bvh(clip.rotations, clip.root_position))
+    bvh_format.write(f, canonical_bvh.clip_to_bvh(clip.rotations, clip.root_position))
     heads = assert_blender_matches(f, clip.rotations, clip.root_position)
     y_up = heads @ TO_BLENDER          # back from Blender's Z-up to Y-up (TO_BLENDER is orthogonal)
     # upright: head above hips above feet on every frame

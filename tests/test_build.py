@@ -165,7 +165,8 @@ def test_manifest_path_escape_is_refused(sample_corpus, tmp_path):
 
 
 def test_cli_build_validate_info_export(sample_corpus, tmp_path, capsys):
-    from animgan.adapters import bvh
+    from animgan.formats import bvh as bvh_format
+    from animgan.ops import canonical_bvh
     src = _bvh_subset(sample_corpus, tmp_path, 2)
     out = tmp_path / "out"
     assert main(["build", str(src), "-o", str(out), "-q", "--workers", "1"]) == 0
@@ -178,9 +179,9 @@ def test_cli_build_validate_info_export(sample_corpus, tmp_path, capsys):
     sid = t.column("seq_id")[0].as_py()
     f = tmp_path / "clip.bvh"
     assert main(["export-bvh", str(out), "--id", sid, "-o", str(f)]) == 0
-    b = bvh.parse(f.read_text())
+    b = bvh_format.parse(f.read_text())
     assert b.frame_time == pytest.approx(0.2) and b.n_frames == t.column("n_frames")[0].as_py()
-    rot, root = bvh.bvh_to_canonical(b)
+    rot, root = canonical_bvh.bvh_to_canonical(b)
     want = np.array(t.column("rotations")[0].as_py(), dtype=np.float64).reshape(-1, 21, 4)
     assert np.abs(np.abs(np.sum(rot * want, -1)) - 1).max() < 1e-5
     assert main(["export-bvh", str(out), "--id", "nope", "-o", str(f)]) == 1
@@ -207,7 +208,7 @@ def hang_crash_or_read(path: str, settings, parts_dir: str):
     import os
     import signal
     import time
-    from animgan.pipeline.build import process_input
+    from animgan.pipeline.ingest import process_input
     p = Path(path)
     if p.name.startswith("hang"):
         time.sleep(120)
@@ -219,7 +220,8 @@ def hang_crash_or_read(path: str, settings, parts_dir: str):
 
 
 def test_hung_and_crashing_inputs_fail_alone(sample_corpus, tmp_path):
-    from animgan.pipeline.build import Settings, run_inputs
+    from animgan.pipeline.ingest import Settings
+    from animgan.pipeline.local_pool import run_inputs
     src = _bvh_subset(sample_corpus, tmp_path, 1)
     good = next(src.glob("*.bvh"))
     for name in ("hang.bvh", "crash.bvh", "crash_once.bvh"):

@@ -6,6 +6,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from animgan.adapters import bvh
+from animgan.formats import bvh as bvh_format
+from animgan.ops import bvh_kinematics
 from animgan.adapters.base import AdapterError
 
 ORDERS = ["".join(p) for p in itertools.permutations("XYZ")]
@@ -31,7 +33,7 @@ def _random_bvh(draw_orders, n_joints, rng, six_everywhere=False):
             is_end.append(True)
     order = sorted(range(len(names)), key=lambda i: _depth_first_key(i, parents))
     remap = {old: new for new, old in enumerate(order)}
-    b = bvh.Bvh([names[i] for i in order], [remap[parents[i]] if parents[i] >= 0 else -1 for i in order],
+    b = bvh_format.Bvh([names[i] for i in order], [remap[parents[i]] if parents[i] >= 0 else -1 for i in order],
                 np.array([offsets[i] for i in order]), [channels[i] for i in order], [is_end[i] for i in order],
                 1 / 30, np.zeros((0, 0)))
     n_ch = sum(len(c) for c in b.channels)
@@ -56,10 +58,10 @@ def _depth_first_key(i, parents):
        seed=st.integers(0, 10_000), six=st.booleans())
 def test_round_trip_any_euler_orders(orders, n, seed, six):
     b = _random_bvh(orders, n, np.random.default_rng(seed), six_everywhere=six)
-    back = bvh.parse(bvh.format_bvh(b, precision=8))
+    back = bvh_format.parse(bvh_format.format_bvh(b, precision=8))
     assert back.names == b.names and back.parents == b.parents and back.channels == b.channels
-    p0, r0 = bvh.world(b)
-    p1, r1 = bvh.world(back)
+    p0, r0 = bvh_kinematics.world(b)
+    p1, r1 = bvh_kinematics.world(back)
     np.testing.assert_allclose(p1, p0, atol=1e-4)
     np.testing.assert_allclose(r1, r0, atol=1e-6)
 
@@ -85,8 +87,8 @@ Frames: 1
 Frame Time: 0.04
 0 0 0 90 0 0 0 90 0
 """
-    b = bvh.parse(text)
-    pos, rot = bvh.world(b)
+    b = bvh_format.parse(text)
+    pos, rot = bvh_kinematics.world(b)
     # root: Rz(90); B at root + Rz(90) @ (0,1,0) = (-1, 0, 0); B's X rotation 90 sends its end (1,0,0) -> (1,0,0)
     np.testing.assert_allclose(pos[0, 1], [-1, 0, 0], atol=1e-9)
     np.testing.assert_allclose(pos[0, 2], [-1, 1, 0], atol=1e-9)
@@ -116,7 +118,7 @@ Frames: 1
 Frame Time: 0.04
 1 2 3 0 0 0
 """
-    b = bvh.parse(mangle(base))
+    b = bvh_format.parse(mangle(base))
     assert b.n_frames == 1 and b.frame_time == pytest.approx(0.04)
     np.testing.assert_allclose(b.motion[0], [1, 2, 3, 0, 0, 0])
 
@@ -141,7 +143,7 @@ Frame Time: 0.1
 
 
 def test_several_roots():
-    b = bvh.parse(TWO_ROOTS)
+    b = bvh_format.parse(TWO_ROOTS)
     assert b.parents == [-1, -1] and b.motion.shape == (2, 6)
 
 
@@ -189,7 +191,7 @@ def test_translation_channels_replace_the_offset_as_blender_reads_them(shared_da
     """Bandai-Namco files carry 6 channels on every joint; the Hips OFFSET is a rest value that
     the channels replace (Blender and bvhio agree), so the hips stand ~0.93 m high, not 1.87."""
     b = bvh.read(shared_data / "bvh" / "dataset-1_walk_normal_001.bvh")
-    pos, _ = bvh.world(b)
+    pos, _ = bvh_kinematics.world(b)
     hips = b.names.index("Hips")
     assert 80 < np.median(pos[:, hips, 1]) < 110
 
@@ -199,14 +201,14 @@ def test_euler_matrices_match_scipy():
     rng = np.random.default_rng(0)
     ang = rng.uniform(-180, 180, (50, 3))
     for order in ORDERS:
-        np.testing.assert_allclose(bvh.euler_matrices(order, ang),
+        np.testing.assert_allclose(bvh_kinematics.euler_matrices(order, ang),
                                    Rotation.from_euler(order, ang, degrees=True).as_matrix(), atol=1e-12)
 
 
 def test_euler_matrices_two_axes_and_stacked_shapes():
     from scipy.spatial.transform import Rotation
     ang = np.random.default_rng(1).uniform(-180, 180, (7, 5, 2))
-    got = bvh.euler_matrices("ZX", ang)
+    got = bvh_kinematics.euler_matrices("ZX", ang)
     want = Rotation.from_euler("ZX", ang.reshape(-1, 2), degrees=True).as_matrix().reshape(7, 5, 3, 3)
     np.testing.assert_allclose(got, want, atol=1e-12)
 

@@ -359,7 +359,8 @@ def test_real_c3d_and_csv_hold_the_same_trial(shared_data):
 
 
 def test_build_real_and_sample_files(tmp_path, shared_data):
-    from animgan.pipeline.build import Settings, build
+    from animgan.pipeline.build import build
+    from animgan.pipeline.ingest import Settings
     from animgan.schemas import manifest as mf
     from animgan.schemas.shards import validate_table
     src = tmp_path / "src"

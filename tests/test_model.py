@@ -11,6 +11,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from animgan.adapters import bvh  # noqa: E402
+from animgan.formats import bvh as bvh_format  # noqa: E402
+from animgan.ops import canonical_bvh  # noqa: E402
 from animgan.core import skeleton as sk  # noqa: E402
 from animgan.model import data as mdata  # noqa: E402
 from animgan.model import fk  # noqa: E402
@@ -185,12 +187,12 @@ def stc_run(dataset, tmp_path_factory):
 
 def _check_bvh_files(files):
     for f in files:
-        parsed = bvh.parse(open(f).read())
+        parsed = bvh_format.parse(open(f).read())
         assert [n for n, e in zip(parsed.names, parsed.is_end) if not e] == [
-            n for n in bvh.canonical_hierarchy()[0] if n in sk.JOINTS]
+            n for n in canonical_bvh.canonical_hierarchy()[0] if n in sk.JOINTS]
         assert set(sk.JOINTS) <= set(parsed.names)
         assert parsed.frame_time == pytest.approx(0.2)
-        rot, root = bvh.bvh_to_canonical(parsed)
+        rot, root = canonical_bvh.bvh_to_canonical(parsed)
         assert rot.shape[1:] == (21, 4) and np.isfinite(rot).all()
     return parsed
 
@@ -212,7 +214,7 @@ def test_generate_from_seq_id_and_bvh(dataset, stc_run, tmp_path, sample_corpus)
     base = reference_clip(ref, dataset)
     clips = []
     for i, f in enumerate(s["files"]):
-        r, p = bvh.bvh_to_canonical(bvh.parse(open(f).read()))
+        r, p = canonical_bvh.bvh_to_canonical(bvh_format.parse(open(f).read()))
         r, p = normalise(r, p)
         clips.append(replace(base, seq_id=f"gen{i}", rotations=r.astype(np.float32), root_position=p.astype(np.float32),
                              kind="augmented", derived_from=[ref], operator="stc-gan"))
@@ -230,8 +232,8 @@ def test_generate_from_seq_id_and_bvh(dataset, stc_run, tmp_path, sample_corpus)
     assert len(s3["foot_cleanup"]) == 1 and set(s3["foot_cleanup"][0]) == {"contact_left", "contact_right", "frames_edited"}
     raw = generate(stc_run, ref, 1, tmp_path / "g4", seed=2, preview=False, foot_cleanup=False)
     assert raw["foot_cleanup"] is None
-    r_clean, _ = bvh.bvh_to_canonical(bvh.parse(open(s3["files"][0]).read()))
-    r_raw, _ = bvh.bvh_to_canonical(bvh.parse(open(raw["files"][0]).read()))
+    r_clean, _ = canonical_bvh.bvh_to_canonical(bvh_format.parse(open(s3["files"][0]).read()))
+    r_raw, _ = canonical_bvh.bvh_to_canonical(bvh_format.parse(open(raw["files"][0]).read()))
     legs = [j for leg in contacts.LEGS for j in leg[:3]]
     rest = [j for j in range(sk.N_JOINTS) if j not in legs]
     assert np.abs(np.abs(np.sum(r_clean[:, rest] * r_raw[:, rest], -1)) - 1).max() < 1e-6
@@ -253,7 +255,7 @@ def test_cgan_with_label(dataset, tmp_path, capsys):
     assert generate_main([str(run), "-n", "1", "-o", str(tmp_path / "o2"), "--label", "no-such-label"]) == 2
     assert "not one the C-GAN was trained on" in capsys.readouterr().err
     s = generate(run, None, 1, tmp_path / "o3", label=label, frames=6, preview=False)   # no reference at all
-    assert bvh.parse(open(s["files"][0]).read()).n_frames == 6
+    assert bvh_format.parse(open(s["files"][0]).read()).n_frames == 6
 
 
 def test_cgan_on_the_style_column(dataset, tmp_path):
@@ -302,9 +304,9 @@ def test_generate_onto_a_user_rig(dataset, stc_run, tmp_path):
     td = mdata.load_training_data(dataset, "stc")
     rot, root = np.tile([1.0, 0, 0, 0], (2, 21, 1)), np.zeros((2, 3))
     template = tmp_path / "mixamo_like.bvh"
-    bvh.write(template, bvh.rig_bvh(rot, root, 30.0, "mixamo"))
+    bvh_format.write(template, bvh.rig_bvh(rot, root, 30.0, "mixamo"))
     s = generate(stc_run, td.train.seq_ids[0], 1, tmp_path / "g", seed=0, preview=False, rig=template)
-    out = bvh.parse(open(s["files"][0]).read())
+    out = bvh_format.parse(open(s["files"][0]).read())
     assert [n for n, e in zip(out.names, out.is_end) if not e] == \
         [n for n, e in zip(bvh.read(template).names, bvh.read(template).is_end) if not e]
     assert out.names[0].startswith("mixamorig:") and out.frame_time == pytest.approx(0.2)
@@ -353,7 +355,7 @@ def test_generated_bvh_imports_in_blender(stc_run, dataset, tmp_path):
     ref = mdata.load_training_data(dataset, "stc").val.seq_ids[0]
     s = generate(stc_run, ref, 1, tmp_path / "gen", preview=False)
     path = s["files"][0]
-    rot, root = bvh.bvh_to_canonical(bvh.parse(open(path).read()))
+    rot, root = canonical_bvh.bvh_to_canonical(bvh_format.parse(open(path).read()))
     assert_blender_matches(tmp_path / "gen" / path.split("/")[-1], rot, root)
 
 

@@ -13,6 +13,8 @@ from animgan.adapters import openpose as op
 from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
 from animgan.ops import clips as clipops, kinematics
+from animgan.adapters.lifter import Lifter
+from animgan.ops import pose2d as P
 from animgan.pipeline import lifting as L, rows
 from animgan.schemas.shards import validate_table
 
@@ -37,7 +39,7 @@ def _camera(yaw_deg: float = 35.0, pitch_deg: float = 12.0, dist: float = 6.0, t
     y, p = np.radians(yaw_deg), np.radians(pitch_deg)
     c = t + dist * np.array([[np.cos(p) * np.sin(y), np.sin(p), np.cos(p) * np.cos(y)]])
     fwd = L._unit(t - c)
-    right = L._unit(np.cross(fwd, L.UP))
+    right = L._unit(np.cross(fwd, P.UP))
     return L.Cameras(np.stack([right, np.cross(fwd, right), fwd], axis=1), c, np.array([800.0]))
 
 
@@ -65,7 +67,7 @@ def _write_openpose(folder: Path, people_per_frame: list[list[np.ndarray]], body
             kp = np.concatenate([uv, np.full((len(uv), 1), 0.9)], axis=1)
             if body25:
                 b = np.zeros((25, 3))
-                b[list(L.BODY25_TO_COCO18)] = kp
+                b[list(P.BODY25_TO_COCO18)] = kp
                 b[8] = 0.5 * (kp[8] + kp[11])        # MidHip
                 kp = b
             out.append({"person_id": [-1], "pose_keypoints_2d": [round(float(v), 3) for v in kp.ravel()]})
@@ -115,19 +117,19 @@ def test_projection_and_targets_are_consistent():
     toe = rel[sk.INDEX["LeftToeBase"]] - rel[sk.INDEX["LeftFoot"]]
     assert toe[2] > 0                                                       # facing +Z, the camera
     uv = cam.project(L.coco18_from_points(pts, m.rotations[:1])[None])[0, 0]
-    assert uv[L.KP["Nose"], 1] < uv[L.KP["RHip"], 1]                       # image y is down
-    assert uv[L.KP["LShoulder"], 0] > uv[L.KP["RShoulder"], 0]             # facing us: their left on our right
+    assert uv[P.KP["Nose"], 1] < uv[P.KP["RHip"], 1]                       # image y is down
+    assert uv[P.KP["LShoulder"], 0] > uv[P.KP["RShoulder"], 0]             # facing us: their left on our right
 
 
 def test_normalise_2d_is_scale_and_translation_invariant():
     rng = np.random.default_rng(0)
     kp = np.concatenate([rng.uniform(100, 500, (4, 9, 18, 2)), np.ones((4, 9, 18, 1))], axis=-1)
     kp[0, 2, 5, 2] = 0.0
-    a = L.normalise_2d(kp)
+    a = P.normalise_2d(kp)
     moved = kp.copy()
     moved[..., :2] = kp[..., :2] * 3.0 + np.array([40.0, -7.0])
     assert a.shape == (4, 9, 56)
-    np.testing.assert_allclose(L.normalise_2d(moved), a, atol=1e-5)
+    np.testing.assert_allclose(P.normalise_2d(moved), a, atol=1e-5)
     assert a[0, 2, 5 * 3 + 2] == 0 and a[0, 2, 5 * 3] == 0                 # dropped point: flag and position 0
 
 
@@ -137,8 +139,8 @@ def test_lifter_onnx_matches_torch(tmp_path):
     model = L._torch_model(cfg)
     model.eval()
     L.export_onnx(model, cfg, tmp_path / "l.onnx")
-    lifter = L.Lifter(tmp_path / "l.onnx")
-    assert (lifter.window, lifter.fps) == (5, L.FPS)
+    lifter = Lifter(tmp_path / "l.onnx")
+    assert (lifter.window, lifter.fps) == (5, P.FPS)
     x = np.random.default_rng(1).normal(size=(7, 5, 56)).astype(np.float32)
     with torch.no_grad():
         ref = model(torch.from_numpy(x)).numpy()
@@ -318,7 +320,8 @@ def test_treadmill_folders(shared_data, tiny_lifter, tmp_path, folder):
 def test_a_frame_folder_build_lists_no_frame_file_as_unread(shared_data, tiny_lifter, tmp_path):
     """The later frame files of an OpenPose clip are its companions: counted, never listed as
     unreadable (they used to be: one line per frame)."""
-    from animgan.pipeline.build import Settings, build
+    from animgan.pipeline.build import build
+    from animgan.pipeline.ingest import Settings
     from animgan.schemas import manifest as mf
     src = shared_data / "openpose" / TREADMILL[0]
     if not src.is_dir():

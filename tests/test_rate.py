@@ -17,7 +17,7 @@ from animgan.schemas import shards
 
 torch = pytest.importorskip("torch")
 
-from animgan.adapters import bvh  # noqa: E402
+from animgan.formats import bvh as bvh_format  # noqa: E402
 from animgan.model import evaluate as ev  # noqa: E402
 from animgan.model.generate import generate  # noqa: E402
 from animgan.model.train import load_checkpoint, train  # noqa: E402
@@ -107,7 +107,7 @@ def test_a_20_fps_build_trains_and_generates_at_20_fps(builds, tmp_path):
     train(at20, run, "cgan", epochs=1, seed=0, **TINY)
     assert load_checkpoint(run / "last.pt")["fps"] == 20.0
     s = generate(run, None, 1, tmp_path / "gen", label="walk", frames=10, preview=False)
-    parsed = bvh.parse(open(s["files"][0]).read())
+    parsed = bvh_format.parse(open(s["files"][0]).read())
     assert parsed.frame_time == pytest.approx(0.05) and parsed.n_frames == 10 and s["fps"] == 20.0
     stc = tmp_path / "stc20"
     train(at20, stc, "stc", epochs=1, seed=0, **TINY)

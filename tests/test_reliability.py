@@ -111,7 +111,7 @@ def test_file_rewritten_and_set_back_during_its_read_is_refused(sample_corpus, t
     the build hashes it, B while the adapter reads it, and A again when the build hashes it after.
     The BVH adapter names the take by the hash of the bytes it parsed, and the build compares the
     file's inode and times: each guard alone refuses the file, and nothing is cached for it."""
-    from animgan.pipeline import build as b
+    from animgan.pipeline import ingest as b
     a, other = sample_bvhs(sample_corpus)[:2]
     src = tmp_path / "in"
     src.mkdir()
@@ -136,7 +136,7 @@ def test_file_swapped_during_a_read_by_path_is_refused(sample_corpus, tmp_path, 
     """Readers that open the file by its path (numpy here, like ezc3d and OpenCV) hash it apart from
     what they parse: the build's inode and time comparison is what refuses the file."""
     import numpy
-    from animgan.pipeline import build as b
+    from animgan.pipeline import ingest as b
     src = tmp_path / "humanml3d"
     shutil.copytree(sample_corpus / "humanml3d", src)
     joints = sorted((src / "new_joints").glob("*.npy"))

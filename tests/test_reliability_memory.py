@@ -28,8 +28,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
 
 from animgan.adapters import bvh, joint_csv, optitrack, vicon  # noqa: E402
+from animgan.formats import bvh as bvh_format
 from animgan.adapters import markersets as ms  # noqa: E402
 from animgan.adapters.base import AdapterError, adapter_for  # noqa: E402
+from animgan.core.files import sha256_file  # noqa: E402
 from animgan.schemas import manifest as mf  # noqa: E402
 
 MB = 10**6
@@ -188,7 +190,7 @@ def test_line_check_finds_the_long_line_by_window():
 # ------------------------------------------------------------------------ valid long inputs
 def long_bvh(m, path: Path, target: int) -> Path:
     """A valid BVH of about `target` bytes: the sample motion's frames repeated."""
-    text = bvh.format_bvh(bvh.rig_bvh(m.rotations, m.root_position, m.fps, "cmu"))
+    text = bvh_format.format_bvh(bvh.rig_bvh(m.rotations, m.root_position, m.fps, "cmu"))
     head, _, rest = text.partition("MOTION\n")
     frames = rest.split("\n", 2)[2]
     reps = max(1, target // len(frames))
@@ -262,7 +264,7 @@ def _tamper(ds: Path, table: pa.Table, **write) -> Path:
     m = json.loads((ds / mf.MANIFEST).read_text())
     p = ds / m["shards"][0]["path"]
     pq.write_table(table, p, compression="zstd", **write)
-    m["shards"][0].update(sha256=mf.file_sha256(p), rows=table.num_rows, bytes=p.stat().st_size)
+    m["shards"][0].update(sha256=sha256_file(p), rows=table.num_rows, bytes=p.stat().st_size)
     (ds / mf.MANIFEST).write_text(json.dumps(m))
     return p
 

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from animgan.adapters import bvh
+from animgan.formats import bvh as bvh_format
+from animgan.ops import bvh_kinematics
 from animgan.core import skeleton as sk
 from animgan.ops import kinematics, rig_export, rigmap
 from animgan.ops.retarget import CANONICAL_LEG
@@ -23,10 +25,10 @@ def motion():
 
 
 def _export(template, rot, root):
-    m = rigmap.map_rig(template.rig())
-    up = bvh.detect_up(bvh.world(template)[0], m)
-    out = bvh.parse(bvh.format_bvh(rig_export.to_bvh(rot, root, template, up)))
-    pos, _ = bvh.world(out)
+    m = rigmap.map_rig(rigmap.Rig.of(template))
+    up = bvh.detect_up(bvh_kinematics.world(template)[0], m)
+    out = bvh_format.parse(bvh_format.format_bvh(rig_export.to_bvh(rot, root, template, up)))
+    pos, _ = bvh_kinematics.world(out)
     return pos @ up.T, m, out
 
 
@@ -50,7 +52,7 @@ def test_sample_rigs(motion, rig):
     assert joints(out) == joints(template) and out.n_frames == len(rot)
     assert _bone_error(pos, m, rot, root) < 0.01
     # the hips follow the canonical hips, in the rig's units (leg-length ratio)
-    rest = template.rig().rest_positions()
+    rest = rigmap.Rig.of(template).rest_positions()
     leg = np.linalg.norm(rest[m.nodes["LeftLeg"]] - rest[m.nodes["LeftUpLeg"]]) + \
         np.linalg.norm(rest[m.nodes["LeftFoot"]] - rest[m.nodes["LeftLeg"]])
     np.testing.assert_allclose(pos[:, m.nodes["Hips"]] / leg, root / CANONICAL_LEG, atol=1e-6)
@@ -72,10 +74,10 @@ def test_rig_export_in_blender(shared_data, motion, tmp_path):
     from test_blender import TO_BLENDER, blender_import_any
     rot, root = motion
     template = bvh.read(shared_data / "bvh" / "test_freebvh.bvh")
-    m = rigmap.map_rig(template.rig())
-    up = bvh.detect_up(bvh.world(template)[0], m)
+    m = rigmap.map_rig(rigmap.Rig.of(template))
+    up = bvh.detect_up(bvh_kinematics.world(template)[0], m)
     f = tmp_path / "mixamo.bvh"
-    bvh.write(f, rig_export.to_bvh(rot, root, template, up))
+    bvh_format.write(f, rig_export.to_bvh(rot, root, template, up))
     heads = blender_import_any(f)
     pos = {k: np.asarray(v) @ TO_BLENDER for k, v in heads.items()}   # Blender -> file axes
     fk = kinematics.forward_kinematics(rot, root)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from animgan.adapters import bvh
+from animgan.formats import bvh as bvh_format
 from animgan.adapters.base import AdapterError
 from animgan.ops import rigmap
 
@@ -26,7 +27,7 @@ EXPECT = {
 @pytest.mark.parametrize("name", sorted(EXPECT))
 def test_names_map_real_rigs(shared_data, name):
     b = bvh.read(shared_data / "bvh" / name)
-    m = rigmap.map_rig(b.rig())
+    m = rigmap.map_rig(rigmap.Rig.of(b))
     got = {k: b.names[v] for k, v in m.nodes.items()}
     for k, v in EXPECT[name].items():
         assert got[k] == v, (k, got[k], v)
@@ -39,19 +40,19 @@ def test_side_conventions():
         assert rigmap.side_of(name) == side, name
 
 
-def _anonymise(b: bvh.Bvh) -> bvh.Bvh:
+def _anonymise(b: bvh_format.Bvh) -> bvh_format.Bvh:
     names = [f"bone{i:02d}" if not e else n for i, (n, e) in enumerate(zip(b.names, b.is_end))]
-    return bvh.Bvh(names, b.parents, b.offsets, b.channels, b.is_end, b.frame_time, b.motion)
+    return bvh_format.Bvh(names, b.parents, b.offsets, b.channels, b.is_end, b.frame_time, b.motion)
 
 
 @pytest.mark.parametrize("name", ["cmu_01_01.bvh", "test_freebvh.bvh", "bvhtoolbox_walk01.bvh", "test_mocapbank.bvh"])
 def test_topology_fallback_agrees_with_names(shared_data, name):
     b = bvh.read(shared_data / "bvh" / name)
-    by_names = rigmap.map_by_names(b.rig()).nodes
+    by_names = rigmap.map_by_names(rigmap.Rig.of(b)).nodes
     anon = _anonymise(b)
     with pytest.raises(rigmap.RigError):
-        rigmap.map_by_names(anon.rig())
-    by_topo = rigmap.map_rig(anon.rig()).nodes
+        rigmap.map_by_names(rigmap.Rig.of(anon))
+    by_topo = rigmap.map_rig(rigmap.Rig.of(anon)).nodes
     core = ["Hips", "Head", "LeftArm", "LeftForeArm", "LeftHand", "RightHand", "LeftUpLeg", "LeftLeg",
             "LeftFoot", "RightFoot"]
     assert {k: by_topo[k] for k in core} == {k: by_names[k] for k in core}
@@ -60,7 +61,7 @@ def test_topology_fallback_agrees_with_names(shared_data, name):
 def test_anonymous_rig_converts_end_to_end(shared_data, tmp_path):
     b = _anonymise(bvh.read(shared_data / "bvh" / "cmu_01_01.bvh"))
     f = tmp_path / "anon.bvh"
-    bvh.write(f, b)
+    bvh_format.write(f, b)
     take = next(bvh.read_takes(f))
     assert take.provenance.meta["mapping"] == "topology"
 

@@ -79,11 +79,12 @@ def test_arbitrary_bytes_never_crash(adapter, seeds):
 
 
 # Text-level parsers: many more examples are cheap here, and a crash shows the exact input.
-@pytest.mark.parametrize("fmt,error", [("bvh", "BvhFormatError"), ("ntu", "NtuFormatError")])
-def test_text_parser_fuzz(seeds, fmt, error):
-    """bvh.parse / ntu.parse on mutated text raise only their own format error."""
+@pytest.mark.parametrize("fmt,module,error", [("bvh", "animgan.formats.bvh", "BvhFormatError"),
+                                              ("ntu", "animgan.adapters.ntu", "NtuFormatError")])
+def test_text_parser_fuzz(seeds, fmt, module, error):
+    """formats.bvh.parse / ntu.parse on mutated text raise only their own format error."""
     import importlib
-    mod = importlib.import_module(f"animgan.adapters.{fmt}")
+    mod = importlib.import_module(module)
     err = getattr(mod, error)
     text = seeds[fmt].read_text()
 

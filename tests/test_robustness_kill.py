@@ -131,7 +131,7 @@ STALE = {"shards": ".train-00000-0123456789ab.parquet.4242.tmp", ".parts": ".0ab
 @pytest.fixture(scope="module")
 def stale_build(corpus, tmp_path_factory) -> Path:
     """A writer killed between writing its temporary and renaming it leaves `.NAME.PID.tmp`
-    (schemas.manifest.atomic_write_bytes): plant one in each folder, then complete a build."""
+    (core.files.atomic_write_bytes): plant one in each folder, then complete a build."""
     out = tmp_path_factory.mktemp("stale") / "out"
     for where, name in STALE.items():
         (out / where).mkdir(parents=True, exist_ok=True)

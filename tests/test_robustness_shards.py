@@ -14,6 +14,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
 
+from animgan.core.files import sha256_file  # noqa: E402
 from animgan.pipeline.build import build  # noqa: E402
 from animgan.schemas import manifest as mf  # noqa: E402
 from animgan.schemas.shards import SCHEMA  # noqa: E402
@@ -85,7 +86,7 @@ def test_truncated_shard_with_fixed_up_hash_refused(ds, keep):
     p = shard(ds)
     p.write_bytes(p.read_bytes()[: int(keep * p.stat().st_size)])
     m = manifest(ds)
-    m["shards"][0]["sha256"] = mf.file_sha256(p)
+    m["shards"][0]["sha256"] = sha256_file(p)
     save(ds, m)
     refused(ds, p.name, "unreadable")
 
@@ -136,7 +137,7 @@ def _replace_with(ds: Path, table: pa.Table) -> Path:
     p = shard(ds)
     pq.write_table(table, p)
     m = manifest(ds)
-    m["shards"][0].update(sha256=mf.file_sha256(p), rows=table.num_rows, bytes=p.stat().st_size)
+    m["shards"][0].update(sha256=sha256_file(p), rows=table.num_rows, bytes=p.stat().st_size)
     save(ds, m)
     return p
 

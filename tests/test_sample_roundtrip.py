@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from animgan.adapters import bvh
+from animgan.formats import bvh as bvh_format
 from animgan.core import skeleton as sk
 from animgan.ops import clips, kinematics
 from animgan.ops.fidelity import bone_direction_errors
@@ -15,7 +16,7 @@ from animgan.pipeline.sample_corpus import make_motion
 def test_rig_round_trip(rig, action, tmp_path):
     rot, root = make_motion(action, "neutral", 60.0, 8.0, np.random.default_rng(5))
     f = tmp_path / f"{action}_{rig}.bvh"
-    bvh.write(f, bvh.rig_bvh(rot, root, 60.0, rig))
+    bvh_format.write(f, bvh.rig_bvh(rot, root, 60.0, rig))
     take = next(bvh.read_takes(f))
     meta = take.provenance.meta
     assert meta["up_axis"] == bvh.SAMPLE_RIGS[rig][3]

@@ -7,7 +7,7 @@ import pytest
 
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
-from animgan.pipeline.build import clips_to_table
+from animgan.pipeline.rows import clips_to_table
 from animgan.pipeline.sample_corpus import motions
 from animgan.schemas import shards
 

@@ -258,7 +258,7 @@ def test_manual_steps_name_the_packages(capsys):
 
 # ------------------------------------------------------------------------------ real videos
 def test_taiji_gives_validated_upright_clips(taiji):
-    from animgan.pipeline.build import clips_to_table
+    from animgan.pipeline.rows import clips_to_table
     from animgan.schemas.shards import validate_table
 
     takes, stats = taiji

@@ -1,11 +1,12 @@
 """The project's own ONNX models (pose embedding, lifter) under onnxruntime: one cached session
-per process, model file and thread count."""
+per process, model file and thread count.  Here, in core, because readers (the lifter) and stages
+(the pose embedding) both run them."""
 from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
 
-from animgan.adapters.base import file_version
+from animgan.core.files import file_version
 
 
 @lru_cache(maxsize=16)

@@ -1,0 +1,235 @@
+"""The local executor of `animgan build`: a process pool (pebble's) that gives each input a time
+limit, a memory bound and its own fate.  An input whose reader hangs past the limit, allocates
+past its bound, or whose worker dies (a native crash, an out-of-memory kill), is reported
+against that file and the build goes on.  A dead worker's input is tried once more before it is
+reported, since a kill may have come from memory the other workers held.  Ctrl-C stops the pool
+in order (BuildInterrupted): queued inputs are cancelled, the parts already written are kept.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures import TimeoutError as FutureTimeout
+from pathlib import Path
+
+from pebble import ProcessExpired, ProcessPool
+from animgan.adapters.base import adapter_for, memory_bound, printable
+from animgan.pipeline import ingest
+from animgan.pipeline.ingest import InputResult, Settings, process_input
+
+# Per-input time limit unless --timeout sets one: generous, so only a hang reaches it (a long
+# video on the CPU reads at ~30 frames/s: 10 min + 20 s per MB covers an hour of 1080p).
+TIMEOUT_BASE_S = 600.0
+TIMEOUT_PER_MB_S = 20.0
+CRASH_RETRIES = 1
+
+
+
+def _worker_init(environ: dict[str, str]) -> None:
+    """A pool worker: the build's environment (forkserver children inherit the fork server's,
+    from whenever it started: a model found through $ANIMGAN_LIFTER must be the one the build
+    hashed); leave Ctrl-C to the build, which stops the workers in order (see run_inputs); load
+    what every read needs before any input's memory bound applies, so the bound measures the
+    input, not the imports (the adapters, scipy's filters) or OpenBLAS's per-thread buffers
+    (which abort the process when they cannot be allocated later)."""
+    os.environ.clear()
+    os.environ.update(environ)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import numpy as np
+    import scipy.signal  # noqa: F401  (ops.clips imports it lazily)
+
+    from animgan.adapters.base import adapters
+    adapters()
+    a = np.ones((256, 256))
+    a @ a
+
+
+def memory_limit(path: str, max_memory_mb: float | None) -> int:
+    """The peak memory (bytes above the worker's own) one input may take: `max_memory_mb` if
+    given (0: none), else its adapter's bound from the file size (adapters.base.memory_bound:
+    512 MiB + 16 x the size)."""
+    if max_memory_mb is not None:
+        return int(max_memory_mb * 2**20)
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        size = 0
+    adapter = adapter_for(Path(path))
+    return (adapter.memory if adapter is not None and adapter.memory else memory_bound)(size)
+
+
+def _vm_data() -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmData:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def bounded(work: Callable[[str, Settings, str], InputResult], limit: int, path: str, settings: Settings,
+            parts_dir: str) -> InputResult:
+    """`work` under a data-segment limit of `limit` bytes above what the worker holds now
+    (RLIMIT_DATA: heap and private writable mappings, not code or shared libraries), so an
+    allocation past it fails as MemoryError in this input alone.  Linux; elsewhere unbounded."""
+    try:
+        import resource
+    except ImportError:
+        return work(path, settings, parts_dir)
+    now = _vm_data()
+    if not limit or now is None:
+        return work(path, settings, parts_dir)
+    soft, hard = resource.getrlimit(resource.RLIMIT_DATA)
+    cap = now + limit
+    if hard != resource.RLIM_INFINITY:
+        cap = min(cap, hard)
+    resource.setrlimit(resource.RLIMIT_DATA, (cap, hard))
+    ingest.MEMORY_BOUND[0] = limit
+    try:
+        return work(path, settings, parts_dir)
+    finally:
+        ingest.MEMORY_BOUND[0] = 0
+        resource.setrlimit(resource.RLIMIT_DATA, (soft, hard))
+
+
+def _progress(it, total, desc, enabled):
+    if not enabled:
+        return it
+    from tqdm import tqdm
+    return tqdm(it, total=total, desc=desc, unit="file")
+
+
+def input_timeout(path: str, timeout_s: float | None) -> float | None:
+    """The time limit of one input: `timeout_s` if given (0: none), else by its size."""
+    if timeout_s is not None:
+        return float(timeout_s) or None
+    try:
+        mb = os.path.getsize(path) / 2**20
+    except OSError:
+        mb = 0.0
+    return TIMEOUT_BASE_S + TIMEOUT_PER_MB_S * mb
+
+
+def _lost(path: str, why: str) -> InputResult:
+    """An input whose worker gave no result: a failure against the file (not cached in the parts,
+    so the next build tries it again, perhaps with a longer --timeout)."""
+    adapter = adapter_for(Path(path))
+    return InputResult(printable(path), "", adapter.name if adapter else "?", "failed",
+                       error=f"{printable(path)}: {why}")
+
+
+def _death(e: ProcessExpired) -> str:
+    code = getattr(e, "exitcode", None)
+    if isinstance(code, int) and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        how = f"killed by {name}" + (" (out of memory?)" if -code == signal.SIGKILL else "")
+    else:
+        how = f"exit code {code}"
+    return (f"the worker reading this file died ({how}), {CRASH_RETRIES + 1} times; a native crash in a "
+            "reader, or memory")
+
+
+class BuildInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the build; the parts of the inputs read so far are kept."""
+
+    def __init__(self, done: int, total: int):
+        super().__init__(f"{done} of {total} input(s) were read and are kept")
+        self.done, self.total = done, total
+
+
+INTERRUPT_GRACE_S = 3.0    # running inputs get this long to finish after Ctrl-C, then are killed
+
+
+def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: int,
+               progress: bool, timeout_s: float | None = None,
+               work: Callable[[str, Settings, str], InputResult] = process_input,
+               max_memory_mb: float | None = None) -> list[InputResult]:
+    """Every input through `work` (process_input), in worker processes (`workers` = 0: in this
+    process, for debugging: no time limit, memory bound or crash isolation).  Results in input
+    order.  Ctrl-C cancels what has not started, gives running inputs INTERRUPT_GRACE_S to finish
+    (a second Ctrl-C: none), then raises BuildInterrupted."""
+    args = [str(f) for f in files]
+    if not args:
+        return []
+    if workers <= 0:
+        done: list[InputResult] = []
+        try:
+            for r in _progress((work(a, settings, str(parts_dir)) for a in args), len(args), "ingest", progress):
+                done.append(r)
+        except KeyboardInterrupt:
+            raise BuildInterrupted(len(done), len(args)) from None
+        return done
+    # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch) can
+    # leave a child holding a dead thread's lock; the workers then die (seen with Ray).
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+    results: list[InputResult | None] = [None] * len(args)
+    bar = _progress(None, len(args), "ingest", progress) if progress else None
+    pool = ProcessPool(max_workers=min(workers, len(args)), context=ctx, initializer=_worker_init,
+                       initargs=(dict(os.environ),))
+
+    def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
+        limit = input_timeout(args[k], timeout_s)
+        job = (work, memory_limit(args[k], max_memory_mb), args[k], settings, str(parts_dir))
+        return pool.schedule(bounded, args=job, timeout=limit), (k, attempt)
+
+    def settle(fut: Future, k: int, attempt: int) -> None:
+        try:
+            results[k] = fut.result()
+        except FutureTimeout:
+            limit = input_timeout(args[k], timeout_s)
+            results[k] = _lost(args[k], f"no result after {limit:.0f} s: the reader hung or is too "
+                                        "slow (--timeout sets the limit per input)")
+        except ProcessExpired as e:
+            if attempt < CRASH_RETRIES:
+                nf, key = submit(k, attempt + 1)
+                pending[nf] = key
+                return
+            results[k] = _lost(args[k], _death(e))
+        if bar is not None:
+            bar.update(1)
+
+    pending: dict[Future, tuple[int, int]] = {}
+    finished = False
+    try:
+        pending.update(submit(k, 0) for k in range(len(args)))
+        while pending:
+            done_now, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done_now:
+                settle(fut, *pending.pop(fut))
+        finished = True
+    except KeyboardInterrupt:
+        _wind_down(pool, pending, results)
+        raise BuildInterrupted(sum(r is not None for r in results), len(args)) from None
+    finally:
+        if bar is not None:
+            bar.close()
+        if finished:
+            pool.close()     # no work left: let every worker exit (stopping one still starting up
+        else:                # makes it print a traceback: its semaphores are already gone)
+            pool.stop()
+        pool.join()
+    return results  # type: ignore[return-value]
+
+
+def _wind_down(pool: ProcessPool, pending: dict[Future, tuple[int, int]], results: list) -> None:
+    """After Ctrl-C: cancel queued inputs, let running ones finish within the grace time."""
+    for fut in pending:
+        fut.cancel()              # a queued input never starts; a running one is not cancelled
+    running = [f for f in pending if not f.cancelled()]
+    try:
+        finished, _ = wait(running, timeout=INTERRUPT_GRACE_S)
+    except KeyboardInterrupt:     # a second Ctrl-C: no grace
+        finished = set()
+    for fut in finished:
+        k, _ = pending[fut]
+        try:
+            results[k] = fut.result(timeout=0)
+        except Exception:
+            pass
