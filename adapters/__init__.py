@@ -8,6 +8,7 @@ give the module a `write_sample(motion, folder)` so the bundled sample corpus co
 and add the module's name to `ADAPTER_MODULES` below.  The other modules here are helpers the
 adapters share (marker sets, the lifter, video pose models), not formats.
 """
+
 import importlib
 import warnings
 
@@ -15,10 +16,9 @@ from animgan.adapters.base import Adapter, AdapterError, adapter_for, adapters
 
 # The format modules, in the order files are offered to them: the first whose extension and
 # content check accept a file reads it (the three CSV dialects sniff their own header).
-ADAPTER_MODULES = ("bvh", "humanml3d", "joint_csv", "mmm", "ntu", "openpose", "optitrack", "smpl", "vicon",
-                   "video")
+ADAPTER_MODULES = ("bvh", "humanml3d", "joint_csv", "mmm", "ntu", "openpose", "optitrack", "smpl", "vicon", "video")
 
-UNAVAILABLE: dict[str, str] = {}   # adapter module -> why it could not be loaded
+UNAVAILABLE: dict[str, str] = {}  # adapter module -> why it could not be loaded
 
 for _name in ADAPTER_MODULES:
     try:

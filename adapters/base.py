@@ -1,4 +1,5 @@
 """What every adapter shares: the error type, the registry and small file helpers."""
+
 from __future__ import annotations
 
 import hashlib
@@ -11,7 +12,7 @@ from typing import Any, BinaryIO, Callable, Iterator
 
 from animgan.core.motion import Take
 
-MAX_FILE_BYTES = 2 * 1024**3      # refuse anything larger before reading it
+MAX_FILE_BYTES = 2 * 1024**3  # refuse anything larger before reading it
 
 
 class AdapterError(Exception):
@@ -37,7 +38,7 @@ BUILD_OPTIONS = ("unit", "up", "joint_map", "lifter", "body_model")
 class Adapter:
     name: str
     extensions: tuple[str, ...]
-    read: Callable[..., Iterator[Take]]          # read(path, **options) -> takes (options: BUILD_OPTIONS)
+    read: Callable[..., Iterator[Take]]  # read(path, **options) -> takes (options: BUILD_OPTIONS)
     sniff: Callable[[Path], bool] | None = None  # content check when the extension is shared
     # The identity of the take a file stands for, when that is more than the file itself (a
     # folder of per-frame files): the build caches and de-duplicates by it.  Default: sha256_file.
@@ -57,6 +58,7 @@ class Adapter:
 def honoured_options(adapter: Adapter) -> set[str]:
     """The BUILD_OPTIONS the adapter's read() takes by name (the rest it ignores)."""
     import inspect
+
     return set(inspect.signature(adapter.read).parameters) & set(BUILD_OPTIONS)
 
 
@@ -70,6 +72,7 @@ def register(adapter: Adapter) -> Adapter:
 
 def adapters() -> dict[str, Adapter]:
     from animgan import adapters as _pkg  # noqa: F401  (imports every adapter module)
+
     return dict(_REGISTRY)
 
 
@@ -93,8 +96,10 @@ def why_unread(path: Path) -> str:
     """Why adapter_for(path) is None, in words for the report."""
     by_ext = claimants(path)
     if by_ext:
-        return (f"no adapter reads this file: its extension is read by {', '.join(by_ext)}, but its "
-                f"content is none of theirs (damaged, or another program's {path.suffix or 'file'})")
+        return (
+            f"no adapter reads this file: its extension is read by {', '.join(by_ext)}, but its "
+            f"content is none of theirs (damaged, or another program's {path.suffix or 'file'})"
+        )
     return f"no adapter reads this file (no adapter takes the extension {path.suffix or '(none)'!r})"
 
 
@@ -154,6 +159,7 @@ def npy_header(f: BinaryIO) -> tuple[Any, tuple[int, ...]] | None:
     data; None when it is not a readable .npy header (numpy parses the header as a Python
     literal, so a damaged one raises any of these)."""
     import numpy as np
+
     try:
         version = np.lib.format.read_magic(f)
         read = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
@@ -189,6 +195,7 @@ class Source:
     """The bytes of a source file as read once, and their SHA-256.  An adapter that parses these
     bytes names its take by this hash, not by hashing the file again: a file rewritten between the
     two reads (and back) would otherwise give one version's motion under another's name."""
+
     path: str
     data: bytes
     sha256: str
@@ -223,6 +230,7 @@ def read_label_sidecar(*candidates: Path) -> dict:
     """The first `*.labels.json` sidecar that exists: {"label", "style", "subject", "text"} (strings
     only; anything else is ignored).  A damaged sidecar costs only the labels (tag `bad-sidecar-json`)."""
     import json
+
     for side in candidates:
         if is_file(side) and side.stat().st_size < 65536:
             try:

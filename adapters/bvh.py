@@ -2,6 +2,7 @@
 retargeting.  Units, up axis, the rig's mapping onto the body points (`animgan.ops.rigmap`),
 labels from sidecars, CMU description tables and the Bandai-Namco / Xia name rules, and the
 sample corpus's BVH rigs."""
+
 from __future__ import annotations
 
 import functools
@@ -13,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
 from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_source, register
 from animgan.core import skeleton as sk
 from animgan.core.files import file_version
@@ -22,14 +25,13 @@ from animgan.ops import rigmap
 from animgan.ops.bvh_kinematics import FK_CHUNK_FRAMES, forward
 from animgan.ops.canonical_bvh import canonical_hierarchy
 from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, FOOT_PITCH_RANGE, SPINE_FRACTION, pitch_below_level
-from scipy.spatial.transform import Rotation
 
-MAX_COORD_M = 1.0e4               # a joint 10 km from the origin is corrupt data (as markersets)
+MAX_COORD_M = 1.0e4  # a joint 10 km from the origin is corrupt data (as markersets)
 
 # Length units a rig may be in, metres per unit.  "cmu" is the CMU ASF unit (1/0.45 inch) that
 # the cgspeed BVH conversion keeps.
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048, "cmu": 0.0254 / 0.45}
-TYPICAL_LEG_M = 0.86              # hip-to-ankle of an adult (0.49 H at H = 1.75 m)
+TYPICAL_LEG_M = 0.86  # hip-to-ankle of an adult (0.49 H at H = 1.75 m)
 
 
 def read(path: str | Path) -> Bvh:
@@ -80,9 +82,12 @@ def _check_humanoid(pts: dict[str, np.ndarray], proportions: dict[str, float], p
     angle = float(np.degrees(np.arccos(np.clip(np.median(cos), -1, 1))))
     long_limbs = max(proportions["trunk_to_leg"], proportions["arm_to_leg"]) >= 0.8
     if angle > 50 and long_limbs:
-        raise AdapterError(path, f"not a humanoid: the trunk is {angle:.0f} degrees from the legs' up direction "
-                                 f"(a horizontal body) and its proportions are not human (trunk/leg "
-                                 f"{proportions['trunk_to_leg']:.2f}, arm/leg {proportions['arm_to_leg']:.2f})")
+        raise AdapterError(
+            path,
+            f"not a humanoid: the trunk is {angle:.0f} degrees from the legs' up direction "
+            f"(a horizontal body) and its proportions are not human (trunk/leg "
+            f"{proportions['trunk_to_leg']:.2f}, arm/leg {proportions['arm_to_leg']:.2f})",
+        )
     hands = 0.5 * (pts["LeftHand"][:, 1] + pts["RightHand"][:, 1])
     leg = np.median(np.linalg.norm(legs_up, axis=1))
     if np.mean(hands - feet[:, 1] < 0.15 * leg) > 0.8 and long_limbs:
@@ -96,6 +101,7 @@ def rest_proportions(rig: rigmap.Rig, rmap: rigmap.RigMap) -> dict[str, float]:
 
     def length(*names):
         return sum(np.linalg.norm(rest[n[b]] - rest[n[a]]) for a, b in zip(names[:-1], names[1:]))
+
     leg = 0.5 * (length("LeftUpLeg", "LeftLeg", "LeftFoot") + length("RightUpLeg", "RightLeg", "RightFoot"))
     arm = 0.5 * (length("LeftArm", "LeftForeArm", "LeftHand") + length("RightArm", "RightForeArm", "RightHand"))
     chain = rmap.spine_chain or [n["Hips"], n["Neck"]]
@@ -121,14 +127,15 @@ def _to_metres(pos: np.ndarray, R: np.ndarray, scale: float, path) -> np.ndarray
         b = min(a + FK_CHUNK_FRAMES, len(pos))
         out[a:b] = np.einsum("ij,fnj->fni", R, pos[a:b, np.arange(pos.shape[1])]) * scale
         ok = np.abs(out[a:b]) <= MAX_COORD_M
-        if not ok.all():   # NaN fails too; corrupt numbers would overflow later
+        if not ok.all():  # NaN fails too; corrupt numbers would overflow later
             f = a + int(np.argwhere(~ok)[0, 0])
             raise AdapterError(path, f"frame {f}: a joint lies over {MAX_COORD_M:g} m from the origin (corrupt data)")
     return out
 
 
-def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str] | None = None,
-                up: str | None = None) -> tuple[dict[str, np.ndarray], dict]:
+def body_points(
+    bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str] | None = None, up: str | None = None
+) -> tuple[dict[str, np.ndarray], dict]:
     """World positions (metres, Y up) of the canonical body points, plus what was detected."""
     try:
         rig = analyse_rig(bvh, user_map)
@@ -141,15 +148,17 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
     n = {name: col[i] for name, i in rmap.nodes.items()}
     oriented = [rmap.nodes[j] for j in ("Head", "LeftHand", "RightHand")] if rig.forward is not None else []
     pos_nm, rot_nm = forward(bvh, used, oriented)
-    pos = pos_nm.transpose(1, 0, 2)                      # (F, U, 3)
+    pos = pos_nm.transpose(1, 0, 2)  # (F, U, 3)
     if up is None:
         R = detect_up(pos, rigmap.RigMap(n))
         up_axis = {0: "x", 1: "y", 2: "z"}[int(np.argmax(np.abs(R.T @ [0, 1, 0])))]
     else:
         R = {"y": np.eye(3), "z": Rotation.from_euler("x", -90, degrees=True).as_matrix()}[up.lower()]
         up_axis = up.lower()
-    leg = np.median(np.linalg.norm(pos[:, n["LeftLeg"]] - pos[:, n["LeftUpLeg"]], axis=1) +
-                    np.linalg.norm(pos[:, n["LeftFoot"]] - pos[:, n["LeftLeg"]], axis=1))
+    leg = np.median(
+        np.linalg.norm(pos[:, n["LeftLeg"]] - pos[:, n["LeftUpLeg"]], axis=1)
+        + np.linalg.norm(pos[:, n["LeftFoot"]] - pos[:, n["LeftLeg"]], axis=1)
+    )
     if not leg > 0:
         raise AdapterError(path, "legs have zero length")
     unit = unit or detect_unit(leg)
@@ -166,18 +175,27 @@ def body_points(bvh: Bvh, path, unit: str | None = None, user_map: dict[str, str
     # Virtual markers from joint orientations: the rest pose's forward carried by the head, and
     # up carried by each hand, so head yaw and hand roll survive (rest pose assumed upright).
     if rig.forward is not None:
-        grot = rot_nm.transpose(1, 0, 2, 3)              # (F, 3, 3, 3): head, left hand, right hand
-        markers = (("Head", "HeadFront", rig.forward), ("LeftHand", "LeftHandUp", rig.up),
-                   ("RightHand", "RightHandUp", rig.up))
+        grot = rot_nm.transpose(1, 0, 2, 3)  # (F, 3, 3, 3): head, left hand, right hand
+        markers = (
+            ("Head", "HeadFront", rig.forward),
+            ("LeftHand", "LeftHandUp", rig.up),
+            ("RightHand", "RightHandUp", rig.up),
+        )
         for k, (joint, point, local) in enumerate(markers):
             # with every channel at zero a BVH joint's world rotation is the identity, so the rest
             # direction is also the direction in the joint's own frame
             pts[point] = P[:, n[joint]] + 0.1 * np.einsum("ij,fjk,k->fi", R, grot[:, k], local)
     props = rig.proportions
     _check_humanoid(pts, props, path)
-    info = {"unit": unit, "up_axis": up_axis, "mapping": rmap.method, **{k: round(v, 3) for k, v in props.items()},
-            "source_leg_m": float(leg * scale), "root_scale": float(CANONICAL_LEG / (leg * scale)),
-            "joints": {k: bvh.names[v] for k, v in rmap.nodes.items()}}
+    info = {
+        "unit": unit,
+        "up_axis": up_axis,
+        "mapping": rmap.method,
+        **{k: round(v, 3) for k, v in props.items()},
+        "source_leg_m": float(leg * scale),
+        "root_scale": float(CANONICAL_LEG / (leg * scale)),
+        "joints": {k: bvh.names[v] for k, v in rmap.nodes.items()},
+    }
     return pts, info
 
 
@@ -186,21 +204,27 @@ class RigAnalysis:
     """What every take on one rig needs from it, worked out once per rig (a corpus shares one):
     the mapping, the nodes forward kinematics must reach, and rest-pose measures.  Shared
     between takes through a cache, so nothing here is edited after it is made."""
+
     rmap: rigmap.RigMap
-    used: tuple[int, ...]                  # mapped nodes and the spine chain, sorted
-    rest: np.ndarray                       # (N, 3) rest positions, read-only
+    used: tuple[int, ...]  # mapped nodes and the spine chain, sorted
+    rest: np.ndarray  # (N, 3) rest positions, read-only
     proportions: dict[str, float]
-    up: np.ndarray                         # rest-pose up (feet -> head), unit
-    forward: np.ndarray | None             # rest-pose facing direction, unit; None if undefined
-    foot_pitch: float | None               # Take.foot_pitch from a standing rest pose, else None
+    up: np.ndarray  # rest-pose up (feet -> head), unit
+    forward: np.ndarray | None  # rest-pose facing direction, unit; None if undefined
+    foot_pitch: float | None  # Take.foot_pitch from a standing rest pose, else None
 
 
 def analyse_rig(bvh: Bvh, user_map: dict[str, str] | None = None) -> RigAnalysis:
     """The rig analysis of a parsed file (raises rigmap.RigError for a rig that does not map).
     Mapping, rest pose and proportions cost 0.3 ms a take, repeated for every take of a
     corpus (measured)."""
-    return _analyse(tuple(bvh.names), tuple(bvh.parents), bvh.offsets.astype(np.float64).tobytes(),
-                    tuple(bvh.is_end), tuple(sorted(user_map.items())) if user_map else None)
+    return _analyse(
+        tuple(bvh.names),
+        tuple(bvh.parents),
+        bvh.offsets.astype(np.float64).tobytes(),
+        tuple(bvh.is_end),
+        tuple(sorted(user_map.items())) if user_map else None,
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -210,9 +234,15 @@ def _analyse(names, parents, offsets: bytes, is_end, user_map) -> RigAnalysis:
     rest = rig.rest_positions()
     rest.setflags(write=False)
     up = _rest_up(rest, rmap.nodes)
-    return RigAnalysis(rmap, tuple(sorted({*rmap.nodes.values(), *rmap.spine_chain})), rest,
-                       rest_proportions(rig, rmap), up, _rest_forward(rest, rmap.nodes),
-                       _rest_foot_pitch(rest, rmap.nodes, up))
+    return RigAnalysis(
+        rmap,
+        tuple(sorted({*rmap.nodes.values(), *rmap.spine_chain})),
+        rest,
+        rest_proportions(rig, rmap),
+        up,
+        _rest_forward(rest, rmap.nodes),
+        _rest_foot_pitch(rest, rmap.nodes, up),
+    )
 
 
 def _rest_foot_pitch(rest: np.ndarray, n: dict[str, int], up: np.ndarray) -> float | None:
@@ -224,7 +254,7 @@ def _rest_foot_pitch(rest: np.ndarray, n: dict[str, int], up: np.ndarray) -> flo
         if side + "ToeBase" not in n:
             return None
         leg = rest[n[side + "Foot"]] - rest[n[side + "UpLeg"]]
-        if np.dot(leg, up) > -np.cos(np.radians(30.0)) * np.linalg.norm(leg):   # CMU: 20, splayed
+        if np.dot(leg, up) > -np.cos(np.radians(30.0)) * np.linalg.norm(leg):  # CMU: 20, splayed
             return None
         pitches.append(float(pitch_below_level(rest[n[side + "Foot"]], rest[n[side + "ToeBase"]], up)))
     lo, hi = FOOT_PITCH_RANGE
@@ -260,8 +290,15 @@ def label_files(path: Path) -> list[Path]:
 def labels_for(path: Path) -> dict:
     """Labels and metadata from the file name and the files beside it."""
     stem = path.stem
-    out: dict = {"dataset": path.parent.name or "bvh", "label": None, "style": None, "subject": None,
-                 "text": [], "tags": [], "meta": {}}
+    out: dict = {
+        "dataset": path.parent.name or "bvh",
+        "label": None,
+        "style": None,
+        "subject": None,
+        "text": [],
+        "tags": [],
+        "meta": {},
+    }
     m = re.match(r"dataset-(\d+)_(.+?)_(.+)_(\d{3})$", stem)
     if m:  # Bandai-Namco: dataset-<n>_<content>_<style>_<take>
         out.update(dataset=f"bandai-namco-{m.group(1)}", label=m.group(2), style=m.group(3))
@@ -290,7 +327,7 @@ def labels_for(path: Path) -> dict:
             out["label"] = desc
             out["text"] = [desc]
         return out
-    side = path.with_suffix(".labels.json")   # animgan's own sidecar: {"label", "style", "subject"}
+    side = path.with_suffix(".labels.json")  # animgan's own sidecar: {"label", "style", "subject"}
     if is_file(side) and side.stat().st_size < 65536:
         try:
             meta = json.loads(side.read_text())
@@ -302,7 +339,7 @@ def labels_for(path: Path) -> dict:
             if meta.get("rig") is not None:
                 out["meta"]["sample_rig"] = str(meta["rig"])
             if isinstance(meta.get("take"), str) and meta["take"]:
-                out["meta"]["take_id"] = meta["take"]     # the take across files and formats (splits)
+                out["meta"]["take_id"] = meta["take"]  # the take across files and formats (splits)
             return out
     out["label"] = stem
     return out
@@ -340,6 +377,7 @@ def _cmu_table(csv_path: str, version: tuple[int, ...]) -> dict[tuple[int, int],
     """One description table, read once per build (keyed by size and mtime, so an edited table
     is read again): reading it for every take cost 13 ms a file on a CMU folder (profiled)."""
     import csv
+
     table = {}
     try:
         with open(csv_path, newline="", encoding="utf-8", errors="replace") as f:
@@ -348,13 +386,14 @@ def _cmu_table(csv_path: str, version: tuple[int, ...]) -> dict[tuple[int, int],
                     table[(int(row["Subject"]), int(row["Trial #"]))] = row["Motion Description"].strip()
                 except (KeyError, ValueError, TypeError, AttributeError):
                     continue
-    except (OSError, csv.Error):   # a damaged description table costs the labels, not the take
+    except (OSError, csv.Error):  # a damaged description table costs the labels, not the take
         return {}
     return table
 
 
-def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path | None = None,
-               up: str | None = None, **_: object) -> Iterator[Take]:
+def read_takes(
+    path: str | Path, unit: str | None = None, joint_map: str | Path | None = None, up: str | None = None, **_: object
+) -> Iterator[Take]:
     """The adapter entry point: one BVH file -> one take of body points."""
     path = Path(path)
     src = read_source(path)
@@ -365,23 +404,38 @@ def read_takes(path: str | Path, unit: str | None = None, joint_map: str | Path 
     except (ValueError, OSError) as e:
         raise AdapterError(path, f"joint mapping: {e}") from None
     pts, info = body_points(bvh, path, unit=unit, user_map=user_map, up=up)
-    pitch = analyse_rig(bvh, user_map).foot_pitch     # cached by body_points: no second analysis
+    pitch = analyse_rig(bvh, user_map).foot_pitch  # cached by body_points: no second analysis
     info["rest_foot_pitch_deg"] = None if pitch is None else round(float(np.degrees(pitch)), 1)
     n_frames, frame_time = bvh.n_frames, bvh.frame_time
-    del bvh   # the source-rate motion is not needed past here: free it while the take is retargeted
+    del bvh  # the source-rate motion is not needed past here: free it while the take is retargeted
     lab = labels_for(path)
     fps = 1.0 / frame_time
     prov = Provenance(
-        source="bvh", dataset=lab["dataset"], source_path=str(path), source_sha256=sha,
-        label=lab["label"], style=lab["style"], subject=lab["subject"], text=lab["text"],
-        tags=lab["tags"], meta={**lab["meta"], **info, "source_frames": n_frames},
+        source="bvh",
+        dataset=lab["dataset"],
+        source_path=str(path),
+        source_sha256=sha,
+        label=lab["label"],
+        style=lab["style"],
+        subject=lab["subject"],
+        text=lab["text"],
+        tags=lab["tags"],
+        meta={**lab["meta"], **info, "source_frames": n_frames},
     )
     warnings_ = []
     if fps < 5.0:
-        warnings_.append(f"{path}: Frame Time {frame_time:g} s is slower than 5 fps; the take is "
-                         "upsampled (check the exporter's frame time)")
-    yield Take(points=pts, times=np.arange(n_frames) * frame_time, source_fps=fps, provenance=prov,
-               warnings=warnings_, foot_pitch=pitch)
+        warnings_.append(
+            f"{path}: Frame Time {frame_time:g} s is slower than 5 fps; the take is "
+            "upsampled (check the exporter's frame time)"
+        )
+    yield Take(
+        points=pts,
+        times=np.arange(n_frames) * frame_time,
+        source_fps=fps,
+        provenance=prov,
+        warnings=warnings_,
+        foot_pitch=pitch,
+    )
 
 
 ADAPTER = register(Adapter(name="bvh", extensions=(".bvh",), read=read_takes, companions=label_files))
@@ -394,9 +448,22 @@ SAMPLE_RIGS = {
     "canonical": (None, "ZXY", "m", "y", False),
     "cmu": ({"Chest": "Spine1", "Spine": "LowerBack", "LeftShoulder": "LeftShoulder"}, "ZYX", "cmu", "y", False),
     "mixamo": ("mixamorig:", "XYZ", "cm", "y", False),
-    "bandai": ({"LeftShoulder": "Shoulder_L", "LeftArm": "UpperArm_L", "LeftForeArm": "LowerArm_L",
-                "LeftHand": "Hand_L", "LeftUpLeg": "UpperLeg_L", "LeftLeg": "LowerLeg_L",
-                "LeftFoot": "Foot_L", "LeftToeBase": "Toes_L"}, "YXZ", "cm", "z", True),
+    "bandai": (
+        {
+            "LeftShoulder": "Shoulder_L",
+            "LeftArm": "UpperArm_L",
+            "LeftForeArm": "LowerArm_L",
+            "LeftHand": "Hand_L",
+            "LeftUpLeg": "UpperLeg_L",
+            "LeftLeg": "LowerLeg_L",
+            "LeftFoot": "Foot_L",
+            "LeftToeBase": "Toes_L",
+        },
+        "YXZ",
+        "cm",
+        "z",
+        True,
+    ),
 }
 
 
@@ -422,7 +489,9 @@ def rig_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float, rig: s
     C = np.eye(3) if up == "y" else Rotation.from_euler("x", 90, degrees=True).as_matrix()  # Y-up -> Z-up
     joint_nodes = [i for i, e in enumerate(is_end) if not e]
     order_j = [sk.INDEX[names[i]] for i in joint_nodes]
-    m = Rotation.from_quat(np.asarray(rotations, dtype=np.float64)[:, order_j].reshape(-1, 4), scalar_first=True).as_matrix()
+    m = Rotation.from_quat(
+        np.asarray(rotations, dtype=np.float64)[:, order_j].reshape(-1, 4), scalar_first=True
+    ).as_matrix()
     m = C @ m @ C.T  # the same pose seen in the rig's axes
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -444,8 +513,15 @@ def rig_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float, rig: s
             channels.append(rot_names)
         cols.append(eul[:, k])
         k += 1
-    return Bvh([_rename(n, style) if not e else n for n, e in zip(names, is_end)], parents, offs,
-               channels, is_end, 1.0 / fps, np.concatenate(cols, axis=1))
+    return Bvh(
+        [_rename(n, style) if not e else n for n, e in zip(names, is_end)],
+        parents,
+        offs,
+        channels,
+        is_end,
+        1.0 / fps,
+        np.concatenate(cols, axis=1),
+    )
 
 
 def write_sample(motion, folder: Path) -> list[Path]:
@@ -455,6 +531,16 @@ def write_sample(motion, folder: Path) -> list[Path]:
     path = Path(folder) / f"{motion.name}.bvh"
     write(path, rig_bvh(motion.rotations, motion.root_position, motion.fps, rig))
     sidecar = path.with_suffix(".labels.json")
-    sidecar.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
-                                   "rig": rig}))
+    sidecar.write_text(
+        json.dumps(
+            {
+                "dataset": "animgan-sample",
+                "take": motion.name,
+                "label": motion.label,
+                "style": motion.style,
+                "subject": motion.subject,
+                "rig": rig,
+            }
+        )
+    )
     return [path, sidecar]

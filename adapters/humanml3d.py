@@ -14,6 +14,7 @@ A `<id>.labels.json` sidecar (animgan's own: dataset, label, style, subject, tak
 
 Read with `allow_pickle=False`: an object array is refused, never unpickled.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,23 +29,57 @@ from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
 FPS = 20.0
-JOINTS = ("pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
-          "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
-          "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist")
+JOINTS = (
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+)
 J = {n: i for i, n in enumerate(JOINTS)}
 # canonical body point <- SMPL joint (SMPL's "foot" is the ball of the foot; its collar the
 # sternal end of the clavicle); Spine and Chest are placed along pelvis-spine1-2-3-neck
 POINT_JOINTS = {
-    "Hips": "pelvis", "Neck": "neck", "Head": "head",
-    "LeftShoulder": "left_collar", "LeftArm": "left_shoulder", "LeftForeArm": "left_elbow", "LeftHand": "left_wrist",
-    "RightShoulder": "right_collar", "RightArm": "right_shoulder", "RightForeArm": "right_elbow",
+    "Hips": "pelvis",
+    "Neck": "neck",
+    "Head": "head",
+    "LeftShoulder": "left_collar",
+    "LeftArm": "left_shoulder",
+    "LeftForeArm": "left_elbow",
+    "LeftHand": "left_wrist",
+    "RightShoulder": "right_collar",
+    "RightArm": "right_shoulder",
+    "RightForeArm": "right_elbow",
     "RightHand": "right_wrist",
-    "LeftUpLeg": "left_hip", "LeftLeg": "left_knee", "LeftFoot": "left_ankle", "LeftToeBase": "left_foot",
-    "RightUpLeg": "right_hip", "RightLeg": "right_knee", "RightFoot": "right_ankle", "RightToeBase": "right_foot",
+    "LeftUpLeg": "left_hip",
+    "LeftLeg": "left_knee",
+    "LeftFoot": "left_ankle",
+    "LeftToeBase": "left_foot",
+    "RightUpLeg": "right_hip",
+    "RightLeg": "right_knee",
+    "RightFoot": "right_ankle",
+    "RightToeBase": "right_foot",
 }
 SPINE_CHAIN = ("pelvis", "spine1", "spine2", "spine3", "neck")
 SPLIT_FILES = {"train": "train.txt", "val": "val.txt", "test": "test.txt"}
-MAX_FRAMES = 1_000_000                 # 14 hours at 20 fps: a header beyond it is not a motion
+MAX_FRAMES = 1_000_000  # 14 hours at 20 fps: a header beyond it is not a motion
 MAX_TEXT_BYTES = 1 << 20
 MAX_LIST_BYTES = 64 << 20
 
@@ -95,8 +130,9 @@ def captions(path: Path) -> tuple[list[dict], list[str]]:
             warnings.append(f"{f}: line {k}: start/end are not numbers; caption kept for the whole motion")
             start = end = 0.0
         start, end = (0.0, 0.0) if not (np.isfinite(start) and np.isfinite(end)) else (start, end)
-        out.append({"text": parts[0].strip(), "tokens": parts[1].strip() if len(parts) > 1 else "",
-                    "start": start, "end": end})
+        out.append(
+            {"text": parts[0].strip(), "tokens": parts[1].strip() if len(parts) > 1 else "", "start": start, "end": end}
+        )
     return [c for c in out if c["text"]], warnings
 
 
@@ -149,38 +185,70 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     caps, warnings = captions(path)
     side = labels_sidecar(path)
     split = official_split(path)
-    meta = {"humanml3d_id": path.stem, "take_id": str(side.get("take") or take_id(path)),
-            "mirrored": path.stem != take_id(path), "source_frames": len(xyz),
-            "captions": [{k: c[k] for k in ("text", "start", "end")} for c in caps]}
+    meta = {
+        "humanml3d_id": path.stem,
+        "take_id": str(side.get("take") or take_id(path)),
+        "mirrored": path.stem != take_id(path),
+        "source_frames": len(xyz),
+        "captions": [{k: c[k] for k in ("text", "start", "end")} for c in caps],
+    }
     if split:
         meta["official_split"] = split
-    prov = Provenance(source="humanml3d", dataset=str(side.get("dataset") or "humanml3d"), source_path=str(path),
-                      source_sha256=sha256_file(path), label=side.get("label"), style=side.get("style"),
-                      subject=side.get("subject"), text=[c["text"] for c in caps], meta=meta)
-    yield Take(points=joints_to_points(xyz), times=np.arange(len(xyz)) / FPS, source_fps=FPS,
-               provenance=prov, warnings=warnings)
+    prov = Provenance(
+        source="humanml3d",
+        dataset=str(side.get("dataset") or "humanml3d"),
+        source_path=str(path),
+        source_sha256=sha256_file(path),
+        label=side.get("label"),
+        style=side.get("style"),
+        subject=side.get("subject"),
+        text=[c["text"] for c in caps],
+        meta=meta,
+    )
+    yield Take(
+        points=joints_to_points(xyz),
+        times=np.arange(len(xyz)) / FPS,
+        source_fps=FPS,
+        provenance=prov,
+        warnings=warnings,
+    )
 
 
 def companions(path: Path) -> list[Path]:
     """The captions, the official split lists and the labels sidecar: an edit relabels or
     re-splits the take."""
     root = dataset_root(path)
-    return ([root / "texts" / f"{path.stem}.txt", path.with_suffix(".labels.json")]
-            + [root / name for name in SPLIT_FILES.values()])
+    return [root / "texts" / f"{path.stem}.txt", path.with_suffix(".labels.json")] + [
+        root / name for name in SPLIT_FILES.values()
+    ]
 
 
-ADAPTER = register(Adapter(name="humanml3d", extensions=(".npy",), read=read_takes, sniff=sniff,
-                           companions=companions))
+ADAPTER = register(Adapter(name="humanml3d", extensions=(".npy",), read=read_takes, sniff=sniff, companions=companions))
 
 
 # ------------------------------------------------------------------------------ sample corpus
 SAMPLE_TAKE = "_01"
-_CANONICAL = {"pelvis": "Hips", "neck": "Neck", "head": "Head", "left_collar": "LeftShoulder",
-              "right_collar": "RightShoulder", "left_shoulder": "LeftArm", "right_shoulder": "RightArm",
-              "left_elbow": "LeftForeArm", "right_elbow": "RightForeArm", "left_wrist": "LeftHand",
-              "right_wrist": "RightHand", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg",
-              "left_knee": "LeftLeg", "right_knee": "RightLeg", "left_ankle": "LeftFoot",
-              "right_ankle": "RightFoot", "left_foot": "LeftToeBase", "right_foot": "RightToeBase"}
+_CANONICAL = {
+    "pelvis": "Hips",
+    "neck": "Neck",
+    "head": "Head",
+    "left_collar": "LeftShoulder",
+    "right_collar": "RightShoulder",
+    "left_shoulder": "LeftArm",
+    "right_shoulder": "RightArm",
+    "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm",
+    "left_wrist": "LeftHand",
+    "right_wrist": "RightHand",
+    "left_hip": "LeftUpLeg",
+    "right_hip": "RightUpLeg",
+    "left_knee": "LeftLeg",
+    "right_knee": "RightLeg",
+    "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot",
+    "left_foot": "LeftToeBase",
+    "right_foot": "RightToeBase",
+}
 
 
 def sample_joints(motion) -> np.ndarray:
@@ -189,9 +257,13 @@ def sample_joints(motion) -> np.ndarray:
     t = motion.times
     new_t = np.arange(0.0, t[-1] + 1e-9, 1.0 / FPS)
     spine = [pts["Hips"], pts["Spine"], pts["Chest"], pts["Neck"]]
-    named = dict({j: pts[c] for j, c in _CANONICAL.items()},
-                 spine1=pts["Spine"], spine2=along_chain(spine[1:3], 0.5), spine3=pts["Chest"])
-    xyz = np.stack([named[j] for j in JOINTS], axis=1)                    # (T, 22, 3)
+    named = dict(
+        {j: pts[c] for j, c in _CANONICAL.items()},
+        spine1=pts["Spine"],
+        spine2=along_chain(spine[1:3], 0.5),
+        spine3=pts["Chest"],
+    )
+    xyz = np.stack([named[j] for j in JOINTS], axis=1)  # (T, 22, 3)
     flat = xyz.reshape(len(t), -1)
     out = np.stack([np.interp(new_t, t, flat[:, k]) for k in range(flat.shape[1])], axis=1)
     return out.reshape(len(new_t), 22, 3).astype(np.float32)
@@ -210,9 +282,21 @@ def write_sample(motion, folder: Path) -> list[Path]:
         np.save(f, sample_joints(motion), allow_pickle=False)
     words = f"a person does a {motion.style} {motion.label}"
     text = texts_dir / f"{motion.name}.txt"
-    text.write_text(f"{words}#{'/'.join(words.split())}#0.0#0.0\n"
-                    f"someone performs {motion.label}#someone/performs/{motion.label}#0.0#0.0\n")
+    text.write_text(
+        f"{words}#{'/'.join(words.split())}#0.0#0.0\n"
+        f"someone performs {motion.label}#someone/performs/{motion.label}#0.0#0.0\n"
+    )
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label,
-                                "style": motion.style, "subject": motion.subject, "rig": "humanml3d-smpl22"}))
+    side.write_text(
+        json.dumps(
+            {
+                "dataset": "animgan-sample",
+                "take": motion.name,
+                "label": motion.label,
+                "style": motion.style,
+                "subject": motion.subject,
+                "rig": "humanml3d-smpl22",
+            }
+        )
+    )
     return [path, text, side]

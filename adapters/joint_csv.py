@@ -20,6 +20,7 @@ mapping's.
 Sniffing: the marker line, or a header with a time/frame column and at least three complete
 x/y/z triplets *and* a mapping file beside it; so other CSVs are never taken for joint CSVs.
 """
+
 from __future__ import annotations
 
 import io
@@ -48,8 +49,11 @@ _FRAME = {"frame", "frames", "frame#", "index", "frame_index"}
 
 
 def mapping_path(path: Path) -> Path | None:
-    for cand in (path.with_name(path.name + ".mapping.json"), path.with_suffix(".mapping.json"),
-                 path.parent / FOLDER_MAPPING):
+    for cand in (
+        path.with_name(path.name + ".mapping.json"),
+        path.with_suffix(".mapping.json"),
+        path.parent / FOLDER_MAPPING,
+    ):
         if is_file(cand):
             return cand
     return None
@@ -101,10 +105,11 @@ def load_mapping(path: Path) -> dict:
     if not isinstance(data, dict):
         raise AdapterError(path, f"mapping {mp.name}: a JSON object is expected")
     joints = data.get("joints")
-    if isinstance(joints, str):       # a shared joint table, named relative to this folder
+    if isinstance(joints, str):  # a shared joint table, named relative to this folder
         joints = _load_json(ms.safe_sidecar(path.parent, joints, path), path)
-    if joints is not None and not (isinstance(joints, dict) and all(
-            isinstance(k, str) and isinstance(v, str) for k, v in joints.items())):
+    if joints is not None and not (
+        isinstance(joints, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in joints.items())
+    ):
         raise AdapterError(path, f"mapping {mp.name}: 'joints' must map body points to column names")
     out = dict(data)
     out["joints"] = joints
@@ -121,12 +126,17 @@ def _load_json(p: Path, path: Path):
         raise AdapterError(path, f"mapping {p.name}: {str(e)[:120]}") from None
 
 
-def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
-                   joint_map: str | Path | None = None, fps: float | None = None,
-                   src: Source | None = None) -> tuple[dict, np.ndarray, float, dict]:
+def read_joint_csv(
+    path: Path,
+    unit: str | None = None,
+    up: str | None = None,
+    joint_map: str | Path | None = None,
+    fps: float | None = None,
+    src: Source | None = None,
+) -> tuple[dict, np.ndarray, float, dict]:
     """(canonical points (m, Y up), times, fps, info) of the file, or of `src` (its bytes as read once)."""
     mapping = load_mapping(path)
-    if joint_map and not mapping.get("joints"):   # the file's own mapping is the more specific
+    if joint_map and not mapping.get("joints"):  # the file's own mapping is the more specific
         user = _load_json(Path(joint_map), path)
         if not isinstance(user, dict):
             raise AdapterError(path, "joint_map must be a JSON object of body point -> joint name")
@@ -140,6 +150,7 @@ def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
         for line, nl in itertools.islice(ms.head_lines(path, text), 64):
             ends.append(nl)
             yield line
+
     h, header, _ = _header_line(lines(), path)
     if h < 0:
         raise AdapterError(path, "joint CSV: no header row")
@@ -150,14 +161,20 @@ def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
     joints = mapping.get("joints") or {n: n for n in retarget.BODY_POINTS}
     unknown = [k for k in joints if k not in retarget.BODY_POINTS]
     if unknown:
-        raise AdapterError(path, f"joint CSV mapping names unknown body points: {', '.join(unknown[:8])} "
-                                 f"(known: {', '.join(retarget.BODY_POINTS)})")
+        raise AdapterError(
+            path,
+            f"joint CSV mapping names unknown body points: {', '.join(unknown[:8])} "
+            f"(known: {', '.join(retarget.BODY_POINTS)})",
+        )
     lookup = {k.lower(): v for k, v in trip.items()}
     cols = {bp: lookup[j.lower()] for bp, j in joints.items() if j.lower() in lookup}
     miss = [n for n in retarget.REQUIRED if n not in cols]
     if miss:
-        raise AdapterError(path, f"joint CSV: no x/y/z columns for {', '.join(miss)}"
-                                 f" (mapped from {', '.join(joints.get(n, n) for n in miss[:6])})")
+        raise AdapterError(
+            path,
+            f"joint CSV: no x/y/z columns for {', '.join(miss)}"
+            f" (mapped from {', '.join(joints.get(n, n) for n in miss[:6])})",
+        )
     start = min(ends[h] + 1, len(text))
     # cheap first: a line too long (or with too many cells) for the header is refused before numpy
     ms.check_data_lines(path, text, start, len(text), len(header), h + 2)
@@ -169,16 +186,21 @@ def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
         raise AdapterError(path, f"joint CSV: fps {rate!r} is not a number") from None
     if tcol is None and fcol is None and rate is None:
         raise AdapterError(path, "joint CSV: no time or frame column and no fps")
-    stamps = data[:, tcol] if tcol is not None else (
-        (data[:, fcol] - data[0, fcol]) / rate if fcol is not None and rate else None)  # frame gaps kept
+    stamps = (
+        data[:, tcol]
+        if tcol is not None
+        else ((data[:, fcol] - data[0, fcol]) / rate if fcol is not None and rate else None)
+    )  # frame gaps kept
     times, rate = ms.frame_times(path, len(data), rate, stamps)
     pts = {bp: data[:, [c["x"], c["y"], c["z"]]] for bp, c in cols.items()}
     unit = unit or mapping.get("units")
     if unit:
         scale = ms.unit_scale(path, str(unit))
     else:
-        leg = np.nanmedian(np.linalg.norm(pts["LeftLeg"] - pts["LeftUpLeg"], axis=1)
-                           + np.linalg.norm(pts["LeftFoot"] - pts["LeftLeg"], axis=1))
+        leg = np.nanmedian(
+            np.linalg.norm(pts["LeftLeg"] - pts["LeftUpLeg"], axis=1)
+            + np.linalg.norm(pts["LeftFoot"] - pts["LeftLeg"], axis=1)
+        )
         if not np.isfinite(leg) or leg <= 0:
             raise AdapterError(path, "joint CSV: legs have no length; cannot detect the unit")
         unit = ms.detect_unit(float(leg))
@@ -186,13 +208,18 @@ def read_joint_csv(path: Path, unit: str | None = None, up: str | None = None,
     pts = {k: v * scale for k, v in pts.items()}
     pts, axis = ms.orient(path, pts, up or mapping.get("up"), "y")
     ms.check_points(path, pts)
-    info = {"unit": unit, "up_axis": axis, "mapping": mapping.get("_file"),
-            "columns": {bp: joints[bp] for bp in cols}}
+    info = {"unit": unit, "up_axis": axis, "mapping": mapping.get("_file"), "columns": {bp: joints[bp] for bp in cols}}
     return pts, times, rate, info
 
 
-def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
-               joint_map: str | Path | None = None, fps: float | None = None, **_: object) -> Iterator[Take]:
+def read_takes(
+    path: str | Path,
+    unit: str | None = None,
+    up: str | None = None,
+    joint_map: str | Path | None = None,
+    fps: float | None = None,
+    **_: object,
+) -> Iterator[Take]:
     """Adapter entry point: one joint CSV -> one take."""
     path = Path(path)
     src = read_source(path, limit=MAX_BYTES)
@@ -200,17 +227,28 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
     sha = src.sha256
     del src
     lab = labels_for(path)
-    prov = Provenance(source="joint_csv", dataset=lab["dataset"], source_path=str(path),
-                      source_sha256=sha, label=lab["label"], style=lab["style"],
-                      subject=lab["subject"], text=lab["text"], tags=lab["tags"],
-                      meta={**lab["meta"], **info, "source_frames": len(times)})
+    prov = Provenance(
+        source="joint_csv",
+        dataset=lab["dataset"],
+        source_path=str(path),
+        source_sha256=sha,
+        label=lab["label"],
+        style=lab["style"],
+        subject=lab["subject"],
+        text=lab["text"],
+        tags=lab["tags"],
+        meta={**lab["meta"], **info, "source_frames": len(times)},
+    )
     yield Take(points=pts, times=times, source_fps=rate, provenance=prov)
 
 
 def companions(path: Path) -> list[Path]:
     """The label files, every mapping candidate, and the joint table the mapping in use names."""
-    files = label_files(path) + [path.with_name(path.name + ".mapping.json"), path.with_suffix(".mapping.json"),
-                                 path.parent / FOLDER_MAPPING]
+    files = label_files(path) + [
+        path.with_name(path.name + ".mapping.json"),
+        path.with_suffix(".mapping.json"),
+        path.parent / FOLDER_MAPPING,
+    ]
     mp = mapping_path(path)
     try:
         joints = json.loads(mp.read_text()).get("joints") if mp and mp.stat().st_size <= MAX_MAPPING_BYTES else None
@@ -224,29 +262,41 @@ def companions(path: Path) -> list[Path]:
     return files
 
 
-ADAPTER = register(Adapter(name="joint_csv", extensions=(".csv",), read=read_takes, sniff=sniff,
-                           companions=companions))
+ADAPTER = register(Adapter(name="joint_csv", extensions=(".csv",), read=read_takes, sniff=sniff, companions=companions))
 
 
 # ------------------------------------------------------------------------------ sample corpus
 SAMPLE_TAKE = "_02"
 # A lab-style naming the mapping has to translate.
 SAMPLE_NAMES = {
-    "Hips": "pelvis", "Spine": "spine_low", "Chest": "spine_high", "Neck": "neck_base", "Head": "head",
-    "HeadTop": "head_top", "LeftShoulder": "l_clavicle", "LeftArm": "l_shoulder", "LeftForeArm": "l_elbow",
-    "LeftHand": "l_wrist", "LeftHandEnd": "l_fingertip", "LeftUpLeg": "l_hip", "LeftLeg": "l_knee",
-    "LeftFoot": "l_ankle", "LeftToeBase": "l_ball", "LeftToeEnd": "l_toetip",
+    "Hips": "pelvis",
+    "Spine": "spine_low",
+    "Chest": "spine_high",
+    "Neck": "neck_base",
+    "Head": "head",
+    "HeadTop": "head_top",
+    "LeftShoulder": "l_clavicle",
+    "LeftArm": "l_shoulder",
+    "LeftForeArm": "l_elbow",
+    "LeftHand": "l_wrist",
+    "LeftHandEnd": "l_fingertip",
+    "LeftUpLeg": "l_hip",
+    "LeftLeg": "l_knee",
+    "LeftFoot": "l_ankle",
+    "LeftToeBase": "l_ball",
+    "LeftToeEnd": "l_toetip",
 }
 for _k, _v in list(SAMPLE_NAMES.items()):
     if _k.startswith("Left"):
         SAMPLE_NAMES["Right" + _k[4:]] = "r_" + _v[2:]
 
 
-def format_joint_csv(motion, names: dict[str, str], scale: float, up: str, marker: bool,
-                     time_column: bool, spelling: str = "{}_{}") -> str:
+def format_joint_csv(
+    motion, names: dict[str, str], scale: float, up: str, marker: bool, time_column: bool, spelling: str = "{}_{}"
+) -> str:
     """Joint positions of a SampleMotion as a joint CSV (file units and axes)."""
     pts = motion.points()
-    to_file = ms.up_rotation(up).T                    # Y up -> the file's up axis
+    to_file = ms.up_rotation(up).T  # Y up -> the file's up axis
     order = [bp for bp in retarget.BODY_POINTS if bp in pts and bp in names]
     cols = [np.asarray(pts[bp]) @ to_file.T * scale for bp in order]
     T = len(motion.times)
@@ -273,7 +323,7 @@ def write_sample(motion, folder: Path) -> list[Path]:
     scale = 1.0 / ms.UNITS[units]
     path = Path(folder) / f"{motion.name}_joints.csv"
     text = format_joint_csv(motion, SAMPLE_NAMES, scale, up, marker, tcol, spell)
-    if v == 1:   # upper-case axis letters, as many tools write them
+    if v == 1:  # upper-case axis letters, as many tools write them
         first, _, rest = text.partition("\n")
         text = re.sub(r"\.([xyz])(?=,|$)", lambda m: "." + m.group(1).upper(), first) + "\n" + rest
     atomic_write_text(path, text)
@@ -283,6 +333,16 @@ def write_sample(motion, folder: Path) -> list[Path]:
     mp = path.with_suffix(".mapping.json")
     mp.write_text(json.dumps(mapping, indent=1))
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
-                                "rig": f"joint-csv-{units}-{up}up"}))
+    side.write_text(
+        json.dumps(
+            {
+                "dataset": "animgan-sample",
+                "take": motion.name,
+                "label": motion.label,
+                "style": motion.style,
+                "subject": motion.subject,
+                "rig": f"joint-csv-{units}-{up}up",
+            }
+        )
+    )
     return [path, mp, side]

@@ -1,11 +1,13 @@
 """The 2D -> 3D keypoint lifter as the 2D-keypoint adapters run it: the exported ONNX model
 (trained by `animgan train-lifter`, `animgan.pipeline.lifting`) under onnxruntime, so reading
 needs no torch."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+
 from animgan.core import onnx
 from animgan.ops.pose2d import INPUT_NAME, N_OUT, OUTPUT_NAME, OUTPUT_POINTS, normalise_2d, windows
 
@@ -27,8 +29,10 @@ class Lifter:
 
     def run(self, x: np.ndarray, batch: int = 8192) -> np.ndarray:
         """Normalised windows (N, W, 56) -> (N, 25, 3) hip-relative points."""
-        outs = [self.session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(x[i:i + batch], np.float32)})[0]
-                for i in range(0, len(x), batch)]
+        outs = [
+            self.session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(x[i : i + batch], np.float32)})[0]
+            for i in range(0, len(x), batch)
+        ]
         return np.concatenate(outs) if outs else np.zeros((0, N_OUT, 3), np.float32)
 
     def lift(self, kp: np.ndarray) -> np.ndarray:

@@ -10,6 +10,7 @@ Subject measurements the rules need (knee, ankle and elbow widths, marker diamet
 file when it has them (C3D PROCESSING parameters, as Nexus writes them) and are otherwise
 estimated from segment lengths with adult proportions (`DEFAULT_WIDTH_RATIOS`).
 """
+
 from __future__ import annotations
 
 import csv
@@ -25,19 +26,34 @@ from animgan.adapters.base import AdapterError
 from animgan.core import skeleton as sk
 
 UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
-UNIT_WORDS = {"meters": "m", "metres": "m", "meter": "m", "m": "m", "centimeters": "cm",
-              "centimetres": "cm", "cm": "cm", "millimeters": "mm", "millimetres": "mm", "mm": "mm",
-              "inches": "in", "in": "in", "feet": "ft", "ft": "ft", "dm": "dm"}
-MAX_VALUES = 400_000_000          # frames x columns, checked before parsing the numbers
-MAX_COORD_M = 1.0e4               # a body point 10 km from the origin is corrupt data
+UNIT_WORDS = {
+    "meters": "m",
+    "metres": "m",
+    "meter": "m",
+    "m": "m",
+    "centimeters": "cm",
+    "centimetres": "cm",
+    "cm": "cm",
+    "millimeters": "mm",
+    "millimetres": "mm",
+    "mm": "mm",
+    "inches": "in",
+    "in": "in",
+    "feet": "ft",
+    "ft": "ft",
+    "dm": "dm",
+}
+MAX_VALUES = 400_000_000  # frames x columns, checked before parsing the numbers
+MAX_COORD_M = 1.0e4  # a body point 10 km from the origin is corrupt data
 # Cheap bounds checked before a line is split into cells or parsed: a data cell is a number or
 # empty ("-1234.5678901234567" is 18 characters; 64 is generous), so a line of more than 64
 # characters per header column is no data row; a header row past 1 MiB (~40,000 columns of
 # 25-character names; Motive's full-body skeleton export has 767) is refused unsplit.
 MAX_CELL_CHARS = 64
 MAX_HEADER_LINE_CHARS = 1 << 20
-CHUNK_CHARS = 1 << 22             # data text is filled and parsed about 4 MB at a time
+CHUNK_CHARS = 1 << 22  # data text is filled and parsed about 4 MB at a time
 _NON_SPACE = re.compile(r"\S")
+
 
 # ------------------------------------------------------------------------------ small helpers
 def csv_cells(line: str, path=None) -> list[str]:
@@ -59,7 +75,7 @@ def unit_scale(path, word: str | None) -> float:
     return UNITS[UNIT_WORDS[key]]
 
 
-TYPICAL_LEG_M = 0.86              # hip-to-ankle of an adult (0.49 H at H = 1.75 m)
+TYPICAL_LEG_M = 0.86  # hip-to-ankle of an adult (0.49 H at H = 1.75 m)
 
 
 def detect_unit(leg_file_units: float) -> str:
@@ -79,7 +95,7 @@ def up_rotation(up: str) -> np.ndarray:
     if key == "y":
         return np.eye(3) if sign > 0 else np.diag([1.0, -1.0, -1.0])
     if key == "z" and sign > 0:
-        return Rotation.from_euler("x", -90, degrees=True).as_matrix()   # (x, y, z) -> (x, z, -y)
+        return Rotation.from_euler("x", -90, degrees=True).as_matrix()  # (x, y, z) -> (x, z, -y)
     r, _ = Rotation.align_vectors([[0.0, 1.0, 0.0]], [v])
     return r.as_matrix()
 
@@ -110,8 +126,9 @@ def head_lines(path, text: str, start: int = 0) -> Iterator[tuple[str, int]]:
         if nl < 0:
             if len(text) - pos > MAX_HEADER_LINE_CHARS:
                 line = text.count("\n", 0, pos) + 1
-                raise AdapterError(path, f"header line {line} is over {MAX_HEADER_LINE_CHARS} characters "
-                                         "(not a header row)")
+                raise AdapterError(
+                    path, f"header line {line} is over {MAX_HEADER_LINE_CHARS} characters (not a header row)"
+                )
             nl = len(text)
         yield text[pos:nl], nl
         pos = nl + 1
@@ -124,7 +141,7 @@ def check_data_lines(path, text: str, start: int, end: int, n_cols: int, first_l
     Line boundaries are found by window: rfind the last newline within the longest allowed line,
     so the loop steps a line's worth at a time, and a 200 MB line costs one failed search.  Cells
     are counted per ~4 MB chunk with str.count (a line is looked at only when a chunk has too many)."""
-    limit = n_cols * MAX_CELL_CHARS + 1          # + 1: a CR before the newline
+    limit = n_cols * MAX_CELL_CHARS + 1  # + 1: a CR before the newline
     pos = chunk = start
     while pos < end:
         if end - pos <= limit:
@@ -143,8 +160,11 @@ def _too_long(path, text: str, start: int, pos: int, end: int, n_cols: int, firs
     stop = text.find("\n", pos, end)
     size = (end if stop < 0 else stop) - pos
     line = first_line + text.count("\n", start, pos)
-    raise AdapterError(path, f"data line {line} is {size} characters: too long for the {n_cols} columns "
-                             f"the header names (at most {MAX_CELL_CHARS} characters a cell)")
+    raise AdapterError(
+        path,
+        f"data line {line} is {size} characters: too long for the {n_cols} columns "
+        f"the header names (at most {MAX_CELL_CHARS} characters a cell)",
+    )
 
 
 def _check_cells(path, text: str, start: int, a: int, b: int, n_cols: int, first_line: int) -> None:
@@ -155,12 +175,14 @@ def _check_cells(path, text: str, start: int, a: int, b: int, n_cols: int, first
     for k, ln in enumerate(text[a:b].split("\n")):
         if ln.count(",") >= n_cols:
             line = first_line + text.count("\n", start, a) + k
-            raise AdapterError(path, f"data line {line} has {ln.count(',') + 1} cells: more than the "
-                                     f"{n_cols} columns the header names")
+            raise AdapterError(
+                path, f"data line {line} has {ln.count(',') + 1} cells: more than the {n_cols} columns the header names"
+            )
 
 
-def numeric_block(path, text: str, first_line: int, n_cols: int | None = None,
-                  start: int = 0, end: int | None = None) -> np.ndarray:
+def numeric_block(
+    path, text: str, first_line: int, n_cols: int | None = None, start: int = 0, end: int | None = None
+) -> np.ndarray:
     """Comma-separated numbers text[start:end] -> (rows, cols) float array; empty cells -> NaN.
 
     Uses numpy's C parser (np.loadtxt) after writing "nan" into empty cells, so a ragged row or a
@@ -183,8 +205,7 @@ def numeric_block(path, text: str, first_line: int, n_cols: int | None = None,
     if n_rows * max(n_cols, 1) > MAX_VALUES:
         raise AdapterError(path, f"{n_rows} rows x {n_cols} columns exceeds the {MAX_VALUES}-value limit")
     try:
-        data = np.loadtxt(_filled_lines(text, start, end), delimiter=",", dtype=np.float64, ndmin=2,
-                          comments=None)
+        data = np.loadtxt(_filled_lines(text, start, end), delimiter=",", dtype=np.float64, ndmin=2, comments=None)
     except ValueError as e:
         raise AdapterError(path, _loadtxt_reason(str(e), first_line)) from None
     if check_cols and data.shape[1] != n_cols:
@@ -204,7 +225,7 @@ def _filled_lines(text: str, start: int, end: int) -> Iterator[str]:
         b = end if nl < 0 else nl + 1
         lines = _fill_empty(text[a:b]).split("\n")
         if b < end:
-            lines.pop()          # the empty piece after the chunk's last newline
+            lines.pop()  # the empty piece after the chunk's last newline
         yield from lines
         a = b
 
@@ -226,12 +247,13 @@ def _loadtxt_reason(msg: str, first_line: int) -> str:
     rows and from 0 for bad values)."""
     m = re.search(r"number of columns changed from (\d+) to (\d+) at row (\d+)", msg)
     if m:
-        return (f"ragged row: file line {first_line + int(m.group(3)) - 1} has {m.group(2)} cells, "
-                f"the rows before it {m.group(1)}")
+        return (
+            f"ragged row: file line {first_line + int(m.group(3)) - 1} has {m.group(2)} cells, "
+            f"the rows before it {m.group(1)}"
+        )
     m = re.search(r"could not convert string '(.*)' to float64 at row (\d+), column (\d+)", msg)
     if m:
-        return (f"non-numeric cell {m.group(1)[:40]!r} at file line {first_line + int(m.group(2))}, "
-                f"column {m.group(3)}")
+        return f"non-numeric cell {m.group(1)[:40]!r} at file line {first_line + int(m.group(2))}, column {m.group(3)}"
     return f"bad data block: {msg[:200]}"
 
 
@@ -247,8 +269,12 @@ def check_points(path, points: dict[str, np.ndarray]) -> None:
 
 def frame_times(path, n: int, fps: float | None, time_col: np.ndarray | None) -> tuple[np.ndarray, float]:
     """Frame times from a time column when it is usable, else from the rate."""
-    if time_col is not None and len(time_col) == n and np.isfinite(time_col).all() and (
-            n == 1 or np.all(np.diff(time_col) > 0)):
+    if (
+        time_col is not None
+        and len(time_col) == n
+        and np.isfinite(time_col).all()
+        and (n == 1 or np.all(np.diff(time_col) > 0))
+    ):
         t = np.asarray(time_col, dtype=np.float64)
         rate = fps if fps else (float((n - 1) / (t[-1] - t[0])) if n > 1 else 0.0)
         if rate and np.isfinite(rate) and rate > 0:
@@ -265,22 +291,37 @@ ARM = ("SHO", "ELB", "WRA", "WRB")
 LEG = ("THI", "KNE", "TIB", "ANK")
 PELVIS = ("LASI", "RASI")
 REQUIRED_MARKERS = HEAD + TORSO + PELVIS + tuple(s + m for s in "LR" for m in ARM + LEG)
-OPTIONAL_MARKERS = ("LPSI", "RPSI", "SACR", "RBAK", "LFIN", "RFIN", "LTOE", "RTOE", "LHEE", "RHEE",
-                    "LUPA", "RUPA", "LFRM", "RFRM")
+OPTIONAL_MARKERS = (
+    "LPSI",
+    "RPSI",
+    "SACR",
+    "RBAK",
+    "LFIN",
+    "RFIN",
+    "LTOE",
+    "RTOE",
+    "LHEE",
+    "RHEE",
+    "LUPA",
+    "RUPA",
+    "LFRM",
+    "RFRM",
+)
 
-MARKER_DIAMETER_M = 0.014            # Plug-in Gait's default marker diameter
+MARKER_DIAMETER_M = 0.014  # Plug-in Gait's default marker diameter
 # Segment width as a fraction of the segment length, for when the file has no measurement:
 # knee ~0.24 x thigh, ankle (malleoli) ~0.16 x shank, elbow ~0.22 x upper arm (adult averages,
 # about 103, 69 and 72 mm for a 1.75 m adult).
 DEFAULT_WIDTH_RATIOS = {"Knee": 0.24, "Ankle": 0.16, "Elbow": 0.22}
-PELVIC_DEPTH_M = 0.150               # the sample corpus's ASIS-to-PSIS distance
-HEAD_DROP = 0.55                     # head joint below the head-marker centre, x front-back spacing
-SHOULDER_DROP = 0.17                 # shoulder centre below SHO, x bi-acromial distance
+PELVIC_DEPTH_M = 0.150  # the sample corpus's ASIS-to-PSIS distance
+HEAD_DROP = 0.55  # head joint below the head-marker centre, x front-back spacing
+SHOULDER_DROP = 0.17  # shoulder centre below SHO, x bi-acromial distance
 
 
 @dataclass
 class Measurements:
     """Subject measurements in metres (None: estimate)."""
+
     knee_width: dict[str, float | None]
     ankle_width: dict[str, float | None]
     elbow_width: dict[str, float | None]
@@ -332,11 +373,10 @@ def chord(proximal: np.ndarray, plane_point: np.ndarray, marker: np.ndarray, d: 
     D = np.linalg.norm(proximal - marker, axis=-1, keepdims=True)
     w = -_unit(_perp(plane_point - marker, u))
     cos_a = np.clip(d / np.where(D > 1e-9, D, np.nan), -1.0, 1.0)
-    return marker + d * (cos_a * u + np.sqrt(1.0 - cos_a ** 2) * w)
+    return marker + d * (cos_a * u + np.sqrt(1.0 - cos_a**2) * w)
 
 
-def hinge_centre(proximal: np.ndarray, distal: np.ndarray, marker: np.ndarray, d: float,
-                 left: bool) -> np.ndarray:
+def hinge_centre(proximal: np.ndarray, distal: np.ndarray, marker: np.ndarray, d: float, left: bool) -> np.ndarray:
     """A hinge's centre J from the epicondyle marker M on its axis: |J - M| = d and the axis
     J->M perpendicular to both segments (J->proximal and J->distal), the two conditions Plug-in
     Gait's chord function imposes on one segment, applied to both.  Of the two mirror solutions
@@ -344,7 +384,7 @@ def hinge_centre(proximal: np.ndarray, distal: np.ndarray, marker: np.ndarray, d
     s = proximal - marker
     w = distal - marker
     ss, ww, sw = _dot(s, s), _dot(w, w), _dot(s, w)
-    det = ss * ww - sw ** 2
+    det = ss * ww - sw**2
     det = np.where(np.abs(det) > 1e-18, det, np.nan)
     # a = alpha s + beta w + gamma n with a.s = a.w = -d
     alpha = -d * (ww - sw) / det
@@ -445,8 +485,7 @@ def plugin_gait_points(m: dict[str, np.ndarray], meas: Measurements | None = Non
     return p
 
 
-def plugin_gait_markers(points: dict[str, np.ndarray], g: np.ndarray,
-                        meas: Measurements) -> dict[str, np.ndarray]:
+def plugin_gait_markers(points: dict[str, np.ndarray], g: np.ndarray, meas: Measurements) -> dict[str, np.ndarray]:
     """Virtual Plug-in Gait markers on the canonical body (the sample corpus's source).
 
     `points`: canonical joint positions by name (metres, Y up); `g`: world rotations (T, 21, 3, 3)
@@ -513,7 +552,7 @@ def plugin_gait_markers(points: dict[str, np.ndarray], g: np.ndarray,
         m[s + "ELB"] = points[side + "ForeArm"] + de * lat_e
         m[s + "UPA"] = 0.5 * (points[side + "Arm"] + points[side + "ForeArm"]) + 0.05 * lat_e
         m[s + "FRM"] = 0.5 * (points[side + "ForeArm"] + points[side + "Hand"]) + axis(side + "ForeArm", (0, 0.04, 0))
-        radial = axis(side + "Hand", (0, 0, 1))                      # thumb forward, palms down
+        radial = axis(side + "Hand", (0, 0, 1))  # thumb forward, palms down
         m[s + "WRA"] = points[side + "Hand"] + 0.03 * radial
         m[s + "WRB"] = points[side + "Hand"] - 0.03 * radial
         m[s + "FIN"] = points[side + "Hand"] + axis(side + "Hand", (sgn * 0.08, 0, 0))
@@ -530,8 +569,9 @@ def sample_measurements() -> Measurements:
     return Measurements({"L": k, "R": k}, {"L": a, "R": a}, {"L": e, "R": e})
 
 
-def pig_takes_points(path, labels: list[str], xyz: np.ndarray, scale: float,
-                     meas: Measurements | None = None) -> list[tuple[str, dict[str, np.ndarray]]]:
+def pig_takes_points(
+    path, labels: list[str], xyz: np.ndarray, scale: float, meas: Measurements | None = None
+) -> list[tuple[str, dict[str, np.ndarray]]]:
     """Marker columns (T, n, 3 in file units) -> [(subject, body points in metres, file axes)].
 
     Each subject with a full-body Plug-in Gait set gives one track; a file with none is refused,
@@ -544,21 +584,29 @@ def pig_takes_points(path, labels: list[str], xyz: np.ndarray, scale: float,
             if best is None or len(miss) < len(best[1]):
                 best = (subj, miss)
             continue
-        markers = {name: xyz[:, c] * scale for name, c in cols.items()
-                   if name in REQUIRED_MARKERS + OPTIONAL_MARKERS}
+        markers = {name: xyz[:, c] * scale for name, c in cols.items() if name in REQUIRED_MARKERS + OPTIONAL_MARKERS}
         found.append((subj, plugin_gait_points(markers, meas)))
     if not found:
         subj, miss = best if best else ("", list(REQUIRED_MARKERS))
         have = sorted(groups.get(subj, {}))
-        raise AdapterError(path, f"markers are not a full-body Plug-in Gait set, so no joint centres can be "
-                                 f"estimated: subject {subj or '(unnamed)'} lacks {describe_missing(miss)} "
-                                 f"(it has {len(have)} markers: {', '.join(have[:10])}{', ...' if len(have) > 10 else ''})")
+        raise AdapterError(
+            path,
+            f"markers are not a full-body Plug-in Gait set, so no joint centres can be "
+            f"estimated: subject {subj or '(unnamed)'} lacks {describe_missing(miss)} "
+            f"(it has {len(have)} markers: {', '.join(have[:10])}{', ...' if len(have) > 10 else ''})",
+        )
     return found
 
 
-REGIONS = {"head": HEAD, "thorax": TORSO, "pelvis": PELVIS + ("LPSI+RPSI or SACR",),
-           "left arm": tuple("L" + m for m in ARM), "right arm": tuple("R" + m for m in ARM),
-           "left leg": tuple("L" + m for m in LEG), "right leg": tuple("R" + m for m in LEG)}
+REGIONS = {
+    "head": HEAD,
+    "thorax": TORSO,
+    "pelvis": PELVIS + ("LPSI+RPSI or SACR",),
+    "left arm": tuple("L" + m for m in ARM),
+    "right arm": tuple("R" + m for m in ARM),
+    "left leg": tuple("L" + m for m in LEG),
+    "right leg": tuple("R" + m for m in LEG),
+}
 
 
 def describe_missing(miss: list[str]) -> str:

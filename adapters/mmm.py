@@ -47,6 +47,7 @@ Conventions, checked on the real motion KIT-ML 00001 (`/work/shared/data/kit/000
   markers on the lateral side: at the zero pose the palms face the thighs, so the back of the
   hand is lateral (-x on the left); that is the `HandUp` direction handed to retargeting.
 """
+
 from __future__ import annotations
 
 import io
@@ -64,8 +65,16 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from animgan.adapters.base import (Adapter, AdapterError, Source, is_file, read_bytes_checked, read_head, read_source,
-                                   register)
+from animgan.adapters.base import (
+    Adapter,
+    AdapterError,
+    Source,
+    is_file,
+    read_bytes_checked,
+    read_head,
+    read_source,
+    register,
+)
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_text, sha256_file
 from animgan.core.motion import Provenance, Take
@@ -80,51 +89,66 @@ except ImportError:  # pragma: no cover (defusedxml is pinned; see the report)
     class DefusedXmlException(ValueError):  # type: ignore[no-redef]
         pass
 
+
 MODEL_JSON = Path(__file__).with_name("mmm_model.json")
-MAX_XML_BYTES = 512 * 1024**2      # an ElementTree of this costs several times as much memory
+MAX_XML_BYTES = 512 * 1024**2  # an ElementTree of this costs several times as much memory
 MAX_SIDECAR_BYTES = 4 * 1024**2
 DEFAULT_HEIGHT_M = 1.75
 SAMPLE_FPS = 100.0
-SAMPLE_META_KEY = "animgan_sample"    # marks a `_meta.json` written by `write_sample`
+SAMPLE_META_KEY = "animgan_sample"  # marks a `_meta.json` written by `write_sample`
 
 # MMM (x, y, z) -> canonical (x, y, z): left -x -> +X, up +z -> +Y, forward +y -> +Z.
 MMM_TO_CANONICAL = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 
 # Body point -> the MMM node whose origin it is.
 BODY_NODES: dict[str, str] = {
-    "Hips": "root_joint", "Spine": "BPSegment_joint", "Chest": "BTSegment_joint",
-    "Neck": "collarSegment_joint", "Head": "BUNsegment_joint", "HeadTop": "HeadSegment_joint",
+    "Hips": "root_joint",
+    "Spine": "BPSegment_joint",
+    "Chest": "BTSegment_joint",
+    "Neck": "collarSegment_joint",
+    "Head": "BUNsegment_joint",
+    "HeadTop": "HeadSegment_joint",
 }
 for _s, _m in (("Left", "L"), ("Right", "R")):
-    BODY_NODES.update({
-        f"{_s}Arm": f"{_m}Ssegment_joint", f"{_s}ForeArm": f"{_m}Esegment_joint",
-        f"{_s}Hand": f"{_m}Wsegment_joint", f"{_s}HandEnd": f"{_s}HandSegment_joint",
-        f"{_s}UpLeg": f"{_m}Hsegment_joint", f"{_s}Leg": f"{_m}Ksegment_joint",
-        f"{_s}Foot": f"{_m}Asegment_joint", f"{_s}ToeBase": f"{_m}Fx_joint",
-    })
-EYE_NODES = ("LeftEyeSegmentY_joint", "RightEyeSegmentY_joint")   # midpoint: HeadFront
-SOLE_NODES = ("LeftFootHeight_joint", "RightFootHeight_joint")    # under the ankles
+    BODY_NODES.update(
+        {
+            f"{_s}Arm": f"{_m}Ssegment_joint",
+            f"{_s}ForeArm": f"{_m}Esegment_joint",
+            f"{_s}Hand": f"{_m}Wsegment_joint",
+            f"{_s}HandEnd": f"{_s}HandSegment_joint",
+            f"{_s}UpLeg": f"{_m}Hsegment_joint",
+            f"{_s}Leg": f"{_m}Ksegment_joint",
+            f"{_s}Foot": f"{_m}Asegment_joint",
+            f"{_s}ToeBase": f"{_m}Fx_joint",
+        }
+    )
+EYE_NODES = ("LeftEyeSegmentY_joint", "RightEyeSegmentY_joint")  # midpoint: HeadFront
+SOLE_NODES = ("LeftFootHeight_joint", "RightFootHeight_joint")  # under the ankles
 HAND_FRAME = {"Left": "LeftHandSegment_joint", "Right": "RightHandSegment_joint"}
 HAND_BACK = {"Left": np.array([-1.0, 0.0, 0.0]), "Right": np.array([1.0, 0.0, 0.0])}  # MMM local
 HAND_UP_M = 0.1
-KIT_FOOT_DOFS = ("LMrot_joint", "LFx_joint", "RMrot_joint", "RFx_joint")   # with the IK groups: KIT-ML's 44
+KIT_FOOT_DOFS = ("LMrot_joint", "LFx_joint", "RMrot_joint", "RFx_joint")  # with the IK groups: KIT-ML's 44
 
 # Canonical joint -> (MMM node where its DOF group starts, MMM node at the bone's far end); the
 # group's DOFs are the revolute nodes that follow the start node (used by the writer's IK).
 IK_GROUPS: dict[str, tuple[str, str]] = {
-    "Hips": ("root_joint", "BPSegment_joint"), "Spine": ("BPSegment_joint", "BTSegment_joint"),
-    "Chest": ("BTSegment_joint", "collarSegment_joint"), "Neck": ("BLNsegment_joint", "BUNsegment_joint"),
+    "Hips": ("root_joint", "BPSegment_joint"),
+    "Spine": ("BPSegment_joint", "BTSegment_joint"),
+    "Chest": ("BTSegment_joint", "collarSegment_joint"),
+    "Neck": ("BLNsegment_joint", "BUNsegment_joint"),
     "Head": ("BUNsegment_joint", "HeadSegment_joint"),
 }
 for _s, _m in (("Left", "L"), ("Right", "R")):
-    IK_GROUPS.update({
-        f"{_s}Arm": (f"{_m}Ssegment_joint", f"{_m}Esegment_joint"),
-        f"{_s}ForeArm": (f"{_m}Esegment_joint", f"{_m}Wsegment_joint"),
-        f"{_s}Hand": (f"{_m}Wsegment_joint", f"{_s}HandSegment_joint"),
-        f"{_s}UpLeg": (f"{_m}Hsegment_joint", f"{_m}Ksegment_joint"),
-        f"{_s}Leg": (f"{_m}Ksegment_joint", f"{_m}Asegment_joint"),
-        f"{_s}Foot": (f"{_m}Asegment_joint", f"{_m}Fx_joint"),
-    })
+    IK_GROUPS.update(
+        {
+            f"{_s}Arm": (f"{_m}Ssegment_joint", f"{_m}Esegment_joint"),
+            f"{_s}ForeArm": (f"{_m}Esegment_joint", f"{_m}Wsegment_joint"),
+            f"{_s}Hand": (f"{_m}Wsegment_joint", f"{_s}HandSegment_joint"),
+            f"{_s}UpLeg": (f"{_m}Hsegment_joint", f"{_m}Ksegment_joint"),
+            f"{_s}Leg": (f"{_m}Ksegment_joint", f"{_m}Asegment_joint"),
+            f"{_s}Foot": (f"{_m}Asegment_joint", f"{_m}Fx_joint"),
+        }
+    )
 
 
 class MmmFormatError(ValueError):
@@ -137,8 +161,9 @@ def parse_xml(path: str | os.PathLike, limit: int = MAX_XML_BYTES) -> ET.Element
     return parse_xml_bytes(read_bytes_checked(path, limit, " for XML"), path)
 
 
-def parse_xml_bytes(data: bytes, path: str | os.PathLike = "<bytes>", scan: bool = True,
-                    use_defused: bool = True) -> ET.Element:
+def parse_xml_bytes(
+    data: bytes, path: str | os.PathLike = "<bytes>", scan: bool = True, use_defused: bool = True
+) -> ET.Element:
     """Two independent guards (each can be switched off for its test): a byte scan refusing any
     DTD before parsing, and defusedxml refusing DTDs, entities and external references."""
     # UTF-16/32 would hide markup from the byte scan; MMM files are ASCII/UTF-8.
@@ -236,12 +261,15 @@ def build_model(model_xml: str | os.PathLike) -> dict:
         for c in d["children"]:
             if c in keep:
                 visit(c)
+
     visit(root_name)
     rest = _rest_positions(out_nodes)
     sole = 0.5 * (rest[SOLE_NODES[0]] + rest[SOLE_NODES[1]])
     ref_mm = float(rest[BODY_NODES["HeadTop"]][2] - sole[2])
-    frac = {k: round(float((rest[BODY_NODES[k]][2] - sole[2]) / ref_mm), 4)
-            for k in ("LeftUpLeg", "Neck", "Head", "LeftArm")}
+    frac = {
+        k: round(float((rest[BODY_NODES[k]][2] - sole[2]) / ref_mm), 4)
+        for k in ("LeftUpLeg", "Neck", "Head", "LeftArm")
+    }
     return {
         "about": "MMM reference-model kinematics used by animgan.adapters.mmm (generated by build_model)",
         "source_file": model_xml.name,
@@ -275,8 +303,8 @@ def write_model_json(model_xml: str | os.PathLike, out: Path = MODEL_JSON) -> No
 class Model:
     names: tuple[str, ...]
     parents: tuple[int, ...]
-    offsets_m: np.ndarray          # (N, 3) at a 1 m body
-    rotations: np.ndarray          # (N, 3, 3) fixed local rotations
+    offsets_m: np.ndarray  # (N, 3) at a 1 m body
+    rotations: np.ndarray  # (N, 3, 3) fixed local rotations
     axes: tuple[np.ndarray | None, ...]
     index: dict[str, int] = field(hash=False, compare=False)
 
@@ -304,8 +332,9 @@ def root_matrix(rpy: np.ndarray) -> np.ndarray:
     return Rotation.from_euler("ZYX", np.asarray(rpy)[:, ::-1]).as_matrix()
 
 
-def forward_kinematics(model: Model, q: dict[str, np.ndarray], root_pos_m: np.ndarray,
-                       root_rpy: np.ndarray, height_m: float) -> tuple[np.ndarray, list[np.ndarray]]:
+def forward_kinematics(
+    model: Model, q: dict[str, np.ndarray], root_pos_m: np.ndarray, root_rpy: np.ndarray, height_m: float
+) -> tuple[np.ndarray, list[np.ndarray]]:
     """World positions (F, N, 3) metres and rotations (N arrays of (F, 3, 3)) of the model's
     nodes, MMM axes.  `q` maps DOF names to (F,) angles; absent DOFs stay at zero.  Loops over
     nodes only; a node that neither turns nor carries a fixed rotation shares its parent's array."""
@@ -340,15 +369,15 @@ def axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 @dataclass
 class MmmMotion:
     name: str
-    layout: str                    # "1.x" or "2.x"
+    layout: str  # "1.x" or "2.x"
     model_file: str | None
     height_m: float | None
     mass_kg: float | None
     joint_names: list[str]
-    times: np.ndarray              # (F,)
-    root_position_mm: np.ndarray   # (F, 3)
-    root_rotation: np.ndarray      # (F, 3) roll, pitch, yaw (radians)
-    joint_positions: np.ndarray    # (F, J) radians
+    times: np.ndarray  # (F,)
+    root_position_mm: np.ndarray  # (F, 3)
+    root_rotation: np.ndarray  # (F, 3) roll, pitch, yaw (radians)
+    joint_positions: np.ndarray  # (F, J) radians
     n_motions: int = 1
     warnings: list[str] = field(default_factory=list)
 
@@ -369,10 +398,10 @@ def _numbers(texts: list[str | None], width: int, what: str) -> np.ndarray:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # older numpy: partial parse, caught below
             values = np.fromstring(joined, sep=" ") if joined.strip() else np.zeros(0)
-    except ValueError:   # numpy >= 2.3 raises on a token that is not a number
+    except ValueError:  # numpy >= 2.3 raises on a token that is not a number
         values = np.zeros(0)
     if values.size != counts.sum():
-        for k, t in enumerate(texts):   # error path only: name the frame
+        for k, t in enumerate(texts):  # error path only: name the frame
             try:
                 np.array(t.split(), dtype=np.float64)
             except ValueError:
@@ -403,7 +432,7 @@ def _model_info(motion: ET.Element) -> tuple[str | None, float | None, float | N
     if model is not None:
         model_file = model.get("path") or (model.findtext("File") or "").strip() or None
     cfg = motion.find("ModelProcessorConfig")
-    if cfg is None and model is not None:   # MMM 2.x keeps it inside <Model>
+    if cfg is None and model is not None:  # MMM 2.x keeps it inside <Model>
         cfg = model.find("ModelProcessorConfig")
     height = _float_text(cfg.find("Height")) if cfg is not None else None
     mass = _float_text(cfg.find("Mass")) if cfg is not None else None
@@ -441,10 +470,13 @@ def _parse_v1(motion: ET.Element) -> dict:
             k = next((i for i, f in enumerate(frames) if f.find(tag) is None), len(frames) - 1)
             raise MmmFormatError(f"frame {k}: no <{tag}> ({len(texts)} for {len(frames)} frames)")
         cols[tag] = texts
-    return {"names": names, "times": _numbers(cols["Timestep"], 1, "Timestep")[:, 0],
-            "root_pos": _numbers(cols["RootPosition"], 3, "RootPosition"),
-            "root_rot": _numbers(cols["RootRotation"], 3, "RootRotation"),
-            "q": _numbers(cols["JointPosition"], len(names), "JointPosition")}
+    return {
+        "names": names,
+        "times": _numbers(cols["Timestep"], 1, "Timestep")[:, 0],
+        "root_pos": _numbers(cols["RootPosition"], 3, "RootPosition"),
+        "root_rot": _numbers(cols["RootRotation"], 3, "RootRotation"),
+        "q": _numbers(cols["JointPosition"], len(names), "JointPosition"),
+    }
 
 
 def _measurements(sensor: ET.Element, what: str) -> tuple[list[ET.Element], np.ndarray]:
@@ -474,8 +506,10 @@ def _parse_v2(motion: ET.Element) -> dict:
     qcols: list[np.ndarray] = []
     for s in kin:
         cfg = s.find("Configuration")
-        jn = _unique_names([j.get("name") for j in (cfg.findall("Joint") if cfg is not None else [])],
-                           "Kinematic sensor <Configuration>")
+        jn = _unique_names(
+            [j.get("name") for j in (cfg.findall("Joint") if cfg is not None else [])],
+            "Kinematic sensor <Configuration>",
+        )
         kms, kt = _measurements(s, "Kinematic")
         q = _numbers([m.findtext("JointPosition") for m in kms], len(jn), "JointPosition")
         if len(kt) != len(times) or not np.allclose(kt, times, atol=1e-6):
@@ -486,8 +520,13 @@ def _parse_v2(motion: ET.Element) -> dict:
         names += jn
         qcols.append(q)
     _unique_names(names, "Kinematic sensors")
-    return {"names": names, "times": times, "root_pos": cols["RootPosition"],
-            "root_rot": cols["RootRotation"], "q": np.concatenate(qcols, axis=1)}
+    return {
+        "names": names,
+        "times": times,
+        "root_pos": cols["RootPosition"],
+        "root_rot": cols["RootRotation"],
+        "q": np.concatenate(qcols, axis=1),
+    }
 
 
 def parse_motion(root: ET.Element) -> MmmMotion:
@@ -505,9 +544,19 @@ def parse_motion(root: ET.Element) -> MmmMotion:
     if len(times) > 1 and not np.all(np.diff(times) > 0):
         k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
         raise MmmFormatError(f"frame {k}: Timestep {times[k]:g} does not increase (previous {times[k - 1]:g})")
-    out = MmmMotion(name=motion.get("name") or "", layout=layout, model_file=model_file, height_m=height,
-                    mass_kg=mass, joint_names=d["names"], times=times, root_position_mm=d["root_pos"],
-                    root_rotation=d["root_rot"], joint_positions=d["q"], n_motions=len(motions))
+    out = MmmMotion(
+        name=motion.get("name") or "",
+        layout=layout,
+        model_file=model_file,
+        height_m=height,
+        mass_kg=mass,
+        joint_names=d["names"],
+        times=times,
+        root_position_mm=d["root_pos"],
+        root_rotation=d["root_rot"],
+        joint_positions=d["q"],
+        n_motions=len(motions),
+    )
     if len(motions) > 1:
         out.warnings.append(f"{len(motions)} <Motion> elements: only the first ({out.name!r}) is read")
     return out
@@ -603,9 +652,16 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     times = m.times - m.times[0]
     fps = 1.0 / float(np.median(np.diff(times))) if len(times) > 1 else SAMPLE_FPS
     sm = re.fullmatch(r"(?:subject_id_)?(.+)", m.name) if m.name else None
-    meta = {"layout": m.layout, "motion_name": m.name, "model_file": m.model_file, "height_m": m.height_m,
-            "mass_kg": m.mass_kg, "source_frames": len(times), "n_motions": m.n_motions,
-            "time_offset_s": float(m.times[0])}
+    meta = {
+        "layout": m.layout,
+        "motion_name": m.name,
+        "model_file": m.model_file,
+        "height_m": m.height_m,
+        "mass_kg": m.mass_kg,
+        "source_frames": len(times),
+        "n_motions": m.n_motions,
+        "time_offset_s": float(m.times[0]),
+    }
     if side["kit_meta"] is not None:
         meta["kit_meta"] = side["kit_meta"]
     kit = re.fullmatch(r"\d{5}_mmm\.xml", path.name.lower()) is not None
@@ -613,9 +669,16 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     dataset = "kit-ml" if kit else "animgan-sample" if sample else (path.parent.name or "mmm")
     style = side["kit_meta"].get("style") if sample else None
     prov = Provenance(
-        source="mmm", dataset=dataset, source_path=str(path), source_sha256=sha,
-        label=side["label"], style=style if isinstance(style, str) else None,
-        subject=sm.group(1) if sm else None, text=side["text"], tags=side["tags"], meta=meta,
+        source="mmm",
+        dataset=dataset,
+        source_path=str(path),
+        source_sha256=sha,
+        label=side["label"],
+        style=style if isinstance(style, str) else None,
+        subject=sm.group(1) if sm else None,
+        text=side["text"],
+        tags=side["tags"],
+        meta=meta,
     )
     yield Take(points=pts, times=times, source_fps=fps, provenance=prov, warnings=m.warnings + notes)
 
@@ -636,15 +699,24 @@ def sidecar_files(path: Path) -> list[Path]:
     return [path.with_name(f"{stem}_annotations.json"), path.with_name(f"{stem}_meta.json")]
 
 
-ADAPTER = register(Adapter(name="mmm", extensions=("_mmm.xml", ".xml"), read=read_takes, sniff=sniff,
-                           companions=sidecar_files))
+ADAPTER = register(
+    Adapter(name="mmm", extensions=("_mmm.xml", ".xml"), read=read_takes, sniff=sniff, companions=sidecar_files)
+)
 
 
 # ------------------------------------------------------------------------------ writer + IK
 _CANON_BONE_END = {"Hips": "Spine", "Spine": "Chest", "Chest": "Neck", "Neck": "Head", "Head": "HeadTop"}
 for _s in ("Left", "Right"):
-    _CANON_BONE_END.update({f"{_s}Arm": f"{_s}ForeArm", f"{_s}ForeArm": f"{_s}Hand", f"{_s}Hand": f"{_s}HandEnd",
-                            f"{_s}UpLeg": f"{_s}Leg", f"{_s}Leg": f"{_s}Foot", f"{_s}Foot": f"{_s}ToeBase"})
+    _CANON_BONE_END.update(
+        {
+            f"{_s}Arm": f"{_s}ForeArm",
+            f"{_s}ForeArm": f"{_s}Hand",
+            f"{_s}Hand": f"{_s}HandEnd",
+            f"{_s}UpLeg": f"{_s}Leg",
+            f"{_s}Leg": f"{_s}Foot",
+            f"{_s}Foot": f"{_s}ToeBase",
+        }
+    )
 
 
 def _canonical_rest_dirs() -> dict[str, np.ndarray]:
@@ -676,8 +748,13 @@ def ik_plan(model_path: Path = MODEL_JSON) -> dict:
         if j != "Hips":
             k = i
             while True:  # the revolute nodes right after the start node, without a transform
-                nxt = [c for c in kids.get(k, []) if model.axes[c] is not None and
-                       np.allclose(model.rotations[c], np.eye(3)) and not np.any(model.offsets_m[c])]
+                nxt = [
+                    c
+                    for c in kids.get(k, [])
+                    if model.axes[c] is not None
+                    and np.allclose(model.rotations[c], np.eye(3))
+                    and not np.any(model.offsets_m[c])
+                ]
                 if len(nxt) != 1:
                     break
                 k = nxt[0]
@@ -701,7 +778,7 @@ def ik_plan(model_path: Path = MODEL_JSON) -> dict:
 def _resample(rotations: np.ndarray, root: np.ndarray, fps: float, new_fps: float) -> tuple[np.ndarray, np.ndarray]:
     t = np.arange(len(rotations)) / fps
     n = int(np.floor(t[-1] * new_fps + 1e-6)) + 1
-    new_t = np.minimum(np.arange(n) / new_fps, t[-1])   # never past the last source frame
+    new_t = np.minimum(np.arange(n) / new_fps, t[-1])  # never past the last source frame
     q = np.empty((len(new_t), sk.N_JOINTS, 4))
     for j in range(sk.N_JOINTS):  # loop over joints, each one vectorised over frames
         r = Rotation.from_quat(rotations[:, j], scalar_first=True)
@@ -710,8 +787,9 @@ def _resample(rotations: np.ndarray, root: np.ndarray, fps: float, new_fps: floa
     return q, p
 
 
-def canonical_to_mmm(rotations: np.ndarray, root_position: np.ndarray, model: Model | None = None
-                     ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+def canonical_to_mmm(
+    rotations: np.ndarray, root_position: np.ndarray, model: Model | None = None
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """Canonical local rotations + root (metres, Y up) -> the 44 KIT-ML joint angles by DOF
     name, root position (mm) and root rpy, for a body of the canonical height.
 
@@ -721,16 +799,24 @@ def canonical_to_mmm(rotations: np.ndarray, root_position: np.ndarray, model: Mo
     axes (elbow, wrist: 2 DOF; knee: 1) drop their share of the rotation."""
     model = model or load_model()
     plan = ik_plan()
-    G = kinematics.global_rotations(rotations)            # (F, 21, 3, 3) canonical world
+    G = kinematics.global_rotations(rotations)  # (F, 21, 3, 3) canonical world
     C = MMM_TO_CANONICAL
     F = len(G)
-    world = {j: C.T @ G[:, sk.INDEX[j]] @ p["A"] for j, p in plan.items()}   # MMM world
+    world = {j: C.T @ G[:, sk.INDEX[j]] @ p["A"] for j, p in plan.items()}  # MMM world
     angles: dict[str, np.ndarray] = {}
     rpy = Rotation.from_matrix(world["Hips"]).as_euler("ZYX")[:, ::-1]
     parent_of = {"Spine": "Hips", "Chest": "Spine", "Neck": "Chest", "Head": "Neck"}
     for side in ("Left", "Right"):
-        parent_of.update({side + "Arm": "Chest", side + "ForeArm": side + "Arm", side + "Hand": side + "ForeArm",
-                          side + "UpLeg": "Hips", side + "Leg": side + "UpLeg", side + "Foot": side + "Leg"})
+        parent_of.update(
+            {
+                side + "Arm": "Chest",
+                side + "ForeArm": side + "Arm",
+                side + "Hand": side + "ForeArm",
+                side + "UpLeg": "Hips",
+                side + "Leg": side + "UpLeg",
+                side + "Foot": side + "Leg",
+            }
+        )
     # The fixed rotations between a parent group's frame and the child's start node.
     _, rest_rot = forward_kinematics(model, {}, np.zeros((1, 3)), np.zeros((1, 3)), 1.0)
     for j, par in parent_of.items():
@@ -745,14 +831,21 @@ def canonical_to_mmm(rotations: np.ndarray, root_position: np.ndarray, model: Mo
             e = Rotation.from_matrix(local).as_euler(order)
         for k, n in enumerate(p["dofs"]):
             angles[n] = e[:, k]
-    root_mm = (np.asarray(root_position, dtype=np.float64) @ C) * 1000.0   # canonical -> MMM
-    for n in KIT_FOOT_DOFS:   # the metatarsal and toe joints are not driven: zero
+    root_mm = (np.asarray(root_position, dtype=np.float64) @ C) * 1000.0  # canonical -> MMM
+    for n in KIT_FOOT_DOFS:  # the metatarsal and toe joints are not driven: zero
         angles.setdefault(n, np.zeros(F))
     return angles, root_mm, rpy
 
 
-def format_mmm(name: str, times: np.ndarray, root_mm: np.ndarray, rpy: np.ndarray,
-               angles: dict[str, np.ndarray], height_m: float, mass_kg: float = 70.0) -> str:
+def format_mmm(
+    name: str,
+    times: np.ndarray,
+    root_mm: np.ndarray,
+    rpy: np.ndarray,
+    angles: dict[str, np.ndarray],
+    height_m: float,
+    mass_kg: float = 70.0,
+) -> str:
     """An MMM 1.x document (KIT-ML layout)."""
     names = sorted(angles)
     q = np.stack([angles[n] for n in names], axis=1)
@@ -766,14 +859,18 @@ def format_mmm(name: str, times: np.ndarray, root_mm: np.ndarray, rpy: np.ndarra
     out = io.StringIO()
     out.write("<?xml version='1.0'?>\n<MMM>\n")
     out.write(f"\t<Motion name={quoteattr(name)}>\n\t\t<Model>\n\t\t\t<File>mmm.xml</File>\n\t\t</Model>\n")
-    out.write(f"\t\t<ModelProcessorConfig type='Winter'>\n\t\t\t<Height>{height_m:g}</Height>\n"
-              f"\t\t\t<Mass>{mass_kg:g}</Mass>\n\t\t</ModelProcessorConfig>\n\t\t<JointOrder>\n")
+    out.write(
+        f"\t\t<ModelProcessorConfig type='Winter'>\n\t\t\t<Height>{height_m:g}</Height>\n"
+        f"\t\t\t<Mass>{mass_kg:g}</Mass>\n\t\t</ModelProcessorConfig>\n\t\t<JointOrder>\n"
+    )
     out.writelines(f"\t\t\t<Joint name={quoteattr(n)}/>\n" for n in names)
     out.write("\t\t</JointOrder>\n\t\t<MotionFrames>\n")
     out.writelines(
         f"\t\t\t<MotionFrame>\n\t\t\t\t<Timestep>{a}</Timestep>\n\t\t\t\t<RootPosition>{b}</RootPosition>\n"
         f"\t\t\t\t<RootRotation>{c}</RootRotation>\n\t\t\t\t<JointPosition>{d}</JointPosition>\n"
-        "\t\t\t</MotionFrame>\n" for a, b, c, d in zip(ts, rp, rr, jp))
+        "\t\t\t</MotionFrame>\n"
+        for a, b, c, d in zip(ts, rp, rr, jp)
+    )
     out.write("\t\t</MotionFrames>\n\t</Motion>\n</MMM>\n")
     return out.getvalue()
 
@@ -782,8 +879,12 @@ def write_sample(motion, folder: Path) -> list[Path]:
     """Sample-corpus writer: the motion at 100 Hz as an MMM 1.x file on the reference model's
     44 KIT-ML joints, plus `<name>_annotations.json` holding its label."""
     folder = Path(folder)
-    rot, root = _resample(np.asarray(motion.rotations, dtype=np.float64),
-                          np.asarray(motion.root_position, dtype=np.float64), motion.fps, SAMPLE_FPS)
+    rot, root = _resample(
+        np.asarray(motion.rotations, dtype=np.float64),
+        np.asarray(motion.root_position, dtype=np.float64),
+        motion.fps,
+        SAMPLE_FPS,
+    )
     angles, root_mm, rpy = canonical_to_mmm(rot, root)
     times = np.arange(len(rot)) / SAMPLE_FPS
     path = folder / f"{motion.name}_mmm.xml"

@@ -14,6 +14,7 @@ left is -X when they face the sensor, as on the public sample), but the camera i
 degrees down on the public sample), so each file is turned about the camera's X axis until the
 bodies' standing axis is vertical; facing and floor height are left to the retargeting stage.
 """
+
 from __future__ import annotations
 
 import re
@@ -30,22 +31,47 @@ from animgan.core.files import atomic_write_text
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
 from animgan.ops import kinematics, resample, retarget
-from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain  # the canonical Spine/Chest along hips -> neck
+from animgan.ops.retarget import (  # the canonical Spine/Chest along hips -> neck
+    CHEST_FRACTION,
+    SPINE_FRACTION,
+    along_chain,
+)
 
-FPS = 30.0                        # Kinect v2 skeleton stream
+FPS = 30.0  # Kinect v2 skeleton stream
 N_JOINTS = 25
 JOINT_FIELDS = 12
 BODY_FIELDS = 10
-MAX_BYTES = 512 * 1024**2         # NTU files are < 2 MB; refuse anything far larger before reading
-MAX_FRAMES = 1_000_000            # about 9 hours at 30 fps
-MAX_BODIES = 6                    # Kinect v2 tracks at most six bodies at once
-MAX_COORD_M = 100.0               # the sensor sees to about 8 m: a joint 100 m away is corrupt data
+MAX_BYTES = 512 * 1024**2  # NTU files are < 2 MB; refuse anything far larger before reading
+MAX_FRAMES = 1_000_000  # about 9 hours at 30 fps
+MAX_BODIES = 6  # Kinect v2 tracks at most six bodies at once
+MAX_COORD_M = 100.0  # the sensor sees to about 8 m: a joint 100 m away is corrupt data
 
 KINECT_JOINTS: tuple[str, ...] = (
-    "SpineBase", "SpineMid", "Neck", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft", "HandLeft",
-    "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft", "AnkleLeft",
-    "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight", "SpineShoulder", "HandTipLeft",
-    "ThumbLeft", "HandTipRight", "ThumbRight",
+    "SpineBase",
+    "SpineMid",
+    "Neck",
+    "Head",
+    "ShoulderLeft",
+    "ElbowLeft",
+    "WristLeft",
+    "HandLeft",
+    "ShoulderRight",
+    "ElbowRight",
+    "WristRight",
+    "HandRight",
+    "HipLeft",
+    "KneeLeft",
+    "AnkleLeft",
+    "FootLeft",
+    "HipRight",
+    "KneeRight",
+    "AnkleRight",
+    "FootRight",
+    "SpineShoulder",
+    "HandTipLeft",
+    "ThumbLeft",
+    "HandTipRight",
+    "ThumbRight",
 )
 K = {n: i for i, n in enumerate(KINECT_JOINTS)}
 
@@ -56,57 +82,217 @@ K = {n: i for i, n in enumerate(KINECT_JOINTS)}
 # the thumb-derived palm normal was not verified against anything), as are clavicles, which
 # Kinect does not track: the retargeting stage places them at its rest offset.
 POINT_JOINTS: dict[str, str] = {
-    "Hips": "SpineBase", "Neck": "SpineShoulder", "Head": "Neck", "HeadTop": "Head",
-    **{f"{s}{c}": f"{k}{s}" for s in ("Left", "Right") for c, k in (
-        ("Arm", "Shoulder"), ("ForeArm", "Elbow"), ("Hand", "Wrist"), ("HandEnd", "Hand"),
-        ("UpLeg", "Hip"), ("Leg", "Knee"), ("Foot", "Ankle"), ("ToeBase", "Foot"))},
+    "Hips": "SpineBase",
+    "Neck": "SpineShoulder",
+    "Head": "Neck",
+    "HeadTop": "Head",
+    **{
+        f"{s}{c}": f"{k}{s}"
+        for s in ("Left", "Right")
+        for c, k in (
+            ("Arm", "Shoulder"),
+            ("ForeArm", "Elbow"),
+            ("Hand", "Wrist"),
+            ("HandEnd", "Hand"),
+            ("UpLeg", "Hip"),
+            ("Leg", "Knee"),
+            ("Foot", "Ankle"),
+            ("ToeBase", "Foot"),
+        )
+    },
 }
 SPINE_CHAIN = ("SpineBase", "SpineMid", "SpineShoulder")
 
 # Noisy-body filter (microsoft/SGN, data/ntu/get_raw_denoised_data.py).
-NOISE_LEN_FRAMES = 11             # rule "length": a bodyID seen in <= 11 frames is noise
-SPREAD_WIDTH_RATIO = 0.8          # a frame is noisy when x-spread > 0.8 * y-spread (wider than tall)
-SPREAD_NOISY_RATIO = 0.69754      # rule "spread": drop a bodyID with >= this fraction of noisy frames
+NOISE_LEN_FRAMES = 11  # rule "length": a bodyID seen in <= 11 frames is noise
+SPREAD_WIDTH_RATIO = 0.8  # a frame is noisy when x-spread > 0.8 * y-spread (wider than tall)
+SPREAD_NOISY_RATIO = 0.69754  # rule "spread": drop a bodyID with >= this fraction of noisy frames
 MAX_ACTORS = 2
 
 # Cross-subject training performers: NTU120's 53 (Liu et al., TPAMI 2020); its first 20 are
 # NTU60's X-Sub list (FORMATS.md 1.4), so one list serves both benchmarks.
-XSUB_TRAIN = frozenset((1, 2, 4, 5, 8, 9, 13, 14, 15, 16, 17, 18, 19, 25, 27, 28, 31, 34, 35, 38, 45, 46,
-                        47, 49, 50, 52, 53, 54, 55, 56, 57, 58, 59, 70, 74, 78, 80, 81, 82, 83, 84, 85,
-                        86, 89, 91, 92, 93, 94, 95, 97, 98, 100, 103))
+XSUB_TRAIN = frozenset(
+    (
+        1,
+        2,
+        4,
+        5,
+        8,
+        9,
+        13,
+        14,
+        15,
+        16,
+        17,
+        18,
+        19,
+        25,
+        27,
+        28,
+        31,
+        34,
+        35,
+        38,
+        45,
+        46,
+        47,
+        49,
+        50,
+        52,
+        53,
+        54,
+        55,
+        56,
+        57,
+        58,
+        59,
+        70,
+        74,
+        78,
+        80,
+        81,
+        82,
+        83,
+        84,
+        85,
+        86,
+        89,
+        91,
+        92,
+        93,
+        94,
+        95,
+        97,
+        98,
+        100,
+        103,
+    )
+)
 MUTUAL = frozenset(range(50, 61)) | frozenset(range(106, 121))
 NAME_RE = re.compile(r"S(\d{3})C(\d{3})P(\d{3})R(\d{3})A(\d{3})")
-SAMPLE_SETUP = 901                # setup number animgan's own sample files use (NTU has S001-S032)
+SAMPLE_SETUP = 901  # setup number animgan's own sample files use (NTU has S001-S032)
 
 # A1-A120 from shahroudy/NTURGB-D README.md (trailing period dropped, apostrophes made ASCII).
 ACTIONS: tuple[str, ...] = (
-    "drink water", "eat meal/snack", "brushing teeth", "brushing hair", "drop", "pickup", "throw",
-    "sitting down", "standing up (from sitting position)", "clapping", "reading", "writing", "tear up paper",
-    "wear jacket", "take off jacket", "wear a shoe", "take off a shoe", "wear on glasses", "take off glasses",
-    "put on a hat/cap", "take off a hat/cap", "cheer up", "hand waving", "kicking something",
-    "reach into pocket", "hopping (one foot jumping)", "jump up", "make a phone call/answer phone",
-    "playing with phone/tablet", "typing on a keyboard", "pointing to something with finger",
-    "taking a selfie", "check time (from watch)", "rub two hands together", "nod head/bow", "shake head",
-    "wipe face", "salute", "put the palms together", "cross hands in front (say stop)", "sneeze/cough",
-    "staggering", "falling", "touch head (headache)", "touch chest (stomachache/heart pain)",
-    "touch back (backache)", "touch neck (neckache)", "nausea or vomiting condition",
-    "use a fan (with hand or paper)/feeling warm", "punching/slapping other person", "kicking other person",
-    "pushing other person", "pat on back of other person", "point finger at the other person",
-    "hugging other person", "giving something to other person", "touch other person's pocket", "handshaking",
-    "walking towards each other", "walking apart from each other", "put on headphone", "take off headphone",
-    "shoot at the basket", "bounce ball", "tennis bat swing", "juggling table tennis balls", "hush (quite)",
-    "flick hair", "thumb up", "thumb down", "make ok sign", "make victory sign", "staple book",
-    "counting money", "cutting nails", "cutting paper (using scissors)", "snapping fingers", "open bottle",
-    "sniff (smell)", "squat down", "toss a coin", "fold paper", "ball up paper", "play magic cube",
-    "apply cream on face", "apply cream on hand back", "put on bag", "take off bag",
-    "put something into a bag", "take something out of a bag", "open a box", "move heavy objects",
-    "shake fist", "throw up cap/hat", "hands up (both hands)", "cross arms", "arm circles", "arm swings",
-    "running on the spot", "butt kicks (kick backward)", "cross toe touch", "side kick", "yawn",
-    "stretch oneself", "blow nose", "hit other person with something", "wield knife towards other person",
-    "knock over other person (hit with body)", "grab other person's stuff",
-    "shoot at other person with a gun", "step on foot", "high-five", "cheers and drink",
-    "carry something with other person", "take a photo of other person", "follow other person",
-    "whisper in other person's ear", "exchange things with other person", "support somebody with hand",
+    "drink water",
+    "eat meal/snack",
+    "brushing teeth",
+    "brushing hair",
+    "drop",
+    "pickup",
+    "throw",
+    "sitting down",
+    "standing up (from sitting position)",
+    "clapping",
+    "reading",
+    "writing",
+    "tear up paper",
+    "wear jacket",
+    "take off jacket",
+    "wear a shoe",
+    "take off a shoe",
+    "wear on glasses",
+    "take off glasses",
+    "put on a hat/cap",
+    "take off a hat/cap",
+    "cheer up",
+    "hand waving",
+    "kicking something",
+    "reach into pocket",
+    "hopping (one foot jumping)",
+    "jump up",
+    "make a phone call/answer phone",
+    "playing with phone/tablet",
+    "typing on a keyboard",
+    "pointing to something with finger",
+    "taking a selfie",
+    "check time (from watch)",
+    "rub two hands together",
+    "nod head/bow",
+    "shake head",
+    "wipe face",
+    "salute",
+    "put the palms together",
+    "cross hands in front (say stop)",
+    "sneeze/cough",
+    "staggering",
+    "falling",
+    "touch head (headache)",
+    "touch chest (stomachache/heart pain)",
+    "touch back (backache)",
+    "touch neck (neckache)",
+    "nausea or vomiting condition",
+    "use a fan (with hand or paper)/feeling warm",
+    "punching/slapping other person",
+    "kicking other person",
+    "pushing other person",
+    "pat on back of other person",
+    "point finger at the other person",
+    "hugging other person",
+    "giving something to other person",
+    "touch other person's pocket",
+    "handshaking",
+    "walking towards each other",
+    "walking apart from each other",
+    "put on headphone",
+    "take off headphone",
+    "shoot at the basket",
+    "bounce ball",
+    "tennis bat swing",
+    "juggling table tennis balls",
+    "hush (quite)",
+    "flick hair",
+    "thumb up",
+    "thumb down",
+    "make ok sign",
+    "make victory sign",
+    "staple book",
+    "counting money",
+    "cutting nails",
+    "cutting paper (using scissors)",
+    "snapping fingers",
+    "open bottle",
+    "sniff (smell)",
+    "squat down",
+    "toss a coin",
+    "fold paper",
+    "ball up paper",
+    "play magic cube",
+    "apply cream on face",
+    "apply cream on hand back",
+    "put on bag",
+    "take off bag",
+    "put something into a bag",
+    "take something out of a bag",
+    "open a box",
+    "move heavy objects",
+    "shake fist",
+    "throw up cap/hat",
+    "hands up (both hands)",
+    "cross arms",
+    "arm circles",
+    "arm swings",
+    "running on the spot",
+    "butt kicks (kick backward)",
+    "cross toe touch",
+    "side kick",
+    "yawn",
+    "stretch oneself",
+    "blow nose",
+    "hit other person with something",
+    "wield knife towards other person",
+    "knock over other person (hit with body)",
+    "grab other person's stuff",
+    "shoot at other person with a gun",
+    "step on foot",
+    "high-five",
+    "cheers and drink",
+    "carry something with other person",
+    "take a photo of other person",
+    "follow other person",
+    "whisper in other person's ear",
+    "exchange things with other person",
+    "support somebody with hand",
     "finger-guessing game (playing rock-paper-scissors)",
 )
 
@@ -126,20 +312,21 @@ def missing_skeletons() -> frozenset[str]:
 @dataclass
 class Skeleton:
     """A parsed file, one row per body block (a body in one frame), in file order."""
+
     n_frames: int
-    body_ids: np.ndarray      # (B,) str: Kinect tracking ids
-    frames: np.ndarray        # (B,) int: frame index of each block
-    body_info: np.ndarray     # (B, 9) float: body-line fields 2..10
-    joints: np.ndarray        # (B, 25, 12) float
+    body_ids: np.ndarray  # (B,) str: Kinect tracking ids
+    frames: np.ndarray  # (B,) int: frame index of each block
+    body_info: np.ndarray  # (B, 9) float: body-line fields 2..10
+    joints: np.ndarray  # (B, 25, 12) float
 
 
 def parse(text: str) -> Skeleton:
     """Parse `.skeleton` text.  Raises NtuFormatError with a precise reason."""
     data = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
-    ws = (data == 32) | ((data >= 9) & (data <= 13))          # C isspace, as np.fromstring uses
+    ws = (data == 32) | ((data >= 9) & (data <= 13))  # C isspace, as np.fromstring uses
     padded = np.ones(len(ws) + 2, dtype=bool)
     padded[1:-1] = ws
-    edge = np.flatnonzero(padded[1:] != padded[:-1])            # token starts and ends, alternating
+    edge = np.flatnonzero(padded[1:] != padded[:-1])  # token starts and ends, alternating
     if edge.size == 0:
         raise NtuFormatError("no data (empty file)")
     starts, ends = edge[::2], edge[1::2]
@@ -156,20 +343,22 @@ def parse(text: str) -> Skeleton:
     if n_tok[0] != 1:
         raise NtuFormatError(f"{where(0)}: expected the frame count alone, found {n_tok[0]} fields")
     try:
-        n_frames = int(text[starts[0]:ends[0]]) if text.isascii() else int(data[starts[0]:ends[0]].tobytes())
+        n_frames = int(text[starts[0] : ends[0]]) if text.isascii() else int(data[starts[0] : ends[0]].tobytes())
     except ValueError:
-        raise NtuFormatError(f"{where(0)}: frame count {data[starts[0]:ends[0]].tobytes()[:40]!r} "
-                             "is not an integer") from None
+        raise NtuFormatError(
+            f"{where(0)}: frame count {data[starts[0] : ends[0]].tobytes()[:40]!r} is not an integer"
+        ) from None
     # Each frame needs at least its body-count line, two bytes: a larger count is a lie.
     if not 0 <= n_frames <= min(MAX_FRAMES, len(data) // 2):
-        raise NtuFormatError(f"frame count {n_frames} is impossible for a {len(data)}-byte file "
-                             f"(limit {MAX_FRAMES})")
+        raise NtuFormatError(f"frame count {n_frames} is impossible for a {len(data)}-byte file (limit {MAX_FRAMES})")
     bad = np.flatnonzero((n_tok != 1) & (n_tok != BODY_FIELDS) & (n_tok != JOINT_FIELDS))
     if bad.size:
         k = int(bad[0])
         hint = " (truncated file?)" if k == n_lines - 1 else ""
-        raise NtuFormatError(f"{where(k)} has {n_tok[k]} fields; a count line has 1, a body line "
-                             f"{BODY_FIELDS}, a joint line {JOINT_FIELDS}{hint}")
+        raise NtuFormatError(
+            f"{where(k)} has {n_tok[k]} fields; a count line has 1, a body line "
+            f"{BODY_FIELDS}, a joint line {JOINT_FIELDS}{hint}"
+        )
 
     values = _numbers(text, data, starts, ends, line_of_tok)
     body = np.flatnonzero(n_tok == BODY_FIELDS)
@@ -182,18 +371,23 @@ def parse(text: str) -> Skeleton:
     n_joints = values[first_tok[nj_line]]
     if (n_joints != N_JOINTS).any():
         k = int(np.argmax(n_joints != N_JOINTS))
-        raise NtuFormatError(f"{where(int(nj_line[k]))}: body has {n_joints[k]:g} joints; Kinect v2 "
-                             f"bodies have {N_JOINTS}")
+        raise NtuFormatError(
+            f"{where(int(nj_line[k]))}: body has {n_joints[k]:g} joints; Kinect v2 bodies have {N_JOINTS}"
+        )
     is_joint = np.concatenate([[0], np.cumsum(n_tok == JOINT_FIELDS)])
     block_end = body + 2 + N_JOINTS
     if body.size and block_end[-1] > n_lines:
-        raise NtuFormatError(f"{where(int(body[-1]))}: the last body has "
-                             f"{n_lines - int(body[-1]) - 2} of {N_JOINTS} joint lines (truncated file?)")
+        raise NtuFormatError(
+            f"{where(int(body[-1]))}: the last body has "
+            f"{n_lines - int(body[-1]) - 2} of {N_JOINTS} joint lines (truncated file?)"
+        )
     short = is_joint[block_end] - is_joint[body + 2] != N_JOINTS
     if short.any():
         k = int(body[short][0])
-        raise NtuFormatError(f"{where(k)}: body has {is_joint[block_end[short][0]] - is_joint[k + 2]} "
-                             f"joint lines before the next count or body line, expected {N_JOINTS}")
+        raise NtuFormatError(
+            f"{where(k)}: body has {is_joint[block_end[short][0]] - is_joint[k + 2]} "
+            f"joint lines before the next count or body line, expected {N_JOINTS}"
+        )
     if is_joint[-1] != N_JOINTS * body.size:
         inside = np.zeros(n_lines + 1, dtype=np.int32)
         np.add.at(inside, body + 2, 1)
@@ -212,14 +406,14 @@ def parse(text: str) -> Skeleton:
     n_bodies = values[first_tok[header]]
     if (n_bodies != np.round(n_bodies)).any() or (n_bodies < 0).any() or (n_bodies > MAX_BODIES).any():
         k = int(np.argmax((n_bodies != np.round(n_bodies)) | (n_bodies < 0) | (n_bodies > MAX_BODIES)))
-        raise NtuFormatError(f"{where(int(header[k]))}: frame {k} has body count {n_bodies[k]:g} "
-                             f"(Kinect v2 tracks 0 to {MAX_BODIES})")
+        raise NtuFormatError(
+            f"{where(int(header[k]))}: frame {k} has body count {n_bodies[k]:g} (Kinect v2 tracks 0 to {MAX_BODIES})"
+        )
     found = np.diff(np.searchsorted(body, np.concatenate([header, [n_lines]])))
     wrong = found != n_bodies
     if wrong.any():
         k = int(np.argmax(wrong))
-        raise NtuFormatError(f"{where(int(header[k]))}: frame {k} says {n_bodies[k]:g} bodies, "
-                             f"{found[k]} follow")
+        raise NtuFormatError(f"{where(int(header[k]))}: frame {k} says {n_bodies[k]:g} bodies, {found[k]} follow")
     if body.size == 0:
         raise NtuFormatError(f"no bodies in any of the {n_frames} frames")
 
@@ -231,19 +425,25 @@ def parse(text: str) -> Skeleton:
     state = joints[..., 11]
     if not np.isin(state, (0.0, 1.0, 2.0)).all():
         b, j = np.argwhere(~np.isin(state, (0.0, 1.0, 2.0)))[0]
-        raise NtuFormatError(f"{where(int(body[b]) + 2 + int(j))}: joint trackingState {state[b, j]:g} "
-                             "(expected 0, 1 or 2)")
+        raise NtuFormatError(
+            f"{where(int(body[b]) + 2 + int(j))}: joint trackingState {state[b, j]:g} (expected 0, 1 or 2)"
+        )
     far = ~(np.abs(joints[..., :3]) <= MAX_COORD_M)
-    if far.any():   # corrupt numbers: they would overflow the retargeting's geometry
+    if far.any():  # corrupt numbers: they would overflow the retargeting's geometry
         b, j = np.argwhere(far.any(axis=-1))[0]
-        raise NtuFormatError(f"{where(int(body[b]) + 2 + int(j))}: joint position over {MAX_COORD_M:g} m "
-                             "from the camera (corrupt data)")
-    return Skeleton(n_frames, _body_ids(data, starts[body_tok], ends[body_tok], src_line[body]),
-                    frame_of.astype(np.int64), info, joints)
+        raise NtuFormatError(
+            f"{where(int(body[b]) + 2 + int(j))}: joint position over {MAX_COORD_M:g} m from the camera (corrupt data)"
+        )
+    return Skeleton(
+        n_frames,
+        _body_ids(data, starts[body_tok], ends[body_tok], src_line[body]),
+        frame_of.astype(np.int64),
+        info,
+        joints,
+    )
 
 
-def _numbers(text: str, data: np.ndarray, starts: np.ndarray, ends: np.ndarray,
-             line_of_tok: np.ndarray) -> np.ndarray:
+def _numbers(text: str, data: np.ndarray, starts: np.ndarray, ends: np.ndarray, line_of_tok: np.ndarray) -> np.ndarray:
     """Every token as float64, in one C call; the first bad token is located only on failure."""
     try:
         values = np.fromstring(text, sep=" ") if text.isascii() else None
@@ -251,7 +451,7 @@ def _numbers(text: str, data: np.ndarray, starts: np.ndarray, ends: np.ndarray,
         values = None
     if values is not None and len(values) == len(starts) and np.isfinite(values).all():
         return values
-    for k, (a, b) in enumerate(zip(starts, ends)):   # error path only
+    for k, (a, b) in enumerate(zip(starts, ends)):  # error path only
         tok = data[a:b].tobytes()
         try:
             v = float(tok)
@@ -293,11 +493,12 @@ def parse_source(src: Source) -> Skeleton:
 @dataclass
 class Body:
     """One tracking id over the frames it is seen in."""
+
     body_id: str
-    frames: np.ndarray        # (n,) increasing frame indices
-    xyz: np.ndarray           # (n, 25, 3) camera space, metres
-    state: np.ndarray         # (n, 25) 0 not tracked, 1 inferred, 2 tracked
-    motion: float             # sum over x, y, z of the variance of all its joint coordinates
+    frames: np.ndarray  # (n,) increasing frame indices
+    xyz: np.ndarray  # (n, 25, 3) camera space, metres
+    state: np.ndarray  # (n, 25) 0 not tracked, 1 inferred, 2 tracked
+    motion: float  # sum over x, y, z of the variance of all its joint coordinates
 
     @property
     def span(self) -> tuple[int, int]:
@@ -312,8 +513,10 @@ class Dropped:
 
     def message(self) -> str:
         a, b = self.body.span
-        return (f"NTU noise filter dropped body {self.body.body_id} (frames {a}-{b}, "
-                f"{len(self.body.frames)} present) by the {self.rule} rule: {self.detail}")
+        return (
+            f"NTU noise filter dropped body {self.body.body_id} (frames {a}-{b}, "
+            f"{len(self.body.frames)} present) by the {self.rule} rule: {self.detail}"
+        )
 
 
 def _motion(xyz: np.ndarray) -> float:
@@ -331,11 +534,10 @@ def group_bodies(skel: Skeleton) -> tuple[list[Body], list[str]]:
         warnings.append(f"{len(key) - len(keep)} repeated body block(s) (same bodyID twice in a frame) ignored")
     keep = np.sort(keep)
     bodies = []
-    for u in np.argsort(first):             # one iteration per person, not per frame
+    for u in np.argsort(first):  # one iteration per person, not per frame
         rows = keep[inverse[keep] == u]
         xyz = skel.joints[rows, :, :3]
-        bodies.append(Body(str(ids[u]), skel.frames[rows], xyz, skel.joints[rows, :, 11].astype(np.int8),
-                           _motion(xyz)))
+        bodies.append(Body(str(ids[u]), skel.frames[rows], xyz, skel.joints[rows, :, 11].astype(np.int8), _motion(xyz)))
     return bodies, warnings
 
 
@@ -347,8 +549,11 @@ def denoise(bodies: list[Body]) -> tuple[list[tuple[Body, int]], list[Dropped]]:
     actor 2 starts with no span, so the first body overlapping actor 1 becomes actor 2."""
     if len(bodies) <= 1:
         return [(b, 1) for b in bodies], []
-    dropped = [Dropped(b, "length", f"present in {len(b.frames)} <= {NOISE_LEN_FRAMES} frames")
-               for b in bodies if len(b.frames) <= NOISE_LEN_FRAMES]
+    dropped = [
+        Dropped(b, "length", f"present in {len(b.frames)} <= {NOISE_LEN_FRAMES} frames")
+        for b in bodies
+        if len(b.frames) <= NOISE_LEN_FRAMES
+    ]
     alive = [b for b in bodies if len(b.frames) > NOISE_LEN_FRAMES]
     if len(alive) > 1:
         for b in list(alive):
@@ -360,8 +565,14 @@ def denoise(bodies: list[Body]) -> tuple[list[tuple[Body, int]], list[Dropped]]:
             ratio = float(noisy.mean())
             if ratio >= SPREAD_NOISY_RATIO:
                 alive.remove(b)
-                dropped.append(Dropped(b, "spread", f"{ratio:.0%} of its frames are wider than tall "
-                                       f"(x-spread > {SPREAD_WIDTH_RATIO} y-spread; limit {SPREAD_NOISY_RATIO})"))
+                dropped.append(
+                    Dropped(
+                        b,
+                        "spread",
+                        f"{ratio:.0%} of its frames are wider than tall "
+                        f"(x-spread > {SPREAD_WIDTH_RATIO} y-spread; limit {SPREAD_NOISY_RATIO})",
+                    )
+                )
             elif ratio > 0:
                 b.motion = min(b.motion, _motion(b.xyz[~noisy]))
     ranked = sorted(alive, key=lambda b: -b.motion)
@@ -370,7 +581,7 @@ def denoise(bodies: list[Body]) -> tuple[list[tuple[Body, int]], list[Dropped]]:
     for rank, b in enumerate(ranked):
         s, e = b.span
         for actor, span in enumerate(spans, start=1):
-            if min(span[1], e) - max(span[0], s) <= 0:     # SGN's no-overlap test
+            if min(span[1], e) - max(span[0], s) <= 0:  # SGN's no-overlap test
                 span[0], span[1] = min(span[0], s), max(span[1], e)
                 kept.append((b, actor))
                 break
@@ -379,8 +590,13 @@ def denoise(bodies: list[Body]) -> tuple[list[tuple[Body, int]], list[Dropped]]:
                 spans.append([s, e])
                 kept.append((b, len(spans)))
             else:
-                dropped.append(Dropped(b, "motion-rank", f"motion rank {rank + 1} overlaps both actors' "
-                                       "frame spans (at most two actors are kept)"))
+                dropped.append(
+                    Dropped(
+                        b,
+                        "motion-rank",
+                        f"motion rank {rank + 1} overlaps both actors' frame spans (at most two actors are kept)",
+                    )
+                )
     return kept, dropped
 
 
@@ -394,9 +610,9 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.sum(_unit(a) * _unit(b), axis=-1), -1, 1)))
 
 
-STANDING_MAX_DEG = 20.0           # knee and hip bend below which a frame counts as standing
-MIN_STANDING_FRAMES = 15          # half a second
-MAX_TILT_DEG = 40.0               # NTU cameras are pitched far less: a larger estimate is a posture
+STANDING_MAX_DEG = 20.0  # knee and hip bend below which a frame counts as standing
+MIN_STANDING_FRAMES = 15  # half a second
+MAX_TILT_DEG = 40.0  # NTU cameras are pitched far less: a larger estimate is a posture
 
 
 def estimate_up(bodies: list[Body]) -> tuple[np.ndarray, str]:
@@ -408,8 +624,10 @@ def estimate_up(bodies: list[Body]) -> tuple[np.ndarray, str]:
     ankles = 0.5 * (xyz[:, K["AnkleLeft"]] + xyz[:, K["AnkleRight"]])
     trunk = xyz[:, K["SpineShoulder"]] - xyz[:, K["SpineBase"]]
     legs = xyz[:, K["SpineBase"]] - ankles
-    bend = [_angle(xyz[:, K[f"Knee{s}"]] - xyz[:, K[f"Hip{s}"]], xyz[:, K[f"Ankle{s}"]] - xyz[:, K[f"Knee{s}"]])
-            for s in ("Left", "Right")] + [_angle(trunk, legs)]
+    bend = [
+        _angle(xyz[:, K[f"Knee{s}"]] - xyz[:, K[f"Hip{s}"]], xyz[:, K[f"Ankle{s}"]] - xyz[:, K[f"Knee{s}"]])
+        for s in ("Left", "Right")
+    ] + [_angle(trunk, legs)]
     standing = np.all(np.stack(bend) < STANDING_MAX_DEG, axis=0)
     if standing.sum() >= MIN_STANDING_FRAMES:
         cues, how = _unit(xyz[standing, K["SpineShoulder"]] - ankles[standing]), "standing-frames"
@@ -455,15 +673,21 @@ def _segments(usable: np.ndarray, times: np.ndarray) -> list[tuple[int, int]]:
 # ------------------------------------------------------------------------------------- labels
 def labels_for(path: Path) -> dict:
     """Labels and ids from the SsssCcccPpppRrrrAaaa file name."""
-    out: dict = {"dataset": "kinect-v2", "label": None, "subject": None, "meta": {}, "mutual": False,
-                 "warnings": []}
+    out: dict = {"dataset": "kinect-v2", "label": None, "subject": None, "meta": {}, "mutual": False, "warnings": []}
     m = NAME_RE.match(path.stem)
     if m is None:
         out["warnings"].append(f"file name {path.name} is not NTU's SsssCcccPpppRrrrAaaa: no labels")
         return out
     setup, camera, performer, replication, action = map(int, m.groups())
-    meta = {"setup": setup, "camera": camera, "performer": performer, "replication": replication,
-            "action": action, "action_code": f"A{action:03d}", "ntu_name": m.group(0)}
+    meta = {
+        "setup": setup,
+        "camera": camera,
+        "performer": performer,
+        "replication": replication,
+        "action": action,
+        "action_code": f"A{action:03d}",
+        "ntu_name": m.group(0),
+    }
     if setup == SAMPLE_SETUP:
         out["dataset"] = "animgan-sample"
     elif 1 <= setup <= 32:
@@ -495,8 +719,11 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     path = Path(path)
     m = NAME_RE.match(path.stem)
     if m and m.group(0) in missing_skeletons():
-        raise AdapterError(path, f"listed in NTU's missing-skeleton samples ({m.group(0)}: missing or "
-                                 "incomplete skeleton data, to be ignored per the NTU README)")
+        raise AdapterError(
+            path,
+            f"listed in NTU's missing-skeleton samples ({m.group(0)}: missing or "
+            "incomplete skeleton data, to be ignored per the NTU README)",
+        )
     src = read_source(path, limit=MAX_BYTES)
     skel, sha = parse_source(src), src.sha256
     del src
@@ -510,8 +737,9 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     up, how = estimate_up([b for b, _ in kept])
     R, tilt = camera_to_world(up)
     if abs(tilt) > MAX_TILT_DEG:
-        warnings.append(f"up estimate {tilt:.0f} degrees from the camera's Y ({how}) is not a camera "
-                        "pitch; camera axes kept")
+        warnings.append(
+            f"up estimate {tilt:.0f} degrees from the camera's Y ({how}) is not a camera pitch; camera axes kept"
+        )
         R, how, tilt = np.eye(3), "camera", 0.0
     # the shortest stretch the clip stage accepts: MIN_FRAMES output frames at 5 fps
     min_span = int(np.ceil((clipops.MIN_FRAMES - 1) / resample.TARGET_FPS * FPS - 1e-9))
@@ -528,18 +756,48 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
                 continue
             takes.append((b, actor, f0 + a, f0 + z))
     if not takes:
-        raise AdapterError(path, "no body has a stretch of tracked frames long enough for a clip "
-                                 f"({min_span + 1} frames at {FPS:g} fps)")
-    group = path.stem if lab["mutual"] else None      # the people (and pieces) of one interaction
+        raise AdapterError(
+            path,
+            f"no body has a stretch of tracked frames long enough for a clip ({min_span + 1} frames at {FPS:g} fps)",
+        )
+    group = path.stem if lab["mutual"] else None  # the people (and pieces) of one interaction
     for track, (b, actor, a, z) in enumerate(takes):
-        yield _take(path, sha, b, actor, a, z, R, track, group, lab, warnings,
-                    {"up_estimate": how, "camera_pitch_deg": round(tilt, 3),
-                     "bodies_in_file": len(bodies), "source_frames": skel.n_frames,
-                     "dropped_bodies": [{"body_id": d.body.body_id, "rule": d.rule} for d in dropped]})
+        yield _take(
+            path,
+            sha,
+            b,
+            actor,
+            a,
+            z,
+            R,
+            track,
+            group,
+            lab,
+            warnings,
+            {
+                "up_estimate": how,
+                "camera_pitch_deg": round(tilt, 3),
+                "bodies_in_file": len(bodies),
+                "source_frames": skel.n_frames,
+                "dropped_bodies": [{"body_id": d.body.body_id, "rule": d.rule} for d in dropped],
+            },
+        )
 
 
-def _take(path: Path, sha: str, b: Body, actor: int, a: int, z: int, R: np.ndarray, track: int,
-          group: str | None, lab: dict, warnings: list[str], file_meta: dict) -> Take:
+def _take(
+    path: Path,
+    sha: str,
+    b: Body,
+    actor: int,
+    a: int,
+    z: int,
+    R: np.ndarray,
+    track: int,
+    group: str | None,
+    lab: dict,
+    warnings: list[str],
+    file_meta: dict,
+) -> Take:
     n = z - a
     rows = (b.frames >= a) & (b.frames < z)
     xyz = np.full((n, N_JOINTS, 3), np.nan)
@@ -557,18 +815,35 @@ def _take(path: Path, sha: str, b: Body, actor: int, a: int, z: int, R: np.ndarr
             dropped_points.append(name)
             del pts[name]
     inferred = state == 1
-    meta = {**lab["meta"], **file_meta, "body_id": b.body_id, "actor": actor, "start_frame": a,
-            "end_frame": z - 1, "frames_present": int(rows.sum()),
-            "inferred_fraction": round(float(inferred.mean()), 4), "inferred_joints": int(inferred.sum()),
-            "not_tracked_joints": int((state == 0).sum()),
-            "inferred_fraction_by_point": {p: round(float(inferred[:, K[j]].mean()), 4)
-                                           for p, j in POINT_JOINTS.items()},
-            "dropped_points": dropped_points,
-            "joints": dict(POINT_JOINTS, Spine="SpineBase-SpineMid-SpineShoulder",
-                           Chest="SpineBase-SpineMid-SpineShoulder")}
-    prov = Provenance(source="ntu", dataset=lab["dataset"], source_path=str(path), source_sha256=sha,
-                      label=lab["label"], subject=lab["subject"], tags=["mutual"] if lab["mutual"] else [],
-                      meta=meta, track=track, group_id=group)
+    meta = {
+        **lab["meta"],
+        **file_meta,
+        "body_id": b.body_id,
+        "actor": actor,
+        "start_frame": a,
+        "end_frame": z - 1,
+        "frames_present": int(rows.sum()),
+        "inferred_fraction": round(float(inferred.mean()), 4),
+        "inferred_joints": int(inferred.sum()),
+        "not_tracked_joints": int((state == 0).sum()),
+        "inferred_fraction_by_point": {p: round(float(inferred[:, K[j]].mean()), 4) for p, j in POINT_JOINTS.items()},
+        "dropped_points": dropped_points,
+        "joints": dict(
+            POINT_JOINTS, Spine="SpineBase-SpineMid-SpineShoulder", Chest="SpineBase-SpineMid-SpineShoulder"
+        ),
+    }
+    prov = Provenance(
+        source="ntu",
+        dataset=lab["dataset"],
+        source_path=str(path),
+        source_sha256=sha,
+        label=lab["label"],
+        subject=lab["subject"],
+        tags=["mutual"] if lab["mutual"] else [],
+        meta=meta,
+        track=track,
+        group_id=group,
+    )
     return Take(points=pts, times=times, source_fps=FPS, provenance=prov, warnings=list(warnings))
 
 
@@ -585,15 +860,16 @@ COLOR_PROJ = (1048.0, 976.4, -1056.4, 567.3)
 @dataclass
 class KinectBody:
     """One body to write: camera-space joints over the frames it is seen in."""
+
     body_id: str
-    frames: np.ndarray                # (n,) frame indices
-    xyz: np.ndarray                   # (n, 25, 3) metres, camera space
-    state: np.ndarray | None = None   # (n, 25) trackingState; 2 (tracked) by default
+    frames: np.ndarray  # (n,) frame indices
+    xyz: np.ndarray  # (n, 25, 3) metres, camera space
+    state: np.ndarray | None = None  # (n, 25) trackingState; 2 (tracked) by default
 
 
 def format_skeleton(n_frames: int, bodies: list[KinectBody]) -> str:
     """NTU `.skeleton` text for bodies on a common frame axis (7 significant digits, as NTU's)."""
-    blocks = []                       # (frame, order, text)
+    blocks = []  # (frame, order, text)
     for order, b in enumerate(bodies):
         xyz = np.asarray(b.xyz, dtype=np.float64).reshape(-1, N_JOINTS, 3)
         frames = np.asarray(b.frames).tolist()
@@ -602,10 +878,23 @@ def format_skeleton(n_frames: int, bodies: list[KinectBody]) -> str:
         x, y, z = xyz[..., 0], xyz[..., 1], np.maximum(xyz[..., 2], 1e-3)
         state = np.full(x.shape, 2.0) if b.state is None else np.asarray(b.state, dtype=np.float64)
         one, zero = np.ones_like(x), np.zeros_like(x)
-        vals = np.stack([x, y, xyz[..., 2],
-                         DEPTH_PROJ[1] + DEPTH_PROJ[0] * x / z, DEPTH_PROJ[3] + DEPTH_PROJ[2] * y / z,
-                         COLOR_PROJ[1] + COLOR_PROJ[0] * x / z, COLOR_PROJ[3] + COLOR_PROJ[2] * y / z,
-                         one, zero, zero, zero, state], axis=-1)       # orientation: identity
+        vals = np.stack(
+            [
+                x,
+                y,
+                xyz[..., 2],
+                DEPTH_PROJ[1] + DEPTH_PROJ[0] * x / z,
+                DEPTH_PROJ[3] + DEPTH_PROJ[2] * y / z,
+                COLOR_PROJ[1] + COLOR_PROJ[0] * x / z,
+                COLOR_PROJ[3] + COLOR_PROJ[2] * y / z,
+                one,
+                zero,
+                zero,
+                zero,
+                state,
+            ],
+            axis=-1,
+        )  # orientation: identity
         head = f"{b.body_id} 0 1 1 1 1 0 0 0 2\n{N_JOINTS}\n"
         row = " ".join(["%.7g"] * (JOINT_FIELDS - 1)) + " %d\n"
         block = head + row * N_JOINTS
@@ -616,8 +905,9 @@ def format_skeleton(n_frames: int, bodies: list[KinectBody]) -> str:
     counts = np.bincount(np.array([f for f, _, _ in blocks], dtype=np.int64), minlength=n_frames)
     starts = np.concatenate([[0], np.cumsum(counts)])
     texts = [t for _, _, t in blocks]
-    return f"{n_frames}\n" + "".join(f"{counts[f]}\n" + "".join(texts[starts[f]:starts[f + 1]])
-                                     for f in range(n_frames))
+    return f"{n_frames}\n" + "".join(
+        f"{counts[f]}\n" + "".join(texts[starts[f] : starts[f + 1]]) for f in range(n_frames)
+    )
 
 
 def canonical_to_kinect(points: dict[str, np.ndarray], thumb_side: dict[str, np.ndarray]) -> np.ndarray:
@@ -631,16 +921,16 @@ def canonical_to_kinect(points: dict[str, np.ndarray], thumb_side: dict[str, np.
         out[:, K[joint]] = points[name]
     chain = [points[n] for n in ("Hips", "Spine", "Chest", "Neck")]
     out[:, K["SpineMid"]] = along_chain(chain, 0.5)
-    out[:, K["Head"]] = points["Head"] + 0.5 * (points["HeadTop"] - points["Head"])   # head centre
+    out[:, K["Head"]] = points["Head"] + 0.5 * (points["HeadTop"] - points["Head"])  # head centre
     for s in ("Left", "Right"):
         wrist, end = points[f"{s}Hand"], points[f"{s}HandEnd"]
-        out[:, K[f"Hand{s}"]] = wrist + 0.5 * (end - wrist)                          # palm centre
+        out[:, K[f"Hand{s}"]] = wrist + 0.5 * (end - wrist)  # palm centre
         out[:, K[f"HandTip{s}"]] = end
         out[:, K[f"Thumb{s}"]] = wrist + 0.35 * (end - wrist) + 0.04 * thumb_side[s]
     return out
 
 
-SAMPLE_CLASSES = {"wave": 23, "jump": 27, "squat": 80}   # hand waving, jump up, squat down
+SAMPLE_CLASSES = {"wave": 23, "jump": 27, "squat": 80}  # hand waving, jump up, squat down
 SAMPLE_CAMERA = (1.0, 10.0, 3.2)  # camera height (m), pitch down (degrees), subject distance (m)
 
 
@@ -661,7 +951,7 @@ def sample_name(motion) -> str | None:
 def sample_camera_rotation() -> tuple[np.ndarray, np.ndarray]:
     """World (Y up, subject facing +Z) -> camera: (3x3, offset).  The subject faces the camera."""
     height, pitch, dist = SAMPLE_CAMERA
-    face = np.diag([-1.0, 1.0, -1.0])                    # 180 degrees about Y
+    face = np.diag([-1.0, 1.0, -1.0])  # 180 degrees about Y
     th = np.radians(pitch)
     cam = np.array([[1, 0, 0], [0, np.cos(th), np.sin(th)], [0, -np.sin(th), np.cos(th)]])
     return cam @ face, cam @ np.array([0.0, -height, dist])
@@ -681,6 +971,7 @@ def write_sample(motion, folder: Path) -> list[Path]:
 
     def at30(v: np.ndarray) -> np.ndarray:
         return np.stack([np.interp(t, t_src, v[:, c]) for c in range(3)], axis=1)
+
     pts = {n: at30(v) for n, v in src.items()}
     thumb = {s: _unit(at30(v)) for s, v in side.items()}
     world = canonical_to_kinect(pts, thumb)

@@ -40,6 +40,7 @@ Labels: Kinetics JSON carries its own (`label`, else `label_index` looked up in 
 `kinetics_skeleton_label_name.txt` beside the file).  An OpenPose folder takes them from a
 sidecar `labels.json` inside it or `<folder>.labels.json` beside it (label, style, subject, text).
 """
+
 from __future__ import annotations
 
 import functools
@@ -71,14 +72,46 @@ N_KP = 18
 BODY25_TO_COCO18 = (0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
 LAYOUTS = {75: "BODY_25", 54: "COCO-18"}
 # Lifted points handed to the retargeter: everything but the tips (no 2D evidence for them).
-HANDED_OVER = ("Spine", "Chest", "Neck", "Head", "LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand",
-               "RightShoulder", "RightArm", "RightForeArm", "RightHand", "LeftUpLeg", "LeftLeg", "LeftFoot",
-               "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase", "HeadTop")
+HANDED_OVER = (
+    "Spine",
+    "Chest",
+    "Neck",
+    "Head",
+    "LeftShoulder",
+    "LeftArm",
+    "LeftForeArm",
+    "LeftHand",
+    "RightShoulder",
+    "RightArm",
+    "RightForeArm",
+    "RightHand",
+    "LeftUpLeg",
+    "LeftLeg",
+    "LeftFoot",
+    "LeftToeBase",
+    "RightUpLeg",
+    "RightLeg",
+    "RightFoot",
+    "RightToeBase",
+    "HeadTop",
+)
 FOOT_POINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase", "LeftToeEnd", "RightToeEnd")
 # COCO-18 index -> lifted point at the same place (for the image-scale fit).
-SCALE_PAIRS = {1: "Neck", 2: "RightArm", 3: "RightForeArm", 4: "RightHand", 5: "LeftArm", 6: "LeftForeArm",
-               7: "LeftHand", 8: "RightUpLeg", 9: "RightLeg", 10: "RightFoot", 11: "LeftUpLeg", 12: "LeftLeg",
-               13: "LeftFoot"}
+SCALE_PAIRS = {
+    1: "Neck",
+    2: "RightArm",
+    3: "RightForeArm",
+    4: "RightHand",
+    5: "LeftArm",
+    6: "LeftForeArm",
+    7: "LeftHand",
+    8: "RightUpLeg",
+    9: "RightLeg",
+    10: "RightFoot",
+    11: "LeftUpLeg",
+    12: "LeftLeg",
+    13: "LeftFoot",
+}
 _DIGITS = re.compile(r"(\d+)(?!.*\d)")
 
 
@@ -88,7 +121,7 @@ def frame_key(path: Path) -> tuple[str, int | None]:
     m = _DIGITS.search(path.stem)
     if m is None:
         return path.stem, None
-    return path.stem[:m.start()] + "#" + path.stem[m.end():], int(m.group(1))
+    return path.stem[: m.start()] + "#" + path.stem[m.end() :], int(m.group(1))
 
 
 @functools.lru_cache(maxsize=64)
@@ -144,8 +177,7 @@ def _load_json(path: Path) -> object:
 
 
 def _numbers(values: object, path: Path, what: str) -> np.ndarray:
-    if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                               for v in values):
+    if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
         raise AdapterError(path, f"{what} is not a list of numbers")
     a = np.asarray(values, dtype=np.float64)
     if not np.isfinite(a).all():
@@ -157,7 +189,7 @@ def parse_openpose_frame(path: Path) -> tuple[np.ndarray, str | None]:
     """One OpenPose frame file -> (people (K, 18, 3) COCO-18 x, y, confidence; layout name)."""
     doc = _load_json(path)
     if not isinstance(doc, dict) or not isinstance(doc.get("people"), list):
-        raise AdapterError(path, "not an OpenPose keypoint file (no \"people\" list)")
+        raise AdapterError(path, 'not an OpenPose keypoint file (no "people" list)')
     people, layout = [], None
     for i, person in enumerate(doc["people"]):
         if not isinstance(person, dict):
@@ -166,8 +198,9 @@ def parse_openpose_frame(path: Path) -> tuple[np.ndarray, str | None]:
         if kp.size == 0:
             continue
         if kp.size not in LAYOUTS:
-            raise AdapterError(path, f"people[{i}].pose_keypoints_2d has {kp.size} values: not BODY_25 (75) "
-                                     "or COCO-18 (54)")
+            raise AdapterError(
+                path, f"people[{i}].pose_keypoints_2d has {kp.size} values: not BODY_25 (75) or COCO-18 (54)"
+            )
         layout = LAYOUTS[kp.size]
         kp = kp.reshape(-1, 3)
         people.append(kp[list(BODY25_TO_COCO18)] if kp.shape[0] == 25 else kp)
@@ -177,12 +210,15 @@ def parse_openpose_frame(path: Path) -> tuple[np.ndarray, str | None]:
 def parse_kinetics(path: Path, doc: object) -> tuple[np.ndarray, list[np.ndarray], dict]:
     """st-gcn Kinetics JSON -> (frame indices, people per frame (K, 18, 3) in pixels, labels)."""
     if not isinstance(doc, dict) or not isinstance(doc.get("data"), list):
-        raise AdapterError(path, "not a Kinetics-skeleton file (no \"data\" list)")
+        raise AdapterError(path, 'not a Kinetics-skeleton file (no "data" list)')
     w, h = KINETICS_SIZE
     idx, frames = [], []
     for i, fr in enumerate(doc["data"]):
-        if not isinstance(fr, dict) or not isinstance(fr.get("frame_index"), int) \
-                or not isinstance(fr.get("skeleton"), list):
+        if (
+            not isinstance(fr, dict)
+            or not isinstance(fr.get("frame_index"), int)
+            or not isinstance(fr.get("skeleton"), list)
+        ):
             raise AdapterError(path, f"data[{i}] lacks an integer frame_index and a skeleton list")
         people = []
         for j, sk_ in enumerate(fr["skeleton"]):
@@ -192,14 +228,16 @@ def parse_kinetics(path: Path, doc: object) -> tuple[np.ndarray, list[np.ndarray
             pose = _numbers(sk_.get("pose"), path, what + ".pose")
             score = _numbers(sk_.get("score"), path, what + ".score")
             if pose.size != 2 * N_KP or score.size != N_KP:
-                raise AdapterError(path, f"{what} has {pose.size} pose and {score.size} score values, "
-                                         f"COCO-18 needs {2 * N_KP} and {N_KP}")
+                raise AdapterError(
+                    path,
+                    f"{what} has {pose.size} pose and {score.size} score values, COCO-18 needs {2 * N_KP} and {N_KP}",
+                )
             xy = pose.reshape(N_KP, 2) * (w, h)
             people.append(np.concatenate([xy, score[:, None]], axis=1))
         idx.append(fr["frame_index"])
         frames.append(np.stack(people) if people else np.zeros((0, N_KP, 3)))
     if not idx:
-        raise AdapterError(path, "no frames in \"data\"")
+        raise AdapterError(path, 'no frames in "data"')
     order = np.argsort(idx, kind="stable")
     idx_a = np.asarray(idx)[order]
     if np.any(np.diff(idx_a) == 0):
@@ -229,8 +267,9 @@ def pose_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a[both, :2] - b[both, :2], axis=1).mean() / size)
 
 
-def track_people(times: np.ndarray, frames: list[np.ndarray], max_gap_s: float, max_dist: float = 0.5
-                 ) -> list[tuple[np.ndarray, np.ndarray]]:
+def track_people(
+    times: np.ndarray, frames: list[np.ndarray], max_gap_s: float, max_dist: float = 0.5
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """People per frame -> tracks [(frame numbers (n,), poses (n, 18, 3))].  Sequential by nature:
     each frame's people join the nearest live track (Hungarian), or start one."""
     from scipy.optimize import linear_sum_assignment
@@ -255,14 +294,13 @@ def track_people(times: np.ndarray, frames: list[np.ndarray], max_gap_s: float, 
     return [(np.asarray(tr["frames"]), np.stack(tr["poses"])) for tr in tracks]
 
 
-def resample_track(times: np.ndarray, poses: np.ndarray, fps: float, max_gap_s: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def resample_track(times: np.ndarray, poses: np.ndarray, fps: float, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
     """A track (n, 18, 3) at `times` -> (new times, (m, 18, 3)) at `fps` by linear interpolation
     of each point over its seen frames; a point is missing (confidence 0) where its nearest seen
     frames are more than `max_gap_s` apart or it is outside them."""
     new_t = times[0] + np.arange(int(math.floor((times[-1] - times[0]) * fps + 1e-6)) + 1) / fps
     out = np.zeros((len(new_t), N_KP, 3))
-    for k in range(N_KP):          # 18 points, each vectorised over time
+    for k in range(N_KP):  # 18 points, each vectorised over time
         seen = poses[:, k, 2] > 0
         ts = times[seen]
         if len(ts) == 0:
@@ -309,8 +347,9 @@ def image_scale(kp: np.ndarray, rel: dict[str, np.ndarray]) -> np.ndarray:
     return np.where(den > 1e-9, num / np.maximum(den, 1e-9), np.nan)
 
 
-def root_track(kp: np.ndarray, rel: dict[str, np.ndarray], image_size: tuple[float, float], fov_deg: float,
-               mode: str) -> np.ndarray:
+def root_track(
+    kp: np.ndarray, rel: dict[str, np.ndarray], image_size: tuple[float, float], fov_deg: float, mode: str
+) -> np.ndarray:
     """Hips positions (T, 3), upright camera frame (X right, Y up, Z toward the camera)."""
     T = len(kp)
     if mode == "none":
@@ -322,11 +361,13 @@ def root_track(kp: np.ndarray, rel: dict[str, np.ndarray], image_size: tuple[flo
     f = max(image_size) / (2.0 * math.tan(math.radians(fov_deg) / 2))
     root = np.stack([(hip_u - image_size[0] / 2) / s, -feet, -f / s], axis=1)
     from animgan.adapters.video import smooth
+
     return smooth(root, window=5)
 
 
-def lift_track(lifter, times: np.ndarray, kp: np.ndarray, image_size: tuple[float, float], fov_deg: float,
-               root_motion: str) -> dict[str, np.ndarray]:
+def lift_track(
+    lifter, times: np.ndarray, kp: np.ndarray, image_size: tuple[float, float], fov_deg: float, root_motion: str
+) -> dict[str, np.ndarray]:
     from animgan.ops.pose2d import OUTPUT_POINTS
 
     out = lifter.lift(kp).astype(np.float64)
@@ -346,7 +387,7 @@ def _folder_labels(folder: Path) -> dict:
 def _read_openpose(path: Path, fps: float) -> tuple[np.ndarray, list[np.ndarray], dict, str, str, dict]:
     if not path.is_file():
         raise AdapterError(path, "no such file")
-    files = frame_group(path)       # the whole clip, in frame order, whichever frame was named
+    files = frame_group(path)  # the whole clip, in frame order, whichever frame was named
     frames, layouts, numbers = [], set(), []
     for k, f in enumerate(files):
         people, layout = parse_openpose_frame(f)
@@ -361,15 +402,29 @@ def _read_openpose(path: Path, fps: float) -> tuple[np.ndarray, list[np.ndarray]
     if len(np.unique(nums)) != len(nums):
         raise AdapterError(path, "two frame files of this clip carry the same frame number")
     sha = hashlib.sha256("".join(sha256_file(f) for f in files).encode()).hexdigest()
-    meta = {"layout": layouts.pop() if layouts else None, "frame_files": len(files),
-            "first_frame": int(nums.min()), "last_frame": int(nums.max()), "fps": fps}
+    meta = {
+        "layout": layouts.pop() if layouts else None,
+        "frame_files": len(files),
+        "first_frame": int(nums.min()),
+        "last_frame": int(nums.max()),
+        "fps": fps,
+    }
     return (nums - nums.min()) / fps, frames, _folder_labels(path.parent), path.parent.name or "openpose", sha, meta
 
 
-def read_takes(path: str | Path, *, lifter: str | os.PathLike | None = None, fps: float | None = None,
-               image_size: tuple[float, float] | None = None, confidence_threshold: float = 0.1,
-               max_gap_s: float = MAX_GAP_S, min_track_s: float = MIN_TRACK_S, root_motion: str = "ground",
-               fov_deg: float = DEFAULT_FOV_DEG, **_: object) -> Iterator[Take]:
+def read_takes(
+    path: str | Path,
+    *,
+    lifter: str | os.PathLike | None = None,
+    fps: float | None = None,
+    image_size: tuple[float, float] | None = None,
+    confidence_threshold: float = 0.1,
+    max_gap_s: float = MAX_GAP_S,
+    min_track_s: float = MIN_TRACK_S,
+    root_motion: str = "ground",
+    fov_deg: float = DEFAULT_FOV_DEG,
+    **_: object,
+) -> Iterator[Take]:
     """An OpenPose clip (given by its first frame file) or a Kinetics-skeleton JSON -> one take
     per tracked person."""
     path = Path(path)
@@ -385,8 +440,13 @@ def read_takes(path: str | Path, *, lifter: str | os.PathLike | None = None, fps
         times = (idx - idx[0]) / rate
         size = image_size or KINETICS_SIZE
         dataset, sha = path.parent.name or "kinetics", sha256_file(path)
-        meta = {"layout": "COCO-18", "fps": rate, "image_size": list(size), "first_frame": int(idx[0]),
-                "last_frame": int(idx[-1])}
+        meta = {
+            "layout": "COCO-18",
+            "fps": rate,
+            "image_size": list(size),
+            "first_frame": int(idx[0]),
+            "last_frame": int(idx[-1]),
+        }
         if "label_index" in labels:
             meta["label_index"] = labels.pop("label_index")
     else:
@@ -395,17 +455,24 @@ def read_takes(path: str | Path, *, lifter: str | os.PathLike | None = None, fps
         size = image_size
     for people in frames:
         low = people[..., 2] < confidence_threshold
-        people[low] = 0.0               # OpenPose writes 0, 0, 0 for an unseen point
+        people[low] = 0.0  # OpenPose writes 0, 0, 0 for an unseen point
     if size is None:
         # without the video's size, its extent is bounded by the points seen (rough depth only)
         seen = [p[..., :2][p[..., 2] > 0] for p in frames if len(p)]
         allp = np.concatenate(seen) if seen else np.ones((1, 2))
         size = tuple(float(v) for v in np.maximum(allp.max(axis=0), 1.0))
         meta["image_size"] = "unknown (bounded by the keypoints)"
-    prov_common = dict(source="openpose" if kind == "openpose" else "kinetics", dataset=dataset,
-                       source_path=str(path), source_sha256=sha, label=labels.get("label"),
-                       style=labels.get("style"), subject=labels.get("subject"), text=labels.get("text", []),
-                       tags=list(labels.get("tags", [])))
+    prov_common = dict(
+        source="openpose" if kind == "openpose" else "kinetics",
+        dataset=dataset,
+        source_path=str(path),
+        source_sha256=sha,
+        label=labels.get("label"),
+        style=labels.get("style"),
+        subject=labels.get("subject"),
+        text=labels.get("text", []),
+        tags=list(labels.get("tags", [])),
+    )
     n_takes = 0
     tracks = track_people(np.asarray(times, float), frames, max_gap_s)
     for person, (fr, poses) in enumerate(tracks):
@@ -418,17 +485,36 @@ def read_takes(path: str | Path, *, lifter: str | os.PathLike | None = None, fps
             if new_t[b - 1] - new_t[a] < min_track_s:
                 continue
             pts = lift_track(model, new_t[a:b], kp[a:b], size, fov_deg, root_motion)
-            prov = Provenance(**prov_common, track=n_takes, meta={
-                **meta, "person_track": person, "time_range": [float(new_t[a]), float(new_t[b - 1])],
-                "seen_fraction": float((kp[a:b, :, 2] > 0).mean()), "lifter": model.path,
-                "root_motion": root_motion, "lifted_at_fps": model.fps})
+            prov = Provenance(
+                **prov_common,
+                track=n_takes,
+                meta={
+                    **meta,
+                    "person_track": person,
+                    "time_range": [float(new_t[a]), float(new_t[b - 1])],
+                    "seen_fraction": float((kp[a:b, :, 2] > 0).mean()),
+                    "lifter": model.path,
+                    "root_motion": root_motion,
+                    "lifted_at_fps": model.fps,
+                },
+            )
             n_takes += 1
-            yield Take(points=pts, times=new_t[a:b], source_fps=model.fps, provenance=prov,
-                       warnings=["3D lifted from 2D keypoints by a learned model: depth and the "
-                                 "hidden side are inferred, not measured"])
+            yield Take(
+                points=pts,
+                times=new_t[a:b],
+                source_fps=model.fps,
+                provenance=prov,
+                warnings=[
+                    "3D lifted from 2D keypoints by a learned model: depth and the "
+                    "hidden side are inferred, not measured"
+                ],
+            )
     if n_takes == 0:
-        raise AdapterError(path, f"no person tracked for {min_track_s:g} s or more with neck and hips seen "
-                                 f"({len(tracks)} track(s) in {len(frames)} frames)")
+        raise AdapterError(
+            path,
+            f"no person tracked for {min_track_s:g} s or more with neck and hips seen "
+            f"({len(tracks)} track(s) in {len(frames)} frames)",
+        )
 
 
 def fingerprint(path: Path) -> str:
@@ -444,8 +530,11 @@ def companions(path: Path) -> list[Path]:
     later frame files (read with the first: counted as read, never listed as unreadable)."""
     folder = Path(path).parent
     frames = list(frame_group(Path(path))[1:]) if content_kind(Path(path)) == "openpose" else []
-    return [folder / "labels.json", folder.with_name(folder.name + ".labels.json"),
-            Path(path).with_name("kinetics_skeleton_label_name.txt")] + frames
+    return [
+        folder / "labels.json",
+        folder.with_name(folder.name + ".labels.json"),
+        Path(path).with_name("kinetics_skeleton_label_name.txt"),
+    ] + frames
 
 
 def lifter_path(options: dict) -> Path:
@@ -453,6 +542,14 @@ def lifter_path(options: dict) -> Path:
     return Path(options.get("lifter") or os.environ.get(ENV_VAR) or DEFAULT_LIFTER).expanduser()
 
 
-ADAPTER = register(Adapter(name="openpose", extensions=(".json",), read=read_takes, sniff=sniff,
-                           fingerprint=fingerprint, companions=companions,
-                           dependencies=lambda options: [lifter_path(options)]))
+ADAPTER = register(
+    Adapter(
+        name="openpose",
+        extensions=(".json",),
+        read=read_takes,
+        sniff=sniff,
+        fingerprint=fingerprint,
+        companions=companions,
+        dependencies=lambda options: [lifter_path(options)],
+    )
+)

@@ -15,6 +15,7 @@ Euler rotation types give positions only (their convention is unverified).  Mark
 are read when the markers are a full-body Plug-in Gait set (Motive's "Conventional" marker sets
 use those names); rigid-body-only exports when the rigid bodies are named as body segments.
 """
+
 from __future__ import annotations
 
 import csv
@@ -39,16 +40,42 @@ HEADER_LABELS = ("Type", "Name", "ID", "Parent")
 # Motive bone names (Baseline / Motive convention), and the FBX and Unreal conventions Motive 3
 # can export, -> canonical body points.
 BONES = {
-    "hip": "Hips", "hips": "Hips", "pelvis": "Hips", "ab": "Spine", "spine": "Spine", "spine_01": "Spine",
-    "chest": "Chest", "spine1": "Chest", "spine_02": "Chest", "neck": "Neck", "neck_01": "Neck",
+    "hip": "Hips",
+    "hips": "Hips",
+    "pelvis": "Hips",
+    "ab": "Spine",
+    "spine": "Spine",
+    "spine_01": "Spine",
+    "chest": "Chest",
+    "spine1": "Chest",
+    "spine_02": "Chest",
+    "neck": "Neck",
+    "neck_01": "Neck",
     "head": "Head",
-    "lshoulder": "LeftShoulder", "luarm": "LeftArm", "lfarm": "LeftForeArm", "lhand": "LeftHand",
-    "lthigh": "LeftUpLeg", "lshin": "LeftLeg", "lfoot": "LeftFoot", "ltoe": "LeftToeBase",
-    "leftshoulder": "LeftShoulder", "leftarm": "LeftArm", "leftforearm": "LeftForeArm",
-    "lefthand": "LeftHand", "leftupleg": "LeftUpLeg", "leftleg": "LeftLeg", "leftfoot": "LeftFoot",
+    "lshoulder": "LeftShoulder",
+    "luarm": "LeftArm",
+    "lfarm": "LeftForeArm",
+    "lhand": "LeftHand",
+    "lthigh": "LeftUpLeg",
+    "lshin": "LeftLeg",
+    "lfoot": "LeftFoot",
+    "ltoe": "LeftToeBase",
+    "leftshoulder": "LeftShoulder",
+    "leftarm": "LeftArm",
+    "leftforearm": "LeftForeArm",
+    "lefthand": "LeftHand",
+    "leftupleg": "LeftUpLeg",
+    "leftleg": "LeftLeg",
+    "leftfoot": "LeftFoot",
     "lefttoebase": "LeftToeBase",
-    "clavicle_l": "LeftShoulder", "upperarm_l": "LeftArm", "lowerarm_l": "LeftForeArm", "hand_l": "LeftHand",
-    "thigh_l": "LeftUpLeg", "calf_l": "LeftLeg", "foot_l": "LeftFoot", "ball_l": "LeftToeBase",
+    "clavicle_l": "LeftShoulder",
+    "upperarm_l": "LeftArm",
+    "lowerarm_l": "LeftForeArm",
+    "hand_l": "LeftHand",
+    "thigh_l": "LeftUpLeg",
+    "calf_l": "LeftLeg",
+    "foot_l": "LeftFoot",
+    "ball_l": "LeftToeBase",
 }
 for _k, _v in list(BONES.items()):
     if _v.startswith("Left"):
@@ -74,8 +101,7 @@ def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]]
     the whole text."""
     lines = itertools.islice(ms.head_lines(path, text), 63)
     meta_row = ms.csv_cells(next(lines)[0].rstrip("\r"), path)
-    meta = {meta_row[i].strip(): meta_row[i + 1].strip() for i in range(0, len(meta_row) - 1, 2)
-            if meta_row[i].strip()}
+    meta = {meta_row[i].strip(): meta_row[i + 1].strip() for i in range(0, len(meta_row) - 1, 2) if meta_row[i].strip()}
     rows: dict[str, list[str]] = {}
     for k, (line, nl) in enumerate(lines, start=1):
         cells = ms.csv_cells(line.rstrip("\r"), path)
@@ -83,7 +109,7 @@ def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]]
             continue
         first = cells[0].strip()
         label = cells[1].strip() if len(cells) > 1 else ""
-        if first in HEADER_LABELS and not label:   # a label in the first cell: same row
+        if first in HEADER_LABELS and not label:  # a label in the first cell: same row
             first, label = "", first
         if first == "Frame":
             rows["axis"] = cells
@@ -91,7 +117,7 @@ def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]]
         if not first and label in HEADER_LABELS:
             rows[label] = cells
         elif not first and not label and "kind" not in rows:
-            rows["kind"] = cells       # Rotation / Position / Mean Marker Error / Marker Quality
+            rows["kind"] = cells  # Rotation / Position / Mean Marker Error / Marker Quality
         else:
             raise AdapterError(path, f"Motive CSV: unexpected header row {k + 1} starting {line[:40]!r}")
     raise AdapterError(path, "Motive CSV: no 'Frame,Time' column-label row in the header")
@@ -99,9 +125,11 @@ def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]]
 
 def _groups(rows: dict[str, list[str]], n_cols: int) -> dict[tuple[str, str, str], dict[str, int]]:
     """(type, name, kind) -> {axis letter: column index}, in column order."""
+
     def cells(key: str) -> list[str]:
         r = [c.strip() for c in rows.get(key, [])]
         return r + [""] * (n_cols - len(r))
+
     t, n, k, a = cells("Type"), cells("Name"), cells("kind"), cells("axis")
     out: dict[tuple[str, str, str], dict[str, int]] = {}
     for j in range(2, n_cols):
@@ -110,7 +138,7 @@ def _groups(rows: dict[str, list[str]], n_cols: int) -> dict[tuple[str, str, str
 
 
 def _asset_and_part(name: str) -> tuple[str, str]:
-    """"Skel:LUArm" -> ("Skel", "luarm"); Motive 2 wrote "Skel_LUArm"."""
+    """ "Skel:LUArm" -> ("Skel", "luarm"); Motive 2 wrote "Skel_LUArm"."""
     sep = ":" if ":" in name else "_"
     a, _, b = name.rpartition(sep)
     return a, b.strip().lower()
@@ -120,7 +148,7 @@ def _bone_target(asset: str, part: str, parent: str) -> str | None:
     if part in BONES:
         return BONES[part]
     if parent.lower() == "root" or part == asset.lower():
-        return "Hips"            # the root bone may carry the skeleton's name ("763:763")
+        return "Hips"  # the root bone may carry the skeleton's name ("763:763")
     return None
 
 
@@ -128,8 +156,9 @@ def _cols(cols: dict[str, int], axes: str) -> list[int] | None:
     return [cols[a] for a in axes] if all(a in cols for a in axes) else None
 
 
-def read_motive(path: Path, unit: str | None = None, up: str | None = None,
-                src: Source | None = None) -> tuple[list[dict], dict]:
+def read_motive(
+    path: Path, unit: str | None = None, up: str | None = None, src: Source | None = None
+) -> tuple[list[dict], dict]:
     """Parse a Motive CSV (or `src`, its bytes as read once): tracks [{name, kind, points (m, Y up),
     up, unit_scale}], times, fps, info."""
     text = (src or read_source(path, limit=MAX_BYTES)).text()
@@ -146,7 +175,7 @@ def read_motive(path: Path, unit: str | None = None, up: str | None = None,
     # before numpy parses it (a 200 MB row took 3.7 GB to be refused by the column count)
     ms.check_data_lines(path, text, data_at, len(text), n_cols, start + 1)
     data = ms.numeric_block(path, text, start + 1, start=min(data_at, len(text)))
-    if data.shape[1] < n_cols:   # rows may stop at their last value: pad the missing cells
+    if data.shape[1] < n_cols:  # rows may stop at their last value: pad the missing cells
         data = np.pad(data, ((0, 0), (0, n_cols - data.shape[1])), constant_values=np.nan)
     elif data.shape[1] > n_cols:
         raise AdapterError(path, f"data rows have {data.shape[1]} columns, the header names {n_cols}")
@@ -157,8 +186,11 @@ def read_motive(path: Path, unit: str | None = None, up: str | None = None,
     times, fps = ms.frame_times(path, len(data), fps if np.isfinite(fps) else None, data[:, 1])
     groups = _groups(rows, n_cols)
     rot_type = meta.get("Rotation Type", "Quaternion")
-    scale = ms.unit_scale(path, unit) if unit else (
-        ms.unit_scale(path, meta["Length Units"]) if meta.get("Length Units") else None)
+    scale = (
+        ms.unit_scale(path, unit)
+        if unit
+        else (ms.unit_scale(path, meta["Length Units"]) if meta.get("Length Units") else None)
+    )
     tracks, reasons = _skeleton_tracks(groups, data, rot_type, rows)
     if not tracks:
         tracks, more = _rigid_body_tracks(groups, data)
@@ -172,29 +204,37 @@ def read_motive(path: Path, unit: str | None = None, up: str | None = None,
     for tr in tracks:
         s = tr.get("unit_scale") or scale or ms.UNITS[ms.detect_unit(_leg(tr["points"]))]
         pts = {k: v * (1.0 if tr.get("unit_scale") else s) for k, v in tr["points"].items()}
-        pts, axis = ms.orient(path, pts, up, "y")      # Motive's default frame is Y up
+        pts, axis = ms.orient(path, pts, up, "y")  # Motive's default frame is Y up
         R = ms.up_rotation(axis)
         for point, (joint, vec) in tr.get("dirs", {}).items():
-            pts[point] = pts[joint] + 0.1 * vec @ R.T   # 10 cm off the joint: only the direction counts
+            pts[point] = pts[joint] + 0.1 * vec @ R.T  # 10 cm off the joint: only the direction counts
         ms.check_points(path, pts)
         out.append({**tr, "points": pts, "up": axis, "unit_scale": s})
-    info = {"format_version": meta.get("Format Version"), "rotation_type": rot_type,
-            "length_units": meta.get("Length Units"), "take_name": meta.get("Take Name"),
-            "total_exported_frames": meta.get("Total Exported Frames")}
+    info = {
+        "format_version": meta.get("Format Version"),
+        "rotation_type": rot_type,
+        "length_units": meta.get("Length Units"),
+        "take_name": meta.get("Take Name"),
+        "total_exported_frames": meta.get("Total Exported Frames"),
+    }
     return out, {**info, "times": times, "fps": fps}
 
 
 def _leg(pts: dict[str, np.ndarray]) -> float:
-    v = (np.linalg.norm(pts["LeftLeg"] - pts["LeftUpLeg"], axis=1)
-         + np.linalg.norm(pts["LeftFoot"] - pts["LeftLeg"], axis=1))
+    v = np.linalg.norm(pts["LeftLeg"] - pts["LeftUpLeg"], axis=1) + np.linalg.norm(
+        pts["LeftFoot"] - pts["LeftLeg"], axis=1
+    )
     v = v[np.isfinite(v)]
     return float(np.median(v)) if v.size and np.median(v) > 0 else 1.0
 
 
 # Directions carried by bone orientations (rest frame = world axes): the face (+Z of the head)
 # and the backs of the hands (+Y of the hand in the palms-down T-pose).
-_ORIENTED = {"HeadFront": ("Head", (0.0, 0.0, 1.0)), "LeftHandUp": ("LeftHand", (0.0, 1.0, 0.0)),
-             "RightHandUp": ("RightHand", (0.0, 1.0, 0.0))}
+_ORIENTED = {
+    "HeadFront": ("Head", (0.0, 0.0, 1.0)),
+    "LeftHandUp": ("LeftHand", (0.0, 1.0, 0.0)),
+    "RightHandUp": ("RightHand", (0.0, 1.0, 0.0)),
+}
 
 
 def _directions(quats: dict[str, np.ndarray]) -> dict[str, tuple[str, np.ndarray]]:
@@ -206,7 +246,7 @@ def _directions(quats: dict[str, np.ndarray]) -> dict[str, tuple[str, np.ndarray
         ok = np.isfinite(q).all(axis=1) & (np.linalg.norm(np.nan_to_num(q), axis=1) > 0.5)
         vec = np.full((len(q), 3), np.nan)
         if ok.any():
-            vec[ok] = Rotation.from_quat(q[ok]).apply(local)       # X, Y, Z, W: scalar last
+            vec[ok] = Rotation.from_quat(q[ok]).apply(local)  # X, Y, Z, W: scalar last
         out[point] = (joint, vec)
     return out
 
@@ -239,8 +279,15 @@ def _skeleton_tracks(groups, data, rot_type: str, rows) -> tuple[list[dict], lis
         if miss:
             reasons.append(f"skeleton {asset!r} lacks bones for {', '.join(miss)}")
             continue
-        tracks.append({"name": asset, "kind": "skeleton", "points": s["points"], "bones": s["bones"],
-                       "dirs": _directions(s["quats"])})
+        tracks.append(
+            {
+                "name": asset,
+                "kind": "skeleton",
+                "points": s["points"],
+                "bones": s["bones"],
+                "dirs": _directions(s["quats"]),
+            }
+        )
     return tracks, reasons
 
 
@@ -257,8 +304,11 @@ def _rigid_body_tracks(groups, data) -> tuple[list[dict], list[str]]:
             bodies.setdefault(asset if part in BONES else "", {})[target] = data[:, c]
     if not names:
         return [], []
-    tracks = [{"name": a or "rigid bodies", "kind": "rigid-body segments", "points": p}
-              for a, p in bodies.items() if all(n in p for n in retarget.REQUIRED)]
+    tracks = [
+        {"name": a or "rigid bodies", "kind": "rigid-body segments", "points": p}
+        for a, p in bodies.items()
+        if all(n in p for n in retarget.REQUIRED)
+    ]
     if tracks:
         return tracks, []
     shown = ", ".join(names[:8]) + (", ..." if len(names) > 8 else "")
@@ -277,8 +327,10 @@ def _marker_tracks(path, groups, data, scale: float | None) -> tuple[list[dict],
         found = ms.pig_takes_points(path, labels, data[:, np.array(cols)], scale or 0.001)
     except AdapterError as e:
         return [], [f"marker-only export: {e.reason}"]
-    return [{"name": s or "markers", "kind": "plug-in-gait markers", "points": p, "unit_scale": scale or 0.001}
-            for s, p in found], []
+    return [
+        {"name": s or "markers", "kind": "plug-in-gait markers", "points": p, "unit_scale": scale or 0.001}
+        for s, p in found
+    ], []
 
 
 def read_takes(path: str | Path, unit: str | None = None, up: str | None = None, **_: object) -> Iterator[Take]:
@@ -293,37 +345,76 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
     group = sha[:16] if len(tracks) > 1 else None
     for k, tr in enumerate(tracks):
         prov = Provenance(
-            source="optitrack", dataset=lab["dataset"], source_path=str(path), source_sha256=sha,
-            label=lab["label"], style=lab["style"], subject=lab["subject"] or tr["name"],
-            text=lab["text"], tags=lab["tags"], track=k, group_id=group,
-            meta={**lab["meta"], **info, "asset": tr["name"], "kind": tr["kind"], "up_axis": tr["up"],
-                  "unit_scale": tr["unit_scale"], "source_frames": len(times),
-                  **({"bones": tr["bones"]} if "bones" in tr else {})},
+            source="optitrack",
+            dataset=lab["dataset"],
+            source_path=str(path),
+            source_sha256=sha,
+            label=lab["label"],
+            style=lab["style"],
+            subject=lab["subject"] or tr["name"],
+            text=lab["text"],
+            tags=lab["tags"],
+            track=k,
+            group_id=group,
+            meta={
+                **lab["meta"],
+                **info,
+                "asset": tr["name"],
+                "kind": tr["kind"],
+                "up_axis": tr["up"],
+                "unit_scale": tr["unit_scale"],
+                "source_frames": len(times),
+                **({"bones": tr["bones"]} if "bones" in tr else {}),
+            },
         )
         warnings = []
         if tr["kind"] == "skeleton" and not tr.get("dirs"):
-            warnings.append(f"{path}: no quaternion rotations ({info['rotation_type']}): head yaw and hand "
-                            "roll come from positions only")
+            warnings.append(
+                f"{path}: no quaternion rotations ({info['rotation_type']}): head yaw and hand "
+                "roll come from positions only"
+            )
         yield Take(points=tr["points"], times=times, source_fps=fps, provenance=prov, warnings=warnings)
 
 
-ADAPTER = register(Adapter(name="optitrack", extensions=(".csv",), read=read_takes, sniff=sniff,
-                           companions=label_files))
+ADAPTER = register(
+    Adapter(name="optitrack", extensions=(".csv",), read=read_takes, sniff=sniff, companions=label_files)
+)
 
 
 # ------------------------------------------------------------------------------ sample corpus
 MOTIVE_NAMES = {
-    "Hips": "Hip", "Spine": "Ab", "Chest": "Chest", "Neck": "Neck", "Head": "Head",
-    "LeftShoulder": "LShoulder", "LeftArm": "LUArm", "LeftForeArm": "LFArm", "LeftHand": "LHand",
-    "RightShoulder": "RShoulder", "RightArm": "RUArm", "RightForeArm": "RFArm", "RightHand": "RHand",
-    "LeftUpLeg": "LThigh", "LeftLeg": "LShin", "LeftFoot": "LFoot", "LeftToeBase": "LToe",
-    "RightUpLeg": "RThigh", "RightLeg": "RShin", "RightFoot": "RFoot", "RightToeBase": "RToe",
+    "Hips": "Hip",
+    "Spine": "Ab",
+    "Chest": "Chest",
+    "Neck": "Neck",
+    "Head": "Head",
+    "LeftShoulder": "LShoulder",
+    "LeftArm": "LUArm",
+    "LeftForeArm": "LFArm",
+    "LeftHand": "LHand",
+    "RightShoulder": "RShoulder",
+    "RightArm": "RUArm",
+    "RightForeArm": "RFArm",
+    "RightHand": "RHand",
+    "LeftUpLeg": "LThigh",
+    "LeftLeg": "LShin",
+    "LeftFoot": "LFoot",
+    "LeftToeBase": "LToe",
+    "RightUpLeg": "RThigh",
+    "RightLeg": "RShin",
+    "RightFoot": "RFoot",
+    "RightToeBase": "RToe",
 }
-SAMPLE_TAKE = "_00"               # one motion per action: keeps the corpus small
+SAMPLE_TAKE = "_00"  # one motion per action: keeps the corpus small
 
 
-def format_motive(motion, units: str = "Millimeters", with_parent: bool = True,
-                  skeleton: str = "Skel", rotation_type: str = "Quaternion") -> str:
+def format_motive(
+    motion,
+    units: str = "Millimeters",
+    with_parent: bool = True,
+    skeleton: str = "Skel",
+    rotation_type: str = "Quaternion",
+) -> str:
     """A Motive skeleton export of a canonical motion (Y up, Global space)."""
     s = {"Millimeters": 1000.0, "Meters": 1.0, "Centimeters": 100.0}[units]
     pos = motion.joint_positions() * s
@@ -331,17 +422,38 @@ def format_motive(motion, units: str = "Millimeters", with_parent: bool = True,
     T = len(pos)
     rot = Rotation.from_matrix(g.reshape(-1, 3, 3))
     if rotation_type == "Quaternion":
-        r = rot.as_quat().reshape(T, sk.N_JOINTS, 4)      # x, y, z, w
+        r = rot.as_quat().reshape(T, sk.N_JOINTS, 4)  # x, y, z, w
         r_axes = ["X", "Y", "Z", "W"]
     else:
         r = rot.as_euler(rotation_type, degrees=True).reshape(T, sk.N_JOINTS, 3)
         r_axes = ["X", "Y", "Z"]
     n = len(motion.times)
-    head = ["Format Version", "1.25" if with_parent else "1.23", "Take Name", motion.name, "Take Notes", "",
-            "Capture Frame Rate", f"{motion.fps:g}", "Export Frame Rate", f"{motion.fps:g}",
-            "Capture Start Time", "2024-01-01 00.00.00.000 AM", "Capture Start Frame", "0",
-            "Total Frames in Take", str(n), "Total Exported Frames", str(n), "Rotation Type", rotation_type,
-            "Length Units", units, "Coordinate Space", "Global"]
+    head = [
+        "Format Version",
+        "1.25" if with_parent else "1.23",
+        "Take Name",
+        motion.name,
+        "Take Notes",
+        "",
+        "Capture Frame Rate",
+        f"{motion.fps:g}",
+        "Export Frame Rate",
+        f"{motion.fps:g}",
+        "Capture Start Time",
+        "2024-01-01 00.00.00.000 AM",
+        "Capture Start Frame",
+        "0",
+        "Total Frames in Take",
+        str(n),
+        "Total Exported Frames",
+        str(n),
+        "Rotation Type",
+        rotation_type,
+        "Length Units",
+        units,
+        "Coordinate Space",
+        "Global",
+    ]
     types, names, ids, parents, kinds = ["", "Type"], ["", "Name"], ["", "ID"], ["", "Parent"], ["", ""]
     axes = ["Frame", "Time (Seconds)"]
     cols = [np.arange(n, dtype=float)[:, None], motion.times[:, None]]
@@ -373,11 +485,24 @@ def write_sample(motion, folder: Path) -> list[Path]:
     if not motion.name.endswith(SAMPLE_TAKE):
         return []
     variant = sum(map(ord, motion.label)) % 3
-    units, parent, rtype = (("Millimeters", True, "Quaternion"), ("Meters", False, "Quaternion"),
-                            ("Centimeters", True, "XYZ"))[variant]
+    units, parent, rtype = (
+        ("Millimeters", True, "Quaternion"),
+        ("Meters", False, "Quaternion"),
+        ("Centimeters", True, "XYZ"),
+    )[variant]
     path = Path(folder) / f"{motion.name}_motive.csv"
     atomic_write_text(path, format_motive(motion, units=units, with_parent=parent, rotation_type=rtype))
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
-                                "rig": f"motive-{units.lower()}-{rtype.lower()}"}))
+    side.write_text(
+        json.dumps(
+            {
+                "dataset": "animgan-sample",
+                "take": motion.name,
+                "label": motion.label,
+                "style": motion.style,
+                "subject": motion.subject,
+                "rig": f"motive-{units.lower()}-{rtype.lower()}",
+            }
+        )
+    )
     return [path, side]

@@ -20,6 +20,7 @@ subject keeps their own proportions.  As SMPL does, the pelvis is the template's
 `trans`, unrotated.  Every file is loaded with `allow_pickle=False`: one that needs pickle is
 refused with that reason.
 """
+
 from __future__ import annotations
 
 import json
@@ -40,39 +41,72 @@ from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 _TEMPLATE = json.loads((Path(__file__).with_name("smpl_template.json")).read_text())
 JOINTS: tuple[str, ...] = tuple(_TEMPLATE["joints"])
 PARENTS: tuple[int, ...] = tuple(_TEMPLATE["parents"])
-MEAN_REST = np.asarray(_TEMPLATE["rest_m"], dtype=np.float64)        # (24, 3), Y up
+MEAN_REST = np.asarray(_TEMPLATE["rest_m"], dtype=np.float64)  # (24, 3), Y up
 J = {n: i for i, n in enumerate(JOINTS)}
-BODY_JOINTS = 22                     # pelvis .. right_wrist: what every SMPL family member shares
+BODY_JOINTS = 22  # pelvis .. right_wrist: what every SMPL family member shares
 MAX_FRAMES = 10_000_000
 # np.savez stores arrays as they are and savez_compressed packs motion ~2-4x: a file that unpacks
 # to over 100x its size (and 64 MB) is refused before anything is decompressed
 UNPACK_RATIO = 100
 MAX_UNPACKED_FLOOR = 64 << 20
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-CAMERA_TO_Y_UP = np.diag([1.0, -1.0, -1.0])     # x right, y down, z forward -> y up (a turn about X)
+CAMERA_TO_Y_UP = np.diag([1.0, -1.0, -1.0])  # x right, y down, z forward -> y up (a turn about X)
 # canonical body point <- SMPL joint (SMPL's "foot" is the ball of the foot; its "hand" the
 # middle of the palm), Spine/Chest along the spine chain; the rest from the joints' rotations
 POINT_JOINTS = {
-    "Hips": "pelvis", "Neck": "neck", "Head": "head",
-    "LeftShoulder": "left_collar", "LeftArm": "left_shoulder", "LeftForeArm": "left_elbow", "LeftHand": "left_wrist",
-    "LeftHandEnd": "left_hand", "RightShoulder": "right_collar", "RightArm": "right_shoulder",
-    "RightForeArm": "right_elbow", "RightHand": "right_wrist", "RightHandEnd": "right_hand",
-    "LeftUpLeg": "left_hip", "LeftLeg": "left_knee", "LeftFoot": "left_ankle", "LeftToeBase": "left_foot",
-    "RightUpLeg": "right_hip", "RightLeg": "right_knee", "RightFoot": "right_ankle", "RightToeBase": "right_foot",
+    "Hips": "pelvis",
+    "Neck": "neck",
+    "Head": "head",
+    "LeftShoulder": "left_collar",
+    "LeftArm": "left_shoulder",
+    "LeftForeArm": "left_elbow",
+    "LeftHand": "left_wrist",
+    "LeftHandEnd": "left_hand",
+    "RightShoulder": "right_collar",
+    "RightArm": "right_shoulder",
+    "RightForeArm": "right_elbow",
+    "RightHand": "right_wrist",
+    "RightHandEnd": "right_hand",
+    "LeftUpLeg": "left_hip",
+    "LeftLeg": "left_knee",
+    "LeftFoot": "left_ankle",
+    "LeftToeBase": "left_foot",
+    "RightUpLeg": "right_hip",
+    "RightLeg": "right_knee",
+    "RightFoot": "right_ankle",
+    "RightToeBase": "right_foot",
 }
 SPINE_CHAIN = ("pelvis", "spine1", "spine2", "spine3", "neck")
 # points off a joint along a rest-pose direction, carried by that joint's rotation (metres)
-MARKERS = {"HeadTop": ("head", (0.0, 0.15, 0.0)), "HeadFront": ("head", (0.0, 0.0, 0.10)),
-           "LeftHandUp": ("left_wrist", (0.0, 0.05, 0.0)), "RightHandUp": ("right_wrist", (0.0, 0.05, 0.0)),
-           "LeftToeEnd": ("left_foot", (0.0, 0.0, 0.05)), "RightToeEnd": ("right_foot", (0.0, 0.0, 0.05))}
+MARKERS = {
+    "HeadTop": ("head", (0.0, 0.15, 0.0)),
+    "HeadFront": ("head", (0.0, 0.0, 0.10)),
+    "LeftHandUp": ("left_wrist", (0.0, 0.05, 0.0)),
+    "RightHandUp": ("right_wrist", (0.0, 0.05, 0.0)),
+    "LeftToeEnd": ("left_foot", (0.0, 0.0, 0.05)),
+    "RightToeEnd": ("right_foot", (0.0, 0.0, 0.05)),
+}
 POSE_LAYOUTS = {66: "smplh-body", 72: "smpl", 156: "smplh", 165: "smplx"}
 # AMASS's recommended split by sub-dataset (the `amass_splits` of the AMASS repository's data
 # preparation tutorial, as VPoser and later work use it); names match case-insensitively, by prefix
 # for the collections AMASS later renamed (BMLrub, BMLmovi, BMLhandball for BML).
-AMASS_SPLITS = {"val": ("HumanEva", "MPI_HDM05", "HDM05", "SFU", "MPI_mosh", "MoSh"),
-                "test": ("Transitions_mocap", "Transitions", "SSM_synced", "SSM"),
-                "train": ("CMU", "MPI_Limits", "PosePrior", "TotalCapture", "Eyes_Japan_Dataset", "KIT", "BML",
-                          "EKUT", "TCD_handMocap", "TCDHands", "ACCAD")}
+AMASS_SPLITS = {
+    "val": ("HumanEva", "MPI_HDM05", "HDM05", "SFU", "MPI_mosh", "MoSh"),
+    "test": ("Transitions_mocap", "Transitions", "SSM_synced", "SSM"),
+    "train": (
+        "CMU",
+        "MPI_Limits",
+        "PosePrior",
+        "TotalCapture",
+        "Eyes_Japan_Dataset",
+        "KIT",
+        "BML",
+        "EKUT",
+        "TCD_handMocap",
+        "TCDHands",
+        "ACCAD",
+    ),
+}
 
 
 def amass_split(sub_dataset: str) -> str | None:
@@ -82,6 +116,8 @@ def amass_split(sub_dataset: str) -> str | None:
         if any(name == n.lower() or (n == "BML" and name.startswith("bml")) for n in names):
             return split
     return None
+
+
 AMASS_KEYS = {"poses", "trans"}
 VIDEO_KEYS = {"global_orient", "body_pose", "transl"}
 
@@ -94,10 +130,10 @@ def forward_kinematics(rotvec: np.ndarray, trans: np.ndarray, rest: np.ndarray) 
     local = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(T, len(PARENTS), 3, 3)
     world = np.empty_like(local)
     pos = np.empty((T, len(PARENTS), 3))
-    for j, p in enumerate(PARENTS):        # 24 joints, every frame at once
+    for j, p in enumerate(PARENTS):  # 24 joints, every frame at once
         if p < 0:
             world[:, j] = local[:, j]
-            pos[:, j] = rest[j] + trans    # the pelvis plus trans, unrotated (as SMPL does)
+            pos[:, j] = rest[j] + trans  # the pelvis plus trans, unrotated (as SMPL does)
         else:
             world[:, j] = world[:, p] @ local[:, j]
             pos[:, j] = pos[:, p] + world[:, p] @ (rest[j] - rest[p])
@@ -113,16 +149,26 @@ def load_body_model(path: str | Path) -> dict[str, np.ndarray]:
     except KeyError as e:
         raise AdapterError(path, f"body model has no {e.args[0]!r} array (expected SMPL-family .npz)") from None
     except ValueError as e:
-        why = "needs pickle (a .pkl model or a sparse regressor); convert it to plain arrays" \
-            if "allow_pickle" in str(e) or "Object arrays" in str(e) else str(e)
+        why = (
+            "needs pickle (a .pkl model or a sparse regressor); convert it to plain arrays"
+            if "allow_pickle" in str(e) or "Object arrays" in str(e)
+            else str(e)
+        )
         raise AdapterError(path, f"body model unreadable: {why}") from None
     except (OSError, zipfile.BadZipFile) as e:
         raise AdapterError(path, f"body model unreadable: {e}") from None
     v, sd, jr = model["v_template"], model["shapedirs"], model["J_regressor"]
-    if v.ndim != 2 or v.shape[1] != 3 or sd.shape[:2] != v.shape or jr.ndim != 2 or jr.shape[1] != len(v) \
-            or jr.shape[0] < BODY_JOINTS:
-        raise AdapterError(path, f"body model arrays do not fit: v_template {v.shape}, shapedirs {sd.shape}, "
-                                 f"J_regressor {jr.shape}")
+    if (
+        v.ndim != 2
+        or v.shape[1] != 3
+        or sd.shape[:2] != v.shape
+        or jr.ndim != 2
+        or jr.shape[1] != len(v)
+        or jr.shape[0] < BODY_JOINTS
+    ):
+        raise AdapterError(
+            path, f"body model arrays do not fit: v_template {v.shape}, shapedirs {sd.shape}, J_regressor {jr.shape}"
+        )
     return model
 
 
@@ -210,9 +256,10 @@ def _load_torch(path: Path) -> dict[str, np.ndarray]:
         raise AdapterError(path, "reading a torch file needs torch (pip install 'animgan[train]')") from None
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:     # torch raises UnpicklingError, RuntimeError, EOFError, zip errors, ...
-        raise AdapterError(path, f"not loadable as plain tensors (weights_only): {str(e).splitlines()[0][:200]}") \
-            from None
+    except Exception as e:  # torch raises UnpicklingError, RuntimeError, EOFError, zip errors, ...
+        raise AdapterError(
+            path, f"not loadable as plain tensors (weights_only): {str(e).splitlines()[0][:200]}"
+        ) from None
     if not isinstance(obj, dict):
         raise AdapterError(path, f"holds a {type(obj).__name__}, not a dict of SMPL parameters")
     params, frame = obj, None
@@ -220,8 +267,11 @@ def _load_torch(path: Path) -> dict[str, np.ndarray]:
         if isinstance(obj.get(key), dict):
             params, frame = obj[key], where
             break
-    out = {k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
-           for k, v in params.items() if isinstance(v, (torch.Tensor, int, float, str))}
+    out = {
+        k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
+        for k, v in params.items()
+        if isinstance(v, (torch.Tensor, int, float, str))
+    }
     for k in ("fps", "frame", "up"):
         if k in obj and k not in out and isinstance(obj[k], (int, float, str)):
             out[k] = np.asarray(obj[k])
@@ -237,18 +287,23 @@ def _load(path: Path) -> dict[str, np.ndarray]:
         with zipfile.ZipFile(path) as z:
             unpacked = sum(i.file_size for i in z.infolist())
             if unpacked > max(MAX_UNPACKED_FLOOR, UNPACK_RATIO * path.stat().st_size):
-                raise AdapterError(path, f"its arrays unpack to {unpacked} bytes from {path.stat().st_size} "
-                                         f"(over {UNPACK_RATIO}x: a zip bomb, or not a motion file)")
+                raise AdapterError(
+                    path,
+                    f"its arrays unpack to {unpacked} bytes from {path.stat().st_size} "
+                    f"(over {UNPACK_RATIO}x: a zip bomb, or not a motion file)",
+                )
             for m in ("poses", "trans", "global_orient", "body_pose", "transl"):
                 if m + ".npy" in z.namelist() and _frames_in(z, m) > MAX_FRAMES:
                     raise AdapterError(path, f"{m} declares over {MAX_FRAMES} frames")
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (SyntaxError, TypeError, TokenError) as e:        # a header numpy cannot parse
+    except (SyntaxError, TypeError, TokenError) as e:  # a header numpy cannot parse
         raise AdapterError(path, f"unreadable .npz: an array header is malformed ({e})") from None
     except ValueError as e:
         if "allow_pickle" in str(e) or "Object arrays" in str(e) or "Python objects" in str(e):
-            raise AdapterError(path, "an array holds Python objects (needs pickle, which animgan never loads)") from None
+            raise AdapterError(
+                path, "an array holds Python objects (needs pickle, which animgan never loads)"
+            ) from None
         raise AdapterError(path, f"unreadable .npz: {e}") from None
     except (OSError, EOFError, zipfile.BadZipFile) as e:
         raise AdapterError(path, f"unreadable .npz: {e}") from None
@@ -278,13 +333,17 @@ def _text(d: dict, key: str) -> str | None:
 
 def layout_labels(path: Path) -> dict:
     """Sub-dataset, subject and take from AMASS's folder layout (`CMU/01/01_01_poses.npz`)."""
-    stem = path.stem[:-len("_poses")] if path.stem.endswith("_poses") else path.stem
+    stem = path.stem[: -len("_poses")] if path.stem.endswith("_poses") else path.stem
     subject_dir, sub_dir = path.parent, path.parent.parent
     # AMASS names its takes *_poses.npz and keeps a shape.npz per subject folder
     amass_layout = path.stem.endswith("_poses") or (subject_dir / "shape.npz").is_file()
     if amass_layout and sub_dir != subject_dir and sub_dir.name and subject_dir.name:
-        return {"dataset": sub_dir.name, "subject": subject_dir.name,
-                "take": f"{sub_dir.name}/{subject_dir.name}/{stem}", "official_split": amass_split(sub_dir.name)}
+        return {
+            "dataset": sub_dir.name,
+            "subject": subject_dir.name,
+            "take": f"{sub_dir.name}/{subject_dir.name}/{stem}",
+            "official_split": amass_split(sub_dir.name),
+        }
     return {"dataset": subject_dir.name or "amass", "subject": None, "take": stem}
 
 
@@ -293,39 +352,48 @@ def _poses(path: Path, d: dict) -> tuple[np.ndarray, np.ndarray, float, str, str
     poses = np.asarray(d["poses"], dtype=np.float64)
     trans = np.asarray(d["trans"], dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] not in POSE_LAYOUTS:
-        raise AdapterError(path, f"poses has shape {poses.shape}: expected T x 66, 72, 156 or 165 "
-                                 "(SMPL-H body, SMPL, SMPL-H, SMPL-X)")
+        raise AdapterError(
+            path, f"poses has shape {poses.shape}: expected T x 66, 72, 156 or 165 (SMPL-H body, SMPL, SMPL-H, SMPL-X)"
+        )
     if trans.shape != (len(poses), 3):
         raise AdapterError(path, f"trans has shape {trans.shape}, poses {len(poses)} frames")
     fps = _scalar(d, "mocap_framerate", "mocap_frame_rate")
     if fps is None:
         raise AdapterError(path, "no frame rate (mocap_framerate or mocap_frame_rate)")
     rot = np.zeros((len(poses), len(PARENTS), 3))
-    rot[:, :BODY_JOINTS] = poses[:, :BODY_JOINTS * 3].reshape(-1, BODY_JOINTS, 3)
-    if poses.shape[1] == 72:                       # SMPL's own hand joints
+    rot[:, :BODY_JOINTS] = poses[:, : BODY_JOINTS * 3].reshape(-1, BODY_JOINTS, 3)
+    if poses.shape[1] == 72:  # SMPL's own hand joints
         rot[:, BODY_JOINTS:] = poses[:, 66:72].reshape(-1, 2, 3)
     return rot, trans, fps, POSE_LAYOUTS[poses.shape[1]], "z"
 
 
-def _video_tracks(path: Path, d: dict, up: str | None,
-                  fps: float | None = None) -> Iterator[tuple[np.ndarray, np.ndarray, float, str, str]]:
+def _video_tracks(
+    path: Path, d: dict, up: str | None, fps: float | None = None
+) -> Iterator[tuple[np.ndarray, np.ndarray, float, str, str]]:
     go = np.asarray(d["global_orient"], dtype=np.float64)
     body = np.asarray(d["body_pose"], dtype=np.float64)
     transl = np.asarray(d["transl"], dtype=np.float64)
-    if go.ndim == 2:                                # one person: add the person axis
+    if go.ndim == 2:  # one person: add the person axis
         go, body, transl = go[None], body[None], transl[None]
     if go.ndim != 3 or go.shape[-1] != 3:
-        raise AdapterError(path, f"global_orient has shape {np.asarray(d['global_orient']).shape}, expected "
-                                 "(T, 3) or (persons, T, 3)")
+        raise AdapterError(
+            path, f"global_orient has shape {np.asarray(d['global_orient']).shape}, expected (T, 3) or (persons, T, 3)"
+        )
     P, T = go.shape[:2]
     body = body.reshape(P, T, -1)
     if body.shape[-1] not in (63, 69) or transl.shape != (P, T, 3):
-        raise AdapterError(path, f"body_pose {np.asarray(d['body_pose']).shape} / transl "
-                                 f"{np.asarray(d['transl']).shape} do not fit global_orient {go.shape}")
+        raise AdapterError(
+            path,
+            f"body_pose {np.asarray(d['body_pose']).shape} / transl "
+            f"{np.asarray(d['transl']).shape} do not fit global_orient {go.shape}",
+        )
     fps = _scalar(d, "fps", "mocap_framerate", "mocap_frame_rate", "frame_rate") or _scalar({"fps": fps}, "fps")
     if fps is None:
-        raise AdapterError(path, "no frame rate (an fps, mocap_framerate or frame_rate array, or \"fps\" in "
-                                 f"{path.with_suffix('.labels.json').name})")
+        raise AdapterError(
+            path,
+            'no frame rate (an fps, mocap_framerate or frame_rate array, or "fps" in '
+            f"{path.with_suffix('.labels.json').name})",
+        )
     frame = (_text(d, "frame") or "world").lower()
     if frame not in ("world", "camera"):
         raise AdapterError(path, f"frame {frame!r} is neither world nor camera")
@@ -335,18 +403,19 @@ def _video_tracks(path: Path, d: dict, up: str | None,
     for p in range(P):
         rot = np.zeros((T, len(PARENTS), 3))
         rot[:, 0] = go[p]
-        rot[:, 1:1 + body.shape[-1] // 3] = body[p].reshape(T, -1, 3)
+        rot[:, 1 : 1 + body.shape[-1] // 3] = body[p].reshape(T, -1, 3)
         yield rot, transl[p], fps, "smpl" if body.shape[-1] == 69 else "smplx-body", axis
 
 
-def read_takes(path: str | Path, up: str | None = None, body_model: str | Path | None = None,
-               **_: object) -> Iterator[Take]:
+def read_takes(
+    path: str | Path, up: str | None = None, body_model: str | Path | None = None, **_: object
+) -> Iterator[Take]:
     """Adapter entry point: one AMASS take, or one track per person of a video-mocap file."""
     path = Path(path)
     d = _load(path)
     model = load_body_model(body_model) if body_model else None
     betas = None
-    if "betas" in d:                # per take, or per frame (video mocap): their mean
+    if "betas" in d:  # per take, or per frame (video mocap): their mean
         b = np.asarray(d["betas"], dtype=np.float64)
         betas = b.reshape(-1, b.shape[-1]).mean(axis=0) if b.ndim > 1 else b.ravel()
     if AMASS_KEYS <= d.keys():
@@ -359,13 +428,16 @@ def read_takes(path: str | Path, up: str | None = None, body_model: str | Path |
         kind = "video-smpl"
     else:
         raise AdapterError(path, "neither AMASS (poses, trans) nor SMPL parameters (global_orient, body_pose, transl)")
-    lab = layout_labels(path) if kind == "amass" else {"dataset": path.parent.name or "smpl", "subject": None,
-                                                       "take": path.stem}
-    side = labels_sidecar(path)            # animgan's own labels (the sample corpus writes them)
+    lab = (
+        layout_labels(path)
+        if kind == "amass"
+        else {"dataset": path.parent.name or "smpl", "subject": None, "take": path.stem}
+    )
+    side = labels_sidecar(path)  # animgan's own labels (the sample corpus writes them)
     lab.update({k: str(side[k]) for k in ("dataset", "subject", "take") if side.get(k)})
     text: list[str] = []
     cmu = _cmu_trial(path)
-    if cmu and not side.get("label"):       # AMASS's CMU takes keep CMU's trial descriptions
+    if cmu and not side.get("label"):  # AMASS's CMU takes keep CMU's trial descriptions
         desc = bvh.cmu_description(_cmu_folders(path), *cmu)
         if desc:
             side = {**side, "label": desc}
@@ -379,25 +451,44 @@ def read_takes(path: str | Path, up: str | None = None, body_model: str | Path |
             raise AdapterError(path, f"track {track}: no frames")
         pos, world = forward_kinematics(rot, trans, rest)
         frame = {"z": Z_UP_TO_Y_UP, "y": np.eye(3), "camera": CAMERA_TO_Y_UP}[axis]
-        meta = {"smpl_kind": kind, "smpl_layout": layout, "source_frames": len(rot), "up_axis": axis, "take_id": lab["take"],
-                "gender": _text(d, "gender"),
-                "body_shape": (f"betas applied to the body model {Path(body_model).name}" if model is not None
-                               else "mean shape (the SMPL neutral template; betas not applied)")}
+        meta = {
+            "smpl_kind": kind,
+            "smpl_layout": layout,
+            "source_frames": len(rot),
+            "up_axis": axis,
+            "take_id": lab["take"],
+            "gender": _text(d, "gender"),
+            "body_shape": (
+                f"betas applied to the body model {Path(body_model).name}"
+                if model is not None
+                else "mean shape (the SMPL neutral template; betas not applied)"
+            ),
+        }
         if lab.get("official_split"):
             meta["official_split"] = lab["official_split"]
-        prov = Provenance(source="smpl", dataset=lab["dataset"], source_path=str(path), source_sha256=digest,
-                          subject=lab["subject"], label=side.get("label"), style=side.get("style"),
-                          text=list(text), track=track, meta=meta,
-                          group_id=f"{digest[:16]}:persons" if len(tracks) > 1 else None)
-        yield Take(points=to_points(pos, world, frame), times=np.arange(len(rot)) / fps, source_fps=fps,
-                   provenance=prov)
+        prov = Provenance(
+            source="smpl",
+            dataset=lab["dataset"],
+            source_path=str(path),
+            source_sha256=digest,
+            subject=lab["subject"],
+            label=side.get("label"),
+            style=side.get("style"),
+            text=list(text),
+            track=track,
+            meta=meta,
+            group_id=f"{digest[:16]}:persons" if len(tracks) > 1 else None,
+        )
+        yield Take(
+            points=to_points(pos, world, frame), times=np.arange(len(rot)) / fps, source_fps=fps, provenance=prov
+        )
 
 
 def _cmu_trial(path: Path) -> tuple[int, int] | None:
     """(subject, trial) of an AMASS CMU take (`CMU/<subject>/<subject>_<trial>_poses.npz`)."""
     if path.parent.parent.name.upper() != "CMU":
         return None
-    m = bvh.CMU_STEM.match(path.stem[:-len("_poses")] if path.stem.endswith("_poses") else path.stem)
+    m = bvh.CMU_STEM.match(path.stem[: -len("_poses")] if path.stem.endswith("_poses") else path.stem)
     return (int(m.group(1)), int(m.group(2))) if m else None
 
 
@@ -417,37 +508,77 @@ def dependencies(options: dict) -> list[Path]:
     return [Path(options["body_model"])] if options.get("body_model") else []
 
 
-ADAPTER = register(Adapter(name="smpl", extensions=(".npz",) + TORCH_SUFFIXES, read=read_takes, sniff=sniff,
-                           companions=companions, dependencies=dependencies))
+ADAPTER = register(
+    Adapter(
+        name="smpl",
+        extensions=(".npz",) + TORCH_SUFFIXES,
+        read=read_takes,
+        sniff=sniff,
+        companions=companions,
+        dependencies=dependencies,
+    )
+)
 
 
 # ------------------------------------------------------------------------------ sample corpus
 SAMPLE_TAKE = "_00"
 # SMPL joint <- the canonical joint whose world rotation it takes, and the canonical bone
 # (joint -> child) its own rest bone is turned onto (limbs only: the torso's rest curve is kept)
-_DRIVEN_BY = {"pelvis": "Hips", "spine1": "Spine", "spine2": "Chest", "spine3": "Chest", "neck": "Neck",
-              "head": "Head", "left_collar": "LeftShoulder", "right_collar": "RightShoulder",
-              "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "left_knee": "LeftLeg", "right_knee": "RightLeg",
-              "left_ankle": "LeftFoot", "right_ankle": "RightFoot", "left_foot": "LeftToeBase",
-              "right_foot": "RightToeBase", "left_shoulder": "LeftArm", "right_shoulder": "RightArm",
-              "left_elbow": "LeftForeArm", "right_elbow": "RightForeArm", "left_wrist": "LeftHand",
-              "right_wrist": "RightHand", "left_hand": "LeftHand", "right_hand": "RightHand"}
+_DRIVEN_BY = {
+    "pelvis": "Hips",
+    "spine1": "Spine",
+    "spine2": "Chest",
+    "spine3": "Chest",
+    "neck": "Neck",
+    "head": "Head",
+    "left_collar": "LeftShoulder",
+    "right_collar": "RightShoulder",
+    "left_hip": "LeftUpLeg",
+    "right_hip": "RightUpLeg",
+    "left_knee": "LeftLeg",
+    "right_knee": "RightLeg",
+    "left_ankle": "LeftFoot",
+    "right_ankle": "RightFoot",
+    "left_foot": "LeftToeBase",
+    "right_foot": "RightToeBase",
+    "left_shoulder": "LeftArm",
+    "right_shoulder": "RightArm",
+    "left_elbow": "LeftForeArm",
+    "right_elbow": "RightForeArm",
+    "left_wrist": "LeftHand",
+    "right_wrist": "RightHand",
+    "left_hand": "LeftHand",
+    "right_hand": "RightHand",
+}
 # SMPL joint -> (its child, the canonical point its bone is turned onto): every bone whose
 # child the reader uses, so the read-back points lie along the canonical bones
-_BONE_ONTO = {"pelvis": ("spine1", "Spine"), "spine1": ("spine2", "Chest"), "spine2": ("spine3", "Neck"),
-              "spine3": ("neck", "Neck"), "neck": ("head", "Head"),
-              "left_hip": ("left_knee", "LeftLeg"), "right_hip": ("right_knee", "RightLeg"),
-              "left_knee": ("left_ankle", "LeftFoot"), "right_knee": ("right_ankle", "RightFoot"),
-              "left_ankle": ("left_foot", "LeftToeBase"), "right_ankle": ("right_foot", "RightToeBase"),
-              "left_collar": ("left_shoulder", "LeftArm"), "right_collar": ("right_shoulder", "RightArm"),
-              "left_shoulder": ("left_elbow", "LeftForeArm"), "right_shoulder": ("right_elbow", "RightForeArm"),
-              "left_elbow": ("left_wrist", "LeftHand"), "right_elbow": ("right_wrist", "RightHand"),
-              "left_wrist": ("left_hand", "LeftHandEnd"), "right_wrist": ("right_hand", "RightHandEnd")}
+_BONE_ONTO = {
+    "pelvis": ("spine1", "Spine"),
+    "spine1": ("spine2", "Chest"),
+    "spine2": ("spine3", "Neck"),
+    "spine3": ("neck", "Neck"),
+    "neck": ("head", "Head"),
+    "left_hip": ("left_knee", "LeftLeg"),
+    "right_hip": ("right_knee", "RightLeg"),
+    "left_knee": ("left_ankle", "LeftFoot"),
+    "right_knee": ("right_ankle", "RightFoot"),
+    "left_ankle": ("left_foot", "LeftToeBase"),
+    "right_ankle": ("right_foot", "RightToeBase"),
+    "left_collar": ("left_shoulder", "LeftArm"),
+    "right_collar": ("right_shoulder", "RightArm"),
+    "left_shoulder": ("left_elbow", "LeftForeArm"),
+    "right_shoulder": ("right_elbow", "RightForeArm"),
+    "left_elbow": ("left_wrist", "LeftHand"),
+    "right_elbow": ("right_wrist", "RightHand"),
+    "left_wrist": ("left_hand", "LeftHandEnd"),
+    "right_wrist": ("right_hand", "RightHandEnd"),
+}
 
 
 def _canonical_rest() -> dict[str, np.ndarray]:
     """Rest positions of the canonical joints and their end sites, by body-point name."""
     from animgan.core import skeleton as sk
+
     rest = sk.rest_positions()
     out = {n: rest[i] for i, n in enumerate(sk.JOINTS)}
     for j, off in sk.END_SITES.items():
@@ -462,6 +593,7 @@ def canonical_to_smpl(rotations: np.ndarray, root: np.ndarray) -> tuple[np.ndarr
     the canonical motion's exactly."""
     from animgan.core import skeleton as sk
     from animgan.ops import kinematics
+
     g, pos = kinematics.world_pose(np.asarray(rotations, np.float64), np.asarray(root, np.float64))
     rest_c = _canonical_rest()
     world = np.empty((len(g), len(PARENTS), 3, 3))
@@ -471,7 +603,7 @@ def canonical_to_smpl(rotations: np.ndarray, root: np.ndarray) -> tuple[np.ndarr
             child, onto = _BONE_ONTO[name]
             d_s = MEAN_REST[J[child]] - MEAN_REST[j]
             d_c = rest_c[onto] - rest_c[_DRIVEN_BY[name]]
-            fix = Rotation.align_vectors(d_c[None], d_s[None])[0].as_matrix()     # d_s onto d_c
+            fix = Rotation.align_vectors(d_c[None], d_s[None])[0].as_matrix()  # d_s onto d_c
         world[:, j] = g[:, sk.INDEX[_DRIVEN_BY[name]]] @ fix
     local = world.copy()
     for j, p in enumerate(PARENTS):
@@ -481,8 +613,11 @@ def canonical_to_smpl(rotations: np.ndarray, root: np.ndarray) -> tuple[np.ndarr
     # the template's legs are not the canonical ones: scale the hips' path by their ratio, so the
     # reader's stride normalisation (canonical leg / source leg) gives the canonical path back
     from animgan.ops.retarget import CANONICAL_LEG, leg_length
-    rest = {bp: MEAN_REST[J[POINT_JOINTS[bp]]][None] for bp in ("LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg",
-                                                                 "RightLeg", "RightFoot")}
+
+    rest = {
+        bp: MEAN_REST[J[POINT_JOINTS[bp]]][None]
+        for bp in ("LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot")
+    }
     scale = leg_length(rest) / CANONICAL_LEG
     return rotvec, pos[:, 0] * scale - MEAN_REST[0]
 
@@ -493,9 +628,9 @@ def write_sample(motion, folder: Path) -> list[Path]:
     if not motion.name.endswith(SAMPLE_TAKE):
         return []
     rotvec, trans = canonical_to_smpl(motion.rotations, motion.root_position)
-    to_z = Rotation.from_matrix(Z_UP_TO_Y_UP.T)              # Y-up world -> AMASS's Z-up world
+    to_z = Rotation.from_matrix(Z_UP_TO_Y_UP.T)  # Y-up world -> AMASS's Z-up world
     rotvec[:, 0] = (to_z * Rotation.from_rotvec(rotvec[:, 0])).as_rotvec()
-    trans = (trans + MEAN_REST[0]) @ Z_UP_TO_Y_UP - MEAN_REST[0]     # the pelvis where it was
+    trans = (trans + MEAN_REST[0]) @ Z_UP_TO_Y_UP - MEAN_REST[0]  # the pelvis where it was
     poses = np.zeros((len(rotvec), 156))
     poses[:, :66] = rotvec[:, :BODY_JOINTS].reshape(len(rotvec), -1)
     take_dir = Path(folder) / "SampleSet" / motion.subject
@@ -503,11 +638,22 @@ def write_sample(motion, folder: Path) -> list[Path]:
     path = take_dir / f"{motion.name}_poses.npz"
     betas = np.zeros(16)
     with atomic_open(path) as f:
-        np.savez(f, poses=poses, trans=trans, betas=betas, mocap_framerate=np.float64(motion.fps),
-                 gender=np.str_("neutral"))
+        np.savez(
+            f, poses=poses, trans=trans, betas=betas, mocap_framerate=np.float64(motion.fps), gender=np.str_("neutral")
+        )
     shape = take_dir / "shape.npz"
     np.savez(shape, betas=betas, gender=np.str_("neutral"))
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label,
-                                "style": motion.style, "subject": motion.subject, "rig": "smpl-mean-template"}))
+    side.write_text(
+        json.dumps(
+            {
+                "dataset": "animgan-sample",
+                "take": motion.name,
+                "label": motion.label,
+                "style": motion.style,
+                "subject": motion.subject,
+                "rig": "smpl-mean-template",
+            }
+        )
+    )
     return [path, shape, side]

@@ -13,6 +13,7 @@ Markers become joint centres through `markersets.plugin_gait_points` (one cited 
 a file without a full-body Plug-in Gait subject is refused, naming the markers it lacks.  Labs
 are usually Z up; the axis is detected (head above feet) unless `up=` is given.
 """
+
 from __future__ import annotations
 
 import io
@@ -36,7 +37,7 @@ from animgan.ops import kinematics
 
 SECTIONS = ("Trajectories", "Devices", "Model Outputs", "Joints", "Segments", "Global Angle")
 MAX_BYTES = 2 * 1024**3
-MAX_C3D_VALUES = 400_000_000            # points x frames x 4, checked from the header first
+MAX_C3D_VALUES = 400_000_000  # points x frames x 4, checked from the header first
 
 
 # ------------------------------------------------------------------------------------ Nexus CSV
@@ -69,7 +70,7 @@ def read_nexus_csv(path: Path, src: Source | None = None) -> tuple[list[str], np
     text = (src or read_source(path, limit=MAX_BYTES)).text()
     m = re.search(r"^Trajectories[ ,\t]*\r?$", text, re.MULTILINE)
     if m is None:
-        titles = re.findall(r"^([A-Z][A-Za-z ]+?)[ ,\t]*\r?$", text[:1 << 20], re.MULTILINE)
+        titles = re.findall(r"^([A-Z][A-Za-z ]+?)[ ,\t]*\r?$", text[: 1 << 20], re.MULTILINE)
         raise AdapterError(path, f"Vicon CSV: no Trajectories section (sections: {', '.join(titles) or 'none'})")
     # the section's next five lines, length-checked before anything splits them (slicing the text
     # after the title copied the whole file, twice)
@@ -77,7 +78,7 @@ def read_nexus_csv(path: Path, src: Source | None = None) -> tuple[list[str], np
     if len(head) < 5 or head[4][1] >= len(text):
         raise AdapterError(path, "Vicon CSV: Trajectories section has no data rows")
     rate_line, names_line, coords_line, units_line = (h.rstrip("\r") for h, _ in head[1:5])
-    first = text.count("\n", 0, m.start()) + 1          # 1-based file line of the title
+    first = text.count("\n", 0, m.start()) + 1  # 1-based file line of the title
     try:
         rate = float(rate_line.split(",")[0])
     except ValueError:
@@ -90,7 +91,7 @@ def read_nexus_csv(path: Path, src: Source | None = None) -> tuple[list[str], np
     labels, cols = [], []
     for j in range(2, len(coords) - 2):
         name = names[j].strip() if j < len(names) else ""
-        if name and coords[j:j + 3] == ["X", "Y", "Z"]:
+        if name and coords[j : j + 3] == ["X", "Y", "Z"]:
             labels.append(name)
             cols.append([j, j + 1, j + 2])
     if not labels:
@@ -99,7 +100,7 @@ def read_nexus_csv(path: Path, src: Source | None = None) -> tuple[list[str], np
     if len(unit_words) > 1:
         raise AdapterError(path, f"Vicon CSV: mixed marker units {sorted(unit_words)}")
     start = head[4][1] + 1
-    end = _BLANK.search(text, start)                      # the section ends at a blank line
+    end = _BLANK.search(text, start)  # the section ends at a blank line
     stop = end.start() if end else len(text)
     # cheap first: a line too long (or with too many cells) for the named columns is refused
     # before numpy parses it
@@ -148,7 +149,7 @@ def _c3d_header(path: Path) -> tuple[int, int]:
     return n_pts, frames
 
 
-_C3D_TYPE_BYTES = {-1: 1, 1: 1, 2: 2, 4: 4}    # char, byte, int16, float
+_C3D_TYPE_BYTES = {-1: 1, 1: 1, 2: 2, 4: 4}  # char, byte, int16, float
 
 
 def _c3d_fail(path, reason: str):
@@ -176,16 +177,16 @@ def _check_c3d_parameters(path: Path, start: int, order: str) -> None:
             _c3d_fail(path, f"records run past the section's end at byte {pos}")
         name_len, gid = abs(i8(pos)), i8(pos + 1)
         if name_len == 0:
-            break                                   # the end marker
+            break  # the end marker
         if gid in (0, -128):
             _c3d_fail(path, f"record at byte {pos} has group id {gid}")
-        at = pos + 2 + name_len                     # the offset-to-next field
+        at = pos + 2 + name_len  # the offset-to-next field
         if at + 2 > n:
             _c3d_fail(path, f"record at byte {pos} runs past the section's end")
         off = struct.unpack_from(order + "h", sec, at)[0]
         body = at + 2
-        name = sec[pos + 2: at].decode("latin-1").strip().upper()
-        if gid < 0:                                 # a group: description only
+        name = sec[pos + 2 : at].decode("latin-1").strip().upper()
+        if gid < 0:  # a group: description only
             if -gid in groups or name in groups.values():
                 _c3d_fail(path, f"group {name!r} (id {-gid}) declared twice")
             groups[-gid] = name
@@ -197,7 +198,7 @@ def _check_c3d_parameters(path: Path, start: int, order: str) -> None:
             ndim = sec[body + 1]
             if body + 2 + ndim > n:
                 _c3d_fail(path, f"parameter at byte {pos} has {ndim} dimensions past the section's end")
-            dims = tuple(sec[body + 2: body + 2 + ndim])
+            dims = tuple(sec[body + 2 : body + 2 + ndim])
             params.append((gid, name, i8(body), dims, body + 2 + ndim))
             size = abs(i8(body)) * int(np.prod(list(dims), dtype=np.int64))
             end = body + 2 + ndim + size
@@ -205,7 +206,7 @@ def _check_c3d_parameters(path: Path, start: int, order: str) -> None:
         if end > n:
             _c3d_fail(path, f"record at byte {pos} is longer than the section")
         if off == 0:
-            break                                   # the last record
+            break  # the last record
         nxt = at + off
         if off < 0 or nxt < end - 1 or nxt > n:
             _c3d_fail(path, f"record at byte {pos} points to byte {nxt} (outside the section or backwards)")
@@ -226,7 +227,7 @@ def _check_c3d_parameters(path: Path, start: int, order: str) -> None:
         # ezc3d reads these with fixed types and shapes: another one is read out of bounds
         if kind not in kinds or (shape == "scalar" and count != 1) or (shape == "text" and len(dims) > 2):
             _c3d_fail(path, f"{key[0]}:{name} has type {kind} and dimensions {list(dims)}")
-    for group in ("POINT", "ANALOG"):   # ezc3d indexes the labels by the USED count
+    for group in ("POINT", "ANALOG"):  # ezc3d indexes the labels by the USED count
         if (group, "USED") not in seen:
             continue
         used = struct.unpack_from(order + "H", sec, seen[(group, "USED")][2])[0]
@@ -238,14 +239,22 @@ def _check_c3d_parameters(path: Path, start: int, order: str) -> None:
 
 # (group, parameter) -> (allowed data types, shape) for what the reader relies on
 _C3D_EXPECTED = {
-    ("POINT", "USED"): ({2}, "scalar"), ("POINT", "FRAMES"): ({2, 4}, "scalar"),
-    ("POINT", "DATA_START"): ({2}, "scalar"), ("POINT", "SCALE"): ({4}, "scalar"),
-    ("POINT", "RATE"): ({4}, "scalar"), ("POINT", "LABELS"): ({-1}, "text"),
-    ("POINT", "DESCRIPTIONS"): ({-1}, "text"), ("POINT", "UNITS"): ({-1}, "text"),
-    ("ANALOG", "USED"): ({2}, "scalar"), ("ANALOG", "RATE"): ({4}, "scalar"),
-    ("ANALOG", "GEN_SCALE"): ({4}, "scalar"), ("ANALOG", "LABELS"): ({-1}, "text"),
-    ("ANALOG", "SCALE"): ({4}, "any"), ("ANALOG", "OFFSET"): ({2}, "any"),
-    ("ANALOG", "UNITS"): ({-1}, "text"), ("ANALOG", "DESCRIPTIONS"): ({-1}, "text"),
+    ("POINT", "USED"): ({2}, "scalar"),
+    ("POINT", "FRAMES"): ({2, 4}, "scalar"),
+    ("POINT", "DATA_START"): ({2}, "scalar"),
+    ("POINT", "SCALE"): ({4}, "scalar"),
+    ("POINT", "RATE"): ({4}, "scalar"),
+    ("POINT", "LABELS"): ({-1}, "text"),
+    ("POINT", "DESCRIPTIONS"): ({-1}, "text"),
+    ("POINT", "UNITS"): ({-1}, "text"),
+    ("ANALOG", "USED"): ({2}, "scalar"),
+    ("ANALOG", "RATE"): ({4}, "scalar"),
+    ("ANALOG", "GEN_SCALE"): ({4}, "scalar"),
+    ("ANALOG", "LABELS"): ({-1}, "text"),
+    ("ANALOG", "SCALE"): ({4}, "any"),
+    ("ANALOG", "OFFSET"): ({2}, "any"),
+    ("ANALOG", "UNITS"): ({-1}, "text"),
+    ("ANALOG", "DESCRIPTIONS"): ({-1}, "text"),
 }
 
 
@@ -256,19 +265,32 @@ def _param(params: dict, group: str, name: str):
         return None
 
 
-C3D_TIMEOUT_S = 120.0   # ezc3d reads a large file in seconds; longer means it is stuck
+C3D_TIMEOUT_S = 120.0  # ezc3d reads a large file in seconds; longer means it is stuck
 
 
 def _ezc3d_child(path: str, conn) -> None:
     """In a child process: read with ezc3d and send back only plain values (see read_c3d)."""
     try:
         import ezc3d
+
         c = ezc3d.c3d(path)
-        params = {g: {k: {"value": np.asarray(v["value"]).tolist() if isinstance(v, dict) and "value" in v else None}
-                      for k, v in c["parameters"][g].items() if isinstance(v, dict)}
-                  for g in ("POINT", "PROCESSING") if g in c["parameters"]}
-        conn.send(("ok", params, np.asarray(c["data"]["points"], dtype=np.float64),
-                   float(c["header"]["points"].get("frame_rate", 0.0))))
+        params = {
+            g: {
+                k: {"value": np.asarray(v["value"]).tolist() if isinstance(v, dict) and "value" in v else None}
+                for k, v in c["parameters"][g].items()
+                if isinstance(v, dict)
+            }
+            for g in ("POINT", "PROCESSING")
+            if g in c["parameters"]
+        }
+        conn.send(
+            (
+                "ok",
+                params,
+                np.asarray(c["data"]["points"], dtype=np.float64),
+                float(c["header"]["points"].get("frame_rate", 0.0)),
+            )
+        )
     except ImportError:
         conn.send(("error", "C3D needs the ezc3d package (pip install ezc3d==1.7.2)"))
     except Exception as e:  # noqa: BLE001 - the C++ reader's errors arrive under several types
@@ -281,6 +303,7 @@ def _ezc3d_isolated(path: Path, timeout_s: float = C3D_TIMEOUT_S):
     """ezc3d in a forked child: the C++ reader trusts the file's lengths, types and offsets, and
     some damaged files make it segfault or loop; that must cost this file, not the build."""
     import multiprocessing as mp
+
     ctx = mp.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_ezc3d_child, args=(str(path), send), daemon=True)
@@ -292,8 +315,9 @@ def _ezc3d_isolated(path: Path, timeout_s: float = C3D_TIMEOUT_S):
         try:
             msg = recv.recv()
         except EOFError:
-            raise AdapterError(path, "C3D: the reader crashed on this file (damaged parameter or data "
-                                     "section)") from None
+            raise AdapterError(
+                path, "C3D: the reader crashed on this file (damaged parameter or data section)"
+            ) from None
     finally:
         if proc.is_alive():
             proc.kill()
@@ -310,7 +334,7 @@ def read_c3d(path: Path) -> tuple[list[str], np.ndarray, float, str, ms.Measurem
     params, pts, header_rate = _ezc3d_isolated(path)
     if pts.ndim != 3 or pts.shape[1] == 0 or pts.shape[2] == 0:
         raise AdapterError(path, "C3D: no point data")
-    if pts.shape[2] < header_frames:   # ezc3d stops at the end of the file without a word
+    if pts.shape[2] < header_frames:  # ezc3d stops at the end of the file without a word
         raise AdapterError(path, f"C3D: truncated: header says {header_frames} frames, file holds {pts.shape[2]}")
     try:
         labels = [str(x) for x in (_param(params, "POINT", "LABELS") or [])]
@@ -323,10 +347,10 @@ def read_c3d(path: Path) -> tuple[list[str], np.ndarray, float, str, ms.Measurem
         meas = _measurements(params)
     except (TypeError, ValueError, IndexError) as e:
         raise AdapterError(path, f"C3D: POINT parameters of unexpected types ({e})") from None
-    xyz = np.transpose(pts[:3], (2, 1, 0))                          # (T, n, 3)
+    xyz = np.transpose(pts[:3], (2, 1, 0))  # (T, n, 3)
     if np.isinf(xyz).any():
         raise AdapterError(path, "C3D: infinite coordinates")
-    return labels[:pts.shape[1]], xyz, rate, unit, meas
+    return labels[: pts.shape[1]], xyz, rate, unit, meas
 
 
 def _measurements(params: dict) -> ms.Measurements:
@@ -361,14 +385,29 @@ def _takes(path: Path, fmt: str, labels, xyz, rate, unit_word, meas, unit, up, s
     lab = labels_for(path)
     group = sha[:16] if len(found) > 1 else None
     for k, (subj, pts) in enumerate(found):
-        pts, axis = ms.orient(path, pts, up, "z")        # labs are usually Z up
+        pts, axis = ms.orient(path, pts, up, "z")  # labs are usually Z up
         ms.check_points(path, pts)
         prov = Provenance(
-            source="vicon" if fmt == "Vicon CSV" else "c3d", dataset=lab["dataset"], source_path=str(path),
-            source_sha256=sha, label=lab["label"], style=lab["style"], subject=lab["subject"] or subj or None,
-            text=lab["text"], tags=lab["tags"], track=k, group_id=group,
-            meta={**lab["meta"], "format": fmt, "marker_set": "plug-in-gait", "up_axis": axis,
-                  "unit": unit or unit_word, "source_frames": len(times), "markers": len(labels)},
+            source="vicon" if fmt == "Vicon CSV" else "c3d",
+            dataset=lab["dataset"],
+            source_path=str(path),
+            source_sha256=sha,
+            label=lab["label"],
+            style=lab["style"],
+            subject=lab["subject"] or subj or None,
+            text=lab["text"],
+            tags=lab["tags"],
+            track=k,
+            group_id=group,
+            meta={
+                **lab["meta"],
+                "format": fmt,
+                "marker_set": "plug-in-gait",
+                "up_axis": axis,
+                "unit": unit or unit_word,
+                "source_frames": len(times),
+                "markers": len(labels),
+            },
         )
         yield Take(points=pts, times=times, source_fps=float(rate), provenance=prov)
 
@@ -386,19 +425,21 @@ def read_takes_csv(path: str | Path, unit: str | None = None, up: str | None = N
 def read_takes_c3d(path: str | Path, unit: str | None = None, up: str | None = None, **_: object) -> Iterator[Take]:
     """Adapter entry point: a C3D file -> one take per Plug-in Gait subject."""
     path = Path(path)
-    labels, xyz, rate, unit_word, meas = read_c3d(path)     # ezc3d reads the file by its path:
+    labels, xyz, rate, unit_word, meas = read_c3d(path)  # ezc3d reads the file by its path:
     # the build's before-and-after stat of the file guards against a rewrite during that read
     yield from _takes(path, "C3D", labels, xyz, rate, unit_word, meas, unit, up, sha256_file(path))
 
 
-ADAPTER = register(Adapter(name="vicon", extensions=(".csv",), read=read_takes_csv, sniff=sniff_csv,
-                           companions=label_files))
-ADAPTER_C3D = register(Adapter(name="c3d", extensions=(".c3d",), read=read_takes_c3d, sniff=sniff_c3d,
-                               companions=label_files))
+ADAPTER = register(
+    Adapter(name="vicon", extensions=(".csv",), read=read_takes_csv, sniff=sniff_csv, companions=label_files)
+)
+ADAPTER_C3D = register(
+    Adapter(name="c3d", extensions=(".c3d",), read=read_takes_c3d, sniff=sniff_c3d, companions=label_files)
+)
 
 
 # ------------------------------------------------------------------------------ sample corpus
-SAMPLE_TAKE = "_01"              # one motion per action, in each of the two formats
+SAMPLE_TAKE = "_01"  # one motion per action, in each of the two formats
 SUBJECT = "Sample"
 
 
@@ -409,7 +450,7 @@ def sample_markers(motion, rate: float | None = None) -> tuple[list[str], np.nda
     pts = {n: p[:, i] for i, n in enumerate(sk.JOINTS)}
     m = ms.plugin_gait_markers(pts, g, ms.sample_measurements())
     names = list(ms.REQUIRED_MARKERS) + [n for n in ms.OPTIONAL_MARKERS if n in m and n != "SACR"]
-    to_lab = ms.up_rotation("z").T                   # Y up -> Z up
+    to_lab = ms.up_rotation("z").T  # Y up -> Z up
     xyz = np.stack([m[n] for n in names], axis=1) @ to_lab.T * 1000.0
     return [f"{SUBJECT}:{n}" for n in names], xyz, float(motion.fps)
 
@@ -417,21 +458,24 @@ def sample_markers(motion, rate: float | None = None) -> tuple[list[str], np.nda
 def format_nexus_csv(labels: list[str], xyz: np.ndarray, rate: float, gaps: bool = True) -> str:
     """A Nexus-style CSV with one Trajectories section (and a Devices section before it)."""
     T, n, _ = xyz.shape
-    lines = ["Devices", f"{int(round(rate * 10))}", ",,Imported Analog:Channel1",
-             "Frame,Sub Frame,V", ",,V"]
+    lines = ["Devices", f"{int(round(rate * 10))}", ",,Imported Analog:Channel1", "Frame,Sub Frame,V", ",,V"]
     lines += [f"{f + 1},{s},0.0" for f in range(min(T, 3)) for s in range(10)]
-    lines += ["", "Trajectories" + "," * (3 * n + 1), f"{rate:g}" + "," * (3 * n + 1),
-              ",," + ",".join(f"{lab},," for lab in labels),
-              "Frame,Sub Frame," + ",".join("X,Y,Z" for _ in labels),
-              ",," + ",".join("mm,mm,mm" for _ in labels)]
+    lines += [
+        "",
+        "Trajectories" + "," * (3 * n + 1),
+        f"{rate:g}" + "," * (3 * n + 1),
+        ",," + ",".join(f"{lab},," for lab in labels),
+        "Frame,Sub Frame," + ",".join("X,Y,Z" for _ in labels),
+        ",," + ",".join("mm,mm,mm" for _ in labels),
+    ]
     body = np.concatenate([np.arange(1, T + 1)[:, None], np.zeros((T, 1)), xyz.reshape(T, -1)], axis=1)
     out = io.StringIO()
     np.savetxt(out, body, fmt=["%d", "%d"] + ["%.4f"] * (3 * n), delimiter=",")
     rows = out.getvalue().splitlines()
-    if gaps and T > 40:    # a short occlusion, written as empty cells the way Nexus does
+    if gaps and T > 40:  # a short occlusion, written as empty cells the way Nexus does
         for f in range(20, 24):
             cells = rows[f].split(",")
-            cells[2 + 3 * 5: 2 + 3 * 6] = ["", "", ""]
+            cells[2 + 3 * 5 : 2 + 3 * 6] = ["", "", ""]
             rows[f] = ",".join(cells)
     return "\n".join(lines + rows) + "\n"
 
@@ -439,6 +483,7 @@ def format_nexus_csv(labels: list[str], xyz: np.ndarray, rate: float, gaps: bool
 def write_c3d(path: Path, labels: list[str], xyz: np.ndarray, rate: float, meas: ms.Measurements | None) -> None:
     """Write points (mm) with ezc3d; subject widths into PROCESSING like Nexus does."""
     import ezc3d
+
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [float(rate)]
     c["parameters"]["POINT"]["LABELS"]["value"] = tuple(labels)
@@ -452,7 +497,7 @@ def write_c3d(path: Path, labels: list[str], xyz: np.ndarray, rate: float, meas:
             c.add_parameter("PROCESSING", f"{s}AnkleWidth", [meas.ankle_width[s] * 1000.0])
             c.add_parameter("PROCESSING", f"{s}ElbowWidth", [meas.elbow_width[s] * 1000.0])
         c.add_parameter("PROCESSING", "MarkerDiameter", [meas.marker_diameter * 1000.0])
-    with atomic_path(path, suffix=".c3d") as tmp:      # ezc3d wants the .c3d ending
+    with atomic_path(path, suffix=".c3d") as tmp:  # ezc3d wants the .c3d ending
         c.write(str(tmp))
 
 
@@ -476,6 +521,16 @@ def write_sample(motion, folder: Path) -> list[Path]:
     else:
         atomic_write_text(path, format_nexus_csv(labels, xyz, rate))
     side = path.with_suffix(".labels.json")
-    side.write_text(json.dumps({"dataset": "animgan-sample", "take": motion.name, "label": motion.label, "style": motion.style, "subject": motion.subject,
-                                "rig": "plug-in-gait-c3d" if as_c3d else "plug-in-gait-nexus-csv"}))
+    side.write_text(
+        json.dumps(
+            {
+                "dataset": "animgan-sample",
+                "take": motion.name,
+                "label": motion.label,
+                "style": motion.style,
+                "subject": motion.subject,
+                "rig": "plug-in-gait-c3d" if as_c3d else "plug-in-gait-nexus-csv",
+            }
+        )
+    )
     return [path, side]

@@ -7,6 +7,7 @@ landmark model, whose outputs 33/34 (the same two points) give the next frame's 
 is in image pixels throughout (x right, y down); the pure numpy functions are the testable part,
 `PoseModels` only holds the onnxruntime sessions and `track_people` the per-frame loop.
 """
+
 from __future__ import annotations
 
 import functools
@@ -23,9 +24,9 @@ from animgan.core.files import file_version
 
 DETECTOR_SIZE = 224
 LANDMARK_SIZE = 256
-N_LANDMARKS = 39                 # 33 body points + 6 auxiliary (33 hip centre, 34 scale point)
-CROP_SCALE = 1.25                # MediaPipe's RectTransformation scale for the pose ROI
-NMS_IOU = 0.3                    # MediaPipe pose detection: weighted NMS, IoU 0.3
+N_LANDMARKS = 39  # 33 body points + 6 auxiliary (33 hip centre, 34 scale point)
+CROP_SCALE = 1.25  # MediaPipe's RectTransformation scale for the pose ROI
+NMS_IOU = 0.3  # MediaPipe pose detection: weighted NMS, IoU 0.3
 
 
 # ------------------------------------------------------------------------------ detector geometry
@@ -48,8 +49,9 @@ ANCHORS.setflags(write=False)
 @dataclass(frozen=True)
 class Letterbox:
     """How the frame sits in the square detector input: pixel = u * side - pad."""
-    side: float                  # the square's side in frame pixels (max(w, h))
-    pad: tuple[float, float]     # frame pixels of padding left and top
+
+    side: float  # the square's side in frame pixels (max(w, h))
+    pad: tuple[float, float]  # frame pixels of padding left and top
 
     def to_pixels(self, uv: np.ndarray) -> np.ndarray:
         return np.asarray(uv) * self.side - np.asarray(self.pad)
@@ -66,7 +68,7 @@ def letterbox(rgb: np.ndarray, size: int = DETECTOR_SIZE) -> tuple[np.ndarray, L
     small = cv2.resize(rgb, (nw, nh), interpolation=cv2.INTER_AREA)
     canvas = np.zeros((size, size, 3), np.uint8)
     ox, oy = (size - nw) // 2, (size - nh) // 2
-    canvas[oy:oy + nh, ox:ox + nw] = small
+    canvas[oy : oy + nh, ox : ox + nw] = small
     x = canvas.astype(np.float32)[None] / 127.5 - 1.0
     return x, Letterbox(side=float(side), pad=(ox / s, oy / s))
 
@@ -75,9 +77,13 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-np.clip(x, -100.0, 100.0)))
 
 
-def decode_detections(raw: np.ndarray, logits: np.ndarray, threshold: float = 0.5,
-                      size: int = DETECTOR_SIZE, anchors: np.ndarray = ANCHORS
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def decode_detections(
+    raw: np.ndarray,
+    logits: np.ndarray,
+    threshold: float = 0.5,
+    size: int = DETECTOR_SIZE,
+    anchors: np.ndarray = ANCHORS,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Raw regressions (2254, 12) and logits (2254,) -> boxes (N, 4: cx, cy, w, h), keypoints
     (N, 4, 2) and scores (N,), normalised to the letterboxed square, scores above `threshold`."""
     raw = np.asarray(raw, np.float64).reshape(-1, 12)
@@ -99,8 +105,9 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return inter / np.where(union > 0, union, 1.0)
 
 
-def weighted_nms(boxes: np.ndarray, kps: np.ndarray, scores: np.ndarray, iou: float = NMS_IOU
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def weighted_nms(
+    boxes: np.ndarray, kps: np.ndarray, scores: np.ndarray, iou: float = NMS_IOU
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """MediaPipe's weighted non-maximum suppression: each cluster of boxes overlapping its best
     one by more than `iou` is replaced by the score-weighted mean of its boxes and keypoints
     (score = the best one's).  The loop runs once per person found, not per box."""
@@ -129,6 +136,7 @@ def weighted_nms(boxes: np.ndarray, kps: np.ndarray, scores: np.ndarray, iou: fl
 class Crop:
     """A rotated square in frame pixels: centre, side and rotation (radians; 0 = person upright,
     positive turns the crop's up towards the frame's +x)."""
+
     cx: float
     cy: float
     side: float
@@ -171,8 +179,14 @@ def warp_crop(rgb: np.ndarray, crop: Crop, size: int = LANDMARK_SIZE) -> np.ndar
     """The landmark input (1, size, size, 3) float32 in [0, 1]; outside the frame is black."""
     import cv2
 
-    patch = cv2.warpAffine(rgb, crop_matrix(crop, size), (size, size), flags=cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+    patch = cv2.warpAffine(
+        rgb,
+        crop_matrix(crop, size),
+        (size, size),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(0, 0, 0),
+    )
     return patch.astype(np.float32)[None] / 255.0
 
 
@@ -198,9 +212,12 @@ def _verified(path: str, version: tuple[int, ...]) -> str:
     got = vm.sha256_of(path)
     ok = vm.trusted_sha256(Path(path))
     if got not in ok:
-        raise AdapterError(path, f"sha256 {got[:16]}... is not that of {Path(path).name} (expected "
-                                 f"{' or '.join(sorted(s[:16] + '...' for s in ok)) or 'a known model'}); "
-                                 f"replace it with `{vm.FETCH_COMMAND}`")
+        raise AdapterError(
+            path,
+            f"sha256 {got[:16]}... is not that of {Path(path).name} (expected "
+            f"{' or '.join(sorted(s[:16] + '...' for s in ok)) or 'a known model'}); "
+            f"replace it with `{vm.FETCH_COMMAND}`",
+        )
     return got
 
 
@@ -222,28 +239,35 @@ def resolve_model(name: str, models_dir: str | os.PathLike | None = None) -> Pat
 @dataclass
 class Landmarks:
     """One landmark-model result mapped back to the frame."""
-    xy: np.ndarray               # (39, 2) frame pixels
-    z: np.ndarray                # (39,) relative depth, crop-pixel scale
-    visibility: np.ndarray       # (39,) probability
-    presence: np.ndarray         # (39,) probability
-    world: np.ndarray            # (39, 3) metres, hip-centred, x right, y down, z away from camera
-    score: float                 # pose-present probability
+
+    xy: np.ndarray  # (39, 2) frame pixels
+    z: np.ndarray  # (39,) relative depth, crop-pixel scale
+    visibility: np.ndarray  # (39,) probability
+    presence: np.ndarray  # (39,) probability
+    world: np.ndarray  # (39, 3) metres, hip-centred, x right, y down, z away from camera
+    score: float  # pose-present probability
     crop: Crop
 
 
-def decode_landmarks(raw: np.ndarray, present: float, world: np.ndarray, crop: Crop,
-                     size: int = LANDMARK_SIZE) -> Landmarks:
+def decode_landmarks(
+    raw: np.ndarray, present: float, world: np.ndarray, crop: Crop, size: int = LANDMARK_SIZE
+) -> Landmarks:
     lm = np.asarray(raw, np.float64).reshape(N_LANDMARKS, 5)
-    return Landmarks(xy=crop_to_frame(lm[:, :2], crop, size), z=lm[:, 2], visibility=sigmoid(lm[:, 3]),
-                     presence=sigmoid(lm[:, 4]), world=np.asarray(world, np.float64).reshape(N_LANDMARKS, 3),
-                     score=float(np.asarray(present).reshape(-1)[0]), crop=crop)
+    return Landmarks(
+        xy=crop_to_frame(lm[:, :2], crop, size),
+        z=lm[:, 2],
+        visibility=sigmoid(lm[:, 3]),
+        presence=sigmoid(lm[:, 4]),
+        world=np.asarray(world, np.float64).reshape(N_LANDMARKS, 3),
+        score=float(np.asarray(present).reshape(-1)[0]),
+        crop=crop,
+    )
 
 
 class PoseModels:
     """The detector and one landmark model, as cached onnxruntime sessions."""
 
-    def __init__(self, models_dir: str | os.PathLike | None = None, landmark_model: str = "lite",
-                 threads: int = 2):
+    def __init__(self, models_dir: str | os.PathLike | None = None, landmark_model: str = "lite", threads: int = 2):
         if landmark_model not in vm.LANDMARK:
             raise ValueError(f"landmark_model must be one of {sorted(vm.LANDMARK)}, not {landmark_model!r}")
         self.detector_path = resolve_model(vm.DETECTOR, models_dir)
@@ -256,13 +280,16 @@ class PoseModels:
 
     def _check_io(self) -> None:
         """Refuse a loadable ONNX file that is not the expected network (wrong shapes)."""
-        for sess, path, inp, outs in ((self.detector, self.detector_path, DETECTOR_SIZE, [[1, 2254, 12], [1, 2254, 1]]),
-                                      (self.landmark, self.landmark_path, LANDMARK_SIZE, [[1, 195], [1, 1]])):
+        for sess, path, inp, outs in (
+            (self.detector, self.detector_path, DETECTOR_SIZE, [[1, 2254, 12], [1, 2254, 1]]),
+            (self.landmark, self.landmark_path, LANDMARK_SIZE, [[1, 195], [1, 1]]),
+        ):
             i = sess.get_inputs()
             o = [list(x.shape) for x in sess.get_outputs()]
             if len(i) != 1 or list(i[0].shape) != [1, inp, inp, 3] or o[:2] != outs:
-                raise AdapterError(path, f"model inputs/outputs {[list(x.shape) for x in i]} -> {o} "
-                                         "are not BlazePose's")
+                raise AdapterError(
+                    path, f"model inputs/outputs {[list(x.shape) for x in i]} -> {o} are not BlazePose's"
+                )
 
     def detect(self, rgb: np.ndarray, threshold: float = 0.5) -> list[tuple[Crop, float]]:
         """People in a frame: (crop for the landmark model, detector score), best first."""
@@ -275,8 +302,9 @@ class PoseModels:
         return [(crop_from_points(k[0], k[1]), float(s)) for k, s in zip(pix, scores)]
 
     def landmarks(self, rgb: np.ndarray, crop: Crop) -> Landmarks:
-        raw, present, world = self.landmark.run(["Identity", "Identity_1", "Identity_4"],
-                                                {"input_1": warp_crop(rgb, crop)})
+        raw, present, world = self.landmark.run(
+            ["Identity", "Identity_1", "Identity_4"], {"input_1": warp_crop(rgb, crop)}
+        )
         self.calls["landmark"] += 1
         return decode_landmarks(raw[0], present, world[0], crop)
 
@@ -285,11 +313,12 @@ class PoseModels:
 @dataclass
 class Track:
     """One person over the sampled frames: the landmark result per frame index (None = lost)."""
+
     id: int
     start: int
     results: list[Landmarks | None] = field(default_factory=list)
-    crop: Crop | None = None          # where to look in the next frame (None: needs the detector)
-    last_crop: Crop | None = None     # last good crop, for re-association after a loss
+    crop: Crop | None = None  # where to look in the next frame (None: needs the detector)
+    last_crop: Crop | None = None  # last good crop, for re-association after a loss
     last_seen: float = 0.0
     closed: bool = False
 
@@ -313,9 +342,16 @@ def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, min_iou: float = 0
         iou[:, d] = -1
 
 
-def track_people(frames: Iterable[tuple[float, np.ndarray]], models: PoseModels, *, max_people: int = 4,
-                 detect_every: int = 5, min_pose_score: float = 0.5, max_gap_s: float = 1.0,
-                 duplicate_iou: float = 0.5) -> tuple[list[float], list[Track]]:
+def track_people(
+    frames: Iterable[tuple[float, np.ndarray]],
+    models: PoseModels,
+    *,
+    max_people: int = 4,
+    detect_every: int = 5,
+    min_pose_score: float = 0.5,
+    max_gap_s: float = 1.0,
+    duplicate_iou: float = 0.5,
+) -> tuple[list[float], list[Track]]:
     """Run detector + landmarks over (time, RGB frame) pairs and keep one track per person.
 
     The detector runs on the first frame, whenever a track is lost (pose-present under
@@ -329,8 +365,7 @@ def track_people(frames: Iterable[tuple[float, np.ndarray]], models: PoseModels,
     for k, (t, rgb) in enumerate(frames):
         times.append(t)
         live = [tr for tr in tracks if not tr.closed]
-        need = (not live or any(tr.crop is None for tr in live)
-                or (max_people > 1 and k % max(1, detect_every) == 0))
+        need = not live or any(tr.crop is None for tr in live) or (max_people > 1 and k % max(1, detect_every) == 0)
         if need:
             dets = models.detect(rgb)
             boxes = np.array([tr.crop.box if tr.crop else tr.last_crop.box for tr in live]).reshape(-1, 4)
@@ -380,9 +415,14 @@ def _drop_duplicates(live: list[Track], min_iou: float) -> None:
 def stack_track(track: Track) -> dict[str, np.ndarray]:
     """A track's results as arrays over the sampled frames [start, start + len): NaN where lost."""
     n = len(track.results)
-    out = {"xy": np.full((n, N_LANDMARKS, 2), np.nan), "world": np.full((n, N_LANDMARKS, 3), np.nan),
-           "visibility": np.zeros((n, N_LANDMARKS)), "presence": np.zeros((n, N_LANDMARKS)),
-           "score": np.zeros(n), "frame": np.arange(track.start, track.start + n)}
+    out = {
+        "xy": np.full((n, N_LANDMARKS, 2), np.nan),
+        "world": np.full((n, N_LANDMARKS, 3), np.nan),
+        "visibility": np.zeros((n, N_LANDMARKS)),
+        "presence": np.zeros((n, N_LANDMARKS)),
+        "score": np.zeros(n),
+        "frame": np.arange(track.start, track.start + n),
+    }
     for i, r in enumerate(track.results):
         if r is not None:
             out["xy"][i], out["world"][i] = r.xy, r.world

@@ -1,5 +1,6 @@
 """A quick look at what the video adapter saw: detected keypoints drawn on a few frames, and the
 retargeted canonical skeleton at the same instants beside them."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,12 +9,30 @@ import numpy as np
 
 from animgan.adapters import video
 from animgan.core import skeleton as sk
-from animgan.ops import clips as clipops, kinematics
+from animgan.ops import clips as clipops
+from animgan.ops import kinematics
 
 # BlazePose-33 limbs to draw (pairs of landmark indices).
-LIMBS = ((11, 12), (11, 13), (13, 15), (12, 14), (14, 16), (11, 23), (12, 24), (23, 24),
-         (23, 25), (25, 27), (27, 31), (24, 26), (26, 28), (28, 32), (7, 8), (0, 7), (0, 8))
-COLOURS = ((255, 64, 64), (64, 200, 64), (64, 128, 255), (255, 200, 0), (200, 64, 255))   # RGB per track
+LIMBS = (
+    (11, 12),
+    (11, 13),
+    (13, 15),
+    (12, 14),
+    (14, 16),
+    (11, 23),
+    (12, 24),
+    (23, 24),
+    (23, 25),
+    (25, 27),
+    (27, 31),
+    (24, 26),
+    (26, 28),
+    (28, 32),
+    (7, 8),
+    (0, 7),
+    (0, 8),
+)
+COLOURS = ((255, 64, 64), (64, 200, 64), (64, 128, 255), (255, 200, 0), (200, 64, 255))  # RGB per track
 
 
 def _draw(rgb: np.ndarray, xy: np.ndarray, colour) -> None:
@@ -57,8 +76,9 @@ def preview(video_path: str | Path, out_png: str | Path, frames: int = 4, **opti
         raise ValueError(f"{path}: nobody was tracked")
     picks = [seen[i] for i in np.linspace(0, len(seen) - 1, min(frames, len(seen))).round().astype(int)]
     clips = [(tk, clipops.take_to_clips(tk)) for tk in takes]
-    fig, axes = plt.subplots(2, len(picks), figsize=(4 * len(picks), 8), squeeze=False,
-                             gridspec_kw={"height_ratios": [1.2, 1]})
+    fig, axes = plt.subplots(
+        2, len(picks), figsize=(4 * len(picks), 8), squeeze=False, gridspec_kw={"height_ratios": [1.2, 1]}
+    )
     for col, k in enumerate(picks):
         t = times[k]
         rgb = _frame(path, int(round(t * (fps or 1.0))))
@@ -96,7 +116,7 @@ def _pose_at(take, clips, t: float) -> np.ndarray | None:
     rel = t - take.times[0]
     for c in clips:
         i = int(round((rel - c.start_time) * c.fps))
-        if -1 <= i <= c.n_frames:          # one 5 fps frame either side: the take's ends
+        if -1 <= i <= c.n_frames:  # one 5 fps frame either side: the take's ends
             i = min(max(i, 0), c.n_frames - 1)
-            return kinematics.forward_kinematics(c.rotations[i:i + 1], c.root_position[i:i + 1])[0]
+            return kinematics.forward_kinematics(c.rotations[i : i + 1], c.root_position[i : i + 1])[0]
     return None

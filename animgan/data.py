@@ -20,6 +20,7 @@ mask of the real frames.  `fps` and `skeleton` read the rate and the skeleton fr
 Only numpy, pyarrow and animgan's schemas and core are imported here: torch is imported when
 `ClipDataset` is first used (it is a `torch.utils.data.Dataset`), so `load` works without torch.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
@@ -36,8 +37,8 @@ from animgan.schemas.shards import KINDS, SCHEMA, SPLITS
 
 __all__ = ["load", "pad_collate", "fps", "skeleton", "NO_LABEL", "STAGE_DIRS", "FEATURES"]
 
-NO_LABEL = "<none>"                 # the class of a clip without a label (never another label's)
-STAGE_DIRS = {"augmented": "augmented", "negative": "negatives"}   # kind -> OUT/<folder>/
+NO_LABEL = "<none>"  # the class of a clip without a label (never another label's)
+STAGE_DIRS = {"augmented": "augmented", "negative": "negatives"}  # kind -> OUT/<folder>/
 FEATURES = {"rotations": (sk.N_JOINTS, 4), "root_position": (3,), "joint_positions": (sk.N_JOINTS, 3)}
 FRAME_COLUMNS = tuple(FEATURES)
 COLUMNS = tuple(SCHEMA.names)
@@ -79,8 +80,10 @@ def _check_where(where: Mapping[str, Any] | None) -> dict[str, Any]:
     _names(list(where), COLUMNS, "column")
     frames = [c for c in where if c in FRAME_COLUMNS]
     if frames:
-        raise ValueError(f"where: frame column {frames[0]!r} cannot be filtered on; "
-                         f"valid: {', '.join(c for c in COLUMNS if c not in FRAME_COLUMNS)}")
+        raise ValueError(
+            f"where: frame column {frames[0]!r} cannot be filtered on; "
+            f"valid: {', '.join(c for c in COLUMNS if c not in FRAME_COLUMNS)}"
+        )
     return dict(where)
 
 
@@ -109,8 +112,13 @@ def _first_of_each(table: pa.Table) -> pa.Table:
     return table.take(pa.array(np.sort(first.to_numpy())))
 
 
-def load(out: str | Path, split: str | Iterable[str] | None = None, kinds: str | Iterable[str] | None = ("real",),
-         where: Mapping[str, Any] | None = None, columns: Iterable[str] | None = None) -> pa.Table:
+def load(
+    out: str | Path,
+    split: str | Iterable[str] | None = None,
+    kinds: str | Iterable[str] | None = ("real",),
+    where: Mapping[str, Any] | None = None,
+    columns: Iterable[str] | None = None,
+) -> pa.Table:
     """The clips of the built folder `out` as one Arrow table.
 
     Read through the manifests: every shard is checked against its SHA-256 and row count
@@ -138,8 +146,10 @@ def load(out: str | Path, split: str | Iterable[str] | None = None, kinds: str |
         if wanted is not None and kind not in wanted:
             continue
         if not (folder / mf.MANIFEST).is_file():
-            raise mf.ManifestError(f"{folder}: no {kind} clips here (the stages did not run: `animgan build` "
-                                   "without `--stages none` writes them)")
+            raise mf.ManifestError(
+                f"{folder}: no {kind} clips here (the stages did not run: `animgan build` "
+                "without `--stages none` writes them)"
+            )
         t = mf.read_stage_table(out, folder, columns=read)
         parts.append(_filter(t, splits, wanted, conds).cast(parts[0].schema))
     table = _first_of_each(pa.concat_tables(parts)) if len(parts) > 1 else parts[0]
@@ -163,6 +173,7 @@ def pad_collate(batch: list[dict]) -> dict:
     to the batch's longest clip, (B, T, ...) float32 tensors; "mask" (B, T) bool, True on a
     clip's real frames; "lengths" (B,) and "label" (B,) int64 tensors; "seq_id" a list."""
     import torch
+
     if not batch:
         raise ValueError("pad_collate: empty batch")
     lengths = np.array([int(item["length"]) for item in batch], dtype=np.int64)
@@ -171,8 +182,8 @@ def pad_collate(batch: list[dict]) -> dict:
     for name in (f for f in FEATURES if f in batch[0]):
         frames = [np.asarray(item[name], dtype=np.float32) for item in batch]
         buf = np.zeros((len(batch), width, *frames[0].shape[1:]), dtype=np.float32)
-        for b, x in enumerate(frames):        # over the batch, not the data set
-            buf[b, :len(x)] = x
+        for b, x in enumerate(frames):  # over the batch, not the data set
+            buf[b, : len(x)] = x
         res[name] = torch.from_numpy(buf)
     res["mask"] = torch.from_numpy(np.arange(width)[None, :] < lengths[:, None])
     res["lengths"] = torch.from_numpy(lengths)
@@ -203,18 +214,27 @@ class _ClipData:
 
     collate = staticmethod(pad_collate)
 
-    def __init__(self, out_or_table: str | Path | pa.Table, split: str | Iterable[str] | None = None,
-                 kinds: str | Iterable[str] | None = ("real",), where: Mapping[str, Any] | None = None,
-                 max_frames: int | None = None, features: Iterable[str] = ("rotations", "root_position"),
-                 vocab: list[str] | None = None, label_field: str = "label"):
+    def __init__(
+        self,
+        out_or_table: str | Path | pa.Table,
+        split: str | Iterable[str] | None = None,
+        kinds: str | Iterable[str] | None = ("real",),
+        where: Mapping[str, Any] | None = None,
+        max_frames: int | None = None,
+        features: Iterable[str] = ("rotations", "root_position"),
+        vocab: list[str] | None = None,
+        label_field: str = "label",
+    ):
         from animgan.pipeline.rows import frames_flat
+
         self.features = tuple(_names(features, FRAME_COLUMNS, "feature"))
         if not self.features:
             raise ValueError(f"features: name at least one of {', '.join(FRAME_COLUMNS)}")
         if label_field not in ("label", "style"):
             raise ValueError(f"unknown label_field {label_field!r}; valid: label, style")
-        if max_frames is not None and (not isinstance(max_frames, int) or isinstance(max_frames, bool)
-                                       or max_frames < 1):
+        if max_frames is not None and (
+            not isinstance(max_frames, int) or isinstance(max_frames, bool) or max_frames < 1
+        ):
             raise ValueError(f"max_frames must be a positive int or None, not {max_frames!r}")
         meta = [c for c in COLUMNS if c not in FRAME_COLUMNS]
         if isinstance(out_or_table, pa.Table):
@@ -236,8 +256,12 @@ class _ClipData:
             self.out = Path(out_or_table)
             table = load(self.out, split, kinds, where, columns=meta + list(self.features))
             vocab_kinds = None if kinds is None else sorted({"real", *_names(kinds, KINDS, "kind")})
-            if split is None and not where and (kinds is None or sorted(set(_names(kinds, KINDS, "kind"))) == vocab_kinds):
-                names = table.column(label_field)       # already the whole data set
+            if (
+                split is None
+                and not where
+                and (kinds is None or sorted(set(_names(kinds, KINDS, "kind"))) == vocab_kinds)
+            ):
+                names = table.column(label_field)  # already the whole data set
             else:
                 names = load(self.out, None, vocab_kinds, columns=[label_field]).column(label_field)
             self.fps = fps(self.out)
@@ -272,8 +296,9 @@ class _ClipData:
         idx = pc.index_in(names, value_set=vocab)
         if idx.null_count:
             unknown = pc.unique(pc.filter(names, pc.is_null(idx))).to_pylist()
-            raise ValueError(f"label(s) {', '.join(map(repr, sorted(unknown)))} not in the vocabulary "
-                             f"({', '.join(self.vocab)})")
+            raise ValueError(
+                f"label(s) {', '.join(map(repr, sorted(unknown)))} not in the vocabulary ({', '.join(self.vocab)})"
+            )
         return idx.to_numpy(zero_copy_only=False).astype(np.int64)
 
     def __len__(self) -> int:
@@ -286,7 +311,7 @@ class _ClipData:
             raise IndexError(f"clip {i} out of range for {n} clips")
         i %= n
         a, t = int(self.starts[i]), int(self.lengths[i])
-        item: dict[str, Any] = {name: buf[a:a + t] for name, buf in self._frames.items()}
+        item: dict[str, Any] = {name: buf[a : a + t] for name, buf in self._frames.items()}
         item["label"] = int(self.labels[i])
         item["seq_id"] = self.seq_ids[i]
         item["length"] = t
@@ -294,8 +319,10 @@ class _ClipData:
 
     def __repr__(self) -> str:
         where = f" from {self.out}" if self.out is not None else ""
-        return (f"ClipDataset({len(self)} clips{where}, {int(self.lengths.sum())} frames, "
-                f"features={self.features}, {len(self.vocab)} {self.label_field} classes)")
+        return (
+            f"ClipDataset({len(self)} clips{where}, {int(self.lengths.sum())} frames, "
+            f"features={self.features}, {len(self.vocab)} {self.label_field} classes)"
+        )
 
 
 def __getattr__(name: str):
@@ -304,10 +331,14 @@ def __getattr__(name: str):
         try:
             from torch.utils.data import Dataset
         except ImportError as e:
-            raise ImportError("animgan.data.ClipDataset needs torch (pip install 'animgan[train]'); "
-                              "animgan.data.load does not") from e
-        cls = type("ClipDataset", (_ClipData, Dataset), {"__module__": __name__, "__qualname__": "ClipDataset",
-                                                          "__doc__": _ClipData.__doc__})
+            raise ImportError(
+                "animgan.data.ClipDataset needs torch (pip install 'animgan[train]'); animgan.data.load does not"
+            ) from e
+        cls = type(
+            "ClipDataset",
+            (_ClipData, Dataset),
+            {"__module__": __name__, "__qualname__": "ClipDataset", "__doc__": _ClipData.__doc__},
+        )
         globals()["ClipDataset"] = cls
         return cls
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -6,6 +6,7 @@ shared real files of each format when present.  The reference in the same run is
 adapter on the same corpus (each format's rate is also given as a ratio to it).  CPU time of this
 process is reported beside wall time, since the machine may be shared.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -19,8 +20,16 @@ from animgan.pipeline.rows import clips_to_table
 from animgan.schemas.shards import validate_table
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-REAL = {"ntu": "ntu", "mmm": "kit", "optitrack": "csv", "vicon": "csv", "c3d": "csv", "bvh": "bvh",
-        "smpl": "amass", "humanml3d": "humanml3d"}
+REAL = {
+    "ntu": "ntu",
+    "mmm": "kit",
+    "optitrack": "csv",
+    "vicon": "csv",
+    "c3d": "csv",
+    "bvh": "bvh",
+    "smpl": "amass",
+    "humanml3d": "humanml3d",
+}
 COLUMNS = ["case", "files", "source_frames", "read_fps", "read_cpu_fps", "e2e_fps", "e2e_cpu_fps", "vs_bvh"]
 
 
@@ -62,15 +71,23 @@ def _measure(files: list[Path], repeats: int) -> dict:
         frames = sum(len(t.times) for t in takes)
         best["read"] = min(best["read"], (w1 - w0, c1 - c0))
         best["e2e"] = min(best["e2e"], (w2 - w0, c2 - c0))
+
     def rate(x):
         return round(frames / x, 1) if x > 0 and frames else None
-    return {"files": len(files), "source_frames": frames,
-            "read_fps": rate(best["read"][0]), "read_cpu_fps": rate(best["read"][1]),
-            "e2e_fps": rate(best["e2e"][0]), "e2e_cpu_fps": rate(best["e2e"][1])}
+
+    return {
+        "files": len(files),
+        "source_frames": frames,
+        "read_fps": rate(best["read"][0]),
+        "read_cpu_fps": rate(best["read"][1]),
+        "e2e_fps": rate(best["e2e"][0]),
+        "e2e_cpu_fps": rate(best["e2e"][1]),
+    }
 
 
 def run(quick: bool) -> list[dict]:
     from animgan.pipeline.sample_corpus import write_corpus
+
     with tempfile.TemporaryDirectory() as tmp:
         write_corpus(Path(tmp), seed=0)
         rows = []
@@ -85,6 +102,8 @@ def run(quick: bool) -> list[dict]:
 
 
 def summarize(rows: list[dict]) -> dict:
-    lines = [f"{r['case']}: {r['e2e_cpu_fps']} source frames/s per core end to end "
-             f"({r['read_cpu_fps']} reading alone)" for r in rows]
+    lines = [
+        f"{r['case']}: {r['e2e_cpu_fps']} source frames/s per core end to end ({r['read_cpu_fps']} reading alone)"
+        for r in rows
+    ]
     return {"lines": lines}

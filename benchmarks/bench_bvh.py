@@ -18,6 +18,7 @@ is pure Python (about 1,000 frames/s): it reads every frame, but world positions
 for the first BVHIO_WORLD_FRAMES only and the whole file's time is extrapolated from them
 (`bvhio_world_frames` in a row says how many were timed).
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -32,22 +33,32 @@ from typing import Callable
 import numpy as np
 
 from animgan.adapters import bvh
+from animgan.adapters.base import AdapterError
 from animgan.formats import bvh as bvh_format
 from animgan.ops import bvh_kinematics
-from animgan.adapters.base import AdapterError
 from animgan.ops.clips import ClipError, take_to_clips
 from animgan.ops.retarget import RetargetError
 from animgan.pipeline.rows import clips_to_table
 from animgan.schemas.shards import validate_table
 
 REPO = Path(__file__).resolve().parents[1]
-REPEATS = {True: 2, False: 3}          # best of N, by quick
-QUICK_PER_CORPUS = 4                   # evenly spaced files from each corpus with --quick
-FULL_PER_CORPUS: int | None = None     # None: every file (the full run takes about 5 minutes)
+REPEATS = {True: 2, False: 3}  # best of N, by quick
+QUICK_PER_CORPUS = 4  # evenly spaced files from each corpus with --quick
+FULL_PER_CORPUS: int | None = None  # None: every file (the full run takes about 5 minutes)
 BVHIO_WORLD_FRAMES = 300
-AGREE_TOL = 0.01                       # file units (cm or inches): float32 noise in bvhio is ~1e-4
-COLUMNS = ["group", "frames", "animgan_e2e_fps", "animgan_parse_fps", "pybvh_fps", "pybvh_parse_fps",
-           "bvhio_fps", "e2e_over_pybvh", "e2e_over_pybvh_parse", "e2e_over_bvhio"]
+AGREE_TOL = 0.01  # file units (cm or inches): float32 noise in bvhio is ~1e-4
+COLUMNS = [
+    "group",
+    "frames",
+    "animgan_e2e_fps",
+    "animgan_parse_fps",
+    "pybvh_fps",
+    "pybvh_parse_fps",
+    "bvhio_fps",
+    "e2e_over_pybvh",
+    "e2e_over_pybvh_parse",
+    "e2e_over_bvhio",
+]
 
 
 def data_root() -> Path:
@@ -124,6 +135,7 @@ def animgan_parse(path: Path) -> tuple[bvh_format.Bvh, np.ndarray]:
 
 def pybvh_read(path: Path):
     import pybvh
+
     return pybvh.read_bvh_file(path, world_up="+y", warn_on_world_up_disagreement=False)
 
 
@@ -135,6 +147,7 @@ def bvhio_positions(path: Path, max_frames: int) -> tuple[float, float, float, f
     """(read s, read CPU s, world s for k frames, world CPU s, k, frames, positions (k, joints, 3)).
     bvhio has no array API: world positions are read joint by joint, frame by frame."""
     import bvhio
+
     c0, t0 = time.process_time(), time.perf_counter()
     root = bvhio.readAsHierarchy(str(path))
     t_read, c_read = time.perf_counter() - t0, time.process_time() - c0
@@ -152,36 +165,42 @@ def bvhio_positions(path: Path, max_frames: int) -> tuple[float, float, float, f
 
 # ------------------------------------------------------------------------------------ per file
 def bench_file(path: Path, group: str, group_files: int, repeats: int, bvhio_frames: int) -> dict:
-    row: dict = {"case": path.name, "group": group, "group_files": group_files, "path": str(path),
-                 "frames": None, "clips": None}
+    row: dict = {
+        "case": path.name,
+        "group": group,
+        "group_files": group_files,
+        "path": str(path),
+        "frames": None,
+        "clips": None,
+    }
     try:
         t, c, (parsed, pos) = best_time(lambda: animgan_parse(path), repeats)
         row["frames"] = int(pos.shape[0])
         row.update(animgan_parse_s=t, animgan_parse_cpu_s=c, animgan_parse_fps=pos.shape[0] / t)
-    except Exception as e:                     # AdapterError is a refusal; anything else a bug to report
+    except Exception as e:  # AdapterError is a refusal; anything else a bug to report
         parsed = pos = None
         row.update(animgan_parse_fps=None, animgan_parse_error=_reason(e, path))
     try:
         t, c, (frames, rows) = best_time(lambda: animgan_e2e(path), repeats)
         row.update(animgan_e2e_s=t, animgan_e2e_cpu_s=c, animgan_e2e_fps=frames / t, clips=rows)
         row["frames"] = row["frames"] or frames
-    except (AdapterError, ClipError, RetargetError) as e:   # a refusal, reported like the build does
+    except (AdapterError, ClipError, RetargetError) as e:  # a refusal, reported like the build does
         row.update(animgan_e2e_fps=None, animgan_e2e_error=_reason(e, path))
-    except Exception as e:                     # a bug: recorded against the file, the run goes on
+    except Exception as e:  # a bug: recorded against the file, the run goes on
         row.update(animgan_e2e_fps=None, animgan_e2e_error=f"internal error {_reason(e, path)}")
 
     if not have("pybvh"):
         row.update(pybvh_fps=None, pybvh_error="pybvh not installed")
     else:
         try:
-            pybvh_positions(path)              # a failure fails at once: no need to repeat it
+            pybvh_positions(path)  # a failure fails at once: no need to repeat it
             t, c, ppos = best_time(lambda: pybvh_positions(path), repeats)
             row.update(pybvh_s=t, pybvh_cpu_s=c, pybvh_fps=ppos.shape[0] / t)
             t, c, _ = best_time(lambda: pybvh_read(path), repeats)
             row.update(pybvh_parse_s=t, pybvh_parse_cpu_s=c, pybvh_parse_fps=ppos.shape[0] / t)
             if pos is not None and ppos.shape == pos.shape:
-                row["pybvh_max_dev"] = float(np.abs(ppos - pos).max())   # same work, same answer?
-        except Exception as e:                 # pybvh raises ValueError, IndexError, ... per file
+                row["pybvh_max_dev"] = float(np.abs(ppos - pos).max())  # same work, same answer?
+        except Exception as e:  # pybvh raises ValueError, IndexError, ... per file
             row.update(pybvh_fps=None, pybvh_error=_reason(e, path))
 
     if not have("bvhio"):
@@ -190,13 +209,17 @@ def bench_file(path: Path, group: str, group_files: int, repeats: int, bvhio_fra
         try:
             t_read, c_read, t_world, c_world, k, frames, bpos = bvhio_positions(path, bvhio_frames)
             total = t_read + t_world * frames / max(k, 1)
-            row.update(bvhio_s=total, bvhio_cpu_s=c_read + c_world * frames / max(k, 1),
-                       bvhio_fps=frames / total, bvhio_world_frames=k)
+            row.update(
+                bvhio_s=total,
+                bvhio_cpu_s=c_read + c_world * frames / max(k, 1),
+                bvhio_fps=frames / total,
+                bvhio_world_frames=k,
+            )
             if parsed is not None:
                 joints = [i for i, e in enumerate(parsed.is_end) if not e]
                 if bpos.shape == pos[:k, joints].shape:
                     row["bvhio_max_dev"] = float(np.abs(bpos - pos[:k, joints]).max())
-        except Exception as e:                 # bvhio raises SyntaxError, ValueError, ... per file
+        except Exception as e:  # bvhio raises SyntaxError, ValueError, ... per file
             row.update(bvhio_fps=None, bvhio_error=_reason(e, path))
 
     e2e = row.get("animgan_e2e_fps")
@@ -217,8 +240,8 @@ def run(quick: bool, files: list[Path] | None = None) -> list[dict]:
         chosen = select_files(root, quick)
     repeats = REPEATS[quick]
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")        # library chatter (gimbal lock, up-axis guesses)
-        if chosen:                             # warm caches and lazy imports before timing
+        warnings.simplefilter("ignore")  # library chatter (gimbal lock, up-axis guesses)
+        if chosen:  # warm caches and lazy imports before timing
             bench_file(min((p for _, p, _ in chosen), key=lambda p: p.stat().st_size), "warm-up", 0, 1, 10)
         return [bench_file(p, g, n, repeats, BVHIO_WORLD_FRAMES) for g, p, n in chosen]
 
@@ -229,8 +252,12 @@ def throughput(rows: list[dict], key: str) -> dict:
     ok = [r for r in rows if r.get(key + "_fps")]
     frames = sum(r["frames"] for r in ok)
     wall, cpu = sum(r[key + "_s"] for r in ok), sum(r[key + "_cpu_s"] for r in ok)
-    return {"fps": frames / wall if wall else None, "cpu_fps": frames / cpu if cpu else None,
-            "files": len(ok), "frames": frames}
+    return {
+        "fps": frames / wall if wall else None,
+        "cpu_fps": frames / cpu if cpu else None,
+        "files": len(ok),
+        "frames": frames,
+    }
 
 
 def ratio_stats(rows: list[dict], other: str, clock: str = "s") -> dict:
@@ -242,8 +269,14 @@ def ratio_stats(rows: list[dict], other: str, clock: str = "s") -> dict:
     t_e2e = sum(r["animgan_e2e_" + clock] for r in both)
     t_other = sum(r[other + "_" + clock] for r in both)
     per_file = [r[other + "_" + clock] / r["animgan_e2e_" + clock] for r in both]
-    return {"files": len(both), "frames": sum(r["frames"] for r in both), "frame_weighted": t_other / t_e2e,
-            "min": min(per_file), "median": statistics.median(per_file), "max": max(per_file)}
+    return {
+        "files": len(both),
+        "frames": sum(r["frames"] for r in both),
+        "frame_weighted": t_other / t_e2e,
+        "min": min(per_file),
+        "median": statistics.median(per_file),
+        "max": max(per_file),
+    }
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -251,33 +284,46 @@ def summarize(rows: list[dict]) -> dict:
     groups: dict[str, list[dict]] = {}
     for r in rows:
         groups.setdefault(r["group"], []).append(r)
-    lines.append("files: " + ", ".join(f"{g} {len(rs)} of {rs[0]['group_files']}" for g, rs in groups.items())
-                 + f"  (total {len(rows)} files, {sum(r['frames'] or 0 for r in rows):,} frames)")
+    lines.append(
+        "files: "
+        + ", ".join(f"{g} {len(rs)} of {rs[0]['group_files']}" for g, rs in groups.items())
+        + f"  (total {len(rows)} files, {sum(r['frames'] or 0 for r in rows):,} frames)"
+    )
     totals = {}
     for key in ("animgan_e2e", "animgan_parse", "pybvh", "pybvh_parse", "bvhio"):
         t = totals[key] = throughput(rows, key)
         shown = f"{t['fps']:,.0f} frames/s (CPU time {t['cpu_fps']:,.0f})" if t["fps"] else "n/a"
-        lines.append(f"total {key:14s} {shown:>36s} over {t['files']} files, {t['frames']:,} frames "
-                     "(frame-weighted)")
-    ratios = {f"e2e_over_{lib}{tag}": ratio_stats(rows, lib, clock)
-              for lib in ("pybvh", "pybvh_parse", "bvhio") for clock, tag in (("s", ""), ("cpu_s", "_cpu"))}
+        lines.append(f"total {key:14s} {shown:>36s} over {t['files']} files, {t['frames']:,} frames (frame-weighted)")
+    ratios = {
+        f"e2e_over_{lib}{tag}": ratio_stats(rows, lib, clock)
+        for lib in ("pybvh", "pybvh_parse", "bvhio")
+        for clock, tag in (("s", ""), ("cpu_s", "_cpu"))
+    }
     for name, s in ratios.items():
         clock = "CPU time" if name.endswith("_cpu") else "wall time"
         if s["files"]:
-            lines.append(f"ratio {name}: {s['frame_weighted']:.2f}x frame-weighted ({clock}) over {s['files']} "
-                         f"files (per file min {s['min']:.2f}, median {s['median']:.2f}, max {s['max']:.2f})")
+            lines.append(
+                f"ratio {name}: {s['frame_weighted']:.2f}x frame-weighted ({clock}) over {s['files']} "
+                f"files (per file min {s['min']:.2f}, median {s['median']:.2f}, max {s['max']:.2f})"
+            )
         elif not name.endswith("_cpu"):
             lines.append(f"ratio {name}: no file where both worked")
-    lines.append("bvhio: world positions timed on the first "
-                 f"{BVHIO_WORLD_FRAMES} frames of each file, the rest extrapolated (reading is timed in full)")
+    lines.append(
+        "bvhio: world positions timed on the first "
+        f"{BVHIO_WORLD_FRAMES} frames of each file, the rest extrapolated (reading is timed in full)"
+    )
     e2e_fail = [r for r in rows if not r.get("animgan_e2e_fps")]
     pybvh_fail = [r for r in rows if not r.get("pybvh_fps")]
     if e2e_fail:
-        lines.append(f"animgan refused {len(e2e_fail)} file(s): "
-                     + "; ".join(f"{r['case']} ({r.get('animgan_e2e_error')})" for r in e2e_fail))
+        lines.append(
+            f"animgan refused {len(e2e_fail)} file(s): "
+            + "; ".join(f"{r['case']} ({r.get('animgan_e2e_error')})" for r in e2e_fail)
+        )
     reasons = Counter(str(r.get("pybvh_error")).split(" [", 1)[0] for r in pybvh_fail)
-    lines.append(f"pybvh failed on {len(pybvh_fail)} of {len(rows)} files"
-                 + "".join(f"\n  {n:4d} x {why}" for why, n in reasons.most_common()))
+    lines.append(
+        f"pybvh failed on {len(pybvh_fail)} of {len(rows)} files"
+        + "".join(f"\n  {n:4d} x {why}" for why, n in reasons.most_common())
+    )
     comparable = [r for r in rows if r.get("animgan_e2e_fps") and r.get("pybvh_fps")]
     # The issue's words are "pybvh at parsing alone"; earlier rounds read them as pybvh's parse
     # plus world positions (its "about 40,000 frames/s").  Both readings are checked.
@@ -285,30 +331,48 @@ def summarize(rows: list[dict]) -> dict:
     misses = [r for r in comparable if r["animgan_e2e_fps"] <= r["pybvh_fps"]]
     met = bool(comparable) and not parse_misses
     met_positions = bool(comparable) and not misses
-    lines.append(f"target: animgan end to end faster than pybvh, on every file where pybvh parses "
-                 f"({len(comparable)} files): against its parse alone {'MET' if met else 'NOT MET'}"
-                 + (f" (slower on {len(parse_misses)})" if parse_misses else "")
-                 + f"; against its parse + world positions {'MET' if met_positions else 'NOT MET'}"
-                 + (f" (slower on {len(misses)}:)" if misses else ""))
-    lines += [f"  {r['case']}  e2e {r['animgan_e2e_fps']:,.0f} vs pybvh {r['pybvh_fps']:,.0f} frames/s "
-              f"({r['animgan_e2e_fps'] / r['pybvh_fps']:.2f}x)" for r in misses]
+    lines.append(
+        f"target: animgan end to end faster than pybvh, on every file where pybvh parses "
+        f"({len(comparable)} files): against its parse alone {'MET' if met else 'NOT MET'}"
+        + (f" (slower on {len(parse_misses)})" if parse_misses else "")
+        + f"; against its parse + world positions {'MET' if met_positions else 'NOT MET'}"
+        + (f" (slower on {len(misses)}:)" if misses else "")
+    )
+    lines += [
+        f"  {r['case']}  e2e {r['animgan_e2e_fps']:,.0f} vs pybvh {r['pybvh_fps']:,.0f} frames/s "
+        f"({r['animgan_e2e_fps'] / r['pybvh_fps']:.2f}x)"
+        for r in misses
+    ]
     cpu_misses = [r for r in comparable if r["animgan_e2e_cpu_s"] >= r["pybvh_cpu_s"]]
     if comparable:
-        lines.append(f"target by CPU time, against parse + world positions: slower on {len(cpu_misses)} of "
-                     f"{len(comparable)} files")
-    for lib in ("pybvh", "bvhio"):   # same work, same answer? (bvhio computes in float32)
+        lines.append(
+            f"target by CPU time, against parse + world positions: slower on {len(cpu_misses)} of "
+            f"{len(comparable)} files"
+        )
+    for lib in ("pybvh", "bvhio"):  # same work, same answer? (bvhio computes in float32)
         checked = [r for r in rows if lib + "_max_dev" in r]
         if checked:
             off = [r for r in checked if r[lib + "_max_dev"] > AGREE_TOL]
             worst = max(checked, key=lambda r: r[lib + "_max_dev"])
-            lines.append(f"check: {lib} world positions match animgan's within {AGREE_TOL:g} file units on "
-                         f"{len(checked) - len(off)} of {len(checked)} files"
-                         + (f"; worst {worst['case']} ({worst[lib + '_max_dev']:.3g}), differing files by group: "
-                            + ", ".join(f"{g} {n}" for g, n in Counter(r['group'] for r in off).items())
-                            if off else ""))
-    return {"lines": lines, "totals": totals, "ratios": ratios, "target_met": met,
-            "target_met_vs_positions": met_positions, "target_misses": [r["case"] for r in parse_misses],
-            "target_misses_vs_positions": [r["case"] for r in misses],
-            "target_misses_vs_positions_cpu": [r["case"] for r in cpu_misses],
-            "pybvh_failures": len(pybvh_fail),
-            "pybvh_failure_reasons": dict(reasons)}
+            lines.append(
+                f"check: {lib} world positions match animgan's within {AGREE_TOL:g} file units on "
+                f"{len(checked) - len(off)} of {len(checked)} files"
+                + (
+                    f"; worst {worst['case']} ({worst[lib + '_max_dev']:.3g}), differing files by group: "
+                    + ", ".join(f"{g} {n}" for g, n in Counter(r["group"] for r in off).items())
+                    if off
+                    else ""
+                )
+            )
+    return {
+        "lines": lines,
+        "totals": totals,
+        "ratios": ratios,
+        "target_met": met,
+        "target_met_vs_positions": met_positions,
+        "target_misses": [r["case"] for r in parse_misses],
+        "target_misses_vs_positions": [r["case"] for r in misses],
+        "target_misses_vs_positions_cpu": [r["case"] for r in cpu_misses],
+        "pybvh_failures": len(pybvh_fail),
+        "pybvh_failure_reasons": dict(reasons),
+    }

@@ -22,6 +22,7 @@ vs_ceiling = rate / pyarrow_ceiling's rate, for the four loading paths (the Data
 trainer serve windows from memory already loaded: a different quantity).  The STC model's loading also runs the pose embedding
 over every frame (onnxruntime); that needs a trained embedding and is not timed here.
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -34,9 +35,8 @@ from typing import Callable
 
 from benchmarks.bench_bvh import best_time
 
-
 REPEATS = {True: 3, False: 5}
-REPLICAS = {True: 8, False: 40}          # copies of the built sample corpus's rows in the shard set
+REPLICAS = {True: 8, False: 40}  # copies of the built sample corpus's rows in the shard set
 TRAIN_STEPS = {True: 4, False: 20}
 COLUMNS = ["clips", "frames", "seconds", "clips_per_s", "frames_per_s", "MB_per_s", "vs_ceiling"]
 FRAME_COLUMNS = ["rotations", "root_position"]
@@ -62,24 +62,30 @@ def interleaved(paths: list[tuple[str, Callable[[], tuple[int, int, int]]]], rep
                 continue
             walls[case].append(t)
             cpus[case].append(c)
-    return [_failed(case, errors[case]) if case in errors else
-            _row(case, min(walls[case]), min(cpus[case]), *result[case]) for case, _ in paths]
+    return [
+        _failed(case, errors[case]) if case in errors else _row(case, min(walls[case]), min(cpus[case]), *result[case])
+        for case, _ in paths
+    ]
 
 
 def make_shard_set(tmp: Path, replicas: int) -> Path:
     """Build the sample corpus, then write its rows `replicas` times (seq_id suffixed) as a shard set."""
     import pyarrow as pa
+
     from animgan.pipeline.build import build
     from animgan.pipeline.sample_corpus import write_corpus
     from animgan.pipeline.shardio import write_shard_set
     from animgan.schemas import manifest as mf
+
     write_corpus(tmp / "corpus", seed=0)
     build([tmp / "corpus"], tmp / "built", progress=False, workers=min(2, os.cpu_count() or 1))
     table = mf.read_table(tmp / "built")
     ids = table.column("seq_id").to_pylist()
     i = table.schema.get_field_index("seq_id")
-    copies = [table.set_column(i, table.schema.field(i), pa.array([f"{s}-r{j}" for s in ids], pa.string()))
-              for j in range(replicas)]
+    copies = [
+        table.set_column(i, table.schema.field(i), pa.array([f"{s}-r{j}" for s in ids], pa.string()))
+        for j in range(replicas)
+    ]
     write_shard_set(tmp / "set", copies, {"stage": "bench_shards", "replicas": replicas})
     return tmp / "set"
 
@@ -89,6 +95,7 @@ def _tensor(a):
     """torch.from_numpy without a copy; Arrow's zero-copy buffers are read-only, which torch
     warns about (nothing here writes to them)."""
     import torch
+
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
         return torch.from_numpy(a)
@@ -98,16 +105,21 @@ def pyarrow_ceiling(out: Path) -> tuple[int, int, int]:
     """(clips, frames, float bytes): pyarrow only, no checks."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+
     from animgan.schemas import manifest as mf
+
     table = pa.concat_tables([pq.read_table(p, columns=FRAME_COLUMNS) for p in mf.shard_paths(out)])
-    tensors = [_tensor(table.column(c).combine_chunks().flatten().flatten().to_numpy(zero_copy_only=False))
-               for c in FRAME_COLUMNS]
+    tensors = [
+        _tensor(table.column(c).combine_chunks().flatten().flatten().to_numpy(zero_copy_only=False))
+        for c in FRAME_COLUMNS
+    ]
     return table.num_rows, tensors[1].numel() // 3, sum(t.numel() * t.element_size() for t in tensors)
 
 
 def project_reader(out: Path, verify: bool = True) -> tuple[int, int, int]:
     from animgan.model import data as mdata
     from animgan.schemas import manifest as mf
+
     table = mf.read_table(out, verify=verify, columns=mdata.COLUMNS)
     ca = mdata.clip_arrays(table)
     tensors = [_tensor(ca.rotations), _tensor(ca.root)]
@@ -117,6 +129,7 @@ def project_reader(out: Path, verify: bool = True) -> tuple[int, int, int]:
 def rows_to_clips(out: Path) -> tuple[int, int, int]:
     from animgan.pipeline.rows import table_to_clips
     from animgan.schemas import manifest as mf
+
     clips = table_to_clips(mf.read_table(out))
     frames = sum(c.n_frames for c in clips)
     return len(clips), frames, sum(c.rotations.nbytes + c.root_position.nbytes for c in clips)
@@ -128,11 +141,13 @@ def _loader(out: Path, seed: int = 0):
     from animgan.model import data as mdata
     from animgan.model.train import TrainConfig
     from animgan.schemas import manifest as mf
+
     cfg = TrainConfig(model="cgan", seed=seed)
     table = mf.read_table(out, columns=mdata.COLUMNS)
     ca = mdata.clip_arrays(table)
     ds = mdata.WindowDataset(ca, cfg.frames, seed=seed)
     import torch
+
     gen = torch.Generator().manual_seed(seed)
     return cfg, ca, DataLoader(ds, batch_size=cfg.batch_size, shuffle=True, generator=gen, drop_last=True)
 
@@ -151,6 +166,7 @@ def train_rate(out: Path, steps: int) -> tuple[float, float, int, int]:
 
     from animgan.model import data as mdata
     from animgan.model import train as mtrain
+
     cfg, ca, loader = _loader(out)
     mtrain.settle_config(cfg, mdata.pose_spread(ca), mdata.label_spread(ca))
     torch.set_num_threads(max(1, cfg.threads))
@@ -158,14 +174,14 @@ def train_rate(out: Path, steps: int) -> tuple[float, float, int, int]:
     opt_g, opt_d, _, _ = mtrain.build_optimisers(cfg, g, d)
     gen = torch.Generator().manual_seed(cfg.seed)
     batches = []
-    for b in loader:                        # batches made beforehand: only the steps are timed
+    for b in loader:  # batches made beforehand: only the steps are timed
         batches.append(b)
         if len(batches) > steps:
             break
     if len(batches) < 2:
         raise ValueError(f"only {len(batches)} batch(es) of {cfg.batch_size}: too few clips")
     g.train(), d.train()
-    mtrain.train_step(batches[0], None, g, d, opt_g, opt_d, cfg, gen)   # warm-up (allocations)
+    mtrain.train_step(batches[0], None, g, d, opt_g, opt_d, cfg, gen)  # warm-up (allocations)
     timed = batches[1:]
     c0, t0 = time.process_time(), time.perf_counter()
     for b in timed:
@@ -175,9 +191,17 @@ def train_rate(out: Path, steps: int) -> tuple[float, float, int, int]:
 
 
 def _row(case: str, seconds: float, cpu: float, clips: int, frames: int, nbytes: int) -> dict:
-    return {"case": case, "clips": clips, "frames": frames, "seconds": seconds, "cpu_s": cpu,
-            "clips_per_s": clips / seconds, "frames_per_s": frames / seconds, "MB_per_s": nbytes / 1e6 / seconds,
-            "cpu_clips_per_s": clips / cpu if cpu else None}
+    return {
+        "case": case,
+        "clips": clips,
+        "frames": frames,
+        "seconds": seconds,
+        "cpu_s": cpu,
+        "clips_per_s": clips / seconds,
+        "frames_per_s": frames / seconds,
+        "MB_per_s": nbytes / 1e6 / seconds,
+        "cpu_clips_per_s": clips / cpu if cpu else None,
+    }
 
 
 def _failed(case: str, e: BaseException | str) -> dict:
@@ -192,30 +216,44 @@ def run(quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="animgan-bench-shards-") as tmp:
         out = make_shard_set(Path(tmp), REPLICAS[quick])
         if not have_torch:
-            return [_failed(c, "torch not installed (pip install 'animgan[train]')")
-                    for c in ("pyarrow_ceiling", "project_reader", "dataloader", "train_step")]
-        pyarrow_ceiling(out)                # warm the page cache and lazy imports before timing
+            return [
+                _failed(c, "torch not installed (pip install 'animgan[train]')")
+                for c in ("pyarrow_ceiling", "project_reader", "dataloader", "train_step")
+            ]
+        pyarrow_ceiling(out)  # warm the page cache and lazy imports before timing
         read_rows = interleaved(
-            [("pyarrow_ceiling", lambda: pyarrow_ceiling(out)),
-             ("project_reader", lambda: project_reader(out, True)),
-             ("project_noverify", lambda: project_reader(out, False)),
-             ("rows_to_clips", lambda: rows_to_clips(out))], repeats)
+            [
+                ("pyarrow_ceiling", lambda: pyarrow_ceiling(out)),
+                ("project_reader", lambda: project_reader(out, True)),
+                ("project_noverify", lambda: project_reader(out, False)),
+                ("rows_to_clips", lambda: rows_to_clips(out)),
+            ],
+            repeats,
+        )
         rows += read_rows
         ceiling = read_rows[0]
         try:
             cfg, _, loader = _loader(out)
             t, c, (n, f, b) = best_time(lambda: dataloader_epoch(loader, cfg.frames), repeats)
-            rows.append({**_row("dataloader", t, c, n, f, b), "window_frames": cfg.frames,
-                         "batch_size": cfg.batch_size})
+            rows.append(
+                {**_row("dataloader", t, c, n, f, b), "window_frames": cfg.frames, "batch_size": cfg.batch_size}
+            )
         except Exception as e:
             rows.append(_failed("dataloader", e))
         try:
             t, c, n, f = train_rate(out, TRAIN_STEPS[quick])
-            rows.append({**_row("train_step", t, c, n, f, 0), "MB_per_s": None, "steps": TRAIN_STEPS[quick],
-                         "model": "cgan", "device": "cpu"})
+            rows.append(
+                {
+                    **_row("train_step", t, c, n, f, 0),
+                    "MB_per_s": None,
+                    "steps": TRAIN_STEPS[quick],
+                    "model": "cgan",
+                    "device": "cpu",
+                }
+            )
         except Exception as e:
             rows.append(_failed("train_step", e))
-    for r in rows:   # vs_ceiling for the loading paths only: the last two serve from memory
+    for r in rows:  # vs_ceiling for the loading paths only: the last two serve from memory
         if r["case"] in READ_PATHS and r.get("clips_per_s") and ceiling.get("clips_per_s"):
             r["vs_ceiling"] = r["clips_per_s"] / ceiling["clips_per_s"]
         r["load"] = [round(x, 2) for x in os.getloadavg()]
@@ -227,19 +265,25 @@ def summarize(rows: list[dict]) -> dict:
     lines = []
     ceiling = by.get("pyarrow_ceiling", {})
     if ceiling.get("clips_per_s"):
-        lines.append(f"shard set: {ceiling['clips']:,} clips, {ceiling['frames']:,} frames; pyarrow ceiling "
-                     f"{ceiling['clips_per_s']:,.0f} clips/s ({ceiling['MB_per_s']:,.0f} MB/s of float data)")
+        lines.append(
+            f"shard set: {ceiling['clips']:,} clips, {ceiling['frames']:,} frames; pyarrow ceiling "
+            f"{ceiling['clips_per_s']:,.0f} clips/s ({ceiling['MB_per_s']:,.0f} MB/s of float data)"
+        )
     for case in ("project_reader", "project_noverify", "rows_to_clips", "dataloader", "train_step"):
         r = by.get(case)
         if r is None:
             continue
         if r.get("clips_per_s"):
-            lines.append(f"{case:17s} {r['clips_per_s']:>12,.0f} clips/s" +
-                         (f"  ({r['vs_ceiling']:.2f} of the pyarrow ceiling)" if r.get("vs_ceiling") else ""))
+            lines.append(
+                f"{case:17s} {r['clips_per_s']:>12,.0f} clips/s"
+                + (f"  ({r['vs_ceiling']:.2f} of the pyarrow ceiling)" if r.get("vs_ceiling") else "")
+            )
         else:
             lines.append(f"{case:17s} n/a ({r.get('error')})")
     train, reader = by.get("train_step", {}), by.get("project_reader", {})
     if train.get("clips_per_s") and reader.get("clips_per_s"):
-        lines.append(f"the reader loads {reader['clips_per_s'] / train['clips_per_s']:,.0f}x faster than the CPU "
-                     f"trainer consumes (loading is once per run; an epoch re-serves windows from memory)")
+        lines.append(
+            f"the reader loads {reader['clips_per_s'] / train['clips_per_s']:,.0f}x faster than the CPU "
+            f"trainer consumes (loading is once per run; an epoch re-serves windows from memory)"
+        )
     return {"lines": lines, **{f"{k}_clips_per_s": by[k].get("clips_per_s") for k in by}}

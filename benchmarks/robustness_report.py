@@ -12,6 +12,7 @@ the robustness checks of tests/test_robustness_*.py at a larger scale, as one ho
    build.
 Exits 1 if anything crashed, hung or lost data (so a `make robustness` target fails), else 0.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,6 +35,7 @@ CLEAN = ("refused", "ok", "no-adapter")
 def shared_samples(per_adapter: int, max_bytes: int = 8 * 2**20) -> dict[str, list[Path]]:
     """A few real files per adapter from the shared data (small ones, so the mutations stay cheap)."""
     from conftest import SHARED_DATA
+
     if not SHARED_DATA.is_dir():
         return {}
     found = rc.good_files(SHARED_DATA)
@@ -64,24 +66,44 @@ def bad_inputs(work: Path, scale: int, shared: bool) -> dict:
             arow = report["by_adapter"].setdefault(r.get("adapter") or "(none)", {})
             arow[r["outcome"]] = arow.get(r["outcome"], 0) + 1
             if r["outcome"] not in CLEAN:
-                report["failures"].append({"kind": b.kind, "origin": origin, "source": b.source,
-                                           "stage": r.get("stage"), "outcome": r["outcome"], "error": r.get("error")})
+                report["failures"].append(
+                    {
+                        "kind": b.kind,
+                        "origin": origin,
+                        "source": b.source,
+                        "stage": r.get("stage"),
+                        "outcome": r["outcome"],
+                        "error": r.get("error"),
+                    }
+                )
         report["peak_mb_max"] = max([report.get("peak_mb_max", 0)] + [r.get("peak_mb", 0) for r in results])
     return report
 
 
 def run_pytest(test: str, env: dict, timeout: int) -> dict:
     t0 = time.monotonic()
-    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(REPO / "tests" / test)],
-                       capture_output=True, text=True, env={**os.environ, **env}, timeout=timeout, cwd=REPO)
+    p = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(REPO / "tests" / test)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        timeout=timeout,
+        cwd=REPO,
+    )
     tail = [ln for ln in p.stdout.splitlines() if ln.strip()][-12:]
-    return {"ok": p.returncode == 0, "seconds": round(time.monotonic() - t0, 1), "summary": tail[-1] if tail else "",
-            "tail": tail if p.returncode else []}
+    return {
+        "ok": p.returncode == 0,
+        "seconds": round(time.monotonic() - t0, 1),
+        "summary": tail[-1] if tail else "",
+        "tail": tail if p.returncode else [],
+    }
 
 
 def kills(work: Path, n: int) -> dict:
     import test_robustness_kill as tk
+
     from animgan.schemas import manifest as mf
+
     src = work / "killsrc"
     rc.write_small_corpus(src, seconds=3.0, per_format=2)
     ref = work / "killref"
@@ -94,7 +116,7 @@ def kills(work: Path, n: int) -> dict:
     r = 0
     while out["attempts"] < n:
         folder = work / f"kill{r}"
-        for _ in range(rng.choice((1, 2, 3))):      # several kills on one folder, resuming each time
+        for _ in range(rng.choice((1, 2, 3))):  # several kills on one folder, resuming each time
             out["attempts"] += 1
             out["killed"] += tk.killed_build(src, folder, rng.uniform(0.05, 1.0) * ref_s)
             try:
@@ -105,8 +127,9 @@ def kills(work: Path, n: int) -> dict:
             out["reader_views"][view] = out["reader_views"].get(view, 0) + 1
         tk.run_build(src, folder)
         out["reruns"] += 1
-        same = (tk.shard_list(folder) == ref_shards and mf.read_table(folder).equals(ref_table)
-                and not tk.leftovers(folder))
+        same = (
+            tk.shard_list(folder) == ref_shards and mf.read_table(folder).equals(ref_table) and not tk.leftovers(folder)
+        )
         out["reruns_identical"] += same
         if not same:
             out["problems"].append(f"rerun {r}: differs from the uninterrupted build or left {tk.leftovers(folder)}")
@@ -137,24 +160,38 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="animgan-robustness-") as d:
         work = Path(d)
         b = res["bad_inputs"] = bad_inputs(work, a.scale, not a.no_shared)
-        say(f"bad inputs: {b['tried']} tried, {len(b['kinds'])} kinds, from {b['good_files']}",
-            *table(b["kinds"], "kind"), "", *table(b["by_adapter"], "adapter"), "",
+        say(
+            f"bad inputs: {b['tried']} tried, {len(b['kinds'])} kinds, from {b['good_files']}",
+            *table(b["kinds"], "kind"),
+            "",
+            *table(b["by_adapter"], "adapter"),
+            "",
             f"clean: {sum(v for r in b['kinds'].values() for o, v in r.items() if o in CLEAN)} of {b['tried']}; "
             f"crash or hang: {len(b['failures'])}; largest traced peak {b.get('peak_mb_max', 0)} MB",
-            *[f"  FAIL {f['kind']} ({f['origin']}, {f['stage']}): {f['outcome']}: {(f['error'] or '')[:160]}"
-              for f in b["failures"][:30]], "")
+            *[
+                f"  FAIL {f['kind']} ({f['origin']}, {f['stage']}): {f['outcome']}: {(f['error'] or '')[:160]}"
+                for f in b["failures"][:30]
+            ],
+            "",
+        )
         k = res["kills"] = kills(work, a.kills)
-        say(f"kills: {k['killed']} of {k['attempts']} builds killed mid-way; reader saw {k['reader_views']}; "
+        say(
+            f"kills: {k['killed']} of {k['attempts']} builds killed mid-way; reader saw {k['reader_views']}; "
             f"{k['reruns_identical']} of {k['reruns']} resumed builds identical to the uninterrupted one",
-            *[f"  PROBLEM {p}" for p in k["problems"]])
+            *[f"  PROBLEM {p}" for p in k["problems"]],
+        )
         res["shards"] = run_pytest("test_robustness_shards.py", {}, 600)
         say(f"shards: {'pass' if res['shards']['ok'] else 'FAIL'} - {res['shards']['summary']}", *res["shards"]["tail"])
         res["fuzz"] = run_pytest("test_robustness_fuzz.py", {"ROBUSTNESS_EXAMPLES": str(a.fuzz_examples)}, 7200)
-        say(f"fuzz ({a.fuzz_examples} examples per parser): {'pass' if res['fuzz']['ok'] else 'FAIL'} "
-            f"- {res['fuzz']['summary']} ({res['fuzz']['seconds']} s)", *res["fuzz"]["tail"])
+        say(
+            f"fuzz ({a.fuzz_examples} examples per parser): {'pass' if res['fuzz']['ok'] else 'FAIL'} "
+            f"- {res['fuzz']['summary']} ({res['fuzz']['seconds']} s)",
+            *res["fuzz"]["tail"],
+        )
         soak_ok = True
         if a.soak_rounds:
             from benchmarks import soak
+
             soak_ok = soak.main(["--rounds", str(a.soak_rounds)]) == 0
     res["seconds"] = round(time.monotonic() - t0, 1)
     say(f"total {res['seconds']} s")

@@ -14,6 +14,7 @@ A metric "<x>_<unit>" that is None is shown as FAIL(reason) when the row has "<x
 Modules are found by name, so a new benchmark needs no edit here.  The runner only reports: it
 exits 0 whatever the numbers are (a crash in one benchmark is recorded and the others still run).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,7 +32,7 @@ from typing import Callable, Sequence
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_JSON = REPO / "bench-results" / "bench.json"
-REASON_WIDTH = 24          # FAIL(...) text shown in the table; the JSON keeps the full reason
+REASON_WIDTH = 24  # FAIL(...) text shown in the table; the JSON keeps the full reason
 
 
 @dataclass
@@ -53,12 +54,13 @@ def discover() -> dict[str, Bench]:
     for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
         if info.name.startswith("bench_"):
             module = importlib.import_module(f"benchmarks.{info.name}")
-            found[info.name[len("bench_"):]] = Bench.from_module(info.name[len("bench_"):], module)
+            found[info.name[len("bench_") :]] = Bench.from_module(info.name[len("bench_") :], module)
     return found
 
 
 def _versions() -> dict[str, str]:
     from importlib import metadata
+
     out = {}
     for dist in ("animgan", "numpy", "scipy", "pyarrow", "pybvh", "bvhio"):
         try:
@@ -74,9 +76,14 @@ def load() -> list[float] | None:
 
 
 def machine() -> dict:
-    return {"python": platform.python_version(), "platform": platform.platform(), "load_at_end": load(),
-            "cpu_count": os.cpu_count(), "affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-            "versions": _versions()}
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "load_at_end": load(),
+        "cpu_count": os.cpu_count(),
+        "affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "versions": _versions(),
+    }
 
 
 def collect(benches: dict[str, Bench], quick: bool) -> dict:
@@ -132,16 +139,19 @@ def format_table(results: dict) -> str:
         return "(no rows)"
     cols = ["bench", "case"]
     for e in results.values():
-        for k in (e.get("columns") or _scalar_keys(e["rows"])):
+        for k in e.get("columns") or _scalar_keys(e["rows"]):
             if k not in cols:
                 cols.append(k)
     cells = [[_cell(r, k) for k in cols] for r in rows]
     widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(cols)]
-    numeric = [all(c[i].replace(",", "").replace(".", "").lstrip("-").isdigit() or c[i] == "-" for c in cells)
-               for i in range(len(cols))]
+    numeric = [
+        all(c[i].replace(",", "").replace(".", "").lstrip("-").isdigit() or c[i] == "-" for c in cells)
+        for i in range(len(cols))
+    ]
 
     def line(values):
         return "  ".join(v.rjust(w) if num else v.ljust(w) for v, w, num in zip(values, widths, numeric)).rstrip()
+
     out = [line(cols), line(["-" * w for w in widths])]
     out += [line(c) for c in cells]
     return "\n".join(out)
@@ -157,11 +167,18 @@ def report(results: dict, quick: bool, json_path: Path, out=None, load_at_start:
             print(f"benchmark crashed: {e['error']}", file=out)
         for ln in e["summary"].get("lines", []):
             print(ln, file=out)
-    doc = {"created_unix": round(time.time(), 3), "quick": quick,
-           "machine": {**machine(), "load_at_start": load_at_start}, "benchmarks": results}
+    doc = {
+        "created_unix": round(time.time(), 3),
+        "quick": quick,
+        "machine": {**machine(), "load_at_start": load_at_start},
+        "benchmarks": results,
+    }
     m = doc["machine"]
-    print(f"\nload average (1/5/15 min) at start {load_at_start}, at end {m['load_at_end']}, "
-          f"on {m['affinity'] or m['cpu_count']} cores", file=out)
+    print(
+        f"\nload average (1/5/15 min) at start {load_at_start}, at end {m['load_at_end']}, "
+        f"on {m['affinity'] or m['cpu_count']} cores",
+        file=out,
+    )
     json_path = Path(json_path)
     json_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = json_path.with_name(f".{json_path.name}.tmp")
@@ -174,7 +191,9 @@ def report(results: dict, quick: bool, json_path: Path, out=None, load_at_start:
 def main(argv: Sequence[str] | None = None, benches: dict[str, Bench] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.run", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small deterministic subset, fewer repeats")
-    ap.add_argument("--json", type=Path, default=DEFAULT_JSON, help=f"output JSON (default {DEFAULT_JSON.relative_to(REPO)})")
+    ap.add_argument(
+        "--json", type=Path, default=DEFAULT_JSON, help=f"output JSON (default {DEFAULT_JSON.relative_to(REPO)})"
+    )
     ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
     args = ap.parse_args(argv)
     benches = benches if benches is not None else discover()

@@ -9,6 +9,7 @@ now are, no stage output outlives its ingest set, no temporary is left, no trace
 The report counts rounds, kills, interrupts, races, rewrites and mismatches (the goal: 0).
 Exits 1 on any mismatch.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,7 @@ class World:
     def __init__(self, root: Path, lib: dict[str, list[Path]], rng: random.Random):
         self.root, self.lib, self.rng = root, lib, rng
         root.mkdir(parents=True, exist_ok=True)
-        self.slots: dict[str, str] = {}           # slot name -> format
+        self.slots: dict[str, str] = {}  # slot name -> format
         for _ in range(6):
             self.add()
 
@@ -51,7 +52,7 @@ class World:
         src = self.rng.choice(self.lib[fmt])
         tmp = self.root / f".new_{name}"
         shutil.copyfile(src, tmp)
-        os.replace(tmp, self.root / name)         # atomic, as editors and rsync do
+        os.replace(tmp, self.root / name)  # atomic, as editors and rsync do
         side = self.root / (Path(name).stem + ".labels.json")
         if self.rng.random() < 0.5:
             label = self.rng.choice(["walk", "run", "wave", "jump"])
@@ -86,8 +87,22 @@ class World:
 
 
 def start(src: Path, out: Path, stages: str, workers: int, wait: bool = False) -> subprocess.Popen:
-    args = [sys.executable, "-m", "animgan", "build", str(src), "-o", str(out), "-q", "--stages", stages,
-            "--workers", str(workers), "--embedding-epochs", "1"] + (["--wait"] if wait else [])
+    args = [
+        sys.executable,
+        "-m",
+        "animgan",
+        "build",
+        str(src),
+        "-o",
+        str(out),
+        "-q",
+        "--stages",
+        stages,
+        "--workers",
+        str(workers),
+        "--embedding-epochs",
+        "1",
+    ] + (["--wait"] if wait else [])
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -106,6 +121,7 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
     from animgan.cli import main as cli_main
     from animgan.pipeline.build import build
     from animgan.schemas import manifest as mf
+
     problems = []
     world.change(rng.randint(1, 3))
     stages = "negatives" if rng.random() < 0.3 else "none"
@@ -116,11 +132,13 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
     stop = threading.Event()
     mutator = None
     if action == "rewrite":
+
         def mutate():
             while not stop.is_set():
                 world.rewrite()
                 tally["rewrites_during"] += 1
                 time.sleep(rng.uniform(0.05, 0.3))
+
         mutator = threading.Thread(target=mutate)
         mutator.start()
     elif action in ("kill", "interrupt"):
@@ -157,6 +175,7 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
     build([world.root], out, progress=False, workers=workers)
     if stages != "none":
         from animgan.pipeline.stages import StageSettings, run_stages
+
         run_stages(out, StageSettings(embedding_epochs=1), progress=False, only=["negatives"])
     with open(os.devnull, "w") as devnull:
         saved = sys.stdout, sys.stderr
@@ -191,8 +210,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
     rng = random.Random(a.seed)
-    tally = {k: 0 for k in ("plain", "rewrite", "kill", "interrupt", "race", "kills", "interrupts", "races",
-                            "race_refused", "rewrites_during", "mismatches")}
+    tally = {
+        k: 0
+        for k in (
+            "plain",
+            "rewrite",
+            "kill",
+            "interrupt",
+            "race",
+            "kills",
+            "interrupts",
+            "races",
+            "race_refused",
+            "rewrites_during",
+            "mismatches",
+        )
+    }
     problems: list[str] = []
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="animgan-soak-") as d:
@@ -207,10 +240,12 @@ def main(argv: list[str] | None = None) -> int:
             if (k + 1) % 20 == 0:
                 print(f"soak: {k + 1} rounds, {len(problems)} problem(s), {time.monotonic() - t0:.0f} s", flush=True)
     res = {"rounds": a.rounds, **tally, "problems": len(problems), "seconds": round(time.monotonic() - t0, 1)}
-    print(f"soak: {a.rounds} rounds ({tally['plain']} plain, {tally['rewrite']} with {tally['rewrites_during']} "
-          f"rewrites during the build, {tally['kills']} SIGKILLs, {tally['interrupts']} SIGINTs, {tally['races']} "
-          f"races in which {tally['race_refused']} builds were refused with 75); mismatches with a fresh build: "
-          f"{tally['mismatches']}; problems: {len(problems)}; {res['seconds']} s")
+    print(
+        f"soak: {a.rounds} rounds ({tally['plain']} plain, {tally['rewrite']} with {tally['rewrites_during']} "
+        f"rewrites during the build, {tally['kills']} SIGKILLs, {tally['interrupts']} SIGINTs, {tally['races']} "
+        f"races in which {tally['race_refused']} builds were refused with 75); mismatches with a fresh build: "
+        f"{tally['mismatches']}; problems: {len(problems)}; {res['seconds']} s"
+    )
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({**res, "problem_list": problems}, indent=1))

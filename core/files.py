@@ -14,6 +14,7 @@ names no file is raised again naming the target, so "No space left on device" sa
 
 `sha256_file` hashes a file in 1 MB blocks; `file_version` names one version of a file for a
 cache key.  Standard library only."""
+
 from __future__ import annotations
 
 import contextlib
@@ -31,8 +32,11 @@ def tmp_name(path: str | os.PathLike) -> Path:
     """The temporary beside `path` (hidden, with the writer's pid); a long name is shortened so
     the temporary fits NAME_MAX when `path` itself does."""
     path = Path(path)
-    name = path.name if len(path.name.encode(errors="surrogateescape")) <= 200 else \
-        hashlib.sha256(path.name.encode(errors="surrogateescape")).hexdigest()[:16]
+    name = (
+        path.name
+        if len(path.name.encode(errors="surrogateescape")) <= 200
+        else hashlib.sha256(path.name.encode(errors="surrogateescape")).hexdigest()[:16]
+    )
     return path.with_name(f".{name}.{os.getpid()}.tmp")
 
 
@@ -55,7 +59,7 @@ def _fail(tmp: Path, path: Path, e: BaseException) -> None:
     """Remove the temporary; name the target in an OSError that names no file (else return, and
     the caller re-raises `e` as it was)."""
     tmp.unlink(missing_ok=True)
-    if isinstance(e, OSError) and not e.filename and e.errno is not None:   # name the file a full disk stopped
+    if isinstance(e, OSError) and not e.filename and e.errno is not None:  # name the file a full disk stopped
         raise OSError(e.errno, e.strerror, str(path)) from None
 
 

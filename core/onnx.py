@@ -1,6 +1,7 @@
 """The project's own ONNX models (pose embedding, lifter) under onnxruntime: one cached session
 per process, model file and thread count.  Here, in core, because readers (the lifter) and stages
 (the pose embedding) both run them."""
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -13,6 +14,7 @@ from animgan.core.files import file_version
 def _session(path: str, threads: int, stamp: tuple[int, ...]):
     """Cached per (path, threads, file identity): a retrained model at the same path reloads."""
     import onnxruntime as ort
+
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1

@@ -6,6 +6,7 @@ and Motor Control of Human Movement*, 4th ed., 2009, fig. 4.1: segment lengths a
 body height H).  Spine and neck proportions follow the MMM reference model, which is built on the
 same anthropometric table (hip joint 0.530 H, shoulder 0.818 H, chin 0.870 H).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -15,11 +16,27 @@ import numpy as np
 HEIGHT_M = 1.75
 
 JOINTS: tuple[str, ...] = (
-    "Hips", "Spine", "Chest", "Neck", "Head",
-    "LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand",
-    "RightShoulder", "RightArm", "RightForeArm", "RightHand",
-    "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase",
-    "RightUpLeg", "RightLeg", "RightFoot", "RightToeBase",
+    "Hips",
+    "Spine",
+    "Chest",
+    "Neck",
+    "Head",
+    "LeftShoulder",
+    "LeftArm",
+    "LeftForeArm",
+    "LeftHand",
+    "RightShoulder",
+    "RightArm",
+    "RightForeArm",
+    "RightHand",
+    "LeftUpLeg",
+    "LeftLeg",
+    "LeftFoot",
+    "LeftToeBase",
+    "RightUpLeg",
+    "RightLeg",
+    "RightFoot",
+    "RightToeBase",
 )
 PARENTS: tuple[int, ...] = (-1, 0, 1, 2, 3, 2, 5, 6, 7, 2, 9, 10, 11, 0, 13, 14, 15, 0, 17, 18, 19)
 N_JOINTS = len(JOINTS)
@@ -28,18 +45,27 @@ INDEX = {name: i for i, name in enumerate(JOINTS)}
 # Winter (2009) fractions of H.
 _H = HEIGHT_M
 _W = {
-    "hip_height": 0.530, "thigh": 0.245, "shank": 0.246, "ankle_height": 0.039, "foot": 0.152,
-    "upper_arm": 0.186, "forearm": 0.146, "hand": 0.108, "shoulder_height": 0.818,
-    "shoulder_halfwidth": 0.1295, "hip_halfwidth": 0.052, "chin_height": 0.870,
+    "hip_height": 0.530,
+    "thigh": 0.245,
+    "shank": 0.246,
+    "ankle_height": 0.039,
+    "foot": 0.152,
+    "upper_arm": 0.186,
+    "forearm": 0.146,
+    "hand": 0.108,
+    "shoulder_height": 0.818,
+    "shoulder_halfwidth": 0.1295,
+    "hip_halfwidth": 0.052,
+    "chin_height": 0.870,
 }
 
 
 def _offsets() -> np.ndarray:
     """Rest-pose offset of every joint from its parent (metres)."""
     w = {k: v * _H for k, v in _W.items()}
-    torso = w["shoulder_height"] - w["hip_height"]            # 0.288 H: hips -> neck base
+    torso = w["shoulder_height"] - w["hip_height"]  # 0.288 H: hips -> neck base
     spine, chest, neck = 0.25 * torso, 0.35 * torso, 0.40 * torso
-    clav_x, clav_drop = 0.020 * _H, 0.020 * _H      # sternoclavicular joint: just below the neck base
+    clav_x, clav_drop = 0.020 * _H, 0.020 * _H  # sternoclavicular joint: just below the neck base
     off = {
         "Hips": (0.0, w["hip_height"], 0.0),
         "Spine": (0.0, spine, 0.0),
@@ -47,7 +73,7 @@ def _offsets() -> np.ndarray:
         "Neck": (0.0, neck, 0.0),
         "Head": (0.0, w["chin_height"] - w["shoulder_height"], 0.0),
         "LeftShoulder": (clav_x, neck - clav_drop, 0.0),
-        "LeftArm": (w["shoulder_halfwidth"] - clav_x, clav_drop, 0.0),   # shoulder joint at 0.818 H
+        "LeftArm": (w["shoulder_halfwidth"] - clav_x, clav_drop, 0.0),  # shoulder joint at 0.818 H
         "LeftForeArm": (w["upper_arm"], 0.0, 0.0),
         "LeftHand": (w["forearm"], 0.0, 0.0),
         "LeftUpLeg": (w["hip_halfwidth"], 0.0, 0.0),
@@ -115,9 +141,9 @@ def describe(fps: float = 5.0) -> dict:
         "offsets_m": [[round(float(x), 6) for x in row] for row in OFFSETS],
         "end_sites_m": {JOINTS[j]: [round(float(x), 6) for x in v] for j, v in END_SITES.items()},
         "rotations": "local unit quaternions (w, x, y, z) per joint, rotating the joint's frame relative "
-                     "to its parent's; world rotation G_j = G_parent(j) @ R_j",
+        "to its parent's; world rotation G_j = G_parent(j) @ R_j",
         "fk": "p_root = root_position; p_j = p_parent(j) + G_parent(j) @ offsets_m[j]; an end site "
-              "of joint j is p_j + G_j @ end_sites_m[j]",
+        "of joint j is p_j + G_j @ end_sites_m[j]",
         "axes": "right-handed, Y up; the rest pose is a T-pose facing +Z, the character's left is +X",
         "units": "metres",
         "rest_pose": "all rotations identity",

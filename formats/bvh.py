@@ -7,6 +7,7 @@ channels on any joint, End Sites, tabs, CRLF, odd spacing, several ROOTs.  The m
 parsed in numpy calls over chunks of text.  Rotations compose in the listed channel order
 (intrinsic): `Zrotation Xrotation Yrotation` is R = Rz Rx Ry.
 """
+
 from __future__ import annotations
 
 import functools
@@ -17,13 +18,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from animgan.core.files import atomic_write_text
 
-MAX_VALUES = 400_000_000          # frames x channels, checked before allocating
+MAX_VALUES = 400_000_000  # frames x channels, checked before allocating
 MAX_JOINTS = 4096
 # channel name (lower case) -> rotation axis / position component
 ROTATION_CHANNELS = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
 POSITION_CHANNELS = {"xposition": 0, "yposition": 1, "zposition": 2}
+
 
 class BvhFormatError(ValueError):
     pass
@@ -33,6 +36,7 @@ class BvhFormatError(ValueError):
 class Bvh:
     """A parsed BVH file.  `channels[i]` lists node i's channel names (empty for end sites);
     `motion` is (frames, total channels) in file order."""
+
     names: list[str]
     parents: list[int]
     offsets: np.ndarray
@@ -52,6 +56,7 @@ class Bvh:
             k += len(ch)
         return out
 
+
 # ---------------------------------------------------------------------------------------- read
 def parse(text: str) -> Bvh:
     """Parse BVH text.  Raises BvhFormatError with a precise reason."""
@@ -68,8 +73,9 @@ def parse(text: str) -> Bvh:
         raise BvhFormatError("no channels in the hierarchy")
     values, count = _motion_values(text, data_start, frames * n_ch)
     if count % n_ch:
-        raise BvhFormatError(f"motion data ends mid-frame: {count} values is not a multiple "
-                             f"of {n_ch} channels (truncated file?)")
+        raise BvhFormatError(
+            f"motion data ends mid-frame: {count} values is not a multiple of {n_ch} channels (truncated file?)"
+        )
     found = count // n_ch
     if found < frames:
         raise BvhFormatError(f"truncated: header says {frames} frames, file has {found}")
@@ -77,8 +83,15 @@ def parse(text: str) -> Bvh:
     if not np.isfinite(motion).all():
         bad = int(np.argwhere(~np.isfinite(motion))[0, 0])
         raise BvhFormatError(f"non-finite value (NaN or infinity) in frame {bad}")
-    return Bvh(list(names), list(parents), np.array(offsets, dtype=np.float64).reshape(-1, 3),
-               [list(c) for c in channels], list(is_end), frame_time, motion)
+    return Bvh(
+        list(names),
+        list(parents),
+        np.array(offsets, dtype=np.float64).reshape(-1, 3),
+        [list(c) for c in channels],
+        list(is_end),
+        frame_time,
+        motion,
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -89,7 +102,7 @@ def _hierarchy(head: str):
     return tuple(names), tuple(parents), tuple(map(tuple, offsets)), tuple(map(tuple, channels)), tuple(is_end)
 
 
-MOTION_CHUNK_CHARS = 1 << 22      # the motion block is parsed in pieces of about 4 MB of text
+MOTION_CHUNK_CHARS = 1 << 22  # the motion block is parsed in pieces of about 4 MB of text
 
 
 def _motion_values(text: str, start: int, want: int) -> tuple[np.ndarray, int]:
@@ -104,7 +117,7 @@ def _motion_values(text: str, start: int, want: int) -> tuple[np.ndarray, int]:
     for a, b in _line_chunks(text, start, MOTION_CHUNK_CHARS):
         vals = _chunk_values(text[a:b])
         n = min(len(vals), len(out) - filled)
-        out[filled: filled + n] = vals[:n]
+        out[filled : filled + n] = vals[:n]
         filled += n
         count += len(vals)
     return out[:filled], count
@@ -125,7 +138,7 @@ def _chunk_values(chunk: str) -> np.ndarray:
     its strict layout (the same count on every line, no comments) fails on frames wrapped
     over lines, which then take fromstring's one pass over any whitespace."""
     if not chunk or chunk.isspace():
-        return np.zeros(0)      # (fromstring reads blank text as [-1.0])
+        return np.zeros(0)  # (fromstring reads blank text as [-1.0])
     try:
         return np.loadtxt(chunk.splitlines(), dtype=np.float64, comments=None, ndmin=2).ravel()
     except ValueError:
@@ -163,7 +176,7 @@ def _parse_hierarchy(head: str):
 
     def take_floats(k, count):
         try:
-            return [float(x) for x in toks[k: k + count]], k + count
+            return [float(x) for x in toks[k : k + count]], k + count
         except ValueError:
             raise BvhFormatError(f"expected {count} numbers after {toks[k - 1]}") from None
 
@@ -189,7 +202,7 @@ def _parse_hierarchy(head: str):
                 name = " ".join(parts)
                 if u == "JOINT" and not stack:
                     raise BvhFormatError(f"JOINT {name} outside ROOT")
-                if u == "ROOT" and stack:   # would silently cut the enclosing joint's subtree off
+                if u == "ROOT" and stack:  # would silently cut the enclosing joint's subtree off
                     raise BvhFormatError(f"ROOT {name} inside joint {names[stack[-1]]} (unbalanced braces?)")
                 parent = stack[-1] if (u == "JOINT") else -1
                 i = j
@@ -224,9 +237,11 @@ def _parse_hierarchy(head: str):
                 raise BvhFormatError("CHANNELS without a count") from None
             if count not in (0, 1, 2, 3, 4, 5, 6):
                 raise BvhFormatError(f"CHANNELS {count} for {names[stack[-1]]} (0 to 6 allowed)")
-            chs = [c.lower() for c in toks[i + 2: i + 2 + count]]
+            chs = [c.lower() for c in toks[i + 2 : i + 2 + count]]
             if len(chs) != count or any(c not in ROTATION_CHANNELS and c not in POSITION_CHANNELS for c in chs):
-                raise BvhFormatError(f"bad channel list for {names[stack[-1]]}: {' '.join(toks[i + 2: i + 2 + count])}")
+                raise BvhFormatError(
+                    f"bad channel list for {names[stack[-1]]}: {' '.join(toks[i + 2 : i + 2 + count])}"
+                )
             if len(set(chs)) != len(chs):
                 raise BvhFormatError(f"repeated channel for {names[stack[-1]]}")
             if is_end[stack[-1]]:
@@ -247,8 +262,9 @@ def _parse_hierarchy(head: str):
     return names, parents, offsets, channels, is_end
 
 
-_MOTION_HEADER = re.compile(r"\s*Frames\s*:?\s*(\S+)\s*\n?\s*Frame\s+Time\s*:?\s*(\S+)[ \t]*(?:\r?\n|$)",
-                            flags=re.IGNORECASE)
+_MOTION_HEADER = re.compile(
+    r"\s*Frames\s*:?\s*(\S+)\s*\n?\s*Frame\s+Time\s*:?\s*(\S+)[ \t]*(?:\r?\n|$)", flags=re.IGNORECASE
+)
 
 
 def _parse_motion_header(text: str, pos: int = 0) -> tuple[int, float, int]:
@@ -290,6 +306,7 @@ def format_bvh(bvh: Bvh, precision: int = 6) -> str:
         for c in kids.get(i, []):
             emit(c, depth + 1)
         out.write(f"{ind}}}\n")
+
     for r in kids.get(-1, []):
         emit(r, 0)
     out.write(f"MOTION\nFrames: {bvh.n_frames}\nFrame Time: {bvh.frame_time:.7f}\n")

@@ -13,6 +13,7 @@ OUT/negatives/.  Only kind in {real, augmented} of the train split are trained o
 (`pipeline.negatives.training_pool`); hard negatives (kind == "negative") are served separately for
 D's fake side and never as real motion.
 """
+
 from __future__ import annotations
 
 import logging
@@ -32,12 +33,12 @@ log = logging.getLogger(__name__)
 
 TRAINING_KINDS = ("real", "augmented")
 NO_LABEL = "<none>"
-MAIN_JOINTS_FILE = Path("main_joints")     # the main-joint table's folder (pipeline.stages.read_main_joints)
+MAIN_JOINTS_FILE = Path("main_joints")  # the main-joint table's folder (pipeline.stages.read_main_joints)
 NEGATIVES_DIR = "negatives"
 AUGMENTED_DIR = "augmented"
 EMBEDDING_FILE = Path("embedding") / "pose_embedding.onnx"
 COLUMNS = ["seq_id", "label", "style", "split", "kind", "derived_from", "n_frames", "rotations", "root_position"]
-LABEL_FIELDS = ("label", "style")   # what a C-GAN / recogniser may be conditioned on
+LABEL_FIELDS = ("label", "style")  # what a C-GAN / recogniser may be conditioned on
 
 
 def _select(table: pa.Table, kinds: tuple[str, ...], split: str | None) -> pa.Table:
@@ -79,9 +80,6 @@ def negative_rows(table: pa.Table, split: str | None = "train") -> pa.Table:
     return negative_pool(table, split)
 
 
-
-
-
 def load_main_joint_weights(out: Path, uniform_mix: float = 0.0) -> dict[str, np.ndarray] | None:
     """seq_id -> 21 joint weights (mean 1) from OUT's main-joint table (pipeline.stages.
     read_main_joints: the stage's main_joints.arrow, or a user's own main_joints.parquet), or None.
@@ -91,6 +89,7 @@ def load_main_joint_weights(out: Path, uniform_mix: float = 0.0) -> dict[str, np
     equal weights (w = (1 - a) w_main + a), so joints outside the main set keep some conditioning:
     ST-NBNN's weights are sharp (two hands ~0.45 each for the hand-waving classes)."""
     from animgan.pipeline.stages import read_main_joints
+
     t = read_main_joints(out)
     if t is None:
         return None
@@ -115,13 +114,14 @@ def load_main_joint_weights(out: Path, uniform_mix: float = 0.0) -> dict[str, np
 @dataclass
 class ClipArrays:
     """A set of clips as contiguous buffers; clip i is frames starts[i]:starts[i+1]."""
+
     seq_ids: list[str]
-    rotations: np.ndarray          # (F, 21, 4) float32
-    root: np.ndarray               # (F, 3) float32
-    codes: np.ndarray              # (F, 20) float32 (zeros when no embedding is used)
-    starts: np.ndarray             # (n + 1,) int64
-    labels: np.ndarray             # (n,) int64 index into the vocabulary
-    weights: np.ndarray            # (n, 21) float32 main-joint weights, mean 1
+    rotations: np.ndarray  # (F, 21, 4) float32
+    root: np.ndarray  # (F, 3) float32
+    codes: np.ndarray  # (F, 20) float32 (zeros when no embedding is used)
+    starts: np.ndarray  # (n + 1,) int64
+    labels: np.ndarray  # (n,) int64 index into the vocabulary
+    weights: np.ndarray  # (n, 21) float32 main-joint weights, mean 1
     splits: list[str]
 
     def __len__(self) -> int:
@@ -145,30 +145,49 @@ def label_vocabulary(table: pa.Table, field: str = "label") -> list[str]:
     return sorted(labels)
 
 
-def clip_arrays(table: pa.Table, embedder=None, vocab: list[str] | None = None,
-                weights: dict[str, np.ndarray] | None = None, label_field: str = "label") -> ClipArrays:
+def clip_arrays(
+    table: pa.Table,
+    embedder=None,
+    vocab: list[str] | None = None,
+    weights: dict[str, np.ndarray] | None = None,
+    label_field: str = "label",
+) -> ClipArrays:
     rot, starts = frames_flat(table.column("rotations"), sk.N_JOINTS * 4)
     root, _ = frames_flat(table.column("root_position"), 3)
     rot = rot.reshape(-1, sk.N_JOINTS, 4)
-    codes = (embedder(rot).astype(np.float32) if embedder is not None and len(rot)
-             else np.zeros((len(rot), 20), np.float32))
+    codes = (
+        embedder(rot).astype(np.float32) if embedder is not None and len(rot) else np.zeros((len(rot), 20), np.float32)
+    )
     ids = table.column("seq_id").to_pylist()
     vocab = vocab or label_vocabulary(table, label_field)
     index = {v: i for i, v in enumerate(vocab)}
     names = [NO_LABEL if x is None else x for x in table.column(_check_field(label_field)).to_pylist()]
     missing = sorted(set(names) - set(index))
-    if missing:     # never another label's class
-        raise ValueError(f"{sum(n in missing for n in names)} clip(s) carry {label_field}(s) the vocabulary "
-                         f"({len(vocab)} entries) does not have: {', '.join(missing[:10])}")
+    if missing:  # never another label's class
+        raise ValueError(
+            f"{sum(n in missing for n in names)} clip(s) carry {label_field}(s) the vocabulary "
+            f"({len(vocab)} entries) does not have: {', '.join(missing[:10])}"
+        )
     labels = np.array([index[n] for n in names], dtype=np.int64)
     parents = table.column("derived_from").to_pylist()
     uniform = np.ones(sk.N_JOINTS, np.float32)
-    w = np.stack([
-        (weights.get(i) if weights and i in weights else
-         weights.get(p[0]) if weights and p and p[0] in weights else uniform)
-        for i, p in zip(ids, parents)]) if ids else np.zeros((0, sk.N_JOINTS), np.float32)
-    return ClipArrays(ids, rot, root, codes, starts, labels, w.astype(np.float32),
-                      table.column("split").to_pylist())
+    w = (
+        np.stack(
+            [
+                (
+                    weights.get(i)
+                    if weights and i in weights
+                    else weights.get(p[0])
+                    if weights and p and p[0] in weights
+                    else uniform
+                )
+                for i, p in zip(ids, parents)
+            ]
+        )
+        if ids
+        else np.zeros((0, sk.N_JOINTS), np.float32)
+    )
+    return ClipArrays(ids, rot, root, codes, starts, labels, w.astype(np.float32), table.column("split").to_pylist())
 
 
 class WindowDataset(Dataset):
@@ -194,7 +213,7 @@ class WindowDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, np.ndarray]:
         start, length = self.window(i)
         a = int(self.clips.starts[i]) + start
-        idx = a + np.minimum(np.arange(self.frames), length - 1)   # hold the last frame
+        idx = a + np.minimum(np.arange(self.frames), length - 1)  # hold the last frame
         return {
             "rotations": self.clips.rotations[idx],
             "root": self.clips.root[idx],
@@ -214,9 +233,9 @@ class TrainingData:
     vocab: list[str]
     embedding: str | None
     main_joints: bool
-    pose_spread: float = 1.0       # m^2, see `pose_spread`
-    label_spread: float = 0.0      # m, see `label_spread`
-    fps: float = 5.0               # the data set's rate (its manifest's settings)
+    pose_spread: float = 1.0  # m^2, see `pose_spread`
+    label_spread: float = 0.0  # m, see `label_spread`
+    fps: float = 5.0  # the data set's rate (its manifest's settings)
 
 
 def pose_spread(clips: ClipArrays) -> float:
@@ -224,6 +243,7 @@ def pose_spread(clips: ClipArrays) -> float:
     every frame of `clips`: the data's own scale, which makes the spatiotemporal loss unit-free
     (a generator that ignores its reference scores about 1, a perfect copy 0)."""
     from animgan.ops.kinematics import forward_kinematics
+
     if len(clips.rotations) == 0:
         return 1.0
     pos = forward_kinematics(clips.rotations.astype(np.float64), np.zeros((len(clips.rotations), 3)))
@@ -237,6 +257,7 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     another with the same label, over `pairs` draws (the target of the C-GAN's diversity term:
     model/train.py).  0 when no label has two clips."""
     from animgan.ops.kinematics import forward_kinematics
+
     rng = np.random.default_rng(seed)
     by_label = [np.flatnonzero(clips.labels == lab) for lab in np.unique(clips.labels)]
     by_label = [ix for ix in by_label if len(ix) >= 2]
@@ -246,10 +267,10 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     which = rng.choice(len(by_label), size=pairs, p=sizes / sizes.sum())
     a = np.empty(pairs, dtype=np.int64)
     b = np.empty(pairs, dtype=np.int64)
-    for k, ix in enumerate(by_label):   # one draw per label, not per pair
+    for k, ix in enumerate(by_label):  # one draw per label, not per pair
         sel = which == k
         i = rng.integers(len(ix), size=sel.sum())
-        j = (i + rng.integers(1, len(ix), size=sel.sum())) % len(ix)     # a different clip
+        j = (i + rng.integers(1, len(ix), size=sel.sum())) % len(ix)  # a different clip
         a[sel], b[sel] = ix[i], ix[j]
     lengths = np.diff(clips.starts)
 
@@ -266,18 +287,25 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
 def find_embedding(out: Path, embedding: str | Path | None = None) -> Path:
     path = Path(embedding) if embedding else Path(out) / EMBEDDING_FILE
     if not embedding and path.is_file():
-        mf.check_stage(out, path.parent)     # an embedding trained on other clips is refused
+        mf.check_stage(out, path.parent)  # an embedding trained on other clips is refused
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: no pose embedding; run `animgan build` (embedding stage) on "
-                                f"{out} or pass an embedding model")
+        raise FileNotFoundError(
+            f"{path}: no pose embedding; run `animgan build` (embedding stage) on {out} or pass an embedding model"
+        )
     return path
 
 
-def load_training_data(out: str | Path, model: str = "stc", embedding: str | Path | None = None,
-                       uniform_mix: float = 0.25, label_field: str = "label") -> TrainingData:
+def load_training_data(
+    out: str | Path,
+    model: str = "stc",
+    embedding: str | Path | None = None,
+    uniform_mix: float = 0.25,
+    label_field: str = "label",
+) -> TrainingData:
     """Everything the trainer needs from a built data set folder OUT; the C-GAN's labels come
     from the column `label_field`."""
     from animgan.pipeline.embedding import Embedder
+
     out = Path(out)
     table = read_all(out)
     emb_path = find_embedding(out, embedding) if model == "stc" else None
@@ -295,5 +323,10 @@ def load_training_data(out: str | Path, model: str = "stc", embedding: str | Pat
         train=train,
         val=clip_arrays(training_rows(table, "val"), embedder, vocab, weights, label_field),
         negatives=clip_arrays(negative_rows(table, "train"), embedder, vocab, weights, label_field),
-        vocab=vocab, embedding=str(emb_path) if emb_path else None, main_joints=weights is not None,
-        pose_spread=pose_spread(train), label_spread=label_spread(train), fps=mf.rate(mf.load(out))[0])
+        vocab=vocab,
+        embedding=str(emb_path) if emb_path else None,
+        main_joints=weights is not None,
+        pose_spread=pose_spread(train),
+        label_spread=label_spread(train),
+        fps=mf.rate(mf.load(out))[0],
+    )

@@ -24,6 +24,7 @@ writing BVH files.  Every number is computed for
 `repeats` seeds (new samples, retrieval draws, noise, pair draws and a bootstrap of the real
 train features for FID) and reported as mean with a 95% interval, mean +- 1.96 std / sqrt(n).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,9 +46,9 @@ from animgan.ops import contacts, kinematics
 
 log = logging.getLogger(__name__)
 
-FPS = 5.0          # the default rate; evaluate() uses the data set's
+FPS = 5.0  # the default rate; evaluate() uses the data set's
 FOOT_JOINTS = (sk.INDEX["LeftFoot"], sk.INDEX["RightFoot"], sk.INDEX["LeftToeBase"], sk.INDEX["RightToeBase"])
-CONTACT_MARGIN_M = contacts.CONTACT_HEIGHT_M   # a foot joint within 5 cm of its rest height is "on the ground"
+CONTACT_MARGIN_M = contacts.CONTACT_HEIGHT_M  # a foot joint within 5 cm of its rest height is "on the ground"
 CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
 
 
@@ -121,7 +122,7 @@ def dtw(a: np.ndarray, b: np.ndarray) -> float:
     cost is divided by max(Ta, Tb), so it reads as metres per frame.  Vectorised over anti-diagonals."""
     a = np.asarray(a, np.float64).reshape(len(a), -1, np.shape(a)[-1])
     b = np.asarray(b, np.float64).reshape(len(b), -1, np.shape(b)[-1])
-    cost = np.linalg.norm(a[:, None] - b[None], axis=-1).mean(-1)    # (Ta, Tb)
+    cost = np.linalg.norm(a[:, None] - b[None], axis=-1).mean(-1)  # (Ta, Tb)
     ta, tb = cost.shape
     acc = np.full((ta + 1, tb + 1), np.inf)
     acc[0, 0] = 0.0
@@ -144,11 +145,12 @@ def jitter(pos: np.ndarray, fps: float = FPS) -> float:
     over frames and joints (needs >= 4 frames)."""
     if len(pos) < 4:
         return float("nan")
-    return float(np.linalg.norm(np.diff(pos, n=3, axis=0), axis=-1).mean() * fps ** 3)
+    return float(np.linalg.norm(np.diff(pos, n=3, axis=0), axis=-1).mean() * fps**3)
 
 
 _REST_HEIGHT = kinematics.forward_kinematics(
-    np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.N_JOINTS, 1)), np.array([[0.0, sk.OFFSETS[0, 1], 0.0]]))[0, :, 1]
+    np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.N_JOINTS, 1)), np.array([[0.0, sk.OFFSETS[0, 1], 0.0]])
+)[0, :, 1]
 
 
 def foot_contact(pos: np.ndarray) -> float:
@@ -162,7 +164,7 @@ def foot_skating(pos: np.ndarray, fps: float = FPS) -> float:
     within CONTACT_MARGIN_M (5 cm) of its rest height at both frames.  At 5 fps a pair spans 0.2 s,
     so a planted foot should move well under 0.1 m (0.5 m/s) even with contact blur; NaN when no
     foot is ever near the ground."""
-    f = pos[:, FOOT_JOINTS]                                      # (T, 4, 3)
+    f = pos[:, FOOT_JOINTS]  # (T, 4, 3)
     near = f[..., 1] < (_REST_HEIGHT[list(FOOT_JOINTS)] + CONTACT_MARGIN_M)
     both = near[1:] & near[:-1]
     if len(f) < 2 or not both.any():
@@ -197,9 +199,11 @@ class Sampler:
         from animgan.model import data as mdata
         from animgan.model.generate import load_generator
         from animgan.model.train import EMBEDDING_COPY, TrainConfig
+
         self.run = Path(run_dir)
         self.foot_cleanup = foot_cleanup
         from animgan.model.generate import run_fps
+
         self.g, ck, _ = load_generator(self.run)
         self.cfg = TrainConfig.from_dict(ck["config"])
         self.fps = run_fps(ck)
@@ -207,19 +211,26 @@ class Sampler:
         self.embedder = None
         if self.cfg.model == "stc":
             from animgan.pipeline.embedding import Embedder
+
             emb = self.run / EMBEDDING_COPY if (self.run / EMBEDDING_COPY).is_file() else Path(self.cfg.embedding or "")
             self.embedder = Embedder(mdata.find_embedding(self.run, emb))
 
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        from animgan.model.generate import root_track, finish_clip
+        from animgan.model.generate import finish_clip, root_track
         from animgan.model.networks import sample_noise
+
         t = ref.n_frames
-        codes = (self.embedder(ref.rotations).astype(np.float32) if self.embedder is not None
-                 else np.zeros((t, 20), np.float32))
+        codes = (
+            self.embedder(ref.rotations).astype(np.float32)
+            if self.embedder is not None
+            else np.zeros((t, 20), np.float32)
+        )
         label = getattr(ref.provenance, self.cfg.label_field)
-        if label not in self.vocab:      # never another label's class
-            raise ValueError(f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
-                             "which this run was not trained on")
+        if label not in self.vocab:  # never another label's class
+            raise ValueError(
+                f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
+                "which this run was not trained on"
+            )
         lab = self.vocab.index(label)
         gen = torch.Generator().manual_seed(int(seed))
         with torch.no_grad():
@@ -239,6 +250,7 @@ def label_of(clip: Clip, field: str) -> str | None:
 def _read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
     from animgan.pipeline.rows import table_to_clips
     from animgan.schemas import manifest as mf
+
     table = mf.read_table(shards)
     clips = [c for c in table_to_clips(table) if c.kind == "real" and label_of(c, field) is not None]
     return clips, mf.load(shards)
@@ -246,14 +258,20 @@ def _read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
 
 def _main_joints(shards: Path) -> dict[str, list[int]]:
     from animgan.pipeline.stages import read_main_joints
+
     t = read_main_joints(Path(shards), columns=["seq_id", "main_joints"])
     if t is None:
         return {}
-    return {i: [int(j) for j in js] for i, js in zip(t.column("seq_id").to_pylist(), t.column("main_joints").to_pylist()) if js}
+    return {
+        i: [int(j) for j in js]
+        for i, js in zip(t.column("seq_id").to_pylist(), t.column("main_joints").to_pylist())
+        if js
+    }
 
 
-def get_recogniser(clips: list[Clip], manifest: dict, path: Path, epochs: int = 60, seed: int = 0,
-                   field: str = "label"):
+def get_recogniser(
+    clips: list[Clip], manifest: dict, path: Path, epochs: int = 60, seed: int = 0, field: str = "label"
+):
     """Load `path` when it was trained on this data set version, else train and save it."""
     version = rec.dataset_version(manifest)
     if path.is_file():
@@ -265,8 +283,9 @@ def get_recogniser(clips: list[Clip], manifest: dict, path: Path, epochs: int = 
     split = {s: [c for c in clips if c.split == s] for s in ("train", "val", "test")}
     seqs = {s: [rec.hip_relative(c.rotations, c.root_position) for c in cs] for s, cs in split.items()}
     ys = {s: np.array([vocab.index(label_of(c, field)) for c in cs]) for s, cs in split.items()}
-    model, meta = rec.train_recogniser(seqs["train"], ys["train"], vocab, val=(seqs["val"], ys["val"]),
-                                       epochs=epochs, seed=seed, dataset=version)
+    model, meta = rec.train_recogniser(
+        seqs["train"], ys["train"], vocab, val=(seqs["val"], ys["val"]), epochs=epochs, seed=seed, dataset=version
+    )
     meta["test_accuracy"] = rec.accuracy(model, seqs["test"], ys["test"]) if seqs["test"] else None
     meta["train_accuracy"] = rec.accuracy(model, seqs["train"], ys["train"])
     rec.save(path, model, meta)
@@ -277,14 +296,28 @@ def _clip_metrics(rot, root, ref_hr, main, fps: float = FPS) -> dict:
     pos = kinematics.forward_kinematics(rot, root)
     hr = pos - pos[:, :1]
     ref_speed = mean_speed(ref_hr, fps)
-    return {"speed": mean_speed(hr, fps), "speed_ratio": mean_speed(hr, fps) / ref_speed if ref_speed > 0 else float("nan"),
-            "dtw_main": dtw(hr[:, main], ref_hr[:, main]), "jitter": jitter(pos, fps),
-            "skating": foot_skating(pos, fps), "contact": foot_contact(pos), "bone_error": bone_length_error(pos)}
+    return {
+        "speed": mean_speed(hr, fps),
+        "speed_ratio": mean_speed(hr, fps) / ref_speed if ref_speed > 0 else float("nan"),
+        "dtw_main": dtw(hr[:, main], ref_hr[:, main]),
+        "jitter": jitter(pos, fps),
+        "skating": foot_skating(pos, fps),
+        "contact": foot_contact(pos),
+        "bone_error": bone_length_error(pos),
+    }
 
 
-def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]]], refs: list[Clip],
-                     model, vocab: list[str], train_feats: np.ndarray, main: dict[str, list[int]],
-                     rng: np.random.Generator, field: str = "label", fps: float = FPS) -> dict[str, dict[str, float]]:
+def score_candidates(
+    samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]]],
+    refs: list[Clip],
+    model,
+    vocab: list[str],
+    train_feats: np.ndarray,
+    main: dict[str, list[int]],
+    rng: np.random.Generator,
+    field: str = "label",
+    fps: float = FPS,
+) -> dict[str, dict[str, float]]:
     """One repeat: samples[candidate][i] = list of (rotations, root) for reference i (first one
     scored; the second, when present, gives the intra-reference spread).  -> metric means."""
     ref_seqs = [rec.hip_relative(r.rotations, r.root_position) for r in refs]
@@ -296,16 +329,21 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
     for name, per_ref in samples.items():
         first = [s[0] for s in per_ref]
         feats, pred = rec.predict(model, [rec.hip_relative(r, p) for r, p in first])
-        per = [_clip_metrics(r, p, ref_pos[i] - ref_pos[i][:, :1],
-                             main.get(refs[i].seq_id, list(range(sk.N_JOINTS))), fps)
-               for i, (r, p) in enumerate(first)]
-        with warnings.catch_warnings():      # a metric undefined for every clip stays NaN ("n/a")
+        per = [
+            _clip_metrics(r, p, ref_pos[i] - ref_pos[i][:, :1], main.get(refs[i].seq_id, list(range(sk.N_JOINTS))), fps)
+            for i, (r, p) in enumerate(first)
+        ]
+        with warnings.catch_warnings():  # a metric undefined for every clip stays NaN ("n/a")
             warnings.simplefilter("ignore", RuntimeWarning)
             m = {k: float(np.nanmean([d[k] for d in per])) for k in per[0]}
         m["bone_error"] = float(max(d["bone_error"] for d in per))
-        m.update(fid=fid(boot, feats), diversity=diversity(feats, rng), multimodality=multimodality(feats, ref_lab, rng),
-                 agreement=float(np.mean(pred == ref_lab)),
-                 feature_distance=float(np.linalg.norm(feats - ref_feats, axis=1).mean()))
+        m.update(
+            fid=fid(boot, feats),
+            diversity=diversity(feats, rng),
+            multimodality=multimodality(feats, ref_lab, rng),
+            agreement=float(np.mean(pred == ref_lab)),
+            feature_distance=float(np.linalg.norm(feats - ref_feats, axis=1).mean()),
+        )
         seconds = [s[1] for s in per_ref if len(s) > 1]
         if len(seconds) == len(per_ref):
             f2, _ = rec.predict(model, [rec.hip_relative(r, p) for r, p in seconds])
@@ -316,14 +354,16 @@ def score_candidates(samples: dict[str, list[list[tuple[np.ndarray, np.ndarray]]
     return out
 
 
-def outside_references(references: str | Path, field: str, manifest: dict, known: set[str],
-                       fps: float) -> tuple[list[Clip], dict, dict]:
+def outside_references(
+    references: str | Path, field: str, manifest: dict, known: set[str], fps: float
+) -> tuple[list[Clip], dict, dict]:
     """The real clips of a separate build that can serve as references: not made from an input
     of the training build (`manifest`, by content hash), with a `field` value in `known` (the
     labels the runs and the recogniser share, matched by name).  -> (clips, that build's
     manifest, counts left out)."""
     other, other_m = _read_clips(Path(references), field)
     from animgan.schemas import manifest as mf
+
     if mf.rate(other_m)[0] != fps:
         raise ValueError(f"{references}: built at {mf.rate(other_m)[0]:g} fps, the training data at {fps:g} fps")
     seen = {i.get("sha256") for i in manifest.get("inputs", [])}
@@ -339,16 +379,28 @@ def outside_references(references: str | Path, field: str, manifest: dict, known
     return keep, other_m, left_out
 
 
-def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Path, out_dir: str | Path,
-             n_refs: int = 50, seed: int = 0, repeats: int = 10, noise_sigma: float = 0.1,
-             recogniser_epochs: int = 60, figures: bool = True, label_field: str | None = None,
-             foot_cleanup: bool = True, references: str | Path | None = None) -> dict:
+def evaluate(
+    run_stc: str | Path,
+    run_cgan: str | Path | None,
+    shards: str | Path,
+    out_dir: str | Path,
+    n_refs: int = 50,
+    seed: int = 0,
+    repeats: int = 10,
+    noise_sigma: float = 0.1,
+    recogniser_epochs: int = 60,
+    figures: bool = True,
+    label_field: str | None = None,
+    foot_cleanup: bool = True,
+    references: str | Path | None = None,
+) -> dict:
     """Score the candidates on up to `n_refs` references (the test split of `shards`, or the
     real clips of the separate build `references`); write REPORT_DIR/report.md, results.json,
     metrics.png, clips.png and recogniser.pt.  Labels (recogniser, agreement, retrieval,
     multimodality) come from `label_field`, by default the one the C-GAN was trained on ("label"
     without a C-GAN run).  Returns the results dict."""
     from animgan.schemas import manifest as mf
+
     torch.set_num_threads(1)
     shards, out = Path(shards), Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -357,8 +409,9 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
         samplers["cgan"] = Sampler(run_cgan, foot_cleanup)
     field = label_field or (samplers["cgan"].cfg.label_field if "cgan" in samplers else "label")
     if "cgan" in samplers and samplers["cgan"].cfg.label_field != field:
-        raise ValueError(f"{run_cgan}: the C-GAN was trained on {samplers['cgan'].cfg.label_field!r}, "
-                         f"not on --label-field {field!r}")
+        raise ValueError(
+            f"{run_cgan}: the C-GAN was trained on {samplers['cgan'].cfg.label_field!r}, not on --label-field {field!r}"
+        )
     clips, manifest = _read_clips(shards, field)
     if not clips:
         raise ValueError(f"{shards}: no real clip has a {field!r} value to evaluate against")
@@ -369,24 +422,32 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     name = "recogniser.pt" if field == "label" else f"recogniser_{field}.pt"
     model, meta = get_recogniser(clips, manifest, out / name, epochs=recogniser_epochs, seed=seed, field=field)
     vocab = list(meta["vocab"])
-    known = set(vocab).intersection(*(s.vocab for s in samplers.values()))   # labels every model has
+    known = set(vocab).intersection(*(s.vocab for s in samplers.values()))  # labels every model has
     train = [c for c in clips if c.split == "train"]
     if references is None:
         in_split = [c for c in clips if c.split == "test"]
         tests = [c for c in in_split if label_of(c, field) in known]
-        ref_from = {"build": str(shards), "split": "test",
-                    "left_out": {"label_unknown_to_the_runs": len(in_split) - len(tests)}}
+        ref_from = {
+            "build": str(shards),
+            "split": "test",
+            "left_out": {"label_unknown_to_the_runs": len(in_split) - len(tests)},
+        }
         main = _main_joints(shards)
         if not tests:
             raise ValueError(f"{shards}: no test clips to evaluate on")
     else:
         tests, other_m, left_out = outside_references(references, field, manifest, known, fps)
-        ref_from = {"build": str(references), "split": "all", "dataset_version": rec.dataset_version(other_m),
-                    "left_out": left_out}
+        ref_from = {
+            "build": str(references),
+            "split": "all",
+            "dataset_version": rec.dataset_version(other_m),
+            "left_out": left_out,
+        }
         main = _main_joints(Path(references))
         if not tests:
-            raise ValueError(f"{references}: no real clip outside the training build with a {field!r} the runs "
-                             f"know ({left_out})")
+            raise ValueError(
+                f"{references}: no real clip outside the training build with a {field!r} the runs know ({left_out})"
+            )
     rng0 = np.random.default_rng(seed)
     refs = [tests[i] for i in np.sort(rng0.choice(len(tests), min(n_refs, len(tests)), replace=False))]
     train_feats, _ = rec.predict(model, [rec.hip_relative(c.rotations, c.root_position) for c in train])
@@ -394,32 +455,55 @@ def evaluate(run_stc: str | Path, run_cgan: str | Path | None, shards: str | Pat
     per_repeat, keep = [], None
     for r in range(repeats):
         rng = np.random.default_rng((seed, r))
-        samples: dict[str, list] = {"real": [[(c.rotations.astype(np.float64), c.root_position.astype(np.float64))] for c in refs]}
+        samples: dict[str, list] = {
+            "real": [[(c.rotations.astype(np.float64), c.root_position.astype(np.float64))] for c in refs]
+        }
         samples["retrieval"] = []
         for c in refs:
-            pool = by_label[label_of(c, field)] or train   # a label with no train clip: any clip
+            pool = by_label[label_of(c, field)] or train  # a label with no train clip: any clip
             d = pool[int(rng.integers(len(pool)))]
             samples["retrieval"].append([(d.rotations.astype(np.float64), d.root_position.astype(np.float64))])
         for name, s in samplers.items():
             samples[name] = [s.sample(c, 2, seed * 100_003 + r * 1009 + i) for i, c in enumerate(refs)]
-        samples["noisy"] = [[(add_rotation_noise(c.rotations.astype(np.float64), noise_sigma, rng),
-                              c.root_position.astype(np.float64)) for _ in range(2)] for c in refs]
+        samples["noisy"] = [
+            [
+                (
+                    add_rotation_noise(c.rotations.astype(np.float64), noise_sigma, rng),
+                    c.root_position.astype(np.float64),
+                )
+                for _ in range(2)
+            ]
+            for c in refs
+        ]
         per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field, fps))
         keep = keep or samples
     names = [n for n in CANDIDATES if n in per_repeat[0]]
     keys = list(per_repeat[0]["real"])
     summary = {n: {k: interval([p[n][k] for p in per_repeat]) for k in keys} for n in names}
-    results = {"shards": str(shards), "dataset_version": rec.dataset_version(manifest), "run_stc": str(run_stc),
-               "run_cgan": None if run_cgan is None else str(run_cgan), "n_refs": len(refs), "repeats": repeats,
-               "seed": seed, "noise_sigma": noise_sigma, "label_field": field, "foot_cleanup": foot_cleanup,
-               "fps": fps, "references": [c.seq_id for c in refs], "references_from": ref_from,
-               "recogniser": {k: v for k, v in meta.items() if k != "vocab"} | {"vocab": vocab},
-               "summary": summary, "verdict": verdict(summary), "per_repeat": per_repeat}
+    results = {
+        "shards": str(shards),
+        "dataset_version": rec.dataset_version(manifest),
+        "run_stc": str(run_stc),
+        "run_cgan": None if run_cgan is None else str(run_cgan),
+        "n_refs": len(refs),
+        "repeats": repeats,
+        "seed": seed,
+        "noise_sigma": noise_sigma,
+        "label_field": field,
+        "foot_cleanup": foot_cleanup,
+        "fps": fps,
+        "references": [c.seq_id for c in refs],
+        "references_from": ref_from,
+        "recogniser": {k: v for k, v in meta.items() if k != "vocab"} | {"vocab": vocab},
+        "summary": summary,
+        "verdict": verdict(summary),
+        "per_repeat": per_repeat,
+    }
     (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
     if figures:
         plot_metrics(summary, out / "metrics.png")
         labels = [label_of(c, field) for c in refs]
-        show = [labels.index(lab) for lab in dict.fromkeys(labels)][:4]    # different labels
+        show = [labels.index(lab) for lab in dict.fromkeys(labels)][:4]  # different labels
         plot_clips([refs[i] for i in show], {n: [keep[n][i] for i in show] for n in names}, out / "clips.png")
     (out / "report.md").write_text(markdown_report(results, figures))
     return results
@@ -453,37 +537,55 @@ def _fmt(iv: dict) -> str:
 def _ref_words(results: dict) -> str:
     src = results.get("references_from") or {}
     left = ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in (src.get("left_out") or {}).items() if n)
-    where = ("test references" if src.get("split", "test") == "test"
-             else f"references from the separate build `{src.get('build')}`")
+    where = (
+        "test references"
+        if src.get("split", "test") == "test"
+        else f"references from the separate build `{src.get('build')}`"
+    )
     return where + (f" ({left} left out)" if left else "")
 
 
 def markdown_report(results: dict, figures: bool = True) -> str:
     s, rg = results["summary"], results["recogniser"]
     names = list(s)
-    lines = ["# animgan evaluation", "",
-             f"Data set `{results['shards']}` (version {results['dataset_version'][:12]}), "
-             f"{results['n_refs']} {_ref_words(results)}, {results['repeats']} repeats (mean ± 95% half-width, "
-             f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component; "
-             f"labels from the `{results.get('label_field', 'label')}` column; generated feet "
-             + ("planted (`animgan generate`'s foot cleanup)." if results.get("foot_cleanup", False)
-                else "as the generator made them (no foot cleanup)."), "",
-             f"Recogniser (GRU on hip-relative positions, {rg['feature_dim']}-d features): train accuracy "
-             f"{rg.get('train_accuracy', float('nan')):.3f}, val {rg.get('val_accuracy') or float('nan'):.3f}, "
-             f"test {rg.get('test_accuracy') or float('nan'):.3f}.", "",
-             "| metric | " + " | ".join(names) + " | definition |",
-             "|---|" + "---|" * len(names) + "---|"]
+    lines = [
+        "# animgan evaluation",
+        "",
+        f"Data set `{results['shards']}` (version {results['dataset_version'][:12]}), "
+        f"{results['n_refs']} {_ref_words(results)}, {results['repeats']} repeats (mean ± 95% half-width, "
+        f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component; "
+        f"labels from the `{results.get('label_field', 'label')}` column; generated feet "
+        + (
+            "planted (`animgan generate`'s foot cleanup)."
+            if results.get("foot_cleanup", False)
+            else "as the generator made them (no foot cleanup)."
+        ),
+        "",
+        f"Recogniser (GRU on hip-relative positions, {rg['feature_dim']}-d features): train accuracy "
+        f"{rg.get('train_accuracy', float('nan')):.3f}, val {rg.get('val_accuracy') or float('nan'):.3f}, "
+        f"test {rg.get('test_accuracy') or float('nan'):.3f}.",
+        "",
+        "| metric | " + " | ".join(names) + " | definition |",
+        "|---|" + "---|" * len(names) + "---|",
+    ]
     v = results.get("verdict") or verdict(s)
     lines[-2:-2] = [v["text"], ""]
     if results["n_refs"] <= rg["feature_dim"]:
-        lines[-2:-2] = [f"Caution: {results['n_refs']} test references for {rg['feature_dim']}-d features: FID, "
-                        "Diversity and Multimodality rest on a rank-deficient covariance / few pairs "
-                        "and are unreliable here.", ""]
+        lines[-2:-2] = [
+            f"Caution: {results['n_refs']} test references for {rg['feature_dim']}-d features: FID, "
+            "Diversity and Multimodality rest on a rank-deficient covariance / few pairs "
+            "and are unreliable here.",
+            "",
+        ]
     for k, (title, doc) in METRIC_DOC.items():
         if k in s[names[0]]:
             lines.append(f"| {title} | " + " | ".join(_fmt(s[n][k]) for n in names) + f" | {doc} |")
-    lines += ["", "`real` is the reference itself, so its similarity columns (feature distance, DTW, "
-              "speed ratio) are trivially perfect; `retrieval` is the real-vs-real similarity level.", ""]
+    lines += [
+        "",
+        "`real` is the reference itself, so its similarity columns (feature distance, DTW, "
+        "speed ratio) are trivially perfect; `retrieval` is the real-vs-real similarity level.",
+        "",
+    ]
     if figures:
         lines += ["![metrics](metrics.png)", "", "![clips](clips.png)", ""]
     return "\n".join(lines)
@@ -507,28 +609,34 @@ def verdict(summary: dict) -> dict:
     if "stc" not in summary or "cgan" not in summary:
         return {"decided": False, "text": "No C-GAN run was given: the paper's comparison is not made."}
     st, cg = summary["stc"], summary["cgan"]
-    sim = {"feature_distance": _lower(st["feature_distance"], cg["feature_distance"]) == "lower",
-           "dtw_main": _lower(st["dtw_main"], cg["dtw_main"]) == "lower",
-           "agreement": _lower(st["agreement"], cg["agreement"]) == "higher"}
+    sim = {
+        "feature_distance": _lower(st["feature_distance"], cg["feature_distance"]) == "lower",
+        "dtw_main": _lower(st["dtw_main"], cg["dtw_main"]) == "lower",
+        "agreement": _lower(st["agreement"], cg["agreement"]) == "higher",
+    }
     fid_cmp = _lower(st["fid"], cg["fid"])
     realistic = fid_cmp in ("lower", "tie")
     closer = all(sim.values())
     yes = closer and realistic
     f = lambda k, n: f"{summary[n][k]['mean']:.3g}"  # noqa: E731
-    text = (f"**STC-GAN {'beats' if yes else 'does not beat'} C-GAN** on similarity to the reference "
-            f"while staying as realistic. Similarity: feature distance {f('feature_distance', 'stc')} vs "
-            f"{f('feature_distance', 'cgan')}, main-joint DTW {f('dtw_main', 'stc')} vs {f('dtw_main', 'cgan')} m, "
-            f"agreement {f('agreement', 'stc')} vs {f('agreement', 'cgan')} "
-            f"({'closer on all three' if closer else 'not closer on: ' + ', '.join(k for k, v in sim.items() if not v)}). "
-            f"Realism: FID {f('fid', 'stc')} vs {f('fid', 'cgan')} ({fid_cmp} for STC-GAN; real clips "
-            f"{f('fid', 'real')}).")
+    text = (
+        f"**STC-GAN {'beats' if yes else 'does not beat'} C-GAN** on similarity to the reference "
+        f"while staying as realistic. Similarity: feature distance {f('feature_distance', 'stc')} vs "
+        f"{f('feature_distance', 'cgan')}, main-joint DTW {f('dtw_main', 'stc')} vs {f('dtw_main', 'cgan')} m, "
+        f"agreement {f('agreement', 'stc')} vs {f('agreement', 'cgan')} "
+        f"({'closer on all three' if closer else 'not closer on: ' + ', '.join(k for k, v in sim.items() if not v)}). "
+        f"Realism: FID {f('fid', 'stc')} vs {f('fid', 'cgan')} ({fid_cmp} for STC-GAN; real clips "
+        f"{f('fid', 'real')})."
+    )
     return {"decided": True, "stc_beats_cgan": yes, "closer": sim, "fid": fid_cmp, "text": text}
 
 
 def plot_metrics(summary: dict, path: Path) -> Path:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     names = list(summary)
     keys = [k for k in METRIC_DOC if k in summary[names[0]]]
     cols = 4
@@ -536,11 +644,15 @@ def plot_metrics(summary: dict, path: Path) -> Path:
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
     for ax, k in zip(axes.flat, keys):
         m = np.array([summary[n][k]["mean"] if summary[n][k]["mean"] is not None else np.nan for n in names])
-        h = np.array([summary[n][k]["hi"] - summary[n][k]["mean"] if summary[n][k]["mean"] is not None else 0 for n in names])
-        ax.bar(names, m, yerr=h, capsize=3, color=["0.5", "tab:green", "tab:orange", "tab:blue", "tab:red"][:len(names)])
+        h = np.array(
+            [summary[n][k]["hi"] - summary[n][k]["mean"] if summary[n][k]["mean"] is not None else 0 for n in names]
+        )
+        ax.bar(
+            names, m, yerr=h, capsize=3, color=["0.5", "tab:green", "tab:orange", "tab:blue", "tab:red"][: len(names)]
+        )
         ax.set_title(METRIC_DOC[k][0], fontsize=8)
         ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[len(keys):]:
+    for ax in list(axes.flat)[len(keys) :]:
         ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -548,13 +660,18 @@ def plot_metrics(summary: dict, path: Path) -> Path:
     return path
 
 
-def plot_clips(refs: list[Clip], samples: dict[str, list], path: Path, n_poses: int = 4, view_deg: float = 30.0) -> Path:
+def plot_clips(
+    refs: list[Clip], samples: dict[str, list], path: Path, n_poses: int = 4, view_deg: float = 30.0
+) -> Path:
     """Rows: references; columns: candidates; each panel overlays `n_poses` evenly spaced poses
     (lighter = earlier), oblique view about Y."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from animgan.model.generate import BONES
+
     names = list(samples)
     a = np.radians(view_deg)
     fig, axes = plt.subplots(len(refs), len(names), figsize=(2.2 * len(names), 2.6 * len(refs)), squeeze=False)
@@ -567,11 +684,18 @@ def plot_clips(refs: list[Clip], samples: dict[str, list], path: Path, n_poses: 
             ax = axes[r, c]
             for k, t in enumerate(np.linspace(0, len(pos) - 1, n_poses).round().astype(int)):
                 for j, q in BONES:
-                    ax.plot([u[t, j], u[t, q]], [v[t, j], v[t, q]], "-", lw=1.5,
-                            color=plt.cm.viridis(k / max(n_poses - 1, 1)))
+                    ax.plot(
+                        [u[t, j], u[t, q]],
+                        [v[t, j], v[t, q]],
+                        "-",
+                        lw=1.5,
+                        color=plt.cm.viridis(k / max(n_poses - 1, 1)),
+                    )
             ax.set_aspect("equal"), ax.set_xticks([]), ax.set_yticks([])
-            ax.set_title(f"{n}\n{' / '.join(x for x in (ref.provenance.label, ref.provenance.style) if x)}"
-                         if c == 0 else n, fontsize=7)
+            ax.set_title(
+                f"{n}\n{' / '.join(x for x in (ref.provenance.label, ref.provenance.style) if x)}" if c == 0 else n,
+                fontsize=7,
+            )
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -583,28 +707,49 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="animgan evaluate", description="Evaluate an STC-GAN run (and a C-GAN run).")
     p.add_argument("run", help="STC-GAN run folder")
     p.add_argument("--shards", required=True, help="built data set folder the runs were trained on")
-    p.add_argument("--references", default=None, metavar="OTHER_BUILD",
-                   help="take the references from this separate build (takes the runs never saw; labels "
-                        "matched by name) instead of the test split of --shards")
+    p.add_argument(
+        "--references",
+        default=None,
+        metavar="OTHER_BUILD",
+        help="take the references from this separate build (takes the runs never saw; labels "
+        "matched by name) instead of the test split of --shards",
+    )
     p.add_argument("--cgan-run", help="C-GAN run folder to compare against")
     p.add_argument("-o", "--out", required=True, help="report folder")
     p.add_argument("--n-refs", type=int, default=50)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise-sigma", type=float, default=0.1)
-    p.add_argument("--label-field", choices=LABEL_FIELDS, default=None,
-                   help="labels to score against (default: the C-GAN run's, else label)")
-    p.add_argument("--no-foot-cleanup", action="store_true",
-                   help="score the generators' raw feet (default: planted, as animgan generate writes them)")
+    p.add_argument(
+        "--label-field",
+        choices=LABEL_FIELDS,
+        default=None,
+        help="labels to score against (default: the C-GAN run's, else label)",
+    )
+    p.add_argument(
+        "--no-foot-cleanup",
+        action="store_true",
+        help="score the generators' raw feet (default: planted, as animgan generate writes them)",
+    )
     return p
 
 
 def evaluate_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
-        res = evaluate(a.run, a.cgan_run, a.shards, a.out, n_refs=a.n_refs, seed=a.seed, repeats=a.repeats,
-                       noise_sigma=a.noise_sigma, label_field=a.label_field, foot_cleanup=not a.no_foot_cleanup,
-                       references=a.references)
+        res = evaluate(
+            a.run,
+            a.cgan_run,
+            a.shards,
+            a.out,
+            n_refs=a.n_refs,
+            seed=a.seed,
+            repeats=a.repeats,
+            noise_sigma=a.noise_sigma,
+            label_field=a.label_field,
+            foot_cleanup=not a.no_foot_cleanup,
+            references=a.references,
+        )
     except (ValueError, FileNotFoundError) as e:
         print(f"animgan evaluate: {e}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ Conventions match `animgan.ops.kinematics.forward_kinematics`: (w, x, y, z) loca
 (normalised here, as scipy does there), the root joint placed at `root_position`, each child at
 parent position + parent world rotation @ OFFSETS[child].
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,9 +27,15 @@ def quat_to_matrix(q: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
     rows = (
-        1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-        2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-        2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
+        1 - 2 * (yy + zz),
+        2 * (xy - wz),
+        2 * (xz + wy),
+        2 * (xy + wz),
+        1 - 2 * (xx + zz),
+        2 * (yz - wx),
+        2 * (xz - wy),
+        2 * (yz + wx),
+        1 - 2 * (xx + yy),
     )
     return torch.stack(rows, dim=-1).reshape(q.shape[:-1] + (3, 3))
 
@@ -42,15 +49,19 @@ def global_rotations(rotations: torch.Tensor) -> torch.Tensor:
     return torch.stack(out, dim=-3)
 
 
-def forward_kinematics(rotations: torch.Tensor, root_position: torch.Tensor | None = None,
-                       with_end_sites: bool = False) -> torch.Tensor:
+def forward_kinematics(
+    rotations: torch.Tensor, root_position: torch.Tensor | None = None, with_end_sites: bool = False
+) -> torch.Tensor:
     """World joint positions (..., 21, 3); without `root_position` the hips sit at the origin
     (the hips-relative coordinates the discriminator takes).  With `with_end_sites`, the five End
     Sites follow (..., 26, 3)."""
     g = global_rotations(rotations)
     offsets = _OFFSETS.to(device=rotations.device, dtype=rotations.dtype)
-    root = (torch.zeros(rotations.shape[:-2] + (3,), dtype=rotations.dtype, device=rotations.device)
-            if root_position is None else root_position.to(rotations.dtype))
+    root = (
+        torch.zeros(rotations.shape[:-2] + (3,), dtype=rotations.dtype, device=rotations.device)
+        if root_position is None
+        else root_position.to(rotations.dtype)
+    )
     pos: list[torch.Tensor] = []
     for j, p in enumerate(sk.PARENTS):
         pos.append(root if p < 0 else pos[p] + (g[..., p, :, :] @ offsets[j].unsqueeze(-1)).squeeze(-1))

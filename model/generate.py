@@ -17,6 +17,7 @@ it) and checked against the shard contract (`schemas.shards.validate_table` and
 `check_positions`) before it is written: kind "augmented", derived_from [reference seq_id], operator
 "stc-gan" / "c-gan" (kind "real" with no derived_from for a C-GAN clip made without a reference).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,6 +30,7 @@ import pyarrow.compute as pc
 import torch
 
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_path, sha256_file
 from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
 from animgan.model.networks import Generator, sample_noise
@@ -37,11 +39,10 @@ from animgan.ops import kinematics
 from animgan.ops.clips import normalise
 from animgan.ops.contacts import clean_foot_skating
 from animgan.pipeline.rows import clips_to_table, derived_id, table_to_clips
-from animgan.core.files import atomic_path, sha256_file
 from animgan.schemas.shards import check_positions, validate_table
 
 OPERATORS = {"stc": "stc-gan", "cgan": "c-gan"}
-DEFAULT_FPS = 5.0      # a checkpoint saved before runs recorded their data set's rate
+DEFAULT_FPS = 5.0  # a checkpoint saved before runs recorded their data set's rate
 
 
 class GenerationError(ValueError):
@@ -59,7 +60,7 @@ def load_generator(run_dir: str | Path, checkpoint: str | Path | None = None) ->
         g.load_state_dict(ck["G"])
     except CheckpointError as e:
         raise GenerationError(str(e)) from None
-    except (KeyError, TypeError, ValueError, RuntimeError) as e:   # the format's tag, not its content
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:  # the format's tag, not its content
         raise GenerationError(f"{path}: a damaged checkpoint ({type(e).__name__}: {str(e)[:200]})") from None
     g.eval()
     return g, ck, path
@@ -73,6 +74,7 @@ def reference_clip(reference: str | Path, shards: str | Path | None) -> Clip:
             raise GenerationError(f"{p}: no such BVH file")
         from animgan.adapters import bvh
         from animgan.ops.clips import take_to_clips
+
         for take in bvh.read_takes(p):
             clips = take_to_clips(take)
             if clips:
@@ -99,8 +101,13 @@ def run_fps(ck: dict) -> float:
     return float(ck.get("fps", DEFAULT_FPS))
 
 
-def finish_clip(rotations: np.ndarray, root: np.ndarray, foot_cleanup: bool = True,
-                report: list | None = None, fps: float = DEFAULT_FPS) -> tuple[np.ndarray, np.ndarray]:
+def finish_clip(
+    rotations: np.ndarray,
+    root: np.ndarray,
+    foot_cleanup: bool = True,
+    report: list | None = None,
+    fps: float = DEFAULT_FPS,
+) -> tuple[np.ndarray, np.ndarray]:
     """A generator output made a clip: normalised, then (by default) its feet planted.  What the
     cleanup did is appended to `report`."""
     r, p = normalise(rotations, root)
@@ -111,17 +118,26 @@ def finish_clip(rotations: np.ndarray, root: np.ndarray, foot_cleanup: bool = Tr
     return r, p
 
 
-def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir: str | Path,
-             label: str | None = None, seed: int = 0, preview: bool = True, frames: int | None = None,
-             checkpoint: str | Path | None = None, rig: str | Path | None = None,
-             foot_cleanup: bool = True) -> dict:
+def generate(
+    run_dir: str | Path,
+    reference: str | Path | None,
+    n: int,
+    out_dir: str | Path,
+    label: str | None = None,
+    seed: int = 0,
+    preview: bool = True,
+    frames: int | None = None,
+    checkpoint: str | Path | None = None,
+    rig: str | Path | None = None,
+    foot_cleanup: bool = True,
+) -> dict:
     """Generate `n` clips, write them as BVH (+ preview.gif) to `out_dir`; returns a summary
     (files, clip ids, validation result).  With `rig` (a humanoid BVH: Mixamo, CMU, ...), the
     files use that rig's hierarchy, rest pose and channel orders (ops/rig_export.py)."""
     from animgan.adapters import bvh
     from animgan.formats import bvh as bvh_format
-    from animgan.ops import bvh_kinematics
-    from animgan.ops import canonical_bvh
+    from animgan.ops import bvh_kinematics, canonical_bvh
+
     run, out = Path(run_dir), Path(out_dir)
     g, ck, ck_path = load_generator(run, checkpoint)
     cfg = TrainConfig.from_dict(ck["config"])
@@ -131,7 +147,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     if cfg.model == "stc" and ref is None:
         raise GenerationError("STC-GAN generates from a reference clip: pass a seq_id or a BVH file")
     vocab = list(ck["vocab"])
-    field = cfg.label_field                      # the column the C-GAN was conditioned on
+    field = cfg.label_field  # the column the C-GAN was conditioned on
     if cfg.model == "cgan":
         label = label if label is not None else (getattr(ref.provenance, field) if ref is not None else None)
         if label not in vocab:
@@ -139,6 +155,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     n_frames = ref.n_frames if ref is not None else int(frames or cfg.frames)
     if cfg.model == "stc":
         from animgan.pipeline.embedding import Embedder
+
         emb_path = run / EMBEDDING_COPY if (run / EMBEDDING_COPY).is_file() else Path(cfg.embedding or "")
         codes = Embedder(mdata.find_embedding(run, emb_path))(ref.rotations).astype(np.float32)
     else:
@@ -161,16 +178,36 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
         if cfg.model == "cgan":
             labels[field] = label
         prov = Provenance(
-            source="animgan-generate", dataset=ref.provenance.dataset if ref else "generated",
-            source_path=str(ck_path), source_sha256=sha, **labels,
-            meta={"model": cfg.model, "run": str(run), "seed": seed, "sample": i,
-                  "reference": str(reference) if reference is not None else None})
-        clips.append(Clip(
-            seq_id=derived_id(parents or [f"label:{label}"], op, f"{sha[:12]}:{seed}:{i}"),
-            rotations=r.astype(np.float32), root_position=p.astype(np.float32), start_time=0.0,
-            clip_index=i, n_clips_in_take=n, source_fps=fps, provenance=prov, fps=fps,
-            kind="augmented" if parents else "real", derived_from=parents, operator=op,
-            split=ref.split if ref is not None else "test"))
+            source="animgan-generate",
+            dataset=ref.provenance.dataset if ref else "generated",
+            source_path=str(ck_path),
+            source_sha256=sha,
+            **labels,
+            meta={
+                "model": cfg.model,
+                "run": str(run),
+                "seed": seed,
+                "sample": i,
+                "reference": str(reference) if reference is not None else None,
+            },
+        )
+        clips.append(
+            Clip(
+                seq_id=derived_id(parents or [f"label:{label}"], op, f"{sha[:12]}:{seed}:{i}"),
+                rotations=r.astype(np.float32),
+                root_position=p.astype(np.float32),
+                start_time=0.0,
+                clip_index=i,
+                n_clips_in_take=n,
+                source_fps=fps,
+                provenance=prov,
+                fps=fps,
+                kind="augmented" if parents else "real",
+                derived_from=parents,
+                operator=op,
+                split=ref.split if ref is not None else "test",
+            )
+        )
     table = clips_to_table(clips)
     problems = validate_table(table, fps) + check_positions(table)
     if problems:
@@ -181,6 +218,7 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     template = up = None
     if rig is not None:
         from animgan.ops import rig_export, rigmap
+
         try:
             template = bvh.read(rig)
             rmap = rigmap.map_rig(rigmap.Rig.of(template))
@@ -197,10 +235,21 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
     gif = None
     if preview:
         gif = str(write_preview(out / f"{stem}_preview.gif", ref, clips, fps=fps))
-    summary = {"model": cfg.model, "checkpoint": str(ck_path), "reference": None if ref is None else ref.seq_id,
-               "label": label if cfg.model == "cgan" else getattr(ref.provenance, field), "label_field": field, "seed": seed, "frames": n_frames, "fps": fps, "files": files, "preview": gif,
-               "seq_ids": [c.seq_id for c in clips], "valid": True,
-               "foot_cleanup": cleanup if foot_cleanup else None}
+    summary = {
+        "model": cfg.model,
+        "checkpoint": str(ck_path),
+        "reference": None if ref is None else ref.seq_id,
+        "label": label if cfg.model == "cgan" else getattr(ref.provenance, field),
+        "label_field": field,
+        "seed": seed,
+        "frames": n_frames,
+        "fps": fps,
+        "files": files,
+        "preview": gif,
+        "seq_ids": [c.seq_id for c in clips],
+        "valid": True,
+        "foot_cleanup": cleanup if foot_cleanup else None,
+    }
     (out / f"{stem}_generation.json").write_text(json.dumps(summary, indent=2))
     return summary
 
@@ -208,14 +257,22 @@ def generate(run_dir: str | Path, reference: str | Path | None, n: int, out_dir:
 # ----------------------------------------------------------------------------------------- preview
 # (joint, parent) pairs of the figure drawn in previews: bones and the end sites
 BONES = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0] + [
-    (sk.N_JOINTS + k, j) for k, j in enumerate(sk.END_SITES)]
+    (sk.N_JOINTS + k, j) for k, j in enumerate(sk.END_SITES)
+]
 
 
-def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: int = 5, view_deg: float = 30.0,
-                  fps: float = DEFAULT_FPS) -> Path:
+def write_preview(
+    path: Path,
+    ref: Clip | None,
+    clips: list[Clip],
+    max_panels: int = 5,
+    view_deg: float = 30.0,
+    fps: float = DEFAULT_FPS,
+) -> Path:
     """A GIF at the clips' rate: stick figures of the reference and the generated clips side by side,
     drawn in an oblique view (rotated `view_deg` about Y) so depth stays readable in 2D."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
@@ -227,7 +284,7 @@ def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: i
     for _, c in items:
         pos = kinematics.forward_kinematics(c.rotations, c.root_position, with_end_sites=True)
         u = pos[..., 0] * np.cos(a) + pos[..., 2] * np.sin(a)
-        proj.append(np.stack([u, pos[..., 1]], axis=-1))          # (T, 26, 2)
+        proj.append(np.stack([u, pos[..., 1]], axis=-1))  # (T, 26, 2)
     n_frames = max(len(p) for p in proj)
     fig, axes = plt.subplots(1, len(items), figsize=(2.4 * len(items), 3.2), squeeze=False)
     lines = []
@@ -237,8 +294,9 @@ def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: i
         ax.set_xlim(mid[0] - half, mid[0] + half), ax.set_ylim(min(lo[1], 0) - 0.05, min(lo[1], 0) + 2 * half)
         ax.set_aspect("equal"), ax.set_xticks([]), ax.set_yticks([]), ax.set_title(title, fontsize=9)
         ax.axhline(0.0, color="0.8", lw=0.8)
-        lines.append([ax.plot([], [], "-", lw=2, color="tab:blue" if title == "reference" else "tab:red")[0]
-                      for _ in BONES])
+        lines.append(
+            [ax.plot([], [], "-", lw=2, color="tab:blue" if title == "reference" else "tab:red")[0] for _ in BONES]
+        )
 
     def draw(t):
         for segs, p in zip(lines, proj):
@@ -249,7 +307,7 @@ def write_preview(path: Path, ref: Clip | None, clips: list[Clip], max_panels: i
 
     anim = FuncAnimation(fig, draw, frames=n_frames, blit=True)
     try:
-        with atomic_path(path, suffix=".gif") as tmp:    # Pillow picks the format by the ending
+        with atomic_path(path, suffix=".gif") as tmp:  # Pillow picks the format by the ending
             anim.save(tmp, writer=PillowWriter(fps=max(1, int(round(fps)))))
     finally:
         plt.close(fig)
@@ -263,24 +321,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reference", help="seq_id in the run's data set, or a BVH file")
     p.add_argument("-n", type=int, default=5, help="clips to generate")
     p.add_argument("-o", "--out", required=True, help="output folder for BVH files and the preview")
-    p.add_argument("--label", help="C-GAN condition (a value of the label field it was trained on); "
-                   "default: the reference's")
+    p.add_argument(
+        "--label", help="C-GAN condition (a value of the label field it was trained on); default: the reference's"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, help="length without a reference (C-GAN)")
     p.add_argument("--checkpoint", help="a checkpoint other than RUN/last.pt")
     p.add_argument("--no-preview", action="store_true")
-    p.add_argument("--no-foot-cleanup", action="store_true",
-                   help="leave the generator's feet as they are (default: plant them where they touch the ground)")
-    p.add_argument("--rig", help="write onto this humanoid BVH's rig (Mixamo, CMU, ...): hierarchy, rest pose, "
-                                 "channel orders; default: the canonical skeleton")
+    p.add_argument(
+        "--no-foot-cleanup",
+        action="store_true",
+        help="leave the generator's feet as they are (default: plant them where they touch the ground)",
+    )
+    p.add_argument(
+        "--rig",
+        help="write onto this humanoid BVH's rig (Mixamo, CMU, ...): hierarchy, rest pose, "
+        "channel orders; default: the canonical skeleton",
+    )
     return p
 
 
 def generate_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     try:
-        s = generate(a.run, a.reference, a.n, a.out, label=a.label, seed=a.seed, preview=not a.no_preview,
-                     frames=a.frames, checkpoint=a.checkpoint, rig=a.rig, foot_cleanup=not a.no_foot_cleanup)
+        s = generate(
+            a.run,
+            a.reference,
+            a.n,
+            a.out,
+            label=a.label,
+            seed=a.seed,
+            preview=not a.no_preview,
+            frames=a.frames,
+            checkpoint=a.checkpoint,
+            rig=a.rig,
+            foot_cleanup=not a.no_foot_cleanup,
+        )
     except GenerationError as e:
         print(f"animgan generate: {e}", file=sys.stderr)
         return 2

@@ -27,6 +27,7 @@ Choices where the paper is silent, each for a stated reason:
   to give a discriminator a class label; with the label concatenated its generator ignored the
   label (model/train.py, C-GAN baseline).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -43,11 +44,10 @@ V = sk.N_JOINTS
 
 NOISE_MODES = ("clip", "frame", "smooth")
 D_COND_MODES = ("concat", "projection")
-SMOOTH_RHO = 0.9      # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
+SMOOTH_RHO = 0.9  # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
 
 
-def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "smooth",
-                 dim: int = NOISE_DIM) -> torch.Tensor:
+def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "smooth", dim: int = NOISE_DIM) -> torch.Tensor:
     """Gaussian noise (n, frames, dim) for the generator, unit variance on every frame:
     "smooth" (the default) a slowly varying AR(1) path, neighbouring frames correlated SMOOTH_RHO;
     "clip" one draw repeated on every frame; "frame" a fresh draw per frame.  Per-frame draws can
@@ -58,10 +58,10 @@ def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "smooth"
         return torch.randn(n, 1, dim, generator=gen).expand(-1, frames, -1).contiguous()
     if mode == "frame":
         return torch.randn(n, frames, dim, generator=gen)
-    if mode == "smooth":   # a loop over frames (<= 300 small tensor ops), once per batch
+    if mode == "smooth":  # a loop over frames (<= 300 small tensor ops), once per batch
         e = torch.randn(n, frames, dim, generator=gen)
         out = [e[:, 0]]
-        k = (1.0 - SMOOTH_RHO ** 2) ** 0.5
+        k = (1.0 - SMOOTH_RHO**2) ** 0.5
         for t in range(1, frames):
             out.append(SMOOTH_RHO * out[-1] + k * e[:, t])
         return torch.stack(out, dim=1)
@@ -83,7 +83,7 @@ class Conditioner(nn.Module):
     def forward(self, codes: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
         if self.embedding is None:
             return codes
-        e = self.embedding(labels)                           # (B, dim)
+        e = self.embedding(labels)  # (B, dim)
         return e[:, None, :].expand(-1, codes.shape[1], -1)
 
 
@@ -96,8 +96,16 @@ class Generator(nn.Module):
     first ~250 steps ignoring the condition (measured: model/train.py docstring).
     Recurrent, so it takes any number of frames."""
 
-    def __init__(self, model: str = "stc", n_labels: int = 0, hidden: int = 64, dropout: float = 0.5,
-                 noise_dim: int = NOISE_DIM, cond_dim: int = CODE_DIM, skip: bool = True):
+    def __init__(
+        self,
+        model: str = "stc",
+        n_labels: int = 0,
+        hidden: int = 64,
+        dropout: float = 0.5,
+        noise_dim: int = NOISE_DIM,
+        cond_dim: int = CODE_DIM,
+        skip: bool = True,
+    ):
         super().__init__()
         self.noise_dim = noise_dim
         self.skip = skip
@@ -108,7 +116,7 @@ class Generator(nn.Module):
         self.drop = nn.Dropout(dropout)
         self.fc_out = nn.Linear(2 * hidden + (cond_dim + noise_dim if skip else 0), V * 4)
         nn.init.zeros_(self.fc_out.bias)
-        self.fc_out.weight.data.mul_(0.1)   # start near the identity pose (see module docstring)
+        self.fc_out.weight.data.mul_(0.1)  # start near the identity pose (see module docstring)
         self.register_buffer("identity", torch.tensor([1.0, 0.0, 0.0, 0.0]), persistent=False)
 
     def forward(self, codes: torch.Tensor, labels: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -148,7 +156,7 @@ def spatial_adjacency(parents: tuple[int, ...] = sk.PARENTS, center: int = 0) ->
     adj = (hd <= 1).astype(np.float64)
     a_norm = adj / adj.sum(axis=0, keepdims=True)
     to_c = hd[:, center]
-    near = (to_c[:, None] < to_c[None, :]) & (hd == 1)      # input j nearer the centre than output i
+    near = (to_c[:, None] < to_c[None, :]) & (hd == 1)  # input j nearer the centre than output i
     far = (to_c[:, None] > to_c[None, :]) & (hd == 1)
     return np.stack([a_norm * np.eye(len(parents)), a_norm * near, a_norm * far]).astype(np.float32)
 
@@ -166,16 +174,19 @@ class STGCNBlock(nn.Module):
         self.gcn = nn.Conv2d(cin, cout * self.K, kernel_size=1)
         groups = 8 if cout % 8 == 0 else 1
         self.tcn = nn.Sequential(
-            nn.GroupNorm(groups, cout), nn.LeakyReLU(0.2),
+            nn.GroupNorm(groups, cout),
+            nn.LeakyReLU(0.2),
             nn.Conv2d(cout, cout, (kt, 1), (stride, 1), (kt // 2, 0)),
-            nn.GroupNorm(groups, cout), nn.Dropout(dropout))
+            nn.GroupNorm(groups, cout),
+            nn.Dropout(dropout),
+        )
         if cin == cout and stride == 1:
             self.res = nn.Identity()
         else:
             self.res = nn.Sequential(nn.Conv2d(cin, cout, 1, (stride, 1)), nn.GroupNorm(groups, cout))
         self.act = nn.LeakyReLU(0.2)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:   # x (N, C, T, V)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # x (N, C, T, V)
         res = self.res(x)
         y = self.gcn(x)
         n, _, t, v = y.shape
@@ -189,8 +200,16 @@ class Discriminator(nn.Module):
     global average pooling over frames and joints, then two dense layers on [features | pooled
     condition] -> one real/fake logit (paper, Architecture: Discriminator)."""
 
-    def __init__(self, model: str = "stc", n_labels: int = 0, channels: int = 16, dropout: float = 0.5,
-                 kt: int = 5, cond_dim: int = CODE_DIM, cond_mode: str = "concat"):
+    def __init__(
+        self,
+        model: str = "stc",
+        n_labels: int = 0,
+        channels: int = 16,
+        dropout: float = 0.5,
+        kt: int = 5,
+        cond_dim: int = CODE_DIM,
+        cond_mode: str = "concat",
+    ):
         super().__init__()
         if cond_mode not in D_COND_MODES:
             raise ValueError(f"cond_mode must be one of {', '.join(D_COND_MODES)}, not {cond_mode!r}")
@@ -198,24 +217,34 @@ class Discriminator(nn.Module):
         self.cond = Conditioner(model, n_labels, cond_dim)
         A = torch.from_numpy(spatial_adjacency())
         c1, c2 = channels, 2 * channels
-        plan = [(3, c1, 1), (c1, c1, 1), (c1, c1, 1),
-                (c1, c2, 2), (c2, c2, 1), (c2, c2, 1),
-                (c2, c2, 2), (c2, c2, 1), (c2, c2, 1)]
+        plan = [
+            (3, c1, 1),
+            (c1, c1, 1),
+            (c1, c1, 1),
+            (c1, c2, 2),
+            (c2, c2, 1),
+            (c2, c2, 1),
+            (c2, c2, 2),
+            (c2, c2, 1),
+            (c2, c2, 1),
+        ]
         self.blocks = nn.ModuleList(STGCNBlock(i, o, A, kt, s, dropout) for i, o, s in plan)
         if cond_mode == "concat":
-            self.head = nn.Sequential(nn.Linear(c2 + cond_dim, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout),
-                                      nn.Linear(c2, 1))
-        else:   # projection (Miyato & Koyama 2018): logit = psi(h) + <P c, h>
+            self.head = nn.Sequential(
+                nn.Linear(c2 + cond_dim, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout), nn.Linear(c2, 1)
+            )
+        else:  # projection (Miyato & Koyama 2018): logit = psi(h) + <P c, h>
             self.hidden = nn.Sequential(nn.Linear(c2, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout))
             self.psi = nn.Linear(c2, 1)
             self.project = nn.Linear(cond_dim, c2, bias=False)
 
-    def forward(self, rotations: torch.Tensor, codes: torch.Tensor, labels: torch.Tensor,
-                mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, rotations: torch.Tensor, codes: torch.Tensor, labels: torch.Tensor, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """rotations (B, T, 21, 4), codes (B, T, 20), labels (B,), mask (B, T) of valid frames ->
         logits (B,)."""
-        pos = forward_kinematics(rotations)                      # (B, T, 21, 3), hips at 0
-        x = pos.permute(0, 3, 1, 2)                              # (B, 3, T, V)
+        pos = forward_kinematics(rotations)  # (B, T, 21, 3), hips at 0
+        x = pos.permute(0, 3, 1, 2)  # (B, 3, T, V)
         for b in self.blocks:
             x = b(x)
         feat = x.mean(dim=(2, 3))

@@ -14,6 +14,7 @@ Saved as a plain dict (`state_dict` of tensors + `meta` of str / int / float / l
 with `torch.load(weights_only=True)`; `meta["dataset_version"]` is the SHA-256 of the manifest's
 shard hashes, so features from a recogniser trained on another data set version are refused.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -63,13 +64,21 @@ def _pad(seqs: list[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     lengths = np.array([len(s) for s in seqs], dtype=np.int64)
     x = np.zeros((len(seqs), lengths.max(), seqs[0].shape[1]), np.float32)
     for i, s in enumerate(seqs):
-        x[i, :len(s)] = s
+        x[i, : len(s)] = s
     return torch.from_numpy(x), torch.from_numpy(lengths)
 
 
-def train_recogniser(seqs: list[np.ndarray], labels: np.ndarray, vocab: list[str],
-                     val: tuple[list[np.ndarray], np.ndarray] | None = None, epochs: int = 60,
-                     batch: int = 32, lr: float = 2e-3, seed: int = 0, dataset: str = "") -> tuple[Recogniser, dict]:
+def train_recogniser(
+    seqs: list[np.ndarray],
+    labels: np.ndarray,
+    vocab: list[str],
+    val: tuple[list[np.ndarray], np.ndarray] | None = None,
+    epochs: int = 60,
+    batch: int = 32,
+    lr: float = 2e-3,
+    seed: int = 0,
+    dataset: str = "",
+) -> tuple[Recogniser, dict]:
     """Train on hip-relative sequences; keeps the epoch with the best val accuracy (last if no val).
     Returns the model (eval mode) and plain metadata."""
     torch.set_num_threads(1)
@@ -83,7 +92,7 @@ def train_recogniser(seqs: list[np.ndarray], labels: np.ndarray, vocab: list[str
         model.train()
         order = rng.permutation(len(seqs))
         for a in range(0, len(order), batch):
-            idx = order[a:a + batch]
+            idx = order[a : a + batch]
             x, n = _pad([seqs[i] for i in idx])
             loss = nn.functional.cross_entropy(model(x, n), y_all[idx])
             opt.zero_grad()
@@ -95,9 +104,16 @@ def train_recogniser(seqs: list[np.ndarray], labels: np.ndarray, vocab: list[str
             best_acc, best = acc, {k: v.detach().clone() for k, v in model.state_dict().items()}
     model.load_state_dict(best)
     model.eval()
-    meta = {"format": FORMAT, "vocab": list(vocab), "feature_dim": FEATURE_DIM, "epochs": epochs,
-            "seed": seed, "dataset_version": dataset, "train_clips": len(seqs),
-            "val_accuracy": float(best_acc) if val is not None else None}
+    meta = {
+        "format": FORMAT,
+        "vocab": list(vocab),
+        "feature_dim": FEATURE_DIM,
+        "epochs": epochs,
+        "seed": seed,
+        "dataset_version": dataset,
+        "train_clips": len(seqs),
+        "val_accuracy": float(best_acc) if val is not None else None,
+    }
     return model, meta
 
 
@@ -107,7 +123,7 @@ def predict(model: Recogniser, seqs: list[np.ndarray], batch: int = 128) -> tupl
     model.eval()
     feats, preds = [], []
     for a in range(0, len(seqs), batch):
-        x, n = _pad(seqs[a:a + batch])
+        x, n = _pad(seqs[a : a + batch])
         f = model.features(x, n)
         feats.append(f.numpy().astype(np.float64))
         preds.append(model.head(f).argmax(1).numpy())
@@ -132,8 +148,7 @@ def load(path: str | Path, dataset: str | None = None) -> tuple[Recogniser, dict
         raise ValueError(f"{path}: not an animgan recogniser ({FORMAT})")
     meta = ck["meta"]
     if dataset is not None and meta.get("dataset_version") != dataset:
-        raise ValueError(f"{path}: trained on data set {meta.get('dataset_version', '?')[:12]}, "
-                         f"not {dataset[:12]}")
+        raise ValueError(f"{path}: trained on data set {meta.get('dataset_version', '?')[:12]}, not {dataset[:12]}")
     model = Recogniser(len(meta["vocab"]), feature_dim=int(meta["feature_dim"]))
     model.load_state_dict(ck["state_dict"])
     model.eval()

@@ -76,6 +76,7 @@ each rank reads its own part through DistributedSampler, G and D are DDP-wrapped
 per optimisation step on the concatenated real/fake/negative batch, as DDP requires), and only
 rank 0 writes checkpoints and metrics.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -115,54 +116,72 @@ G_PAPER_NOTE = (
     "beta1=0.9) for G makes the output layer's weights grow ~80x (max |w| 2.6 vs 0.032), the "
     "smoothness term jumps 15x within 10 steps (jitter), and in eval mode the generated clips are "
     "nearly frozen (val smoothness 2e-6 m^2 vs 2e-4, i.e. ~100x less motion) and further from the "
-    "reference (val conditioning 0.066 vs 0.056); lr 2e-4 with beta1 0.5 trains steadily.")
-METRIC_FIELDS = ["step", "epoch", "loss_d", "loss_d_real", "loss_d_fake", "loss_d_neg", "loss_g",
-                 "loss_g_adv", "loss_g_ms", "loss_st", "loss_st_cond", "loss_st_smooth", "d_real", "d_fake", "d_neg",
-                 "lr_g", "lr_d", "seconds"]
+    "reference (val conditioning 0.066 vs 0.056); lr 2e-4 with beta1 0.5 trains steadily."
+)
+METRIC_FIELDS = [
+    "step",
+    "epoch",
+    "loss_d",
+    "loss_d_real",
+    "loss_d_fake",
+    "loss_d_neg",
+    "loss_g",
+    "loss_g_adv",
+    "loss_g_ms",
+    "loss_st",
+    "loss_st_cond",
+    "loss_st_smooth",
+    "d_real",
+    "d_fake",
+    "d_neg",
+    "lr_g",
+    "lr_d",
+    "seconds",
+]
 
 
 @dataclass
 class TrainConfig:
-    model: str = "stc"                 # "stc" (reference-conditioned) or "cgan" (label-conditioned)
-    label_field: str = "label"         # the C-GAN's condition: "label" (content/action) or "style"
+    model: str = "stc"  # "stc" (reference-conditioned) or "cgan" (label-conditioned)
+    label_field: str = "label"  # the C-GAN's condition: "label" (content/action) or "style"
     epochs: int = 30
     batch_size: int = 32
-    frames: int = 32                   # training window T in frames of the data (6.4 s at 5 fps)
+    frames: int = 32  # training window T in frames of the data (6.4 s at 5 fps)
     seed: int = 0
     device: str = "cpu"
-    threads: int = 1                   # small networks: one thread is fastest on a busy machine
+    threads: int = 1  # small networks: one thread is fastest on a busy machine
     g_hidden: int = 64
-    g_skip: bool = True                # condition + noise also go straight to G's output layer
-    noise: str | None = None           # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
-    d_channels: int = 16               # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
-    dropout: float | None = None       # G (paper: 0.5 in G and D); None: MODEL_DEFAULTS
-    d_dropout: float = 0.1             # D: see the module docstring (0.5 kept D from learning)
+    g_skip: bool = True  # condition + noise also go straight to G's output layer
+    noise: str | None = None  # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
+    d_channels: int = 16  # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
+    dropout: float | None = None  # G (paper: 0.5 in G and D); None: MODEL_DEFAULTS
+    d_dropout: float = 0.1  # D: see the module docstring (0.5 kept D from learning)
     kt: int = 5
     lambda1: float = 1.0
-    lambda2: float = 0.0                # chosen on val (README: lambda sweep)
+    lambda2: float = 0.0  # chosen on val (README: lambda sweep)
     g_lr: float = 1e-3
     g_beta1: float = 0.5
     g_beta2: float = 0.999
     g_lr_end: float = 0.1
     lr_decay_epochs: int = 100
-    d_lr: float | None = None          # None: MODEL_DEFAULTS (STC-GAN: the paper's 0.01)
-    d_optim: str | None = None         # "sgd" (paper) or "adam" (betas g_beta1, g_beta2)
-    d_cond: str | None = None          # how D takes its condition: "concat" or "projection"
-    ms_weight: float | None = None     # weight of the diversity (mode-seeking) term
-    ms_target: float = 0.0             # m; 0 = the train split's same-label spread (set at start)
-    d_momentum: float = 0.9            # ST-GCN's SGD momentum (the paper names none)
-    d_decay_every: int = 10            # paper: 10% every ten epochs
+    d_lr: float | None = None  # None: MODEL_DEFAULTS (STC-GAN: the paper's 0.01)
+    d_optim: str | None = None  # "sgd" (paper) or "adam" (betas g_beta1, g_beta2)
+    d_cond: str | None = None  # how D takes its condition: "concat" or "projection"
+    ms_weight: float | None = None  # weight of the diversity (mode-seeking) term
+    ms_target: float = 0.0  # m; 0 = the train split's same-label spread (set at start)
+    d_momentum: float = 0.9  # ST-GCN's SGD momentum (the paper names none)
+    d_decay_every: int = 10  # paper: 10% every ten epochs
     d_decay: float = 0.9
     real_low: float = 0.8
     real_high: float = 1.0
     flip_prob: float = 0.05
     neg_weight: float = 0.5
-    main_joint_mix: float = 0.25      # share of equal weights blended into the ST-NBNN joint weights
-    phi_scale: float = 0.0             # m^2 dividing phi; 0 = the train split's pose spread (set at start)
+    main_joint_mix: float = 0.25  # share of equal weights blended into the ST-NBNN joint weights
+    phi_scale: float = 0.0  # m^2 dividing phi; 0 = the train split's pose spread (set at start)
     neg_batch: int = 8
-    max_steps_per_epoch: int = 0       # 0 = the whole epoch (tests use a few steps)
-    embedding: str | None = None       # default OUT/embedding/pose_embedding.onnx
-    shards: str | None = None          # the data set trained on (set by train)
+    max_steps_per_epoch: int = 0  # 0 = the whole epoch (tests use a few steps)
+    embedding: str | None = None  # default OUT/embedding/pose_embedding.onnx
+    shards: str | None = None  # the data set trained on (set by train)
     progress: bool = True
     tensorboard: bool = True
 
@@ -185,8 +204,15 @@ MODEL_DEFAULTS = {
 }
 
 # What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
-BEFORE_SETTING = {"g_skip": False, "phi_scale": 1.0, "label_field": "label", "noise": "frame",
-                  "d_optim": "sgd", "d_cond": "concat", "ms_weight": 0.0}
+BEFORE_SETTING = {
+    "g_skip": False,
+    "phi_scale": 1.0,
+    "label_field": "label",
+    "noise": "frame",
+    "d_optim": "sgd",
+    "d_cond": "concat",
+    "ms_weight": 0.0,
+}
 
 
 # ------------------------------------------------------------------------------------------ losses
@@ -201,9 +227,11 @@ def hold_last(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 def phi(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Weighted mean squared distance of positions a, b (B, T, 21, 3) and of their velocities,
     over the valid frames; w (B, 21) joint weights with mean 1."""
+
     def wmse(d: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-        per = (d ** 2).sum(-1) * w[:, None, :]           # (B, T', 21)
+        per = (d**2).sum(-1) * w[:, None, :]  # (B, T', 21)
         return (per.mean(-1) * m).sum() / m.sum().clamp_min(1.0)
+
     pos = wmse(a - b, mask)
     if a.shape[1] < 2:
         return pos
@@ -211,8 +239,15 @@ def phi(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor, mask: torch.Tensor) -
     return pos + vel
 
 
-def st_loss(real_pos: torch.Tensor, fake_pos: torch.Tensor, w: torch.Tensor, mask: torch.Tensor,
-            lambda1: float, lambda2: float, scale: float = 1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def st_loss(
+    real_pos: torch.Tensor,
+    fake_pos: torch.Tensor,
+    w: torch.Tensor,
+    mask: torch.Tensor,
+    lambda1: float,
+    lambda2: float,
+    scale: float = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(L_ST, conditioning term, smoothness term) - see the module docstring; both terms are
     divided by `scale` (the data's pose spread in m^2, so they are unit-free)."""
     cond = phi(real_pos, fake_pos, w, mask) / scale if lambda1 > 0 else fake_pos.new_zeros(())
@@ -223,8 +258,9 @@ def st_loss(real_pos: torch.Tensor, fake_pos: torch.Tensor, w: torch.Tensor, mas
     return lambda1 * cond + lambda2 * smooth, cond, smooth
 
 
-def d_targets(n_real: int, n_fake: int, cfg: TrainConfig, gen: torch.Generator,
-              device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+def d_targets(
+    n_real: int, n_fake: int, cfg: TrainConfig, gen: torch.Generator, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Noisy labels: real ~ U(real_low, real_high), fake 0; each flipped with prob flip_prob."""
     real = cfg.real_low + (cfg.real_high - cfg.real_low) * torch.rand(n_real, generator=gen)
     fake = torch.zeros(n_fake)
@@ -252,6 +288,7 @@ def init_distributed(device: str) -> Dist:
     if world <= 1:
         return Dist()
     import torch.distributed as dist
+
     if not dist.is_initialized():
         dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
     return Dist(world, dist.get_rank(), int(os.environ.get("LOCAL_RANK", "0")))
@@ -262,6 +299,7 @@ def close_distributed() -> None:
     then close the process group: a rank that exits with gloo's threads still running aborts
     ("terminate called without an active exception"), which torchrun reports as a failure."""
     import torch.distributed as dist
+
     if dist.is_available() and dist.is_initialized():
         dist.barrier()
         dist.destroy_process_group()
@@ -289,7 +327,7 @@ def settle_config(cfg: TrainConfig, pose_spread: float, label_spread: float = 0.
     if cfg.ms_weight > 0 and cfg.ms_target <= 0:
         if label_spread > 0:
             cfg.ms_target = float(label_spread)
-        else:   # no label with two clips: nothing says how far apart two samples should be
+        else:  # no label with two clips: nothing says how far apart two samples should be
             log.warning("no label has two train clips: training without the diversity term")
             cfg.ms_weight = 0.0
     return cfg
@@ -300,16 +338,19 @@ def _require_settled(cfg: TrainConfig) -> None:
     if not missing and cfg.ms_weight > 0 and cfg.ms_target <= 0:
         missing = ["ms_target"]
     if missing or cfg.phi_scale <= 0:
-        raise ValueError(f"config not settled ({', '.join(missing) or 'phi_scale'} unset): "
-                         "call settle_config(cfg, pose_spread, label_spread) first")
+        raise ValueError(
+            f"config not settled ({', '.join(missing) or 'phi_scale'} unset): "
+            "call settle_config(cfg, pose_spread, label_spread) first"
+        )
 
 
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
     _require_settled(cfg)
     torch.manual_seed(cfg.seed)
     g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
-    d = Discriminator(cfg.model, n_labels, channels=cfg.d_channels, dropout=cfg.d_dropout, kt=cfg.kt,
-                      cond_mode=cfg.d_cond)
+    d = Discriminator(
+        cfg.model, n_labels, channels=cfg.d_channels, dropout=cfg.d_dropout, kt=cfg.kt, cond_mode=cfg.d_cond
+    )
     return g, d
 
 
@@ -320,8 +361,9 @@ def build_optimisers(cfg: TrainConfig, g: torch.nn.Module, d: torch.nn.Module):
         opt_d = torch.optim.Adam(d.parameters(), lr=cfg.d_lr, betas=(cfg.g_beta1, cfg.g_beta2))
     else:
         opt_d = torch.optim.SGD(d.parameters(), lr=cfg.d_lr, momentum=cfg.d_momentum)
-    sched_g = torch.optim.lr_scheduler.LinearLR(opt_g, start_factor=1.0, end_factor=cfg.g_lr_end,
-                                                total_iters=max(1, cfg.lr_decay_epochs))
+    sched_g = torch.optim.lr_scheduler.LinearLR(
+        opt_g, start_factor=1.0, end_factor=cfg.g_lr_end, total_iters=max(1, cfg.lr_decay_epochs)
+    )
     sched_d = torch.optim.lr_scheduler.StepLR(opt_d, step_size=cfg.d_decay_every, gamma=cfg.d_decay)
     return opt_g, opt_d, sched_g, sched_d
 
@@ -346,9 +388,11 @@ def load_checkpoint(path: str | Path) -> dict:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no such checkpoint") from None
-    except Exception as e:   # torch raises many kinds on a damaged file (RuntimeError, UnpicklingError, EOFError)
-        raise CheckpointError(f"{path}: damaged or not a checkpoint ({type(e).__name__}: "
-                              f"{str(e).strip().splitlines()[0][:200] if str(e).strip() else 'unreadable'})") from None
+    except Exception as e:  # torch raises many kinds on a damaged file (RuntimeError, UnpicklingError, EOFError)
+        raise CheckpointError(
+            f"{path}: damaged or not a checkpoint ({type(e).__name__}: "
+            f"{str(e).strip().splitlines()[0][:200] if str(e).strip() else 'unreadable'})"
+        ) from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not an animgan STC-GAN checkpoint (format {CHECKPOINT_FORMAT})")
     return ck
@@ -379,6 +423,7 @@ class MetricsLog:
         if tensorboard:
             try:
                 from torch.utils.tensorboard import SummaryWriter
+
                 self.tb = SummaryWriter(str(run / "tensorboard"))
             except ImportError:  # tensorboard is optional
                 self.tb = None
@@ -387,7 +432,7 @@ class MetricsLog:
         if not self.enabled:
             return
         self.writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-        self.file.flush()   # readable while the run goes on
+        self.file.flush()  # readable while the run goes on
         if self.tb is not None:
             for k, v in row.items():
                 if k not in ("step", "epoch"):
@@ -413,8 +458,7 @@ def _negative_batch(ds: mdata.WindowDataset, n: int, gen: torch.Generator, devic
 
 
 # ------------------------------------------------------------------------------------------- steps
-def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConfig,
-               gen: torch.Generator) -> dict:
+def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConfig, gen: torch.Generator) -> dict:
     """One D update then one G update; returns the step's metrics (floats)."""
     rot, codes, labels, mask, w = batch["rotations"], batch["codes"], batch["label"], batch["mask"], batch["weights"]
     B, T = rot.shape[:2]
@@ -430,9 +474,12 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     logits = d(*cat)
     t_real, t_fake = d_targets(B, B, cfg, gen, device)
     l_real = F.binary_cross_entropy_with_logits(logits[:B], t_real)
-    l_fake = F.binary_cross_entropy_with_logits(logits[B:2 * B], t_fake)
-    l_neg = (F.binary_cross_entropy_with_logits(logits[2 * B:], torch.zeros_like(logits[2 * B:]))
-             if neg is not None else logits.new_zeros(()))
+    l_fake = F.binary_cross_entropy_with_logits(logits[B : 2 * B], t_fake)
+    l_neg = (
+        F.binary_cross_entropy_with_logits(logits[2 * B :], torch.zeros_like(logits[2 * B :]))
+        if neg is not None
+        else logits.new_zeros(())
+    )
     loss_d = l_real + l_fake + cfg.neg_weight * l_neg
     opt_d.zero_grad(set_to_none=True)
     loss_d.backward()
@@ -446,7 +493,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     st, st_c, st_s = st_loss(forward_kinematics(rot), fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale)
     loss_g = adv + st
     ms = fake.new_zeros(())
-    if cfg.ms_weight > 0:   # diversity: two noises for one condition should give two clips
+    if cfg.ms_weight > 0:  # diversity: two noises for one condition should give two clips
         z2 = sample_noise(B, T, gen, cfg.noise).to(device)
         fake2 = hold_last(g(codes, labels, z2), mask)
         dy = (fake_pos - forward_kinematics(fake2)).abs().mean()
@@ -455,14 +502,24 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     opt_g.zero_grad(set_to_none=True)
     loss_g.backward()
     opt_g.step()
-    opt_d.zero_grad(set_to_none=True)   # the G pass left gradients in D
+    opt_d.zero_grad(set_to_none=True)  # the G pass left gradients in D
 
     p = torch.sigmoid(logits.detach())
-    return {"loss_d": loss_d.item(), "loss_d_real": l_real.item(), "loss_d_fake": l_fake.item(),
-            "loss_d_neg": l_neg.item(), "loss_g": loss_g.item(), "loss_g_adv": adv.item(), "loss_g_ms": ms.item(),
-            "loss_st": st.item(), "loss_st_cond": st_c.item(), "loss_st_smooth": st_s.item(),
-            "d_real": p[:B].mean().item(), "d_fake": p[B:2 * B].mean().item(),
-            "d_neg": p[2 * B:].mean().item() if neg is not None else float("nan")}
+    return {
+        "loss_d": loss_d.item(),
+        "loss_d_real": l_real.item(),
+        "loss_d_fake": l_fake.item(),
+        "loss_d_neg": l_neg.item(),
+        "loss_g": loss_g.item(),
+        "loss_g_adv": adv.item(),
+        "loss_g_ms": ms.item(),
+        "loss_st": st.item(),
+        "loss_st_cond": st_c.item(),
+        "loss_st_smooth": st_s.item(),
+        "d_real": p[:B].mean().item(),
+        "d_fake": p[B : 2 * B].mean().item(),
+        "d_neg": p[2 * B :].mean().item() if neg is not None else float("nan"),
+    }
 
 
 @torch.no_grad()
@@ -488,8 +545,13 @@ def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int 
         _, _, s_real = st_loss(real_pos, real_pos, b["weights"], b["mask"], 0.0, 1.0, cfg.phi_scale)
         dr = torch.sigmoid(d_mod(b["rotations"], b["codes"], b["label"], b["mask"])).mean()
         df = torch.sigmoid(d_mod(fake, b["codes"], b["label"], b["mask"])).mean()
-        for k, v in (("val_st_cond", c), ("val_st_smooth", s), ("val_real_smooth", s_real),
-                     ("val_d_real", dr), ("val_d_fake", df)):
+        for k, v in (
+            ("val_st_cond", c),
+            ("val_st_smooth", s),
+            ("val_real_smooth", s_real),
+            ("val_d_real", dr),
+            ("val_d_fake", df),
+        ):
             sums[k] = sums.get(k, 0.0) + float(v) * B
         n += B
     g_mod.train(), d_mod.train()
@@ -497,8 +559,17 @@ def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int 
 
 
 # ------------------------------------------------------------------------------------------- train
-def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: int = 30, seed: int = 0,
-          device: str = "cpu", batch_size: int = 32, resume: bool = False, **options) -> dict:
+def train(
+    shards: str | Path,
+    run_dir: str | Path,
+    model: str = "stc",
+    epochs: int = 30,
+    seed: int = 0,
+    device: str = "cpu",
+    batch_size: int = 32,
+    resume: bool = False,
+    **options,
+) -> dict:
     """Train STC-GAN (`model="stc"`) or the C-GAN baseline (`"cgan"`) on the built data set
     `shards`; checkpoints, metrics.csv, val.csv and loss_curves.png go to `run_dir`.
 
@@ -514,9 +585,16 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
             raise ValueError(f"{run}: checkpoint is a {saved.model!r} run, not {cfg.model!r}")
         # architecture, schedule and seeds come from the checkpoint; only the length and the
         # run-time settings may change
-        cfg = TrainConfig.from_dict({**asdict(saved), "epochs": epochs, "device": device,
-                                     "progress": cfg.progress, "threads": cfg.threads,
-                                     "max_steps_per_epoch": cfg.max_steps_per_epoch})
+        cfg = TrainConfig.from_dict(
+            {
+                **asdict(saved),
+                "epochs": epochs,
+                "device": device,
+                "progress": cfg.progress,
+                "threads": cfg.threads,
+                "max_steps_per_epoch": cfg.max_steps_per_epoch,
+            }
+        )
     elif not resume and (run / LAST).is_file():
         raise FileExistsError(f"{run}: already holds a run ({LAST}); resume it or choose another folder")
     torch.set_num_threads(max(1, cfg.threads))
@@ -525,8 +603,9 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
     if dist.main:
         run.mkdir(parents=True, exist_ok=True)
     t_load = time.time()
-    td = mdata.load_training_data(shards, cfg.model, ck["config"]["embedding"] if ck else cfg.embedding,
-                                  cfg.main_joint_mix, cfg.label_field)
+    td = mdata.load_training_data(
+        shards, cfg.model, ck["config"]["embedding"] if ck else cfg.embedding, cfg.main_joint_mix, cfg.label_field
+    )
     if ck and ck["vocab"] != td.vocab:
         raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's")
     if ck and float(ck.get("fps", 5.0)) != td.fps:
@@ -535,11 +614,17 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
     cfg.shards = str(shards.resolve())
     settle_config(cfg, td.pose_spread, td.label_spread)
     if dist.main and td.embedding and not (run / EMBEDDING_COPY).is_file():
-        shutil.copyfile(td.embedding, run / EMBEDDING_COPY)   # generation needs no data set
+        shutil.copyfile(td.embedding, run / EMBEDDING_COPY)  # generation needs no data set
     if dist.main:
-        log.info("%d train clips, %d val, %d negatives, %d labels, main joints: %s (%.1fs)",
-                 len(td.train), len(td.val), len(td.negatives), len(td.vocab),
-                 "ST-NBNN weights" if td.main_joints else "all joints equal", time.time() - t_load)
+        log.info(
+            "%d train clips, %d val, %d negatives, %d labels, main joints: %s (%.1fs)",
+            len(td.train),
+            len(td.val),
+            len(td.negatives),
+            len(td.vocab),
+            "ST-NBNN weights" if td.main_joints else "all joints equal",
+            time.time() - t_load,
+        )
 
     g, d = build_networks(cfg, len(td.vocab))
     g.to(dev), d.to(dev)
@@ -555,18 +640,20 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
         torch.set_rng_state(rng["torch"][dist.rank] if rng["torch"].dim() > 1 else rng["torch"])
         gen.set_state(rng["noise"][dist.rank] if rng["noise"].dim() > 1 else rng["noise"])
     else:
-        torch.manual_seed(cfg.seed * 104729 + dist.rank)   # dropout stream, distinct per rank
+        torch.manual_seed(cfg.seed * 104729 + dist.rank)  # dropout stream, distinct per rank
 
     if dist.world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
+
         ids = [dev.index] if dev.type == "cuda" else None
         g, d = DDP(g, device_ids=ids), DDP(d, device_ids=ids)
     train_ds = mdata.WindowDataset(td.train, cfg.frames, seed=cfg.seed)
     neg_ds = mdata.WindowDataset(td.negatives, cfg.frames, seed=cfg.seed + 1)
     sampler = DistributedSampler(train_ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg.seed)
     per_rank = math.ceil(len(train_ds) / dist.world)
-    loader = DataLoader(train_ds, batch_size=cfg.batch_size, sampler=sampler,
-                        drop_last=per_rank >= cfg.batch_size)   # no 1-clip batch at an epoch's end
+    loader = DataLoader(
+        train_ds, batch_size=cfg.batch_size, sampler=sampler, drop_last=per_rank >= cfg.batch_size
+    )  # no 1-clip batch at an epoch's end
     metrics = MetricsLog(run, dist.main, step if ck else None, cfg.tensorboard)
     val_path = run / VAL_METRICS
     if dist.main and not ck:
@@ -583,6 +670,7 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
             batches = loader
             if cfg.progress and dist.main:
                 from tqdm import tqdm
+
                 batches = tqdm(loader, desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", unit="step", leave=False)
             for i, batch in enumerate(batches):
                 if cfg.max_steps_per_epoch and i >= cfg.max_steps_per_epoch:
@@ -591,8 +679,14 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
                 neg = _negative_batch(neg_ds, cfg.neg_batch, gen, dev)
                 m = train_step(b, neg, g, d, opt_g, opt_d, cfg, gen)
                 step += 1
-                last = {"step": step, "epoch": epoch + 1, **m, "lr_g": opt_g.param_groups[0]["lr"],
-                        "lr_d": opt_d.param_groups[0]["lr"], "seconds": round(time.time() - t0, 3)}
+                last = {
+                    "step": step,
+                    "epoch": epoch + 1,
+                    **m,
+                    "lr_g": opt_g.param_groups[0]["lr"],
+                    "lr_d": opt_d.param_groups[0]["lr"],
+                    "seconds": round(time.time() - t0, 3),
+                }
                 metrics.write(last)
                 if cfg.progress and dist.main and hasattr(batches, "set_postfix"):
                     batches.set_postfix(d=f"{m['loss_d']:.3f}", g=f"{m['loss_g_adv']:.3f}", st=f"{m['loss_st']:.4f}")
@@ -601,18 +695,29 @@ def train(shards: str | Path, run_dir: str | Path, model: str = "stc", epochs: i
             if dist.main:
                 val = evaluate(g, d, td.val, cfg, dev)
                 _append_val(val_path, {"epoch": epoch + 1, "step": step, **val})
-                _checkpoint(run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist,
-                            time.time() - t0)
+                _checkpoint(
+                    run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist, time.time() - t0
+                )
             elif dist.world > 1:
-                _checkpoint(run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist,
-                            time.time() - t0)
+                _checkpoint(
+                    run, epoch + 1, step, cfg, td, g, d, opt_g, opt_d, sched_g, sched_d, gen, dist, time.time() - t0
+                )
     finally:
         metrics.close()
-    summary = {"model": cfg.model, "epochs": cfg.epochs, "steps": step, "seconds": round(time.time() - t0, 2),
-               "train_clips": len(td.train), "negatives": len(td.negatives), "labels": len(td.vocab),
-               "main_joints": td.main_joints, "fps": td.fps, "last": last}
+    summary = {
+        "model": cfg.model,
+        "epochs": cfg.epochs,
+        "steps": step,
+        "seconds": round(time.time() - t0, 2),
+        "train_clips": len(td.train),
+        "negatives": len(td.negatives),
+        "labels": len(td.vocab),
+        "main_joints": td.main_joints,
+        "fps": td.fps,
+        "last": last,
+    }
     if start_epoch >= cfg.epochs and (run / "summary.json").is_file():
-        return json.loads((run / "summary.json").read_text())   # nothing left to train: keep the record
+        return json.loads((run / "summary.json").read_text())  # nothing left to train: keep the record
     if dist.main:
         if (run / METRICS).is_file():
             plot_curves(run)
@@ -629,13 +734,28 @@ def _append_val(path: Path, row: dict) -> None:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
 
 
-def _checkpoint(run: Path, epoch: int, step: int, cfg: TrainConfig, td: mdata.TrainingData, g, d,
-                opt_g, opt_d, sched_g, sched_d, gen: torch.Generator, dist: Dist, seconds: float = 0.0) -> None:
+def _checkpoint(
+    run: Path,
+    epoch: int,
+    step: int,
+    cfg: TrainConfig,
+    td: mdata.TrainingData,
+    g,
+    d,
+    opt_g,
+    opt_d,
+    sched_g,
+    sched_d,
+    gen: torch.Generator,
+    dist: Dist,
+    seconds: float = 0.0,
+) -> None:
     """Every epoch: RUN/checkpoints/epoch_NNNN.pt and RUN/last.pt.  RNG states of every rank are
     gathered (stacked as tensors) so a DDP run resumes exactly too."""
     torch_rng, noise_rng = torch.get_rng_state(), gen.get_state()
     if dist.world > 1:
         import torch.distributed as tdist
+
         gathered_t = [torch.empty_like(torch_rng) for _ in range(dist.world)]
         gathered_n = [torch.empty_like(noise_rng) for _ in range(dist.world)]
         tdist.all_gather_object(gathered_t, torch_rng)
@@ -644,12 +764,21 @@ def _checkpoint(run: Path, epoch: int, step: int, cfg: TrainConfig, td: mdata.Tr
         if not dist.main:
             return
     state = {
-        "format": CHECKPOINT_FORMAT, "epoch": epoch, "step": step, "config": _plain(asdict(cfg)),
-        "vocab": list(td.vocab), "main_joints": bool(td.main_joints), "fps": float(td.fps),
-        "G": getattr(g, "module", g).state_dict(), "D": getattr(d, "module", d).state_dict(),
-        "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
-        "sched_g": sched_g.state_dict(), "sched_d": sched_d.state_dict(),
-        "rng": {"torch": torch_rng, "noise": noise_rng}, "seconds": float(seconds),
+        "format": CHECKPOINT_FORMAT,
+        "epoch": epoch,
+        "step": step,
+        "config": _plain(asdict(cfg)),
+        "vocab": list(td.vocab),
+        "main_joints": bool(td.main_joints),
+        "fps": float(td.fps),
+        "G": getattr(g, "module", g).state_dict(),
+        "D": getattr(d, "module", d).state_dict(),
+        "opt_g": opt_g.state_dict(),
+        "opt_d": opt_d.state_dict(),
+        "sched_g": sched_g.state_dict(),
+        "sched_d": sched_d.state_dict(),
+        "rng": {"torch": torch_rng, "noise": noise_rng},
+        "seconds": float(seconds),
     }
     save_checkpoint(run / "checkpoints" / f"epoch_{epoch:04d}.pt", state)
     save_checkpoint(run / LAST, state)
@@ -668,8 +797,10 @@ def plot_curves(run: str | Path) -> Path:
     """RUN/loss_curves.png: G's adversarial loss against L_ST (the paper's training figure), and
     D's loss with its mean scores on real, fake and negative clips."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     run = Path(run)
     with open(run / METRICS, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -678,9 +809,9 @@ def plot_curves(run: str | Path) -> Path:
     k = max(1, len(rows) // 50)
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     a.plot(steps, _smooth(col("loss_g_adv"), k), label="generator (adversarial)")
-    if (col("loss_st") != 0).any():   # the C-GAN has no reference, so no L_ST
+    if (col("loss_st") != 0).any():  # the C-GAN has no reference, so no L_ST
         a.plot(steps, _smooth(col("loss_st"), k), label="spatiotemporal $L_{ST}$")
-    if rows and rows[0].get("loss_g_ms") not in (None, ""):   # runs from before the term lack it
+    if rows and rows[0].get("loss_g_ms") not in (None, ""):  # runs from before the term lack it
         ms = col("loss_g_ms")
         if (ms > 0).any():
             a.plot(steps, _smooth(ms, k), label="diversity (hinge)")
@@ -700,8 +831,9 @@ def plot_curves(run: str | Path) -> Path:
 
 
 # ----------------------------------------------------------------------------------- lambda sweep
-def choose_lambdas(shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1.0), grid2=(0.0, 0.25),
-                   epochs: int = 10, **options) -> dict:
+def choose_lambdas(
+    shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1.0), grid2=(0.0, 0.25), epochs: int = 10, **options
+) -> dict:
     """Small cross-validation of (lambda1, lambda2) for STC-GAN: train each pair briefly and score
     it on the val split: score = val_st_cond - log val_d_fake + |log(val_st_smooth /
     val_real_smooth)|, i.e. close to the reference, judged realistic by D, and moving as much as
@@ -717,8 +849,11 @@ def choose_lambdas(shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1
             train(shards, run, "stc", epochs=epochs, lambda1=l1, lambda2=l2, resume=True, **options)
             with open(run / VAL_METRICS, newline="") as f:
                 last = list(csv.DictReader(f))[-1]
-            score = (float(last["val_st_cond"]) - math.log(max(float(last["val_d_fake"]), 1e-6))
-                     + abs(math.log(max(float(last["val_st_smooth"]), 1e-9) / max(float(last["val_real_smooth"]), 1e-9))))
+            score = (
+                float(last["val_st_cond"])
+                - math.log(max(float(last["val_d_fake"]), 1e-6))
+                + abs(math.log(max(float(last["val_st_smooth"]), 1e-9) / max(float(last["val_real_smooth"]), 1e-9)))
+            )
             scores.append({"lambda1": l1, "lambda2": l2, "score": score, **{k: float(v) for k, v in last.items()}})
     best = min(scores, key=lambda s: s["score"])
     result = {"scores": scores, "best": {"lambda1": best["lambda1"], "lambda2": best["lambda2"]}}
@@ -737,11 +872,14 @@ def choose_lambdas_main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    res = choose_lambdas(a.shards, a.work, tuple(a.lambda1), tuple(a.lambda2), epochs=a.epochs, seed=a.seed,
-                         progress=False)
+    res = choose_lambdas(
+        a.shards, a.work, tuple(a.lambda1), tuple(a.lambda2), epochs=a.epochs, seed=a.seed, progress=False
+    )
     for s in res["scores"]:
-        print(f"lambda1 {s['lambda1']:<5g} lambda2 {s['lambda2']:<5g} score {s['score']:8.4f}  "
-              f"val_cond {s['val_st_cond']:.4f}  val_smooth {s['val_st_smooth']:.4f}  D(fake) {s['val_d_fake']:.3f}")
+        print(
+            f"lambda1 {s['lambda1']:<5g} lambda2 {s['lambda2']:<5g} score {s['score']:8.4f}  "
+            f"val_cond {s['val_st_cond']:.4f}  val_smooth {s['val_st_smooth']:.4f}  D(fake) {s['val_d_fake']:.3f}"
+        )
     print(json.dumps(res["best"]))
     return 0
 
@@ -753,11 +891,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--run", required=True, help="run folder for checkpoints and metrics")
     p.add_argument("--model", choices=("stc", "cgan"), default="stc")
     d = TrainConfig()
-    p.add_argument("--label-field", choices=mdata.LABEL_FIELDS, default=d.label_field,
-                   help="column the C-GAN is conditioned on: label (content/action) or style")
+    p.add_argument(
+        "--label-field",
+        choices=mdata.LABEL_FIELDS,
+        default=d.label_field,
+        help="column the C-GAN is conditioned on: label (content/action) or style",
+    )
     p.add_argument("--epochs", type=int, default=d.epochs)
     p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--frames", type=int, default=d.frames, help="training window length in frames of the data set's rate (32 = 6.4 s at 5 fps)")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=d.frames,
+        help="training window length in frames of the data set's rate (32 = 6.4 s at 5 fps)",
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--device", default=d.device, help="cpu (default) or cuda")
     p.add_argument("--threads", type=int, default=d.threads)
@@ -767,18 +914,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--g-beta1", type=float, default=d.g_beta1)
     p.add_argument("--d-lr", type=float, default=d.d_lr)
     p.add_argument("--d-momentum", type=float, default=d.d_momentum)
-    p.add_argument("--d-optim", choices=("sgd", "adam"), default=None,
-                   help="discriminator optimiser (default: sgd for stc, adam for cgan)")
-    p.add_argument("--d-cond", choices=D_COND_MODES, default=None,
-                   help="how D takes its condition (default: concat for stc, projection for cgan)")
-    p.add_argument("--ms-weight", type=float, default=None,
-                   help="diversity term weight (default: 0 for stc, 1 for cgan)")
+    p.add_argument(
+        "--d-optim",
+        choices=("sgd", "adam"),
+        default=None,
+        help="discriminator optimiser (default: sgd for stc, adam for cgan)",
+    )
+    p.add_argument(
+        "--d-cond",
+        choices=D_COND_MODES,
+        default=None,
+        help="how D takes its condition (default: concat for stc, projection for cgan)",
+    )
+    p.add_argument(
+        "--ms-weight", type=float, default=None, help="diversity term weight (default: 0 for stc, 1 for cgan)"
+    )
     p.add_argument("--g-hidden", type=int, default=d.g_hidden)
     p.add_argument("--d-channels", type=int, default=d.d_channels)
     p.add_argument("--dropout", type=float, default=d.dropout, help="generator dropout")
     p.add_argument("--d-dropout", type=float, default=d.d_dropout, help="discriminator dropout")
-    p.add_argument("--noise", choices=NOISE_MODES, default=None,
-                   help="noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame")
+    p.add_argument(
+        "--noise",
+        choices=NOISE_MODES,
+        default=None,
+        help="noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame",
+    )
     p.add_argument("--max-steps-per-epoch", type=int, default=0)
     p.add_argument("--embedding", default=None, help="pose embedding ONNX (default OUT/embedding/...)")
     p.add_argument("--resume", action="store_true", help="continue RUN/last.pt up to --epochs")
@@ -789,14 +949,36 @@ def build_parser() -> argparse.ArgumentParser:
 def train_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    summary = train(a.shards, a.run, a.model, epochs=a.epochs, seed=a.seed, device=a.device,
-                    batch_size=a.batch_size, resume=a.resume, frames=a.frames, threads=a.threads,
-                    label_field=a.label_field, noise=a.noise,
-                    lambda1=a.lambda1, lambda2=a.lambda2, g_lr=a.g_lr, g_beta1=a.g_beta1, d_lr=a.d_lr, d_momentum=a.d_momentum,
-                    d_optim=a.d_optim, d_cond=a.d_cond, ms_weight=a.ms_weight,
-                    g_hidden=a.g_hidden, d_channels=a.d_channels, dropout=a.dropout, d_dropout=a.d_dropout,
-                    max_steps_per_epoch=a.max_steps_per_epoch, embedding=a.embedding,
-                    progress=not a.no_progress)
+    summary = train(
+        a.shards,
+        a.run,
+        a.model,
+        epochs=a.epochs,
+        seed=a.seed,
+        device=a.device,
+        batch_size=a.batch_size,
+        resume=a.resume,
+        frames=a.frames,
+        threads=a.threads,
+        label_field=a.label_field,
+        noise=a.noise,
+        lambda1=a.lambda1,
+        lambda2=a.lambda2,
+        g_lr=a.g_lr,
+        g_beta1=a.g_beta1,
+        d_lr=a.d_lr,
+        d_momentum=a.d_momentum,
+        d_optim=a.d_optim,
+        d_cond=a.d_cond,
+        ms_weight=a.ms_weight,
+        g_hidden=a.g_hidden,
+        d_channels=a.d_channels,
+        dropout=a.dropout,
+        d_dropout=a.d_dropout,
+        max_steps_per_epoch=a.max_steps_per_epoch,
+        embedding=a.embedding,
+        progress=not a.no_progress,
+    )
     close_distributed()
     if int(os.environ.get("RANK", "0")) == 0:
         print(json.dumps(summary, indent=2))

@@ -7,6 +7,7 @@ Augmentation (plausible new motion): `mutate`, `crossover`, `halve`, `mirror`.
 Hard negatives (implausible motion for the discriminator): `reverse_rotation`, `large_noise`,
 `bounce`.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -51,8 +52,7 @@ def gaussian_kernel(sigma_frames: float) -> np.ndarray:
     return w / w.sum()
 
 
-def smooth_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float,
-                 smooth_frames: float) -> np.ndarray:
+def smooth_noise(rng: np.random.Generator, shape: tuple[int, ...], sigma: float, smooth_frames: float) -> np.ndarray:
     """Gaussian noise low-passed along axis 0, rescaled so each sample still has std `sigma`
     (filtering white noise with kernel w divides its std by 1/||w||)."""
     white = rng.standard_normal(shape)
@@ -70,8 +70,13 @@ def perturb(rot: np.ndarray, noise_rad: np.ndarray, joints: np.ndarray) -> np.nd
     return _finish(out)
 
 
-def mutate(rot: np.ndarray, rng: np.random.Generator, sigma_deg: float = 5.0,
-           smooth_frames: float = 2.0, joints: tuple[int, ...] | None = None) -> np.ndarray:
+def mutate(
+    rot: np.ndarray,
+    rng: np.random.Generator,
+    sigma_deg: float = 5.0,
+    smooth_frames: float = 2.0,
+    joints: tuple[int, ...] | None = None,
+) -> np.ndarray:
     """Small, temporally smooth additive rotation noise on every joint but the root (the root
     orientation is left alone so heading and root trajectory stay consistent).  `sigma_deg` is the
     std of each rotation-vector component; `smooth_frames` the Gaussian low-pass width in frames
@@ -82,9 +87,15 @@ def mutate(rot: np.ndarray, rng: np.random.Generator, sigma_deg: float = 5.0,
     return perturb(rot, noise, j)
 
 
-def crossover(a_rot: np.ndarray, a_root: np.ndarray, b_rot: np.ndarray, b_root: np.ndarray,
-              start_a: int = 0, start_b: int = 0,
-              n_frames: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def crossover(
+    a_rot: np.ndarray,
+    a_root: np.ndarray,
+    b_rot: np.ndarray,
+    b_root: np.ndarray,
+    start_a: int = 0,
+    start_b: int = 0,
+    n_frames: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Upper body (UPPER_BODY: spine, head, arms) of clip `a` on the lower body (LOWER_BODY:
     hips orientation, legs) and root trajectory of clip `b`.
 
@@ -97,12 +108,12 @@ def crossover(a_rot: np.ndarray, a_root: np.ndarray, b_rot: np.ndarray, b_root: 
     n = avail if n_frames is None else min(n_frames, avail)
     if start_a < 0 or start_b < 0 or n < 1:
         raise ValueError(f"crossover window empty (start_a={start_a}, start_b={start_b}, n={n})")
-    out = np.array(b_rot[start_b:start_b + n], dtype=np.float32)
+    out = np.array(b_rot[start_b : start_b + n], dtype=np.float32)
     up = list(sk.UPPER_BODY)
-    out[:, up] = a_rot[start_a:start_a + n, up]
+    out[:, up] = a_rot[start_a : start_a + n, up]
     # each joint's track comes whole from one sign-continuous parent: no renormalising needed,
     # so both halves are kept bit for bit
-    return out, np.array(b_root[start_b:start_b + n], dtype=np.float32)
+    return out, np.array(b_root[start_b : start_b + n], dtype=np.float32)
 
 
 def power(rot: np.ndarray, t: float, joints: np.ndarray) -> np.ndarray:
@@ -126,7 +137,7 @@ def mirror(rot: np.ndarray, root: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     offsets are mirror-symmetric (OFFSETS[MIRROR[j]] == S OFFSETS[j]) the forward kinematics of
     the result are exactly the reflected, left/right-swapped positions of the original."""
     rot = np.asarray(rot)
-    out = rot[:, list(sk.MIRROR)] * _REFLECT_Q   # a sign change per component: stays continuous
+    out = rot[:, list(sk.MIRROR)] * _REFLECT_Q  # a sign change per component: stays continuous
     return out.astype(np.float32), (np.asarray(root) * _REFLECT_P).astype(np.float32)
 
 
@@ -137,6 +148,7 @@ def mirror_positions(positions: np.ndarray) -> np.ndarray:
 
 # ---- hard negatives ---------------------------------------------------------------------------
 
+
 def reverse_rotation(rot: np.ndarray, joints: tuple[int, ...] | None = None) -> np.ndarray:
     """Joint rotation reversal: each selected joint's local rotation is inverted (q -> conj(q)),
     the same angle about the opposite axis, so knees and elbows bend the wrong way and the spine
@@ -144,12 +156,13 @@ def reverse_rotation(rot: np.ndarray, joints: tuple[int, ...] | None = None) -> 
     heading, and reversing it only turns the character).  Applying it twice is the identity."""
     j = _joints(joints, NON_ROOT)
     out = np.array(rot, dtype=np.float32)
-    out[:, j, 1:] *= -1.0      # conj keeps the dot products of consecutive frames: still continuous
+    out[:, j, 1:] *= -1.0  # conj keeps the dot products of consecutive frames: still continuous
     return out
 
 
-def large_noise(rot: np.ndarray, rng: np.random.Generator, sigma_deg: float = 60.0,
-                joints: tuple[int, ...] | None = None) -> np.ndarray:
+def large_noise(
+    rot: np.ndarray, rng: np.random.Generator, sigma_deg: float = 60.0, joints: tuple[int, ...] | None = None
+) -> np.ndarray:
     """Large white (unsmoothed) additive rotation noise on every joint but the root: poses out of
     the joint ranges and frame-to-frame jitter no body can produce."""
     j = _joints(joints, NON_ROOT)

@@ -4,9 +4,11 @@ matrices, local transforms, world positions and rotations, vectorised over frame
 Translation channels on a joint replace its OFFSET when their values sit at the offset (Bandai,
 Blender with all channels), and add to it otherwise (the classic root convention).
 """
+
 from __future__ import annotations
 
 import numpy as np
+
 from animgan.formats.bvh import POSITION_CHANNELS, ROTATION_CHANNELS, Bvh
 
 
@@ -73,8 +75,9 @@ def _replaced_offsets(bvh: Bvh, needed: np.ndarray | None = None) -> dict[int, b
     return out
 
 
-def _local_node_major(bvh: Bvh, needed: np.ndarray | None = None, frames: slice = slice(None),
-                      replaced: dict[int, bool] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _local_node_major(
+    bvh: Bvh, needed: np.ndarray | None = None, frames: slice = slice(None), replaced: dict[int, bool] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """local_transforms laid out node-major, (N, F, 3, 3) and (N, F, 3): forward kinematics
     then touches whole contiguous (F, 3, 3) blocks per node, with no transposed copy.  With
     `needed` (a bool per node) the other nodes keep the rest transform; with `frames`, only
@@ -107,8 +110,8 @@ def _local_node_major(bvh: Bvh, needed: np.ndarray | None = None, frames: slice 
                 trans[i] = pos
             else:
                 trans[i] = bvh.offsets[i] + pos
-    for order, (nodes, cols) in groups.items():   # one vectorised call per Euler order
-        angles = motion[:, np.array(cols)].transpose(1, 0, 2)    # (nodes, F, axes)
+    for order, (nodes, cols) in groups.items():  # one vectorised call per Euler order
+        angles = motion[:, np.array(cols)].transpose(1, 0, 2)  # (nodes, F, axes)
         rot[nodes] = euler_matrices(order, angles)
     return rot, trans
 

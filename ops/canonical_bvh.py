@@ -1,15 +1,17 @@
 """The canonical skeleton as a BVH (`animgan.formats.bvh.Bvh`) and back: metres, Y up, ZXY Euler
 channels, the root's position channels carrying the hips' absolute position."""
+
 from __future__ import annotations
 
 import warnings
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
 from animgan.core import skeleton as sk
 from animgan.formats.bvh import Bvh, BvhFormatError
 from animgan.ops.bvh_kinematics import local_transforms
 from animgan.ops.quaternion import make_continuous
-from scipy.spatial.transform import Rotation
 
 CANONICAL_ROOT_CHANNELS = ["xposition", "yposition", "zposition", "zrotation", "xrotation", "yrotation"]
 CANONICAL_CHANNELS = ["zrotation", "xrotation", "yrotation"]
@@ -34,6 +36,7 @@ def canonical_hierarchy() -> tuple[list[str], list[int], np.ndarray, list[bool]]
             parents.append(me)
             offsets.append(sk.END_SITES[j])
             is_end.append(True)
+
     add(0, -1)
     return names, parents, np.array(offsets), is_end
 
@@ -48,10 +51,10 @@ def clip_to_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float = 5
         warnings.simplefilter("ignore")  # gimbal lock: the angles are still a valid decomposition
         eul = Rotation.from_quat(q.reshape(-1, 4), scalar_first=True).as_euler("ZXY", degrees=True)
     eul = eul.reshape(T, len(order), 3)
-    motion = np.concatenate([np.asarray(root_position, dtype=np.float64),
-                             eul.reshape(T, -1)], axis=1)
-    channels = [[] if e else (CANONICAL_ROOT_CHANNELS if p < 0 else CANONICAL_CHANNELS)
-                for p, e in zip(parents, is_end)]
+    motion = np.concatenate([np.asarray(root_position, dtype=np.float64), eul.reshape(T, -1)], axis=1)
+    channels = [
+        [] if e else (CANONICAL_ROOT_CHANNELS if p < 0 else CANONICAL_CHANNELS) for p, e in zip(parents, is_end)
+    ]
     offs = offsets.copy()
     offs[0] = 0.0  # root position channels carry the absolute hips position
     return Bvh(names, parents, offs, channels, is_end, 1.0 / fps, motion)

@@ -1,9 +1,11 @@
 """A take's retargeted motion -> canonical clips: resampled, split, normalised, identified."""
+
 from __future__ import annotations
 
 import hashlib
 
 import numpy as np
+
 from animgan.core import skeleton as sk
 from animgan.core.motion import SPLIT_SHARES, Clip, Take
 from animgan.ops import contacts, kinematics, resample, retarget
@@ -11,8 +13,8 @@ from animgan.ops import quaternion as quat
 
 MAX_FRAMES = 300
 MIN_FRAMES = 2
-MAX_GAP_S = 0.5          # gaps in a point's track up to this long are interpolated
-MAX_DIG_M = 0.02         # how far an ankle or ball may sink into the floor standing the feet flat
+MAX_GAP_S = 0.5  # gaps in a point's track up to this long are interpolated
+MAX_DIG_M = 0.02  # how far an ankle or ball may sink into the floor standing the feet flat
 SPLITS = SPLIT_SHARES
 
 
@@ -56,8 +58,9 @@ def chunk_bounds(n: int, max_frames: int = MAX_FRAMES) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
 
 
-def normalise(rotations: np.ndarray, root: np.ndarray,
-              planted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def normalise(
+    rotations: np.ndarray, root: np.ndarray, planted: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Put the root over the origin, feet on the ground, facing +Z at the first frame.
 
     The floor: with `planted` ((T, 2) bool, the frames where the source's left/right foot stands
@@ -80,17 +83,19 @@ def normalise(rotations: np.ndarray, root: np.ndarray,
         lowest = float(joints[:, list(sk.FOOT_JOINTS), 1].min())
         pos[:, 1] -= min(floor, lowest + MAX_DIG_M)
     else:
-        feet = list(sk.FOOT_JOINTS) + [sk.N_JOINTS + k for k, j in enumerate(sk.END_SITES)
-                                       if sk.JOINTS[j].endswith("ToeBase")]
+        feet = list(sk.FOOT_JOINTS) + [
+            sk.N_JOINTS + k for k, j in enumerate(sk.END_SITES) if sk.JOINTS[j].endswith("ToeBase")
+        ]
         pos[:, 1] -= joints[:, feet, 1].min()
     return quat.make_continuous(rot), pos
 
 
-RESAMPLE_VALUES = 1 << 18   # source-rate float64 values low-passed at once (2 MB; a 3,000-frame take in one pass)
+RESAMPLE_VALUES = 1 << 18  # source-rate float64 values low-passed at once (2 MB; a 3,000-frame take in one pass)
 
 
-def _resampled(take: Take, names: list[str], times: np.ndarray,
-               fps: float = resample.TARGET_FPS) -> tuple[np.ndarray, np.ndarray]:
+def _resampled(
+    take: Take, names: list[str], times: np.ndarray, fps: float = resample.TARGET_FPS
+) -> tuple[np.ndarray, np.ndarray]:
     """The gap-filled points `names` at `fps`: (new times, (T', len(names), 3)).
 
     A few points at a time: the low-pass makes several source-rate copies of what it filters,
@@ -99,15 +104,17 @@ def _resampled(take: Take, names: list[str], times: np.ndarray,
     per = max(1, RESAMPLE_VALUES // (3 * len(times)))
     new_t, parts = None, []
     for k in range(0, len(names), per):
-        stack = np.stack([fill_gaps(np.asarray(take.points[n], dtype=np.float64), times)
-                          for n in names[k:k + per]], axis=1)
+        stack = np.stack(
+            [fill_gaps(np.asarray(take.points[n], dtype=np.float64), times) for n in names[k : k + per]], axis=1
+        )
         new_t, pts = resample.resample(stack, times, take.source_fps, fps)
         parts.append(pts)
     return new_t, parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 
-def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MIN_FRAMES,
-                  fps: float = resample.TARGET_FPS) -> list[Clip]:
+def take_to_clips(
+    take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MIN_FRAMES, fps: float = resample.TARGET_FPS
+) -> list[Clip]:
     """Retarget a take onto the canonical skeleton and cut it into normalised clips at `fps`
     (the method's 5 by default) of at most `max_frames` frames."""
     times = np.asarray(take.times, dtype=np.float64)
@@ -119,8 +126,10 @@ def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MI
         raise ClipError("no frame has the required body points")
     new_t, pts = _resampled(take, names, times, fps)
     if len(new_t) < min_frames:
-        raise ClipError(f"take too short: {times[-1] - times[0]:.2f} s gives {len(new_t)} frame(s) "
-                        f"at {fps:g} fps (need {min_frames})")
+        raise ClipError(
+            f"take too short: {times[-1] - times[0]:.2f} s gives {len(new_t)} frame(s) "
+            f"at {fps:g} fps (need {min_frames})"
+        )
     points = {n: pts[:, i] for i, n in enumerate(names)}
     # both measured on the resampled points the clip is made of (the low-pass blurs a stance)
     pitch = take.foot_pitch if take.foot_pitch is not None else retarget.flat_foot_pitch(points)
@@ -138,11 +147,18 @@ def take_to_clips(take: Take, max_frames: int = MAX_FRAMES, min_frames: int = MI
         rot, pos = normalise(rotations[a:b], root[a:b], planted[a:b])
         if not toes_measured:
             rot = quat.make_continuous(contacts.level_toes(rot, pos))
-        clips.append(Clip(
-            seq_id=seq_id(prov.source_sha256, prov.track, i),
-            rotations=rot.astype(np.float32), root_position=pos.astype(np.float32),
-            start_time=float(new_t[a] - times[0]), clip_index=i, n_clips_in_take=len(bounds),
-            source_fps=float(take.source_fps), provenance=prov, fps=float(fps),
-            split=split_of(prov.source_sha256),
-        ))
+        clips.append(
+            Clip(
+                seq_id=seq_id(prov.source_sha256, prov.track, i),
+                rotations=rot.astype(np.float32),
+                root_position=pos.astype(np.float32),
+                start_time=float(new_t[a] - times[0]),
+                clip_index=i,
+                n_clips_in_take=len(bounds),
+                source_fps=float(take.source_fps),
+                provenance=prov,
+                fps=float(fps),
+                split=split_of(prov.source_sha256),
+            )
+        )
     return clips

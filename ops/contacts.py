@@ -15,20 +15,24 @@ Thresholds are those of the evaluation's foot metrics (`model.evaluate`): within
 joint's rest height; "slow" is under 1 m/s horizontally, which a walking foot's swing (3-5 m/s)
 never is and a sliding planted foot (the generator's ~0.5 m/s) is.
 """
+
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
+
 from animgan.core import skeleton as sk
 from animgan.ops import kinematics
 from animgan.ops import quaternion as quat
-from scipy.spatial.transform import Rotation
 
 CONTACT_HEIGHT_M = 0.05
 CONTACT_SPEED_MS = 1.0
-MIN_RUN = 2                       # a single contact frame has nothing to slide against
+MIN_RUN = 2  # a single contact frame has nothing to slide against
 _REST = sk.rest_positions()
-LEGS = tuple((sk.INDEX[s + "UpLeg"], sk.INDEX[s + "Leg"], sk.INDEX[s + "Foot"], sk.INDEX[s + "ToeBase"])
-             for s in ("Left", "Right"))
+LEGS = tuple(
+    (sk.INDEX[s + "UpLeg"], sk.INDEX[s + "Leg"], sk.INDEX[s + "Foot"], sk.INDEX[s + "ToeBase"])
+    for s in ("Left", "Right")
+)
 TOE_DIR = sk.END_SITES[sk.INDEX["LeftToeBase"]] / np.linalg.norm(sk.END_SITES[sk.INDEX["LeftToeBase"]])
 
 
@@ -79,9 +83,10 @@ def source_contacts(points: dict[str, np.ndarray], fps: float) -> np.ndarray:
 def height_above_stance(pos: np.ndarray) -> np.ndarray:
     """(T, 2): how far each canonical foot is above standing flat (its ankle or ball, whichever is
     nearer its rest height), from world joint positions (T, 21, 3)."""
-    return np.stack([np.minimum(pos[:, ankle, 1] - _REST[ankle, 1], pos[:, toe, 1] - _REST[toe, 1])
-                     for _, _, ankle, toe in LEGS], axis=1)
-
+    return np.stack(
+        [np.minimum(pos[:, ankle, 1] - _REST[ankle, 1], pos[:, toe, 1] - _REST[toe, 1]) for _, _, ankle, toe in LEGS],
+        axis=1,
+    )
 
 
 def level_toes(rotations: np.ndarray, root: np.ndarray) -> np.ndarray:
@@ -127,18 +132,19 @@ def ankle_targets(ankle: np.ndarray, contact: np.ndarray) -> tuple[np.ndarray, n
         mean = np.bincount(run, weights=ankle[:, axis], minlength=n) / np.maximum(counts, 1)
         target[contact, axis] = mean[run[contact]]
     moved = contact.copy()
-    for shift in (1, -1):       # the neighbours of each run, when not in a run themselves
+    for shift in (1, -1):  # the neighbours of each run, when not in a run themselves
         nb = np.roll(contact, shift) & ~contact
         nb[0 if shift == 1 else -1] = False
-        src = np.flatnonzero(nb) - shift          # the run frame beside it
+        src = np.flatnonzero(nb) - shift  # the run frame beside it
         target[nb, 0] = 0.5 * (ankle[nb, 0] + target[src, 0])
         target[nb, 2] = 0.5 * (ankle[nb, 2] + target[src, 2])
         moved |= nb
     return target, moved
 
 
-def two_bone_ik(rotations: np.ndarray, root: np.ndarray, leg: tuple[int, int, int, int],
-                target: np.ndarray, frames: np.ndarray) -> np.ndarray:
+def two_bone_ik(
+    rotations: np.ndarray, root: np.ndarray, leg: tuple[int, int, int, int], target: np.ndarray, frames: np.ndarray
+) -> np.ndarray:
     """Local rotations (T, 21, 4) with the leg's hip and knee turned so its ankle reaches `target`
     (T, 3) at `frames` (or as close as the leg's length allows), bending in the leg's current
     plane, with the foot's world orientation kept.  Other joints and frames are unchanged."""
@@ -154,9 +160,10 @@ def two_bone_ik(rotations: np.ndarray, root: np.ndarray, leg: tuple[int, int, in
 
     def angle(u, v):
         return np.arccos(np.clip(np.sum(_unit(u) * _unit(v), -1), -1.0, 1.0))
+
     ac_ab0, ba_bc0, ac_at0 = angle(c - a, b - a), angle(a - b, c - b), angle(c - a, t - a)
-    ac_ab1 = np.arccos(np.clip((l_bc ** 2 - l_ab ** 2 - l_at ** 2) / (-2 * l_ab * l_at), -1, 1))
-    ba_bc1 = np.arccos(np.clip((l_at ** 2 - l_ab ** 2 - l_bc ** 2) / (-2 * l_ab * l_bc), -1, 1))
+    ac_ab1 = np.arccos(np.clip((l_bc**2 - l_ab**2 - l_at**2) / (-2 * l_ab * l_at), -1, 1))
+    ba_bc1 = np.arccos(np.clip((l_at**2 - l_ab**2 - l_bc**2) / (-2 * l_ab * l_bc), -1, 1))
     bend = np.cross(c - a, b - a)
     # a straight leg has no bend plane: the knee's hinge (its local X) stands in for it
     straight = np.linalg.norm(bend, axis=-1) < 1e-6
@@ -166,13 +173,13 @@ def two_bone_ik(rotations: np.ndarray, root: np.ndarray, leg: tuple[int, int, in
     # has the target's length and its old direction, then swing it onto the target (axis1).
     # A world rotation A of a joint with world rotation G is the local change G^T A G.
     ga, gb = g[:, hip], g[:, knee]
-    to_local = lambda G, A: np.swapaxes(G, -1, -2) @ A @ G            # noqa: E731
+    to_local = lambda G, A: np.swapaxes(G, -1, -2) @ A @ G  # noqa: E731
     m = quat.to_matrix(rot[:, [hip, knee, ankle]])
     m_hip = m[:, 0] @ to_local(ga, _axis_angle(axis1, ac_at0) @ _axis_angle(axis0, ac_ab1 - ac_ab0))
     m_knee = m[:, 1] @ to_local(gb, _axis_angle(axis0, ba_bc1 - ba_bc0))
     parent = g[:, sk.PARENTS[hip]]
     g_knee = parent @ m_hip @ m_knee
-    m_ankle = np.swapaxes(g_knee, -1, -2) @ g[:, ankle]              # the foot keeps its world rotation
+    m_ankle = np.swapaxes(g_knee, -1, -2) @ g[:, ankle]  # the foot keeps its world rotation
     rot[:, [hip, knee, ankle]] = quat.from_matrix(np.stack([m_hip, m_knee, m_ankle], axis=1))
     out[frames] = rot
     return out
@@ -191,6 +198,8 @@ def clean_foot_skating(rotations: np.ndarray, root: np.ndarray, fps: float) -> t
         target, moved = ankle_targets(pos[:, leg[2]], contact[:, k])
         rot = two_bone_ik(rot, root, leg, target, moved)
         edited += int(moved.sum())
-    return quat.make_continuous(rot), {"contact_left": float(contact[:, 0].mean()) if len(rot) else 0.0,
-                                        "contact_right": float(contact[:, 1].mean()) if len(rot) else 0.0,
-                                        "frames_edited": edited}
+    return quat.make_continuous(rot), {
+        "contact_left": float(contact[:, 0].mean()) if len(rot) else 0.0,
+        "contact_right": float(contact[:, 1].mean()) if len(rot) else 0.0,
+        "frames_edited": edited,
+    }

@@ -1,12 +1,14 @@
 """How faithfully a canonical clip keeps its source: bone-direction angles at the same instant."""
+
 from __future__ import annotations
 
 import numpy as np
+from scipy.interpolate import interp1d
+
 from animgan.core import skeleton as sk
 from animgan.core.motion import Take
 from animgan.ops import kinematics, resample, retarget
 from animgan.ops.clips import fill_gaps
-from scipy.interpolate import interp1d
 
 # canonical bone (parent joint, child joint) -> the source body points at its ends
 BONES = tuple((b.parent, b.child) for b in sk.LIMB_BONES) + (("Hips", "Spine"), ("Chest", "Neck"))
@@ -24,8 +26,11 @@ def bone_direction_errors(take: Take, bones=None) -> dict[str, np.ndarray]:
     new_t, pts = resample.resample(stack, take.times, take.source_fps)
     rot, hips = retarget.solve({n: pts[:, i] for i, n in enumerate(names)})
     fk = kinematics.forward_kinematics(rot, hips)
-    raw = interp1d(take.times, stack, axis=0, bounds_error=False,
-                   fill_value=(stack[0], stack[-1]))(new_t) if len(take.times) > 1 else stack
+    raw = (
+        interp1d(take.times, stack, axis=0, bounds_error=False, fill_value=(stack[0], stack[-1]))(new_t)
+        if len(take.times) > 1
+        else stack
+    )
     src = {n: raw[:, i] for i, n in enumerate(names)}
     src = retarget.complete_points(src)
     out = {}

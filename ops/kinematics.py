@@ -1,7 +1,9 @@
 """Forward kinematics of the canonical skeleton, vectorised over frames."""
+
 from __future__ import annotations
 
 import numpy as np
+
 from animgan.core import skeleton as sk
 from animgan.ops import quaternion as quat
 
@@ -15,15 +17,15 @@ def global_rotations(rotations: np.ndarray) -> np.ndarray:
     return out
 
 
-def forward_kinematics(rotations: np.ndarray, root_position: np.ndarray,
-                       with_end_sites: bool = False) -> np.ndarray:
+def forward_kinematics(rotations: np.ndarray, root_position: np.ndarray, with_end_sites: bool = False) -> np.ndarray:
     """World joint positions (T, 21, 3) of the canonical skeleton; the root is placed at
     `root_position`.  With `with_end_sites`, the five End Sites follow (T, 26, 3)."""
     return world_pose(rotations, root_position, with_end_sites)[1]
 
 
-def world_pose(rotations: np.ndarray, root_position: np.ndarray,
-               with_end_sites: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def world_pose(
+    rotations: np.ndarray, root_position: np.ndarray, with_end_sites: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """(world rotations (T, 21, 3, 3), world positions as forward_kinematics gives them), from
     one pass for callers that need both."""
     g = global_rotations(rotations)

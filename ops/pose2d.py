@@ -9,17 +9,35 @@ was tried first and collapses when the torso points at the camera, which gave ra
 errors of metres).  The hip track relative to the window's centre frame is an extra input
 (motion cues).
 """
+
 from __future__ import annotations
 
 import numpy as np
+
 from animgan.core import skeleton as sk
 
 INPUT_NAME, OUTPUT_NAME = "keypoints", "joints"
 FPS = 5.0
 
 COCO18: tuple[str, ...] = (
-    "Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "RHip",
-    "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
+    "Nose",
+    "Neck",
+    "RShoulder",
+    "RElbow",
+    "RWrist",
+    "LShoulder",
+    "LElbow",
+    "LWrist",
+    "RHip",
+    "RKnee",
+    "RAnkle",
+    "LHip",
+    "LKnee",
+    "LAnkle",
+    "REye",
+    "LEye",
+    "REar",
+    "LEar",
 )
 N_KP = len(COCO18)
 KP = {n: i for i, n in enumerate(COCO18)}
@@ -28,19 +46,37 @@ BODY25_TO_COCO18 = (0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17, 1
 
 # COCO-18 points that are canonical joints.
 JOINT_OF = {
-    "Neck": "Neck", "RShoulder": "RightArm", "RElbow": "RightForeArm", "RWrist": "RightHand",
-    "LShoulder": "LeftArm", "LElbow": "LeftForeArm", "LWrist": "LeftHand", "RHip": "RightUpLeg",
-    "RKnee": "RightLeg", "RAnkle": "RightFoot", "LHip": "LeftUpLeg", "LKnee": "LeftLeg", "LAnkle": "LeftFoot",
+    "Neck": "Neck",
+    "RShoulder": "RightArm",
+    "RElbow": "RightForeArm",
+    "RWrist": "RightHand",
+    "LShoulder": "LeftArm",
+    "LElbow": "LeftForeArm",
+    "LWrist": "LeftHand",
+    "RHip": "RightUpLeg",
+    "RKnee": "RightLeg",
+    "RAnkle": "RightFoot",
+    "LHip": "LeftUpLeg",
+    "LKnee": "LeftLeg",
+    "LAnkle": "LeftFoot",
 }
 # Face points in the Head joint's frame (x = the head's left, y = up to the crown, z = forward),
 # metres from the Head joint (chin height): for a 1.75 m adult the eyes are ~0.11 m above the
 # chin and ~0.08 m in front of the neck axis, the ears ~0.075 m to each side just behind it.
 FACE_OFFSETS = {
-    "Nose": (0.0, 0.085, 0.105), "REye": (-0.032, 0.115, 0.08), "LEye": (0.032, 0.115, 0.08),
-    "REar": (-0.075, 0.10, -0.005), "LEar": (0.075, 0.10, -0.005),
+    "Nose": (0.0, 0.085, 0.105),
+    "REye": (-0.032, 0.115, 0.08),
+    "LEye": (0.032, 0.115, 0.08),
+    "REar": (-0.075, 0.10, -0.005),
+    "LEar": (0.075, 0.10, -0.005),
 }
-END_SITE_NAMES = {"Head": "HeadTop", "LeftHand": "LeftHandEnd", "RightHand": "RightHandEnd",
-                  "LeftToeBase": "LeftToeEnd", "RightToeBase": "RightToeEnd"}
+END_SITE_NAMES = {
+    "Head": "HeadTop",
+    "LeftHand": "LeftHandEnd",
+    "RightHand": "RightHandEnd",
+    "LeftToeBase": "LeftToeEnd",
+    "RightToeBase": "RightToeEnd",
+}
 # The 26 points forward kinematics gives (joints, then end sites), and the 25 the lifter predicts.
 POINT_NAMES: tuple[str, ...] = sk.JOINTS + tuple(END_SITE_NAMES[sk.JOINTS[j]] for j in sk.END_SITES)
 OUTPUT_POINTS: tuple[str, ...] = POINT_NAMES[1:]
@@ -52,7 +88,7 @@ def swap_side(name: str) -> str:
     """The left/right counterpart of a point name (canonical 'Left...' or OpenPose 'L...')."""
     for a, b in (("Left", "Right"), ("Right", "Left")):
         if name.startswith(a):
-            return b + name[len(a):]
+            return b + name[len(a) :]
     if len(name) > 1 and name[0] in "LR" and name[1].isupper():
         return {"L": "R", "R": "L"}[name[0]] + name[1:]
     return name
@@ -62,7 +98,7 @@ MIRROR_POINTS = [POINT_NAMES.index(swap_side(n)) for n in POINT_NAMES]
 MIRROR_KP = [KP[swap_side(n)] for n in COCO18]
 NEVER_DROPPED = (HIP_L, HIP_R, NECK)
 UP = np.array([0.0, 1.0, 0.0])
-CLIP = 8.0                    # normalised 2D coordinates are clipped to +-CLIP radii
+CLIP = 8.0  # normalised 2D coordinates are clipped to +-CLIP radii
 
 
 def normalise_2d(kp: np.ndarray) -> np.ndarray:
@@ -71,7 +107,7 @@ def normalise_2d(kp: np.ndarray) -> np.ndarray:
     a 0/1 visibility flag, and the hip track relative to the centre frame."""
     kp = np.asarray(kp, dtype=np.float64)
     xy, seen = kp[..., :2], kp[..., 2] > 0
-    hips = 0.5 * (xy[..., HIP_L, :] + xy[..., HIP_R, :])                   # (N, W, 2)
+    hips = 0.5 * (xy[..., HIP_L, :] + xy[..., HIP_R, :])  # (N, W, 2)
     ok = seen[..., HIP_L] & seen[..., HIP_R] & seen[..., NECK]
     # RMS radius of the seen points about the hips: unlike the torso length it does not collapse
     # when the torso points at the camera (a person lying along the line of sight, bending over).
@@ -84,9 +120,9 @@ def normalise_2d(kp: np.ndarray) -> np.ndarray:
     rel = (xy - hips[..., None, :]) / scale[..., None]
     rel = np.where(seen[..., None], rel, 0.0)
     c = kp.shape[1] // 2
-    track = (hips - hips[:, c:c + 1]) / scale
+    track = (hips - hips[:, c : c + 1]) / scale
     track = np.where(ok[..., None], track, 0.0)
-    rel, track = np.clip(rel, -CLIP, CLIP), np.clip(track, -CLIP, CLIP)    # bounded input, bounded output
+    rel, track = np.clip(rel, -CLIP, CLIP), np.clip(track, -CLIP, CLIP)  # bounded input, bounded output
     feats = np.concatenate([rel, seen[..., None].astype(np.float64)], axis=-1).reshape(kp.shape[:2] + (-1,))
     return np.concatenate([feats, track], axis=-1).astype(np.float32)
 

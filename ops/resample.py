@@ -1,5 +1,6 @@
 """Resampling by time to the data set's rate (5 fps by default), with an anti-alias low-pass
 before decimation whose cutoff follows that rate."""
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -41,7 +42,7 @@ def _butter(order: int, cutoff_hz: float, fps: float) -> np.ndarray:
 def _bridge_nans(flat: np.ndarray) -> np.ndarray:
     out = flat.copy()
     idx = np.arange(len(out))
-    for c in range(out.shape[1]):   # per column, not per frame
+    for c in range(out.shape[1]):  # per column, not per frame
         bad = np.isnan(out[:, c])
         if bad.all():
             out[:, c] = 0.0
@@ -57,8 +58,9 @@ def target_times(times: np.ndarray, fps: float = TARGET_FPS) -> np.ndarray:
     return t0 + np.arange(n) / fps
 
 
-def resample(data: np.ndarray, times: np.ndarray, source_fps: float,
-             fps: float = TARGET_FPS) -> tuple[np.ndarray, np.ndarray]:
+def resample(
+    data: np.ndarray, times: np.ndarray, source_fps: float, fps: float = TARGET_FPS
+) -> tuple[np.ndarray, np.ndarray]:
     """Low-pass `data` (T, ...) sampled at `times` and interpolate it at `fps`.
 
     Returns (new_times, new_data).  Correct for any source rate (24, 29.97, 30, 59.94, 60, 100,
@@ -68,6 +70,13 @@ def resample(data: np.ndarray, times: np.ndarray, source_fps: float,
     if len(times) == 1:
         return new_t, np.asarray(data, dtype=np.float64)[:1].copy()
     filtered = lowpass(data, source_fps, cutoff_hz=CUTOFF_FRACTION * fps)
-    f = interp1d(times, filtered, axis=0, kind="linear", assume_sorted=True,
-                 bounds_error=False, fill_value=(filtered[0], filtered[-1]))
+    f = interp1d(
+        times,
+        filtered,
+        axis=0,
+        kind="linear",
+        assume_sorted=True,
+        bounds_error=False,
+        fill_value=(filtered[0], filtered[-1]),
+    )
     return new_t, f(new_t)

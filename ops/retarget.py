@@ -7,18 +7,25 @@ marker on the head/hand when the source has one).  Local rotations follow from t
 world rotations; the canonical limb lengths are applied by forward kinematics afterwards, so a
 clip keeps the source's bone directions but never its bone lengths.
 """
+
 from __future__ import annotations
 
 import numpy as np
+
 from animgan.core import skeleton as sk
+
 # the body points an adapter hands over: the contract, defined beside `Take`
 from animgan.core.motion import BODY_POINTS, OPTIONAL, POINT_DEFINITIONS, REQUIRED  # noqa: F401
 from animgan.ops import quaternion as quat
 
-SPINE_FRACTION = float(np.linalg.norm(sk.OFFSETS[sk.INDEX["Spine"]]) /
-                        (sk.rest_positions()[sk.INDEX["Neck"], 1] - sk.rest_positions()[0, 1]))
-CHEST_FRACTION = float((sk.rest_positions()[sk.INDEX["Chest"], 1] - sk.rest_positions()[0, 1]) /
-                        (sk.rest_positions()[sk.INDEX["Neck"], 1] - sk.rest_positions()[0, 1]))
+SPINE_FRACTION = float(
+    np.linalg.norm(sk.OFFSETS[sk.INDEX["Spine"]])
+    / (sk.rest_positions()[sk.INDEX["Neck"], 1] - sk.rest_positions()[0, 1])
+)
+CHEST_FRACTION = float(
+    (sk.rest_positions()[sk.INDEX["Chest"], 1] - sk.rest_positions()[0, 1])
+    / (sk.rest_positions()[sk.INDEX["Neck"], 1] - sk.rest_positions()[0, 1])
+)
 
 X, Y, Z = np.eye(3)
 # rest-pose bone direction of each joint (joint -> first child), and the parent of every joint but the root
@@ -38,7 +45,6 @@ def along_chain(points: list[np.ndarray], fraction: float) -> np.ndarray:
     b = np.stack(points[1:], axis=1)[rows, k]
     u = (target[:, 0] - before[rows, k]) / np.where(seg[rows, k] > 1e-12, seg[rows, k], 1.0)
     return a + u[:, None] * (b - a)
-
 
 
 class RetargetError(ValueError):
@@ -72,7 +78,7 @@ def align_pairs(src_primary, src_secondary, rest_primary, rest_secondary) -> np.
     close as that allows."""
     f_src = _frame(src_primary, src_secondary)
     f_rest = _frame(np.asarray(rest_primary, dtype=np.float64), np.asarray(rest_secondary, dtype=np.float64))
-    return f_src @ np.swapaxes(f_rest, -1, -2)   # rest frames broadcast over the frames
+    return f_src @ np.swapaxes(f_rest, -1, -2)  # rest frames broadcast over the frames
 
 
 def complete_points(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -95,7 +101,7 @@ def complete_points(points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 # Mixamo's 30, measured over the shared files), so copying the direction alone would stand a
 # Bandai foot on its toes: the foot is solved relative to the source's own flat pitch instead.
 CANONICAL_FOOT_PITCH = float(np.arctan2(-_REST_DIR[sk.INDEX["LeftFoot"]][1], _REST_DIR[sk.INDEX["LeftFoot"]][2]))
-FOOT_PITCH_RANGE = (0.0, np.radians(60.0))   # outside it a "flat" estimate is not a standing foot
+FOOT_PITCH_RANGE = (0.0, np.radians(60.0))  # outside it a "flat" estimate is not a standing foot
 FLAT_QUANTILE = 0.1
 
 
@@ -171,12 +177,15 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
         """The rest secondary carried by the parent's rotation: zero local twist."""
         return g[:, sk.PARENTS[j]] @ rest_secondary
 
-    sides = [(side, sgn, {n: I[side + n] for n in ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg",
-                                                   "Foot", "ToeBase")}) for side, sgn in (("Left", 1.0), ("Right", -1.0))]
+    sides = [
+        (side, sgn, {n: I[side + n] for n in ("Shoulder", "Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot", "ToeBase")})
+        for side, sgn in (("Left", 1.0), ("Right", -1.0))
+    ]
     head_dir = p["HeadTop"] - p["Head"] if "HeadTop" in p else p["Head"] - p["Neck"]
     # the source's flat foot direction stands for the canonical rest foot (both in the sagittal plane)
-    foot_rest = (rest_dir[I["LeftFoot"]] if foot_pitch is None
-                 else np.array([0.0, -np.sin(foot_pitch), np.cos(foot_pitch)]))
+    foot_rest = (
+        rest_dir[I["LeftFoot"]] if foot_pitch is None else np.array([0.0, -np.sin(foot_pitch), np.cos(foot_pitch)])
+    )
 
     # Batch 1: the torso, the clavicles (twist from the torso's up) and a head with a front marker.
     put(I["Hips"], p["Spine"] - p["Hips"], Y, lat_hips, X)
@@ -199,8 +208,7 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
         fore = _unit(p[side + "Hand"] - p[side + "ForeArm"])
         # Rest hinge: a palms-down T-pose elbow flexes forward, axis -Y on the left, +Y on the right.
         hinge_rest = -sgn * Y
-        hinge = (_cross(upper, fore) + 0.3 * _cross(upper, fwd_chest)
-                 + 0.01 * inherited(j["Arm"], hinge_rest))
+        hinge = _cross(upper, fore) + 0.3 * _cross(upper, fwd_chest) + 0.01 * inherited(j["Arm"], hinge_rest)
         put(j["Arm"], upper, rest_dir[j["Arm"]], hinge, hinge_rest)
         put(j["ForeArm"], fore, rest_dir[j["ForeArm"]], hinge, hinge_rest)
         hand_dir = p[side + "HandEnd"] - p[side + "Hand"] if side + "HandEnd" in p else fore
@@ -218,8 +226,7 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
         else:
             leg_fwd = fwd_pelvis
         knee_rest = X
-        knee = (_cross(thigh, shin) + 0.3 * _cross(leg_fwd, thigh)
-                + 0.01 * inherited(j["UpLeg"], knee_rest))
+        knee = _cross(thigh, shin) + 0.3 * _cross(leg_fwd, thigh) + 0.01 * inherited(j["UpLeg"], knee_rest)
         put(j["UpLeg"], thigh, rest_dir[j["UpLeg"]], knee, knee_rest)
         put(j["Leg"], shin, rest_dir[j["Leg"]], knee, knee_rest)
         if toe in p:
@@ -232,8 +239,13 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
         if side + "HandUp" not in p:
             put(j["Hand"], hand_dirs[side], sgn * X, inherited(j["Hand"], -sgn * Y), -sgn * Y)
         if side + "ToeBase" in p and side + "ToeEnd" in p:
-            put(j["ToeBase"], p[side + "ToeEnd"] - p[side + "ToeBase"], sk.END_SITES[j["ToeBase"]],
-                inherited(j["ToeBase"], X), X)
+            put(
+                j["ToeBase"],
+                p[side + "ToeEnd"] - p[side + "ToeBase"],
+                sk.END_SITES[j["ToeBase"]],
+                inherited(j["ToeBase"], X),
+                X,
+            )
     if batch:
         solve_batch()
     for side, _, j in sides:
@@ -250,7 +262,7 @@ def solve(points: dict[str, np.ndarray], foot_pitch: float | None = None) -> tup
     local[:, 1:] = np.swapaxes(g[:, _PARENT_IDX], -1, -2) @ g[:, 1:]
     # frames where a point is missing give NaN frames: identity there (no rotation is known)
     local[~np.isfinite(local).all(axis=(-2, -1))] = np.eye(3)
-    q = quat.from_matrix(local, orthonormal=True)   # frames from cross products
+    q = quat.from_matrix(local, orthonormal=True)  # frames from cross products
     bad = ~np.isfinite(q).all(axis=-1)
     if bad.any():
         q[bad] = (1.0, 0.0, 0.0, 0.0)
@@ -271,5 +283,6 @@ def leg_length(points: dict[str, np.ndarray]) -> float:
     return float(np.median(v))
 
 
-CANONICAL_LEG = float(np.linalg.norm(sk.OFFSETS[sk.INDEX["LeftLeg"]]) +
-                      np.linalg.norm(sk.OFFSETS[sk.INDEX["LeftFoot"]]))
+CANONICAL_LEG = float(
+    np.linalg.norm(sk.OFFSETS[sk.INDEX["LeftLeg"]]) + np.linalg.norm(sk.OFFSETS[sk.INDEX["LeftFoot"]])
+)

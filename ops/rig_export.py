@@ -9,6 +9,7 @@ chain; joints with no canonical counterpart (fingers, twist helpers, a prop root
 orientation relative to their parent.  The root moves with the canonical hips, scaled by the leg
 length ratio so the feet land where the canonical feet do.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,7 +21,6 @@ from animgan.ops import kinematics, rigmap
 from animgan.ops.retarget import CANONICAL_LEG, align_pairs
 
 
-
 def _canonical_for(rmap: rigmap.RigMap, rig: rigmap.Rig) -> dict[int, tuple[int, int]]:
     """rig node -> (canonical joint, rig node its bone points to)."""
     n = rmap.nodes
@@ -29,8 +29,13 @@ def _canonical_for(rmap: rigmap.RigMap, rig: rigmap.Rig) -> dict[int, tuple[int,
         a, b = sk.JOINTS[cj], sk.JOINTS[child]
         if a in n and b in n and n[a] != n[b]:
             pairs[n[a]] = (cj, n[b])
-    ends = {"Head": "HeadTop", "LeftHand": "LeftHandEnd", "RightHand": "RightHandEnd",
-            "LeftToeBase": "LeftToeEnd", "RightToeBase": "RightToeEnd"}
+    ends = {
+        "Head": "HeadTop",
+        "LeftHand": "LeftHandEnd",
+        "RightHand": "RightHandEnd",
+        "LeftToeBase": "LeftToeEnd",
+        "RightToeBase": "RightToeEnd",
+    }
     for a, b in ends.items():
         if a in n and b in n and n[a] not in pairs:
             pairs[n[a]] = (sk.INDEX[a], n[b])
@@ -43,7 +48,7 @@ def _canonical_for(rmap: rigmap.RigMap, rig: rigmap.Rig) -> dict[int, tuple[int,
         for k, node in enumerate(chain[1:-1], start=1):
             if node not in pairs:
                 pairs[node] = (sk.INDEX["Spine"] if frac[k] < 0.6 else sk.INDEX["Chest"], chain[k + 1])
-        if chain[0] in pairs:   # the hips bone points up the chain in the rig (first joint apart)
+        if chain[0] in pairs:  # the hips bone points up the chain in the rig (first joint apart)
             far = next((c for c in chain[1:] if np.linalg.norm(rest[c] - rest[chain[0]]) > 1e-6), chain[1])
             pairs[chain[0]] = (sk.INDEX["Hips"], far)
     # a bone of zero length has no direction: such a joint keeps its rest pose instead
@@ -58,8 +63,8 @@ def retarget_to_rig(rotations: np.ndarray, root_position: np.ndarray, template, 
     rig = rigmap.Rig.of(template)
     rmap = rigmap.map_rig(rig)
     C = np.asarray(up_to_y, dtype=np.float64)
-    rest = rig.rest_positions() @ C.T                       # rest pose in Y-up, rig units
-    g_c = kinematics.global_rotations(rotations)            # (T, 21, 3, 3)
+    rest = rig.rest_positions() @ C.T  # rest pose in Y-up, rig units
+    g_c = kinematics.global_rotations(rotations)  # (T, 21, 3, 3)
     T, N = len(rotations), len(rig.names)
     n = rmap.nodes
     # the rest pose's body axes (left, up, forward), which match canonical X, Y, Z
@@ -72,7 +77,7 @@ def retarget_to_rig(rotations: np.ndarray, root_position: np.ndarray, template, 
     pairs = _canonical_for(rmap, rig)
     c_rest = sk.rest_positions()
     g_r = np.empty((T, N, 3, 3))
-    for i in range(N):                                      # parents first (BVH order)
+    for i in range(N):  # parents first (BVH order)
         if i in pairs:
             cj, to = pairs[i]
             kids = sk.children(cj)
@@ -82,20 +87,21 @@ def retarget_to_rig(rotations: np.ndarray, root_position: np.ndarray, template, 
             # both rest poses (a rig's rest pose need not resemble the canonical T-pose)
             ur, uc = d_r / (np.linalg.norm(d_r) + 1e-12), d_c / (np.linalg.norm(d_c) + 1e-12)
             k = int(np.argmin(np.maximum(np.abs(body @ ur), np.abs(uc))))
-            b = align_pairs(d_c[None], np.eye(3)[k][None], d_r[None], body[k][None])[0]   # rig rest -> canonical rest
+            b = align_pairs(d_c[None], np.eye(3)[k][None], d_r[None], body[k][None])[0]  # rig rest -> canonical rest
             g_r[:, i] = g_c[:, cj] @ b
         elif rig.parents[i] >= 0:
-            g_r[:, i] = g_r[:, rig.parents[i]]              # identity local: keeps its rest pose
+            g_r[:, i] = g_r[:, rig.parents[i]]  # identity local: keeps its rest pose
         else:
             g_r[:, i] = np.eye(3)
     local = np.empty_like(g_r)
     for i, p in enumerate(rig.parents):
         local[:, i] = g_r[:, i] if p < 0 else np.swapaxes(g_r[:, p], -1, -2) @ g_r[:, i]
-    local = C.T @ local @ C                                 # back into the rig's axes
+    local = C.T @ local @ C  # back into the rig's axes
     # root: the hips follow the canonical hips, scaled to the rig's legs
-    leg = (np.linalg.norm(rest[n["LeftLeg"]] - rest[n["LeftUpLeg"]]) +
-           np.linalg.norm(rest[n["LeftFoot"]] - rest[n["LeftLeg"]]))
-    scale = leg / CANONICAL_LEG                            # rig units per canonical metre
+    leg = np.linalg.norm(rest[n["LeftLeg"]] - rest[n["LeftUpLeg"]]) + np.linalg.norm(
+        rest[n["LeftFoot"]] - rest[n["LeftLeg"]]
+    )
+    scale = leg / CANONICAL_LEG  # rig units per canonical metre
     hips_y = np.asarray(root_position, dtype=np.float64) * scale
     path = [n["Hips"]] + [a for a in rig.ancestors(n["Hips"])]
     # world offset from the root to the hips through the (rotating) in-between joints
@@ -103,12 +109,11 @@ def retarget_to_rig(rotations: np.ndarray, root_position: np.ndarray, template, 
     for node in path[:-1]:
         parent = rig.parents[node]
         between += np.einsum("tij,j->ti", g_r[:, parent], C @ rig.offsets[node])
-    root_pos = (hips_y - between) @ C                       # rig axes (row vectors: x @ C = C.T x)
+    root_pos = (hips_y - between) @ C  # rig axes (row vectors: x @ C = C.T x)
     return local, root_pos
 
 
-def to_bvh(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: np.ndarray,
-           fps: float = 5.0):
+def to_bvh(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: np.ndarray, fps: float = 5.0):
     """The clip as a BVH on the template's hierarchy, offsets and Euler orders."""
     import warnings
 
@@ -127,9 +132,16 @@ def to_bvh(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: 
         if pos_ch:
             cols.append(root_pos if is_root else np.broadcast_to(template.offsets[i], (T, 3)))
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")   # gimbal lock still gives a valid decomposition
+            warnings.simplefilter("ignore")  # gimbal lock still gives a valid decomposition
             cols.append(Rotation.from_matrix(local[:, i]).as_euler(order, degrees=True))
     offsets = template.offsets.copy()
-    offsets[np.asarray(template.parents) < 0] = 0.0          # root channels carry the absolute position
-    return Bvh(list(template.names), list(template.parents), offsets, channels, list(template.is_end),
-               1.0 / fps, np.concatenate(cols, axis=1))
+    offsets[np.asarray(template.parents) < 0] = 0.0  # root channels carry the absolute position
+    return Bvh(
+        list(template.names),
+        list(template.parents),
+        offsets,
+        channels,
+        list(template.is_end),
+        1.0 / fps,
+        np.concatenate(cols, axis=1),
+    )

@@ -7,6 +7,7 @@ clavicle only when it is not on the spine).  When names do not identify the end 
 topology fallback finds two legs and two arms as chains from the root and the spine to the head,
 using the rest pose.  A user mapping (canonical point -> rig joint name) overrides both.
 """
+
 from __future__ import annotations
 
 import functools
@@ -23,9 +24,10 @@ class RigError(ValueError):
 @dataclass(frozen=True)
 class Rig:
     """A rig's hierarchy: node names, parent indices and rest offsets (end sites included)."""
+
     names: tuple[str, ...]
     parents: tuple[int, ...]
-    offsets: np.ndarray              # (N, 3)
+    offsets: np.ndarray  # (N, 3)
     is_end: tuple[bool, ...]
 
     @classmethod
@@ -57,13 +59,31 @@ class Rig:
 @dataclass
 class RigMap:
     """Canonical body point -> rig node index; `chain` is the spine from hips to neck."""
+
     nodes: dict[str, int]
     spine_chain: list[int] = field(default_factory=list)
     method: str = "names"
 
 
-_FINGER = {"thumb", "index", "middle", "ring", "pinky", "pinkie", "little", "finger", "fingers",
-           "fingerbase", "end", "tip", "site", "top", "nub", "carpal", "metacarpal"}
+_FINGER = {
+    "thumb",
+    "index",
+    "middle",
+    "ring",
+    "pinky",
+    "pinkie",
+    "little",
+    "finger",
+    "fingers",
+    "fingerbase",
+    "end",
+    "tip",
+    "site",
+    "top",
+    "nub",
+    "carpal",
+    "metacarpal",
+}
 _SIDE = {"left": "Left", "l": "Left", "lf": "Left", "right": "Right", "r": "Right", "rt": "Right"}
 
 
@@ -122,8 +142,11 @@ def _shallowest(rig: Rig, cands: list[int]) -> int | None:
 def _step_up(rig: Rig, i: int, rest: np.ndarray, scale: float) -> int:
     """The parent of i, skipping twist/roll helpers and joints that coincide with i."""
     p = rig.parents[i]
-    while p >= 0 and rig.parents[p] >= 0 and (
-            _is(rig.names[p], "twist") or np.linalg.norm(rest[i] - rest[p]) < 0.02 * scale):
+    while (
+        p >= 0
+        and rig.parents[p] >= 0
+        and (_is(rig.names[p], "twist") or np.linalg.norm(rest[i] - rest[p]) < 0.02 * scale)
+    ):
         p = rig.parents[p]
     return p
 
@@ -192,8 +215,9 @@ def _complete(rig: Rig, ends: dict[str, int], rest: np.ndarray, method: str) -> 
 
 
 def _check_distinct(rig: Rig, n: dict[str, int]) -> None:
-    core = ["Hips", "Neck", "Head"] + [s + p for s in ("Left", "Right")
-                                       for p in ("Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot")]
+    core = ["Hips", "Neck", "Head"] + [
+        s + p for s in ("Left", "Right") for p in ("Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot")
+    ]
     seen: dict[int, str] = {}
     for k in core:
         i = n[k]
@@ -259,9 +283,12 @@ def map_by_topology(rig: Rig, up_axis: int = 1) -> RigMap:
 
     def spread(i):
         return np.linalg.norm((rest[i] - centre)[lateral])
+
     hand_leaves = sorted(arm_leaves, key=spread, reverse=True)
     a0 = hand_leaves[0]
-    a1 = next((h for h in hand_leaves[1:] if np.dot((rest[h] - centre)[lateral], (rest[a0] - centre)[lateral]) < 0), None)
+    a1 = next(
+        (h for h in hand_leaves[1:] if np.dot((rest[h] - centre)[lateral], (rest[a0] - centre)[lateral]) < 0), None
+    )
     if a1 is None:
         raise RigError("could not find two arms on opposite sides")
 
@@ -279,6 +306,7 @@ def map_by_topology(rig: Rig, up_axis: int = 1) -> RigMap:
             raise RigError("limb chain too short")
         pair = max(range(len(lengths) - 1), key=lambda k: lengths[k] + lengths[k + 1])
         return chain, pair
+
     trunk = head_path
     ends: dict[str, int] = {}
     for tag, leaf in (("arm0", a0), ("arm1", a1)):
@@ -290,7 +318,7 @@ def map_by_topology(rig: Rig, up_axis: int = 1) -> RigMap:
         chain, k = limb(leaf, trunk)
         ends[tag] = chain[k + 2]
     scale = max(np.ptp(rest, axis=0).max(), 1e-9)
-    top = head_leaf   # the top of the head: the highest leaf, or the joint it coincides with
+    top = head_leaf  # the top of the head: the highest leaf, or the joint it coincides with
     while rig.parents[top] >= 0 and np.linalg.norm(rest[top] - rest[rig.parents[top]]) < 0.01 * scale:
         top = rig.parents[top]
     head = _step_up(rig, top, rest, scale)
@@ -307,6 +335,7 @@ def map_by_topology(rig: Rig, up_axis: int = 1) -> RigMap:
 
     def is_left(i):
         return float(np.dot(rest[i] - centre, left)) > 0
+
     out = {"Head": head}
     for tag0, tag1, part in (("arm0", "arm1", "Hand"), ("leg0", "leg1", "Foot")):
         lt, rt = (ends[tag0], ends[tag1]) if is_left(ends[tag0]) else (ends[tag1], ends[tag0])
@@ -337,8 +366,7 @@ def map_rig(rig: Rig, user_map: dict[str, str] | None = None, up_axis: int = 1) 
     return m
 
 
-def interpolate_chain(positions: np.ndarray, chain: list[int], rest: np.ndarray,
-                      fraction: float) -> np.ndarray:
+def interpolate_chain(positions: np.ndarray, chain: list[int], rest: np.ndarray, fraction: float) -> np.ndarray:
     """A point `fraction` of the way along the chain's rest arc length, per frame (T, 3)."""
     seg = np.linalg.norm(np.diff(rest[chain], axis=0), axis=1)
     total = seg.sum()

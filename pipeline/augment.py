@@ -29,6 +29,7 @@ Decisions:
   distribution (on Bandai-Namco, halved clips under a PCA embedding) form clusters of their own
   in the final clustering, which then hold no real clip ("before" size 0).
 """
+
 from __future__ import annotations
 
 import math
@@ -49,23 +50,23 @@ from animgan.pipeline.rows import clips_to_table, derived_id, table_to_clips
 
 Embed = Callable[[np.ndarray], np.ndarray]
 OPERATORS: tuple[str, ...] = ("mutate", "crossover", "halve", "mirror")
-_ONCE_PER_PARENT = {"halve", "mirror"}       # deterministic: a second use would duplicate a clip
+_ONCE_PER_PARENT = {"halve", "mirror"}  # deterministic: a second use would duplicate a clip
 EMBED_BATCH_FRAMES = 65536
 
 
 @dataclass(frozen=True)
 class AugmentOptions:
-    k0: int = 4                   # clusters in the first round
-    k_step: int = 2               # clusters added each round ...
-    k_max: int | None = None      # ... up to this many (default: sqrt(n / 2) of the pool, 4..64)
-    max_ratio: float = 0.5        # add at most this many clips per real train clip
-    max_new: int | None = None    # and at most this many in all
+    k0: int = 4  # clusters in the first round
+    k_step: int = 2  # clusters added each round ...
+    k_max: int | None = None  # ... up to this many (default: sqrt(n / 2) of the pool, 4..64)
+    max_ratio: float = 0.5  # add at most this many clips per real train clip
+    max_new: int | None = None  # and at most this many in all
     per_round: int | None = None  # clips per round before re-clustering (default: 5 % of the real)
-    target_ratio: float = 0.6     # stop once smallest/largest cluster >= this at k_max
+    target_ratio: float = 0.6  # stop once smallest/largest cluster >= this at k_max
     max_rounds: int = 200
     operators: tuple[str, ...] = OPERATORS
     max_children: int | None = 8  # per parent: an outlier cluster of one clip is not flooded with
-                                  # near-copies of it (None: no cap)
+    # near-copies of it (None: no cap)
     mutate_sigma_deg: float = 5.0
     mutate_smooth_frames: float = 2.0
     n_init: int = 4
@@ -73,6 +74,7 @@ class AugmentOptions:
 
 
 # ---- embedding and clustering -----------------------------------------------------------------
+
 
 def _batches(lengths: np.ndarray, max_frames: int) -> list[tuple[int, int]]:
     """Consecutive clip ranges of at most max_frames frames each (a longer clip goes alone)."""
@@ -106,8 +108,9 @@ def clip_features(clips: list[Clip], embed: Embed, batch_frames: int = EMBED_BAT
     return np.concatenate(parts)
 
 
-def cluster(features: np.ndarray, k: int, seed: int, options: AugmentOptions,
-            fit_rows: int | None = None) -> np.ndarray:
+def cluster(
+    features: np.ndarray, k: int, seed: int, options: AugmentOptions, fit_rows: int | None = None
+) -> np.ndarray:
     """KMeans labels of z-scored features (fixed n_init and random_state: deterministic).
     With `fit_rows`, scaler and clusters are fitted on the first fit_rows rows only and the rest
     are assigned to the nearest of those clusters."""
@@ -132,8 +135,11 @@ def normalised_entropy(sizes: np.ndarray) -> float:
 
 def balance(sizes: np.ndarray) -> dict:
     sizes = np.asarray(sizes)
-    return {"sizes": [int(s) for s in sizes], "entropy": round(normalised_entropy(sizes), 4),
-            "min_max_ratio": round(float(sizes.min() / max(sizes.max(), 1)), 4)}
+    return {
+        "sizes": [int(s) for s in sizes],
+        "entropy": round(normalised_entropy(sizes), 4),
+        "min_max_ratio": round(float(sizes.min() / max(sizes.max(), 1)), 4),
+    }
 
 
 # ---- making one clip --------------------------------------------------------------------------
@@ -151,12 +157,21 @@ def swap_sides(s: str | None) -> str | None:
         w = m.group(0)
         new = "right" if w.lower() == "left" else "left"
         return new.upper() if w.isupper() else new.capitalize() if w[0].isupper() else new
+
     return _SIDE.sub(flip, s)
 
 
-def child_clip(parents: list[Clip], operator: str, rotations: np.ndarray, root: np.ndarray,
-               salt: str, kind: str = "augmented", start_offset: int = 0,
-               info: dict | None = None, text: list[str] | None = None) -> Clip:
+def child_clip(
+    parents: list[Clip],
+    operator: str,
+    rotations: np.ndarray,
+    root: np.ndarray,
+    salt: str,
+    kind: str = "augmented",
+    start_offset: int = 0,
+    info: dict | None = None,
+    text: list[str] | None = None,
+) -> Clip:
     """A derived clip: re-normalised, id from its parents and operator, provenance of parents[0].
     Its row says so: meta `label_from` is the parent whose label, style and subject it carries,
     and a crossover of two differently labelled parents is tagged `mixed-labels`."""
@@ -166,25 +181,40 @@ def child_clip(parents: list[Clip], operator: str, rotations: np.ndarray, root: 
     key = "augmented_from" if kind == "augmented" else "negative_of"
     meta = {**p.provenance.meta, key: ids, kind: {"operator": operator, **(info or {})}, "label_from": p.seq_id}
     mixed = len({c.provenance.label for c in parents}) > 1
-    prov = replace(p.provenance, meta=meta, text=list(p.provenance.text if text is None else text),
-                   tags=list(p.provenance.tags) + (["mixed-labels"] if mixed else []))
+    prov = replace(
+        p.provenance,
+        meta=meta,
+        text=list(p.provenance.text if text is None else text),
+        tags=list(p.provenance.tags) + (["mixed-labels"] if mixed else []),
+    )
     if operator == "mirror":
-        prov = replace(prov, label=swap_sides(prov.label), style=swap_sides(prov.style),
-                       text=[swap_sides(t) for t in prov.text])
-    return Clip(seq_id=derived_id(ids, operator, salt), rotations=rot.astype(np.float32),
-                root_position=pos.astype(np.float32),
-                start_time=float(p.start_time + start_offset / p.fps), clip_index=p.clip_index,
-                n_clips_in_take=p.n_clips_in_take, source_fps=p.source_fps, provenance=prov,
-                fps=p.fps, kind=kind, derived_from=ids, operator=operator, split=p.split)
+        prov = replace(
+            prov, label=swap_sides(prov.label), style=swap_sides(prov.style), text=[swap_sides(t) for t in prov.text]
+        )
+    return Clip(
+        seq_id=derived_id(ids, operator, salt),
+        rotations=rot.astype(np.float32),
+        root_position=pos.astype(np.float32),
+        start_time=float(p.start_time + start_offset / p.fps),
+        clip_index=p.clip_index,
+        n_clips_in_take=p.n_clips_in_take,
+        source_fps=p.source_fps,
+        provenance=prov,
+        fps=p.fps,
+        kind=kind,
+        derived_from=ids,
+        operator=operator,
+        split=p.split,
+    )
 
 
-def apply_operator(op: str, a: Clip, b: Clip | None, rng: np.random.Generator,
-                   options: AugmentOptions, salt: str) -> Clip:
+def apply_operator(
+    op: str, a: Clip, b: Clip | None, rng: np.random.Generator, options: AugmentOptions, salt: str
+) -> Clip:
     """Child of `a` by `op` (`b`: the crossover partner that gives the upper body)."""
     if op == "mutate":
         rot = aug.mutate(a.rotations, rng, options.mutate_sigma_deg, options.mutate_smooth_frames)
-        return child_clip([a], op, rot, a.root_position, salt,
-                          info={"sigma_deg": options.mutate_sigma_deg})
+        return child_clip([a], op, rot, a.root_position, salt, info={"sigma_deg": options.mutate_sigma_deg})
     if op == "halve":
         return child_clip([a], op, aug.halve(a.rotations), a.root_position, salt)
     if op == "mirror":
@@ -193,18 +223,24 @@ def apply_operator(op: str, a: Clip, b: Clip | None, rng: np.random.Generator,
     if op == "crossover":
         assert b is not None
         n = min(a.n_frames, b.n_frames)
-        lo = int(rng.integers(0, a.n_frames - n + 1))     # a window in the longer of the two
+        lo = int(rng.integers(0, a.n_frames - n + 1))  # a window in the longer of the two
         up = int(rng.integers(0, b.n_frames - n + 1))
-        rot, root = aug.crossover(b.rotations, b.root_position, a.rotations, a.root_position,
-                                  start_a=up, start_b=lo, n_frames=n)
-        info = {"lower_body_from": a.seq_id, "upper_body_from": b.seq_id,
-                "lower_body_start_frame": lo, "upper_body_start_frame": up,
-                "upper_body_label": b.provenance.label}
+        rot, root = aug.crossover(
+            b.rotations, b.root_position, a.rotations, a.root_position, start_a=up, start_b=lo, n_frames=n
+        )
+        info = {
+            "lower_body_from": a.seq_id,
+            "upper_body_from": b.seq_id,
+            "lower_body_start_frame": lo,
+            "upper_body_start_frame": up,
+            "upper_body_label": b.provenance.label,
+        }
         return child_clip([a, b], op, rot, root, salt, start_offset=lo, info=info, text=[])
     raise ValueError(f"unknown augmentation operator {op!r}")
 
 
 # ---- the stage --------------------------------------------------------------------------------
+
 
 def k_max_for(n: int, options: AugmentOptions) -> int:
     """The largest cluster count: the option, or the sqrt(n / 2) rule of thumb (kept within
@@ -218,8 +254,9 @@ def _k_schedule(k0: int, k_max: int, k_step: int) -> list[int]:
     return [k for k in range(min(k0, k_max), k_max, max(k_step, 1))] + [k_max]
 
 
-def augment(clips: list[Clip], embed: Embed, seed: int,
-            options: AugmentOptions | None = None) -> tuple[list[Clip], dict]:
+def augment(
+    clips: list[Clip], embed: Embed, seed: int, options: AugmentOptions | None = None
+) -> tuple[list[Clip], dict]:
     """New augmented clips (kind "augmented", split "train") and a balance report.
 
     `embed(rotations (N, 21, 4) float32) -> (N, D)` is the pose embedding.  The report's
@@ -257,14 +294,14 @@ def augment(clips: list[Clip], embed: Embed, seed: int,
         if k == min(k_max, len(feats)) and state["min_max_ratio"] >= o.target_ratio:
             break
         real_labels = labels[:n_real]
-        blocked = np.bincount(real_labels, minlength=k) == 0     # no parent to draw from
+        blocked = np.bincount(real_labels, minlength=k) == 0  # no parent to draw from
         made: list[Clip] = []
         while len(made) < min(per_round, budget - len(new)) and not blocked.all():
             c = int(np.argmin(np.where(blocked, np.inf, sizes)))
             members = np.flatnonzero(real_labels == c)
             child = _make_one(members, real, children, used, taken, rng, o, f"{seed}:{len(new) + len(made)}")
             if child is None:
-                blocked[c] = True                               # nothing new can come from it
+                blocked[c] = True  # nothing new can come from it
                 continue
             made.append(child)
             ops_count[child.operator] += 1
@@ -281,15 +318,23 @@ def augment(clips: list[Clip], embed: Embed, seed: int,
     return new, report
 
 
-def _make_one(members: np.ndarray, real: list[Clip], children: np.ndarray, used: set,
-              taken: set[str], rng: np.random.Generator, o: AugmentOptions, salt: str) -> Clip | None:
+def _make_one(
+    members: np.ndarray,
+    real: list[Clip],
+    children: np.ndarray,
+    used: set,
+    taken: set[str],
+    rng: np.random.Generator,
+    o: AugmentOptions,
+    salt: str,
+) -> Clip | None:
     """One child from a cluster's real members: the least-used member, a random operator that
     gives something new.  None when nothing new can come from the cluster."""
-    shuffled = members[rng.permutation(len(members))]          # ties broken at random
+    shuffled = members[rng.permutation(len(members))]  # ties broken at random
     order = shuffled[np.argsort(children[shuffled], kind="stable")]
     if o.max_children is not None:
         order = order[children[order] < o.max_children]
-    for i in order:                                  # least-used first
+    for i in order:  # least-used first
         options = []
         for op in o.operators:
             if op in _ONCE_PER_PARENT and (op, real[i].seq_id) in used:
@@ -321,21 +366,34 @@ def _make_one(members: np.ndarray, real: list[Clip], children: np.ndarray, used:
 
 def _before_after(labels: np.ndarray, n_real: int, k: int) -> dict:
     out: dict = {}
-    for when, sizes in (("before", np.bincount(labels[:n_real], minlength=k)),
-                        ("after", np.bincount(labels, minlength=k))):
+    for when, sizes in (
+        ("before", np.bincount(labels[:n_real], minlength=k)),
+        ("after", np.bincount(labels, minlength=k)),
+    ):
         b = balance(sizes)
         out[f"sizes_{when}"], out[f"entropy_{when}"] = b["sizes"], b["entropy"]
         out[f"min_max_ratio_{when}"] = b["min_max_ratio"]
     return out
 
 
-def _report(real: list[Clip], augmented: list[Clip], feats: np.ndarray, k_max: int,
-            seed: int, o: AugmentOptions, new: list[Clip]) -> dict:
+def _report(
+    real: list[Clip],
+    augmented: list[Clip],
+    feats: np.ndarray,
+    k_max: int,
+    seed: int,
+    o: AugmentOptions,
+    new: list[Clip],
+) -> dict:
     """Balance before (real) and after (real + augmented) on one final clustering of both (as the
     rounds cluster): sizes_*, entropy_* (normalised, 1 = even) and min_max_ratio_* (smallest /
     largest cluster); `real_fit` holds the same for clusters fitted on the real clips alone."""
-    out: dict = {"n_real_train": len(real), "n_augmented": len(new), "seed": seed,
-                 "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(o).items()}}
+    out: dict = {
+        "n_real_train": len(real),
+        "n_augmented": len(new),
+        "seed": seed,
+        "options": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(o).items()},
+    }
     if len(feats) >= 2:
         k = min(k_max, len(feats))
         n = len(real)
@@ -357,8 +415,9 @@ def _report(real: list[Clip], augmented: list[Clip], feats: np.ndarray, k_max: i
     return out
 
 
-def augment_table(table: pa.Table, embed: Embed, seed: int,
-                  options: AugmentOptions | None = None) -> tuple[pa.Table, dict]:
+def augment_table(
+    table: pa.Table, embed: Embed, seed: int, options: AugmentOptions | None = None
+) -> tuple[pa.Table, dict]:
     """The pipeline stage over shard rows: the input rows followed by the augmented rows."""
     new, report = augment(table_to_clips(table), embed, seed, options)
     if not new:

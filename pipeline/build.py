@@ -10,6 +10,7 @@ One build at a time holds OUT (pipeline.outlock).  Stage outputs (OUT/augmented/
 the ingest shard set they were made from; a build whose ingest set changed removes those that no
 longer match (`drop_stale_stages`), and readers refuse a stale one (`schemas.manifest.check_stage`).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -24,13 +25,21 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-from animgan.adapters.base import (adapters, companions_of, honoured_options,
-                                   printable)
+
+from animgan.adapters.base import adapters, companions_of, honoured_options, printable
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_json
 from animgan.pipeline import duplicates, hub, outlock, splits
-from animgan.pipeline.ingest import (PART_SUFFIX, PARTS, PIPELINE_VERSION, InputResult, Settings, cached_result,
-                                     list_inputs, resolve_dependencies)
+from animgan.pipeline.ingest import (
+    PART_SUFFIX,
+    PARTS,
+    PIPELINE_VERSION,
+    InputResult,
+    Settings,
+    cached_result,
+    list_inputs,
+    resolve_dependencies,
+)
 from animgan.pipeline.local_pool import BuildInterrupted, run_inputs
 from animgan.pipeline.rows import frames_flat
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
@@ -38,7 +47,7 @@ from animgan.pipeline.statistics import FeatureStats
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import SCHEMA_VERSION, SPLITS
 
-DEFAULT_SHARD_ROWS = 256          # <= 256 x 300 frames x 150 floats: about 45 MB a shard
+DEFAULT_SHARD_ROWS = 256  # <= 256 x 300 frames x 150 floats: about 45 MB a shard
 
 
 def _split_companions(ignored: list[Path], results: list[InputResult]) -> tuple[list[Path], int]:
@@ -47,8 +56,12 @@ def _split_companions(ignored: list[Path], results: list[InputResult]) -> tuple[
     if not ignored:
         return ignored, 0
     known = adapters()
-    comp = {os.path.realpath(c) for r in results if r.adapter in known
-            for c in companions_of(known[r.adapter], Path(r.path))}
+    comp = {
+        os.path.realpath(c)
+        for r in results
+        if r.adapter in known
+        for c in companions_of(known[r.adapter], Path(r.path))
+    }
     rest = [p for p in ignored if os.path.realpath(p) not in comp]
     return rest, len(ignored) - len(rest)
 
@@ -71,25 +84,37 @@ def _mark_duplicates(results: list[InputResult]) -> None:
 class RowPlan:
     """What the whole build decides about the rows of the parts, before any shard is written:
     each row's split (pipeline.splits: group-disjoint), and the near-duplicates left out."""
+
     split: list[str]
     dropped: set[int]
     near_duplicates: list[dict]
-    linked: dict[int, str]               # kept near-duplicates (--keep-duplicates): row -> group_id
+    linked: dict[int, str]  # kept near-duplicates (--keep-duplicates): row -> group_id
     summary: dict
     dropped_frames: int = 0
 
 
-PLAN_COLUMNS = ["seq_id", "source", "dataset", "source_path", "source_sha256", "subject", "meta_json",
-                "n_frames", "joint_positions", "root_position"]
+PLAN_COLUMNS = [
+    "seq_id",
+    "source",
+    "dataset",
+    "source_path",
+    "source_sha256",
+    "subject",
+    "meta_json",
+    "n_frames",
+    "joint_positions",
+    "root_position",
+]
 
 
-def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_RULE,
-              keep_duplicates: bool = False) -> RowPlan:
+def plan_rows(
+    out: Path, results: list[InputResult], rule: str = splits.DEFAULT_RULE, keep_duplicates: bool = False
+) -> RowPlan:
     """Read the parts' grouping columns and fingerprints (in input order), find near-duplicates
     across inputs, and assign each group one split."""
     takes: list[splits.Take] = []
     prints: list[duplicates.Print] = []
-    where: list[tuple[int, int]] = []             # global row -> (result index, row in its part)
+    where: list[tuple[int, int]] = []  # global row -> (result index, row in its part)
     ids: list[str] = []
     for k, r in enumerate(results):
         if r.status != "ok" or not r.clips:
@@ -100,11 +125,18 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
         root, rs = frames_flat(t.column("root_position"), 3)
         for i in range(t.num_rows):
             meta = splits.meta_of(d["meta_json"][i])
-            takes.append(splits.take_of(d["source"][i], d["dataset"][i], d["source_path"][i], d["subject"][i],
-                                        meta, rule))
-            prints.append(duplicates.Print(len(where), r.sha256, d["n_frames"][i],
-                                           duplicates.fingerprint(jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]]),
-                                           f"{d['source'][i]}\0{d['dataset'][i]}"))
+            takes.append(
+                splits.take_of(d["source"][i], d["dataset"][i], d["source_path"][i], d["subject"][i], meta, rule)
+            )
+            prints.append(
+                duplicates.Print(
+                    len(where),
+                    r.sha256,
+                    d["n_frames"][i],
+                    duplicates.fingerprint(jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]),
+                    f"{d['source'][i]}\0{d['dataset'][i]}",
+                )
+            )
             where.append((k, i))
             ids.append(d["seq_id"][i])
 
@@ -113,7 +145,7 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
         t = _plan_part(out, results[k].part, results[k].clips)
         jp, jps = frames_flat(t.column("joint_positions"), 63)
         root, rs = frames_flat(t.column("root_position"), 3)
-        return jp[jps[i]:jps[i + 1]], root[rs[i]:rs[i + 1]]
+        return jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]
 
     pairs = duplicates.find(prints, load)
     _plan_part.cache_clear()
@@ -129,15 +161,29 @@ def plan_rows(out: Path, results: list[InputResult], rule: str = splits.DEFAULT_
     found = []
     for row, rep in sorted(first.items()):
         p = error.get((rep, row)) or next(q for q in pairs if row in (q["a"], q["b"]))
-        found.append({"seq_id": ids[row], "path": results[where[row][0]].path,
-                      "same_as_seq_id": ids[rep], "same_as_path": results[where[rep][0]].path,
-                      "pose_error_cm": round(100 * p["pose_m"], 2), "root_error_cm": round(100 * p["root_m"], 2),
-                      "same_collection": same[row], "kept": row not in dropped, "split": split[row]})
-    summary["clips"] = dict(Counter(s for i, s in enumerate(split) if i not in dropped))   # as written
-    summary = {"rule": rule, **summary, "near_duplicate_clips": len(first), "near_duplicates_kept": keep_duplicates,
-               "near_duplicates_within_a_collection": sum(same.values())}
+        found.append(
+            {
+                "seq_id": ids[row],
+                "path": results[where[row][0]].path,
+                "same_as_seq_id": ids[rep],
+                "same_as_path": results[where[rep][0]].path,
+                "pose_error_cm": round(100 * p["pose_m"], 2),
+                "root_error_cm": round(100 * p["root_m"], 2),
+                "same_collection": same[row],
+                "kept": row not in dropped,
+                "split": split[row],
+            }
+        )
+    summary["clips"] = dict(Counter(s for i, s in enumerate(split) if i not in dropped))  # as written
+    summary = {
+        "rule": rule,
+        **summary,
+        "near_duplicate_clips": len(first),
+        "near_duplicates_kept": keep_duplicates,
+        "near_duplicates_within_a_collection": sum(same.values()),
+    }
     linked = {}
-    if keep_duplicates:        # cross-collection copies kept: linked by group_id
+    if keep_duplicates:  # cross-collection copies kept: linked by group_id
         linked = {row: f"dup:{ids[rep]}" for row, rep in first.items() if not same[row]}
         linked.update({first[row]: f"dup:{ids[first[row]]}" for row in linked.copy()})
     return RowPlan(split, dropped, found, linked, summary, sum(prints[i].n_frames for i in dropped))
@@ -160,16 +206,24 @@ def _plan_part(out: Path, part: str, clips: int) -> pa.Table:
 
 def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> pa.Table:
     """An input's cached clips, checked to be that input's (every row names its content hash)."""
-    with pq.ParquetFile(out / PARTS / f"{r.part}{PART_SUFFIX}") as pf:     # no dataset layer (pandas)
+    with pq.ParquetFile(out / PARTS / f"{r.part}{PART_SUFFIX}") as pf:  # no dataset layer (pandas)
         t = pf.read(columns=columns)
     if t.num_rows != r.clips or set(t.column("source_sha256").to_pylist()) - {r.sha256}:
-        raise RuntimeError(f"{out / PARTS / r.part}{PART_SUFFIX}: does not hold the clips its record says "
-                           f"({r.path}); remove {out / PARTS} and rebuild")
+        raise RuntimeError(
+            f"{out / PARTS / r.part}{PART_SUFFIX}: does not hold the clips its record says "
+            f"({r.path}); remove {out / PARTS} and rebuild"
+        )
     return t
 
 
-def assemble(out: Path, results: list[InputResult], settings: Settings, shard_rows: int,
-             plan: RowPlan | None = None, stats: FeatureStats | None = None) -> list[dict]:
+def assemble(
+    out: Path,
+    results: list[InputResult],
+    settings: Settings,
+    shard_rows: int,
+    plan: RowPlan | None = None,
+    stats: FeatureStats | None = None,
+) -> list[dict]:
     """Stream the parts, in input order, into shards of at most `shard_rows` rows, with the
     plan's splits and without its dropped near-duplicates.  Each shard holds one split
     (`shards/<split>-NNNNN-<hash>.parquet`), so a split is a set of files: what Hugging Face
@@ -185,7 +239,7 @@ def assemble(out: Path, results: list[InputResult], settings: Settings, shard_ro
             row += t.num_rows
             at = t.schema.get_field_index("split")
             t = t.set_column(at, t.schema.field(at), pa.array([plan.split[i] for i in rows], pa.string()))
-            if any(i in plan.linked for i in rows):     # kept near-duplicates: linked by group_id
+            if any(i in plan.linked for i in rows):  # kept near-duplicates: linked by group_id
                 t = _link_duplicates(t, rows, plan)
             for s, w in writers.items():
                 keep = [j for j, i in enumerate(rows) if i not in plan.dropped and plan.split[i] == s]
@@ -197,11 +251,22 @@ def assemble(out: Path, results: list[InputResult], settings: Settings, shard_ro
     return [entry for w in writers.values() for entry in w.close()]
 
 
-def build(paths: list[str | Path], out: str | Path, settings: Settings | None = None,
-          workers: int | None = None, shard_rows: int = DEFAULT_SHARD_ROWS,
-          progress: bool = True, executor: str = "local", address: str | None = None,
-          timeout_s: float | None = None, max_memory_mb: float | None = None, wait_lock: bool = False,
-          lock: bool = True, split_by: str = splits.DEFAULT_RULE, keep_duplicates: bool = False) -> dict:
+def build(
+    paths: list[str | Path],
+    out: str | Path,
+    settings: Settings | None = None,
+    workers: int | None = None,
+    shard_rows: int = DEFAULT_SHARD_ROWS,
+    progress: bool = True,
+    executor: str = "local",
+    address: str | None = None,
+    timeout_s: float | None = None,
+    max_memory_mb: float | None = None,
+    wait_lock: bool = False,
+    lock: bool = True,
+    split_by: str = splits.DEFAULT_RULE,
+    keep_duplicates: bool = False,
+) -> dict:
     """Build (or resume, or update) the data set in `out`.  Returns the manifest.
 
     One build at a time per `out` (pipeline.outlock: another raises OutBusy, or is waited for
@@ -215,16 +280,40 @@ def build(paths: list[str | Path], out: str | Path, settings: Settings | None = 
     if split_by not in splits.RULES:
         raise ValueError(f"split rule {split_by!r} is not one of {', '.join(splits.RULES)}")
     outlock.prepare(out)
-    args = (paths, out, settings or Settings(), workers, shard_rows, progress, executor, address, timeout_s,
-            max_memory_mb, split_by, keep_duplicates)
-    if not lock:     # the caller holds OUT's lock (the CLI, across ingest and stages)
+    args = (
+        paths,
+        out,
+        settings or Settings(),
+        workers,
+        shard_rows,
+        progress,
+        executor,
+        address,
+        timeout_s,
+        max_memory_mb,
+        split_by,
+        keep_duplicates,
+    )
+    if not lock:  # the caller holds OUT's lock (the CLI, across ingest and stages)
         return _build_locked(*args)
     with outlock.hold(out, wait=wait_lock):
         return _build_locked(*args)
 
 
-def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, progress, executor, address,
-                  timeout_s, max_memory_mb, split_by, keep_duplicates) -> dict:
+def _build_locked(
+    paths,
+    out: Path,
+    settings: Settings,
+    workers,
+    shard_rows,
+    progress,
+    executor,
+    address,
+    timeout_s,
+    max_memory_mb,
+    split_by,
+    keep_duplicates,
+) -> dict:
     (out / PARTS).mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     files, ignored, refused = list_inputs(paths)
@@ -236,15 +325,15 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
     try:
         if executor == "ray":
             from animgan.pipeline.executors import run_inputs_ray
+
             read = run_inputs_ray(todo, settings, out / PARTS, address=address, progress=progress)
         elif executor == "local":
-            read = run_inputs(todo, settings, out / PARTS, workers, progress, timeout_s,
-                              max_memory_mb=max_memory_mb)
+            read = run_inputs(todo, settings, out / PARTS, workers, progress, timeout_s, max_memory_mb=max_memory_mb)
         else:
             raise ValueError(f"unknown executor {executor!r} (local or ray)")
     except BuildInterrupted as e:
         raise BuildInterrupted(e.done + len(files) - len(todo), len(files)) from None
-    except KeyboardInterrupt:       # Ray's: its tasks are gone with it; finished parts are kept
+    except KeyboardInterrupt:  # Ray's: its tasks are gone with it; finished parts are kept
         raise BuildInterrupted(len(files) - len(todo), len(files)) from None
     fresh = iter(read)
     results = refused + [r if r is not None else next(fresh) for r in known]
@@ -262,24 +351,42 @@ def _build_locked(paths, out: Path, settings: Settings, workers, shard_rows, pro
         "settings": {**asdict(settings), "shard_rows": shard_rows, "key": settings.key()},
         "skeleton": sk.describe(settings.fps),
         "shards": shards,
-        "totals": {"inputs": len(results), "ok": sum(r.status == "ok" for r in results),
-                   "failed": len(failures), "duplicates": len(byte_duplicates),
-                   "clips": sum(s["rows"] for s in shards),
-                   "frames": sum(r.frames for r in results if r.status == "ok") - plan.dropped_frames,
-                   "ignored_files": len(ignored), "companion_files": companions,
-                   "near_duplicates": len(plan.near_duplicates),
-                   "near_duplicates_dropped": len(plan.dropped)},
+        "totals": {
+            "inputs": len(results),
+            "ok": sum(r.status == "ok" for r in results),
+            "failed": len(failures),
+            "duplicates": len(byte_duplicates),
+            "clips": sum(s["rows"] for s in shards),
+            "frames": sum(r.frames for r in results if r.status == "ok") - plan.dropped_frames,
+            "ignored_files": len(ignored),
+            "companion_files": companions,
+            "near_duplicates": len(plan.near_duplicates),
+            "near_duplicates_dropped": len(plan.dropped),
+        },
         "split": plan.summary,
         "statistics": stats.result(),
-        "inputs": [{"path": r.path, "sha256": r.sha256, "adapter": r.adapter, "status": r.status,
-                    "clips": r.clips, "source_frames": r.source_frames, "error": r.error}
-                   for r in results],
+        "inputs": [
+            {
+                "path": r.path,
+                "sha256": r.sha256,
+                "adapter": r.adapter,
+                "status": r.status,
+                "clips": r.clips,
+                "source_frames": r.source_frames,
+                "error": r.error,
+            }
+            for r in results
+        ],
     }
-    report = {"failures": failures, "duplicates": byte_duplicates, "near_duplicates": plan.near_duplicates,
-              "options_not_used": options_not_used(settings, results),
-              "ignored": [printable(str(p)) for p in ignored],
-              "warnings": {r.path: r.warnings for r in results if r.warnings},
-              "seconds": round(time.time() - t0, 3)}
+    report = {
+        "failures": failures,
+        "duplicates": byte_duplicates,
+        "near_duplicates": plan.near_duplicates,
+        "options_not_used": options_not_used(settings, results),
+        "ignored": [printable(str(p)) for p in ignored],
+        "warnings": {r.path: r.warnings for r in results if r.warnings},
+        "seconds": round(time.time() - t0, 3),
+    }
     atomic_write_json(out / mf.REPORT, report)
     atomic_write_json(out / mf.MANIFEST, manifest)
     drop_stale_stages(out, mf.ingest_id(manifest))
@@ -293,8 +400,11 @@ def options_not_used(settings: Settings, results: list[InputResult]) -> dict[str
     option had no effect on their files)."""
     known = adapters()
     used = sorted({r.adapter for r in results if r.adapter in known})
-    return {k: names for k, v in settings.options().items()
-            if v and (names := [a for a in used if k not in honoured_options(known[a])])}
+    return {
+        k: names
+        for k, v in settings.options().items()
+        if v and (names := [a for a in used if k not in honoured_options(known[a])])
+    }
 
 
 STAGE_DIRS = ("embedding", "augmented", "negatives", "main_joints")
@@ -325,7 +435,7 @@ def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult]) 
     live = {r.part for r in results if r.part}
     keep = {f"{s}{PART_SUFFIX}" for s in live} | {f"{s}.json" for s in live}
     for f in (out / PARTS).iterdir():
-        if f.name not in keep:      # other inputs', temporaries, and parts of older layouts
+        if f.name not in keep:  # other inputs', temporaries, and parts of older layouts
             f.unlink(missing_ok=True)
-    for f in out.glob(".*.tmp"):   # a manifest or report write cut short by a kill
+    for f in out.glob(".*.tmp"):  # a manifest or report write cut short by a kill
         f.unlink(missing_ok=True)

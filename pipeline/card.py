@@ -1,4 +1,5 @@
 """`animgan card OUT`: the data set card, Markdown with PNG plots, for people to read before training."""
+
 from __future__ import annotations
 
 import json
@@ -30,7 +31,9 @@ def _stage_tables(out: Path) -> dict[str, object]:
         folder = out / name
         if (folder / mf.MANIFEST).is_file():
             try:
-                found[name] = mf.read_stage_table(out, folder, columns=["seq_id", "kind", "operator", "split", "n_frames", "label", "derived_from"])
+                found[name] = mf.read_stage_table(
+                    out, folder, columns=["seq_id", "kind", "operator", "split", "n_frames", "label", "derived_from"]
+                )
             except mf.ManifestError as e:
                 found[name] = e
     return found
@@ -39,6 +42,7 @@ def _stage_tables(out: Path) -> dict[str, object]:
 def write_card(out: Path) -> Path:
     """Write OUT/card/README.md and its plots; returns the Markdown path."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -49,19 +53,30 @@ def write_card(out: Path) -> Path:
     t = mf.read_table(out, columns=["source", "dataset", "label", "style", "split", "n_frames", "kind", "source_path"])
     d = t.to_pydict()
     report = json.loads((out / mf.REPORT).read_text()) if (out / mf.REPORT).is_file() else {}
-    lines = [f"# Data set card: `{out.name}`", "",
-             f"Schema version {m['schema_version']}; {t.num_rows} clips in {len(m['shards'])} shard(s); "
-             f"{sum(d['n_frames'])} frames at 5 fps = {_hours(sum(d['n_frames']))} hours. "
-             f"Inputs: {m['totals']['inputs']} ({m['totals']['ok']} used, {m['totals']['failed']} refused, "
-             f"{m['totals'].get('ignored_files', 0)} files no adapter reads).", ""]
+    lines = [
+        f"# Data set card: `{out.name}`",
+        "",
+        f"Schema version {m['schema_version']}; {t.num_rows} clips in {len(m['shards'])} shard(s); "
+        f"{sum(d['n_frames'])} frames at 5 fps = {_hours(sum(d['n_frames']))} hours. "
+        f"Inputs: {m['totals']['inputs']} ({m['totals']['ok']} used, {m['totals']['failed']} refused, "
+        f"{m['totals'].get('ignored_files', 0)} files no adapter reads).",
+        "",
+    ]
 
     # per source and dataset
     agg: dict[tuple, list[int]] = defaultdict(lambda: [0, 0])
     for s, ds, n in zip(d["source"], d["dataset"], d["n_frames"]):
         agg[(s, ds)][0] += 1
         agg[(s, ds)][1] += n
-    lines += ["## Clips per source", "", _table([[s, ds, c, f, _hours(f)] for (s, ds), (c, f) in sorted(agg.items())],
-                                               ["source", "dataset", "clips", "frames", "hours"]), ""]
+    lines += [
+        "## Clips per source",
+        "",
+        _table(
+            [[s, ds, c, f, _hours(f)] for (s, ds), (c, f) in sorted(agg.items())],
+            ["source", "dataset", "clips", "frames", "hours"],
+        ),
+        "",
+    ]
     # per label
     lab: dict[str, list[int]] = defaultdict(lambda: [0, 0])
     for label, n in zip(d["label"], d["n_frames"]):
@@ -69,14 +84,23 @@ def write_card(out: Path) -> Path:
         lab[key][0] += 1
         lab[key][1] += n
     top = sorted(lab.items(), key=lambda kv: -kv[1][0])
-    lines += ["## Clips per label", "", _table([[k, c, f, _hours(f)] for k, (c, f) in top[:40]],
-                                              ["label", "clips", "frames", "hours"])]
+    lines += [
+        "## Clips per label",
+        "",
+        _table([[k, c, f, _hours(f)] for k, (c, f) in top[:40]], ["label", "clips", "frames", "hours"]),
+    ]
     if len(top) > 40:
         lines.append(f"\n... and {len(top) - 40} more labels.")
     styles = Counter(s for s in d["style"] if s)
     if styles:
         lines += ["", "Styles: " + ", ".join(f"{k} ({v})" for k, v in sorted(styles.items()))]
-    lines += ["", "## Splits", "", _table([[k, v] for k, v in sorted(Counter(d["split"]).items())], ["split", "clips"]), ""]
+    lines += [
+        "",
+        "## Splits",
+        "",
+        _table([[k, v] for k, v in sorted(Counter(d["split"]).items())], ["split", "clips"]),
+        "",
+    ]
 
     # duration histogram
     fig, ax = plt.subplots(figsize=(6, 3))
@@ -99,20 +123,35 @@ def write_card(out: Path) -> Path:
             rows.append([name, "unreadable", str(st), "-"])
             continue
         ops = Counter(st.column("operator").to_pylist())
-        rows.append([name, st.num_rows, sum(st.column("n_frames").to_pylist()),
-                     ", ".join(f"{k} {v}" for k, v in sorted(ops.items()))])
+        rows.append(
+            [
+                name,
+                st.num_rows,
+                sum(st.column("n_frames").to_pylist()),
+                ", ".join(f"{k} {v}" for k, v in sorted(ops.items())),
+            ]
+        )
     lines += [_table(rows, ["stage", "clips", "frames", "operators"]), ""]
     balance = out / "augmented" / "balance.json"
     if balance.is_file():
         b = json.loads(balance.read_text())
-        rows = [[name, b.get(f"{key}_before"), b.get(f"{key}_after")]
-                for name, key in (("cluster-size entropy (1 = even)", "entropy"),
-                                  ("smallest / largest cluster", "min_max_ratio"),
-                                  ("label entropy", "label_entropy"))]
-        lines += ["### Cluster balance before and after augmentation", "",
-                  f"{b.get('n_real_train')} real train clips, {b.get('n_augmented')} augmented, "
-                  f"k = {b.get('k')} clusters at the end (fitted on real + augmented).", "",
-                  _table(rows, ["measure", "before (real)", "after (real + augmented)"]), ""]
+        rows = [
+            [name, b.get(f"{key}_before"), b.get(f"{key}_after")]
+            for name, key in (
+                ("cluster-size entropy (1 = even)", "entropy"),
+                ("smallest / largest cluster", "min_max_ratio"),
+                ("label entropy", "label_entropy"),
+            )
+        ]
+        lines += [
+            "### Cluster balance before and after augmentation",
+            "",
+            f"{b.get('n_real_train')} real train clips, {b.get('n_augmented')} augmented, "
+            f"k = {b.get('k')} clusters at the end (fitted on real + augmented).",
+            "",
+            _table(rows, ["measure", "before (real)", "after (real + augmented)"]),
+            "",
+        ]
         before, after = b.get("sizes_before"), b.get("sizes_after")
         if before and after:
             fig, ax = plt.subplots(figsize=(6, 3))
@@ -130,20 +169,28 @@ def write_card(out: Path) -> Path:
     if emb.is_file():
         r = json.loads(emb.read_text()).get("report", {})
         if r:
-            lines += ["### Pose embedding", "",
-                      f"Sparse autoencoder, 84 -> {r['config']['code_dim']}: trained on {r['train_poses']} poses; "
-                      f"val reconstruction error {r['val_angle_error_deg']:.2f} deg mean per joint "
-                      f"(p90 {r['val_angle_error_p90_deg']:.2f}); {100 * r['code_zero_fraction']:.0f}% of code entries "
-                      f"are exactly zero ({r['code_active_per_pose']:.1f} active per pose).", ""]
+            lines += [
+                "### Pose embedding",
+                "",
+                f"Sparse autoencoder, 84 -> {r['config']['code_dim']}: trained on {r['train_poses']} poses; "
+                f"val reconstruction error {r['val_angle_error_deg']:.2f} deg mean per joint "
+                f"(p90 {r['val_angle_error_p90_deg']:.2f}); {100 * r['code_zero_fraction']:.0f}% of code entries "
+                f"are exactly zero ({r['code_active_per_pose']:.1f} active per pose).",
+                "",
+            ]
     mj = out / "main_joints" / "stage.json"
     if mj.is_file():
         r = json.loads(mj.read_text())
         rep = r.get("report", {})
-        lines += ["### Main joints (ST-NBNN)", "",
-                  f"Learned on the `{rep.get('label_field')}` labels of {rep.get('n_train')} train clips; accuracy on "
-                  f"{rep.get('n_eval')} val/test clips: ST-NBNN {rep.get('acc_stnbnn', float('nan')):.3f}, NBNN "
-                  f"{rep.get('acc_nbnn', float('nan')):.3f}, 1-NN baseline {rep.get('acc_1nn', float('nan')):.3f} "
-                  f"(majority class {rep.get('majority_rate', float('nan')):.3f}).", ""]
+        lines += [
+            "### Main joints (ST-NBNN)",
+            "",
+            f"Learned on the `{rep.get('label_field')}` labels of {rep.get('n_train')} train clips; accuracy on "
+            f"{rep.get('n_eval')} val/test clips: ST-NBNN {rep.get('acc_stnbnn', float('nan')):.3f}, NBNN "
+            f"{rep.get('acc_nbnn', float('nan')):.3f}, 1-NN baseline {rep.get('acc_1nn', float('nan')):.3f} "
+            f"(majority class {rep.get('majority_rate', float('nan')):.3f}).",
+            "",
+        ]
         per = rep.get("main_joints_per_class", {})
         if per:
             lines += [_table([[k, ", ".join(v)] for k, v in sorted(per.items())[:30]], ["class", "main joints"]), ""]
@@ -153,8 +200,12 @@ def write_card(out: Path) -> Path:
     lines += ["## Refused inputs", ""]
     if failures:
         reasons = Counter(f["reason"].split(": ", 1)[-1][:90] for f in failures)
-        lines += [_table([[v, k] for k, v in reasons.most_common(30)], ["files", "reason"]), "",
-                  "Every refused file, with its full reason, is in `report.json`.", ""]
+        lines += [
+            _table([[v, k] for k, v in reasons.most_common(30)], ["files", "reason"]),
+            "",
+            "Every refused file, with its full reason, is in `report.json`.",
+            "",
+        ]
     else:
         lines += ["None.", ""]
     path = folder / "README.md"

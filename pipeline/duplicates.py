@@ -31,6 +31,7 @@ by 0.0-2.9 cm in pose (its Kinect copies the most) and 0.0-6.8 cm at the root; r
 frame or a whole one at the start, or by a 5 fps frame at the end, by 0.0-2.0 cm in pose and
 0.0-3.0 cm at the root.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,11 +40,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-POSE_TOL_M = 0.03            # within one collection (same adapter and data set)
-CROSS_POSE_TOL_M = 0.05      # across collections: another format's point set retargets a few cm apart
+POSE_TOL_M = 0.03  # within one collection (same adapter and data set)
+CROSS_POSE_TOL_M = 0.05  # across collections: another format's point set retargets a few cm apart
 ROOT_TOL_M = 0.10
-SHIFT_FRACTION = 0.1        # start offsets and length differences up to 10% of a clip (at least a frame)
-SUBFRAME = (-0.5, -0.25, 0.25, 0.5)     # quarter frames either side of the best whole-frame offset
+SHIFT_FRACTION = 0.1  # start offsets and length differences up to 10% of a clip (at least a frame)
+SUBFRAME = (-0.5, -0.25, 0.25, 0.5)  # quarter frames either side of the best whole-frame offset
 # candidate radius: RMS difference per fingerprint value.  Measured over the 1,341 pairs verified
 # on the sample corpus, the re-exports of tests/test_duplicates_corpora.py and Bandai-Namco set 2:
 # median 0.5 cm, 99th percentile 1.8 cm, at most 2.2 cm (the fingerprint of a trimmed short clip
@@ -63,19 +64,21 @@ BOUND_MARGIN = 2.0
 @dataclass
 class Print:
     """One clip's fingerprint and where to reread it."""
-    row: int                     # index in the build's row order
-    source: str                  # the input's content hash: clips of one input are never duplicates
+
+    row: int  # index in the build's row order
+    source: str  # the input's content hash: clips of one input are never duplicates
     n_frames: int
-    key: np.ndarray              # fingerprint(): (5 * joints - 3,) float32 (102 for 21 joints)
-    collection: str = ""         # adapter and data set: sets the pose tolerance (see find)
+    key: np.ndarray  # fingerprint(): (5 * joints - 3,) float32 (102 for 21 joints)
+    collection: str = ""  # adapter and data set: sets the pose tolerance (see find)
 
 
 def _features(joint_positions: np.ndarray, root: np.ndarray) -> np.ndarray:
     """(n, 3 J) joint positions, (n, 3) root -> (n, 2 (J - 1) + 1) heading-free features."""
     jp = np.asarray(joint_positions, np.float64).reshape(len(joint_positions), -1, 3)
     rel = jp[:, 1:] - jp[:, :1]
-    return np.concatenate([rel[..., 1], np.hypot(rel[..., 0], rel[..., 2]),
-                           np.asarray(root, np.float64)[:, 1:2]], axis=1)
+    return np.concatenate(
+        [rel[..., 1], np.hypot(rel[..., 0], rel[..., 2]), np.asarray(root, np.float64)[:, 1:2]], axis=1
+    )
 
 
 def fingerprint(joint_positions: np.ndarray, root: np.ndarray) -> np.ndarray:
@@ -93,8 +96,9 @@ def max_shift(n_frames: int) -> int:
     return max(1, round(SHIFT_FRACTION * n_frames))
 
 
-def _fit(a: np.ndarray, a_root: np.ndarray, b: np.ndarray, b_root: np.ndarray,
-         ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _fit(
+    a: np.ndarray, a_root: np.ndarray, b: np.ndarray, b_root: np.ndarray, ok: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """a (m, J, 3) and a_root (m, 3) against K versions of b taken as the same instants: b
     (K, m, J, 3), b_root (K, m, 3), ok (K, m) the frames each version has.  Per version: (mean
     hips-relative joint distance, mean root distance) over its frames, after the turn about the
@@ -112,14 +116,15 @@ def _fit(a: np.ndarray, a_root: np.ndarray, b: np.ndarray, b_root: np.ndarray,
     th = np.arctan2(cross, dot)
     c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
 
-    def turned(v: np.ndarray) -> np.ndarray:               # (K, ..., 3) turned by th about y
+    def turned(v: np.ndarray) -> np.ndarray:  # (K, ..., 3) turned by th about y
         c_, s_ = c.reshape((-1,) + (1,) * (v.ndim - 2)), s.reshape((-1,) + (1,) * (v.ndim - 2))
         return np.stack([c_ * v[..., 0] - s_ * v[..., 2], v[..., 1], s_ * v[..., 0] + c_ * v[..., 2]], axis=-1)
+
     rel_a, rel_b = a - a[:, :1], turned(b - b[:, :, :1])
     pose = (w * np.linalg.norm(rel_a[None] - rel_b, axis=-1).mean(axis=-1)).sum(axis=1) / frames
     d = a_root[None] - turned(b_root)
     shift = (w[..., None] * d).sum(axis=1) / frames[:, None]
-    shift[:, 1] = 0.0                            # the floor is each clip's own: no vertical shift
+    shift[:, 1] = 0.0  # the floor is each clip's own: no vertical shift
     root = (w * np.linalg.norm(d - shift[:, None], axis=-1)).sum(axis=1) / frames
     return pose, root
 
@@ -135,8 +140,9 @@ def _between(frames: np.ndarray, t: np.ndarray) -> np.ndarray:
     return p1 + 0.5 * u * ((p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0)))
 
 
-def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray,
-           pose_tol: float = POSE_TOL_M) -> tuple[float, float, float]:
+def errors(
+    a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray, pose_tol: float = POSE_TOL_M
+) -> tuple[float, float, float]:
     """(mean hips-relative joint distance, mean root distance, offset) in metres and frames of b's
     frames against a's, frame i of a being b at i + offset: at the whole-frame offset (up to
     max_shift) where the heading-free features differ least (a lower bound of the pose error),
@@ -163,7 +169,7 @@ def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.nd
     d = np.abs(fa[None] - fb[t.round().astype(int)])
     bound = (ok[..., None] * np.maximum(d[..., :half], d[..., half:])).sum(axis=(1, 2)) / (ok.sum(axis=1) * a.shape[1])
     k = int(np.argmin(bound))
-    if bound[k] > BOUND_MARGIN * pose_tol:    # sub-frame offsets can lower it, not by this much
+    if bound[k] > BOUND_MARGIN * pose_tol:  # sub-frame offsets can lower it, not by this much
         return float(bound[k]), math.inf, float(offsets[k])
     t, ok, offsets = frames_at(offsets[k] + np.array((0.0,) + SUBFRAME))
     v = _between(np.concatenate([b.reshape(nb, -1), br], axis=1), t)
@@ -175,6 +181,7 @@ def errors(a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.nd
 def _candidates(prints: list[Print]) -> np.ndarray:
     """(k, 2) index pairs into prints: fingerprints within the radius, other inputs, lengths close."""
     from scipy.spatial import cKDTree
+
     if len(prints) < 2:
         return np.zeros((0, 2), int)
     keys = np.stack([p.key for p in prints]).astype(np.float64)
@@ -201,6 +208,7 @@ def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray
                 cache.clear()
             cache[row] = load(row)
         return cache[row]
+
     found = []
     for i, j in _candidates(prints):
         a, b = prints[i], prints[j]
@@ -215,9 +223,11 @@ def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray
     for a, b, pose, _, _ in found:
         for k in ((a.row, b.source), (b.row, a.source)):
             closest[k] = min(closest.get(k, math.inf), pose)
-    pairs = [{"a": a.row, "b": b.row, "pose_m": round(pose, 4), "root_m": round(root, 4), "offset": offset}
-             for a, b, pose, root, offset in found
-             if pose <= closest[(a.row, b.source)] + TIE_M and pose <= closest[(b.row, a.source)] + TIE_M]
+    pairs = [
+        {"a": a.row, "b": b.row, "pose_m": round(pose, 4), "root_m": round(root, 4), "offset": offset}
+        for a, b, pose, root, offset in found
+        if pose <= closest[(a.row, b.source)] + TIE_M and pose <= closest[(b.row, a.source)] + TIE_M
+    ]
     return sorted(pairs, key=lambda d: (d["a"], d["b"]))
 
 
@@ -232,6 +242,7 @@ def first_of_sets(pairs: list[dict]) -> dict[int, int]:
             parent[i] = parent[parent[i]]
             i = parent[i]
         return i
+
     for p in pairs:
         a, b = find(p["a"]), find(p["b"])
         if a != b:

@@ -8,6 +8,7 @@ are the same rotation and clips are only sign-continuous within themselves.  The
 is normalised per joint.  The code is the encoder's output after a ReLU, so sparsity is literal:
 entries are exactly zero, and the L1 penalty drives most of them there.
 """
+
 from __future__ import annotations
 
 import json
@@ -17,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from animgan.core import onnx
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_path, sha256_file
-from animgan.core import onnx
 
 CODE_DIM = 20
 POSE_DIM = sk.N_JOINTS * 4
@@ -30,12 +31,12 @@ INPUT_NAME, CODE_NAME, RECON_NAME = "pose", "code", "reconstruction"
 class EmbeddingConfig:
     code_dim: int = CODE_DIM
     hidden: int = 128
-    l1: float = 1e-3              # weight of the L1 sparsity penalty on the code
-    dropout: float = 0.5          # the paper's value; measured slightly better than 0 here (README)
-    lr: float = 1e-3              # the paper's 1e-4 is slow with Adam on CPU-sized budgets
+    l1: float = 1e-3  # weight of the L1 sparsity penalty on the code
+    dropout: float = 0.5  # the paper's value; measured slightly better than 0 here (README)
+    lr: float = 1e-3  # the paper's 1e-4 is slow with Adam on CPU-sized budgets
     epochs: int = 30
     batch_size: int = 512
-    max_poses: int = 1_000_000    # the paper trains on up to 1M randomly selected poses
+    max_poses: int = 1_000_000  # the paper trains on up to 1M randomly selected poses
     seed: int = 0
 
 
@@ -43,10 +44,10 @@ class EmbeddingConfig:
 class EmbeddingReport:
     train_poses: int
     val_poses: int
-    val_angle_error_deg: float        # mean per-joint rotation angle error of the reconstruction
+    val_angle_error_deg: float  # mean per-joint rotation angle error of the reconstruction
     val_angle_error_p90_deg: float
-    code_zero_fraction: float         # share of code entries that are exactly zero (val)
-    code_active_per_pose: float       # mean non-zero entries per pose (val)
+    code_zero_fraction: float  # share of code entries that are exactly zero (val)
+    code_active_per_pose: float  # mean non-zero entries per pose (val)
     seconds: float
     config: dict = field(default_factory=dict)
 
@@ -70,7 +71,11 @@ def angle_error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def sample_poses(clip_rotations: list[np.ndarray], max_poses: int, seed: int) -> np.ndarray:
     """Uniformly sample up to max_poses poses from a list of (T, 21, 4) clips."""
-    allp = np.concatenate([r.reshape(-1, sk.N_JOINTS, 4) for r in clip_rotations]) if clip_rotations else np.zeros((0, 21, 4))
+    allp = (
+        np.concatenate([r.reshape(-1, sk.N_JOINTS, 4) for r in clip_rotations])
+        if clip_rotations
+        else np.zeros((0, 21, 4))
+    )
     if len(allp) > max_poses:
         idx = np.random.default_rng(seed).choice(len(allp), max_poses, replace=False)
         allp = allp[np.sort(idx)]
@@ -85,11 +90,15 @@ def _torch_model(cfg: EmbeddingConfig):
         def __init__(self):
             super().__init__()
             self.encoder = nn.Sequential(
-                nn.Linear(POSE_DIM, cfg.hidden), nn.LeakyReLU(0.2), nn.Dropout(cfg.dropout),
-                nn.Linear(cfg.hidden, cfg.code_dim), nn.ReLU())
+                nn.Linear(POSE_DIM, cfg.hidden),
+                nn.LeakyReLU(0.2),
+                nn.Dropout(cfg.dropout),
+                nn.Linear(cfg.hidden, cfg.code_dim),
+                nn.ReLU(),
+            )
             self.decoder = nn.Sequential(
-                nn.Linear(cfg.code_dim, cfg.hidden), nn.LeakyReLU(0.2),
-                nn.Linear(cfg.hidden, POSE_DIM))
+                nn.Linear(cfg.code_dim, cfg.hidden), nn.LeakyReLU(0.2), nn.Linear(cfg.hidden, POSE_DIM)
+            )
 
         def forward(self, x):
             code = self.encoder(x)
@@ -101,8 +110,13 @@ def _torch_model(cfg: EmbeddingConfig):
     return SparseAE()
 
 
-def train(train_poses: np.ndarray, val_poses: np.ndarray, out_dir: Path,
-          cfg: EmbeddingConfig | None = None, progress: bool = False) -> EmbeddingReport:
+def train(
+    train_poses: np.ndarray,
+    val_poses: np.ndarray,
+    out_dir: Path,
+    cfg: EmbeddingConfig | None = None,
+    progress: bool = False,
+) -> EmbeddingReport:
     """Train the sparse autoencoder, export `out_dir/pose_embedding.onnx` and its report."""
     import torch
 
@@ -118,12 +132,13 @@ def train(train_poses: np.ndarray, val_poses: np.ndarray, out_dir: Path,
     epochs = range(cfg.epochs)
     if progress:
         from tqdm import tqdm
+
         epochs = tqdm(epochs, desc="pose embedding", unit="epoch")
     for _ in epochs:
         model.train()
         perm = torch.randperm(len(x), generator=gen)
         for i in range(0, len(x), cfg.batch_size):
-            xb = x[perm[i: i + cfg.batch_size]]
+            xb = x[perm[i : i + cfg.batch_size]]
             code, rec = model(xb)
             # sign-invariant reconstruction: 1 - |<q, q_hat>| per joint, plus the L1 penalty
             dots = (rec.view(-1, sk.N_JOINTS, 4) * xb.view(-1, sk.N_JOINTS, 4)).sum(-1).abs()
@@ -136,20 +151,30 @@ def train(train_poses: np.ndarray, val_poses: np.ndarray, out_dir: Path,
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "pose_embedding.onnx"
     dummy = torch.zeros(2, POSE_DIM)
-    with atomic_path(path) as tmp:     # the exporter takes a file name
-        torch.onnx.export(model, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=[CODE_NAME, RECON_NAME],
-                          dynamic_axes={INPUT_NAME: {0: "n"}, CODE_NAME: {0: "n"}, RECON_NAME: {0: "n"}},
-                          opset_version=17, dynamo=False)
+    with atomic_path(path) as tmp:  # the exporter takes a file name
+        torch.onnx.export(
+            model,
+            (dummy,),
+            str(tmp),
+            input_names=[INPUT_NAME],
+            output_names=[CODE_NAME, RECON_NAME],
+            dynamic_axes={INPUT_NAME: {0: "n"}, CODE_NAME: {0: "n"}, RECON_NAME: {0: "n"}},
+            opset_version=17,
+            dynamo=False,
+        )
     emb = Embedder(path)
     code, rec = emb.run(val_poses)
     err = angle_error_deg(rec, val_poses) if len(val_poses) else np.zeros((0, 21))
     report = EmbeddingReport(
-        train_poses=int(len(train_poses)), val_poses=int(len(val_poses)),
+        train_poses=int(len(train_poses)),
+        val_poses=int(len(val_poses)),
         val_angle_error_deg=float(err.mean()) if err.size else float("nan"),
         val_angle_error_p90_deg=float(np.percentile(err, 90)) if err.size else float("nan"),
         code_zero_fraction=float((code == 0).mean()) if code.size else float("nan"),
         code_active_per_pose=float((code != 0).sum(1).mean()) if code.size else float("nan"),
-        seconds=round(time.time() - t0, 2), config=asdict(cfg))
+        seconds=round(time.time() - t0, 2),
+        config=asdict(cfg),
+    )
     (out_dir / "pose_embedding.json").write_text(json.dumps({**asdict(report), "sha256": sha256_file(path)}, indent=2))
     return report
 
@@ -171,7 +196,7 @@ class Embedder:
         x = canonical_hemisphere(poses) if poses.ndim == 3 or poses.shape[-1] == 4 else np.asarray(poses, np.float32)
         codes, recs = [], []
         for i in range(0, len(x), batch):
-            c, r = self.session.run([CODE_NAME, RECON_NAME], {INPUT_NAME: x[i: i + batch]})
+            c, r = self.session.run([CODE_NAME, RECON_NAME], {INPUT_NAME: x[i : i + batch]})
             codes.append(c)
             recs.append(r)
         if not codes:

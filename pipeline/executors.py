@@ -21,6 +21,7 @@ module attribute next to its `ADAPTER`:
 
 or with `mark_heavy("video", num_cpus=2)` from code.  Files of other adapters run as plain tasks.
 """
+
 from __future__ import annotations
 
 import sys
@@ -33,15 +34,16 @@ from animgan.adapters.base import Adapter, adapter_for
 from animgan.pipeline.ingest import PART_SUFFIX, InputResult, Settings, process_input
 
 INSTALL_HINT = "the Ray executor needs Ray: pip install 'animgan[ray]'"
-TASK_RETRIES = 1          # a worker that died (OOM kill, segfault) is retried once, then reported
+TASK_RETRIES = 1  # a worker that died (OOM kill, segfault) is retried once, then reported
 
 
 @dataclass(frozen=True)
 class ActorSpec:
     """Resources of one actor of a heavy adapter's pool."""
+
     num_cpus: float = 1.0
-    gpu: bool = True                 # one GPU per actor when the cluster has GPUs, else CPU only
-    max_actors: int | None = None    # None: as many as the cluster's CPUs (or GPUs) allow
+    gpu: bool = True  # one GPU per actor when the cluster has GPUs, else CPU only
+    max_actors: int | None = None  # None: as many as the cluster's CPUs (or GPUs) allow
 
 
 _HEAVY: dict[str, ActorSpec] = {}
@@ -59,7 +61,7 @@ def actor_spec(adapter: Adapter | None) -> ActorSpec | None:
         return None
     if adapter.name in _HEAVY:
         return _HEAVY[adapter.name]
-    if getattr(adapter, "heavy", False):            # a future Adapter.heavy field
+    if getattr(adapter, "heavy", False):  # a future Adapter.heavy field
         return ActorSpec()
     module = sys.modules.get(getattr(adapter.read, "__module__", ""), None)
     declared = getattr(module, "RAY_ACTOR", None)
@@ -79,8 +81,13 @@ def _import_ray():
 def _crashed(path: str, error: BaseException) -> InputResult:
     """A task whose worker died: reported against the file like any other failure."""
     reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-    return InputResult(path, "", "?", "failed", error=f"{path}: worker died processing this file "
-                                                       f"({type(error).__name__}: {reason[:300]})")
+    return InputResult(
+        path,
+        "",
+        "?",
+        "failed",
+        error=f"{path}: worker died processing this file ({type(error).__name__}: {reason[:300]})",
+    )
 
 
 class _Worker:
@@ -96,8 +103,9 @@ def _pool_size(spec: ActorSpec, n_files: int, resources: dict[str, float], use_g
     return max(1, min(n, spec.max_actors) if spec.max_actors else n)
 
 
-def _start_actor_pools(ray, groups: dict[ActorSpec, list[int]], args: list[str], settings: Settings,
-                       parts_dir: str) -> tuple[dict[Any, int], dict[Any, Any]]:
+def _start_actor_pools(
+    ray, groups: dict[ActorSpec, list[int]], args: list[str], settings: Settings, parts_dir: str
+) -> tuple[dict[Any, int], dict[Any, Any]]:
     """Submit each heavy group to its own pool; returns {ref: file index} and {ref: its actor}."""
     refs: dict[Any, int] = {}
     owner: dict[Any, Any] = {}
@@ -106,9 +114,15 @@ def _start_actor_pools(ray, groups: dict[ActorSpec, list[int]], args: list[str],
     for spec, indices in groups.items():
         use_gpu = spec.gpu and resources.get("GPU", 0) >= 1
         size = _pool_size(spec, len(indices), resources, use_gpu)
-        pool = [cls.options(num_cpus=spec.num_cpus, num_gpus=1 if use_gpu else 0,
-                            max_restarts=TASK_RETRIES, max_task_retries=TASK_RETRIES).remote()
-                for _ in range(size)]
+        pool = [
+            cls.options(
+                num_cpus=spec.num_cpus,
+                num_gpus=1 if use_gpu else 0,
+                max_restarts=TASK_RETRIES,
+                max_task_retries=TASK_RETRIES,
+            ).remote()
+            for _ in range(size)
+        ]
         # round-robin: an actor runs its calls one after another, so each queue stays short
         for k, i in enumerate(indices):
             ref = pool[k % size].process.remote(i, args[i], settings, parts_dir)
@@ -116,8 +130,9 @@ def _start_actor_pools(ray, groups: dict[ActorSpec, list[int]], args: list[str],
     return refs, owner
 
 
-def _collect(ray, refs: dict[Any, int], owner: dict[Any, Any], args: list[str],
-             on_done: Callable[[], None]) -> list[InputResult | None]:
+def _collect(
+    ray, refs: dict[Any, int], owner: dict[Any, Any], args: list[str], on_done: Callable[[], None]
+) -> list[InputResult | None]:
     """Wait for every ref; result i is file i's (input order, not completion order).  An actor is
     killed as soon as its last file is done: it holds its CPUs (or GPU) while it lives, and tasks
     still queued may need them."""
@@ -138,7 +153,7 @@ def _collect(ray, refs: dict[Any, int], owner: dict[Any, Any], args: list[str],
             try:
                 value = ray.get(ref)
                 out[i] = value[1] if isinstance(value, tuple) else value
-            except ray.exceptions.RayError as e:   # worker or actor died, object lost: one file's failure
+            except ray.exceptions.RayError as e:  # worker or actor died, object lost: one file's failure
                 out[i] = _crashed(args[i], e)
             if ref in owner:
                 actor = owner[ref]
@@ -150,24 +165,32 @@ def _collect(ray, refs: dict[Any, int], owner: dict[Any, Any], args: list[str],
 
 
 def _check_parts_visible(results: list[InputResult], settings: Settings, parts_dir: Path) -> None:
-    missing = [r.path for r in results if r.status == "ok" and r.clips
-               and not (parts_dir / f"{r.part}{PART_SUFFIX}").is_file()]
+    missing = [
+        r.path for r in results if r.status == "ok" and r.clips and not (parts_dir / f"{r.part}{PART_SUFFIX}").is_file()
+    ]
     if missing:
         raise RuntimeError(
             f"{len(missing)} part file(s) written by Ray workers are not visible from the driver under "
             f"{parts_dir} (first: {missing[0]}): on a cluster, the output folder must be on storage every "
-            "node shares (a shared filesystem path)")
+            "node shares (a shared filesystem path)"
+        )
 
 
-def run_inputs_ray(files: list[Path], settings: Settings, parts_dir: Path, address: str | None = None,
-                   progress: bool = True, num_cpus: int | None = None) -> list[InputResult]:
+def run_inputs_ray(
+    files: list[Path],
+    settings: Settings,
+    parts_dir: Path,
+    address: str | None = None,
+    progress: bool = True,
+    num_cpus: int | None = None,
+) -> list[InputResult]:
     """`local_pool.run_inputs` on Ray: one task per input (an actor pool for heavy adapters), results
     in input order.  Connects to `address` when given, else starts a local Ray with `num_cpus`;
     an already initialised Ray (the caller's) is used as it is.  Only a Ray started here is shut
     down here."""
     ray = _import_ray()
     args = [str(f) for f in files]
-    parts = str(Path(parts_dir).resolve())   # workers may run in another working directory
+    parts = str(Path(parts_dir).resolve())  # workers may run in another working directory
     started = False
     if not ray.is_initialized():
         if address:
@@ -192,17 +215,18 @@ def run_inputs_ray(files: list[Path], settings: Settings, parts_dir: Path, addre
             refs.update(actor_refs)
         if progress:
             from tqdm import tqdm
+
             bar = tqdm(total=len(args), desc="ingest (ray)", unit="file")
         results = _collect(ray, refs, owner, args, bar.update if bar else lambda: None)
     finally:
         if bar is not None:
             bar.close()
-        for actor in set(owner.values()):   # after an interrupt; killing a dead actor is a no-op
+        for actor in set(owner.values()):  # after an interrupt; killing a dead actor is a no-op
             ray.kill(actor)
         if started:
             ray.shutdown()
     lost = [args[i] for i, r in enumerate(results) if r is None]
-    if lost:   # every ref is waited for, so this is a bug here, never a file's fault
+    if lost:  # every ref is waited for, so this is a bug here, never a file's fault
         raise RuntimeError(f"no result for {len(lost)} input(s), first {lost[0]}")
     out = [r for r in results if r is not None]
     _check_parts_visible(out, settings, Path(parts))

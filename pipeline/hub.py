@@ -6,6 +6,7 @@ with their train/val/test splits (each ingest shard holds one split, see build.a
 listed, so a split with no clips is left out rather than pointing at nothing.  The card with
 plots stays in OUT/card/README.md (`animgan card`).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -32,8 +33,7 @@ def readme_text(out: Path) -> str:
         if s["rows"]:
             by_split.setdefault(s.get("split", "train"), []).append(s["path"])
     lines = ["---", "configs:"]
-    lines += _config("default", {k: by_split[k] for k in ("train", "val", "test") if k in by_split}
-                     or {"train": []})
+    lines += _config("default", {k: by_split[k] for k in ("train", "val", "test") if k in by_split} or {"train": []})
     staged = []
     for name in STAGE_CONFIGS:
         folder = out / name
@@ -43,24 +43,29 @@ def readme_text(out: Path) -> str:
                 lines += _config(name, {"train": paths})
                 staged.append(name)
     sp = m.get("split", {})
-    lines += ["---", "", "# animgan data set", "",
-              f"{m.get('totals', {}).get('clips', '?')} canonical motion clips (21-joint skeleton, local unit "
-              f"quaternions w, x, y, z; root position in metres; 5 fps; at most 300 frames), built by animgan "
-              f"(schema {m.get('schema_version')}).",
-              "",
-              f"- Splits: by `{sp.get('rule', '?')}`, {sp.get('groups', '?')} groups of takes, clips per split "
-              f"{sp.get('clips', {})}; no take, subject or near-duplicate set is in two splits.",
-              "- Configs: `default` (real clips, train/val/test)"
-              + "".join(f", `{n}`" for n in staged) + ".",
-              "- The skeleton (joint names, parents, offsets, conventions) is in each shard's schema metadata "
-              "`animgan_skeleton` and in `manifest.json`; provenance and failures in `report.json`.",
-              "- The card with plots: `card/README.md` (`animgan card OUT`).", ""]
+    lines += [
+        "---",
+        "",
+        "# animgan data set",
+        "",
+        f"{m.get('totals', {}).get('clips', '?')} canonical motion clips (21-joint skeleton, local unit "
+        f"quaternions w, x, y, z; root position in metres; 5 fps; at most 300 frames), built by animgan "
+        f"(schema {m.get('schema_version')}).",
+        "",
+        f"- Splits: by `{sp.get('rule', '?')}`, {sp.get('groups', '?')} groups of takes, clips per split "
+        f"{sp.get('clips', {})}; no take, subject or near-duplicate set is in two splits.",
+        "- Configs: `default` (real clips, train/val/test)" + "".join(f", `{n}`" for n in staged) + ".",
+        "- The skeleton (joint names, parents, offsets, conventions) is in each shard's schema metadata "
+        "`animgan_skeleton` and in `manifest.json`; provenance and failures in `report.json`.",
+        "- The card with plots: `card/README.md` (`animgan card OUT`).",
+        "",
+    ]
     return "\n".join(lines)
 
 
 def write_readme(out: Path) -> Path:
     path = Path(out) / README
     text = readme_text(out)
-    if not path.is_file() or path.read_text() != text:     # a no-op rebuild writes nothing
+    if not path.is_file() or path.read_text() != text:  # a no-op rebuild writes nothing
         atomic_write_bytes(path, text.encode())
     return path

@@ -7,6 +7,7 @@ An unchanged input is never read twice: its part is reused when its record is wh
 part's bytes hash to what the record says.  An input is hashed before and after it is read, and
 its inode, size and times are compared: a file rewritten during a build is refused, never cached.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -23,7 +24,8 @@ from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-from animgan.adapters.base import (Adapter, AdapterError, adapter_for, companions_of, is_file, printable, why_unread)
+
+from animgan.adapters.base import Adapter, AdapterError, adapter_for, companions_of, is_file, printable, why_unread
 from animgan.core.files import atomic_write_bytes, atomic_write_json, file_version, sha256_file
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
@@ -47,9 +49,9 @@ class Settings:
     up: str | None = None
     joint_map: str | None = None
     max_frames: int = clipops.MAX_FRAMES
-    fps: float = resample.TARGET_FPS      # the data set's rate (the method's 5 fps)
-    lifter: str | None = None            # 2D -> 3D lifting model for 2D keypoint files
-    body_model: str | None = None        # a user's SMPL-family model (.npz) for SMPL parameters
+    fps: float = resample.TARGET_FPS  # the data set's rate (the method's 5 fps)
+    lifter: str | None = None  # 2D -> 3D lifting model for 2D keypoint files
+    body_model: str | None = None  # a user's SMPL-family model (.npz) for SMPL parameters
     # adapter -> [[path, sha256 or None, size, mtime_ns], ...] of the files it depends on beyond
     # its input (models found through options or the environment): see resolve_dependencies
     deps: dict[str, list] = field(default_factory=dict)
@@ -59,8 +61,10 @@ class Settings:
     def key(self) -> str:
         """The settings every input shares (not the per-adapter dependencies, nor the roots: an
         input's own path is in its identity)."""
-        blob = json.dumps({**{k: v for k, v in asdict(self).items() if k not in ("deps", "roots")},
-                           "v": PIPELINE_VERSION}, sort_keys=True)
+        blob = json.dumps(
+            {**{k: v for k, v in asdict(self).items() if k not in ("deps", "roots")}, "v": PIPELINE_VERSION},
+            sort_keys=True,
+        )
         for f in (self.joint_map, self.lifter):
             if f:
                 blob += _sha256_of_version(f)
@@ -125,13 +129,13 @@ class InputResult:
     path: str
     sha256: str
     adapter: str
-    status: str                      # "ok", "failed", "duplicate"
+    status: str  # "ok", "failed", "duplicate"
     clips: int = 0
     frames: int = 0
     source_frames: int = 0
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
-    part: str | None = None          # the cached part's file stem under OUT/.parts/
+    part: str | None = None  # the cached part's file stem under OUT/.parts/
 
 
 def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path], list[InputResult]]:
@@ -148,7 +152,9 @@ def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path], li
         try:
             st = os.stat(p)
         except OSError as e:
-            bad.append(_refused(p, "no such file or folder" if e.errno == errno.ENOENT else f"cannot open: {e.strerror}"))
+            bad.append(
+                _refused(p, "no such file or folder" if e.errno == errno.ENOENT else f"cannot open: {e.strerror}")
+            )
             continue
         if stat.S_ISDIR(st.st_mode):
             for f in _walk(p):
@@ -190,13 +196,17 @@ def _walk(root: Path) -> Iterator[Path]:
                 if stat.S_ISREG(os.stat(f).st_mode):
                     out.append(f)
             except OSError:
-                continue   # a dangling link
+                continue  # a dangling link
     return iter(sorted(out))
 
 
 def _file_kind(mode: int) -> str:
-    for test, name in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device")):
+    for test, name in (
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+    ):
         if test(mode):
             return name
     return "not a file"
@@ -253,6 +263,7 @@ def _cached(stem: str, parts_dir: Path, content: str, path: str) -> InputResult 
 @dataclass(frozen=True)
 class Located:
     """Where an input's cached part is: its content hash, the path its rows carry, the part's stem."""
+
     content: str
     ident: str
     portable: str
@@ -307,18 +318,27 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
             result.source_frames += len(take.times)
             result.warnings += take.warnings
             if take.provenance.source_sha256 != content:
-                raise AdapterError(shown, "changed while it was being read (its content hash moved during the "
-                                          "read); it is not used this time: rerun the build")
+                raise AdapterError(
+                    shown,
+                    "changed while it was being read (its content hash moved during the "
+                    "read); it is not used this time: rerun the build",
+                )
             take.provenance.source_path = portable
             try:
                 clips += clipops.take_to_clips(take, max_frames=settings.max_frames, fps=settings.fps)
             except (clipops.ClipError, RetargetError) as e:
                 raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
-        if (identify(path_p, adapter, portable) != (content, ident) or file_stamps(path_p, adapter) != before
-                or _deps_moved(settings, adapter)):
-            raise AdapterError(shown, "changed while it was being read (it, a sidecar beside it or a model "
-                                      "it uses was rewritten during the build); it is not used this time: "
-                                      "rerun the build")
+        if (
+            identify(path_p, adapter, portable) != (content, ident)
+            or file_stamps(path_p, adapter) != before
+            or _deps_moved(settings, adapter)
+        ):
+            raise AdapterError(
+                shown,
+                "changed while it was being read (it, a sidecar beside it or a model "
+                "it uses was rewritten during the build); it is not used this time: "
+                "rerun the build",
+            )
         table = clips_to_table(clips)
         problems = validate_table(table, settings.fps, settings.max_frames)
         if problems:
@@ -335,13 +355,14 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     except MemoryError:
         result.status, keep_record = "failed", False
         result.error = f"{shown}: out of memory reading this file" + (
-            f" (over its bound of {MEMORY_BOUND[0] / 2**20:.0f} MB; --max-memory sets it)" if MEMORY_BOUND[0] else "")
+            f" (over its bound of {MEMORY_BOUND[0] / 2**20:.0f} MB; --max-memory sets it)" if MEMORY_BOUND[0] else ""
+        )
     except FileNotFoundError as e:
         result.status, keep_record = "failed", False
         result.error = f"{shown}: disappeared while it was being read ({e.strerror}); rerun the build"
     except OSError as e:
         if e.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):
-            raise     # the output's trouble, not this file's: the build stops and says so
+            raise  # the output's trouble, not this file's: the build stops and says so
         result.status, keep_record = "failed", False
         result.error = f"{shown}: cannot read: {e.strerror or e}"
     except Exception as e:  # a bug must not stop the build: report it against the file

@@ -33,6 +33,7 @@ Model: VideoPose3D-like but tiny - the flattened window through a linear layer a
 blocks (ReLU, dropout), 25 x 3 out; trained with MPJPE loss (Adam), exported to ONNX, and run
 through onnxruntime (`Lifter`), so the adapter needs no torch.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,37 +44,56 @@ from pathlib import Path
 
 import numpy as np
 
+from animgan.adapters.lifter import Lifter
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_path
-from animgan.adapters.lifter import Lifter
-from animgan.ops.pose2d import (FACE_OFFSETS, FPS, HIP_L, HIP_R, INPUT_NAME, JOINT_OF, KP, MIRROR_KP,
-                                 MIRROR_POINTS, NECK, NEVER_DROPPED, N_KP, N_OUT, OUTPUT_NAME, OUTPUT_POINTS, UP, normalise_2d, windows)
+from animgan.ops.pose2d import (
+    FACE_OFFSETS,
+    FPS,
+    HIP_L,
+    HIP_R,
+    INPUT_NAME,
+    JOINT_OF,
+    KP,
+    MIRROR_KP,
+    MIRROR_POINTS,
+    N_KP,
+    N_OUT,
+    NECK,
+    NEVER_DROPPED,
+    OUTPUT_NAME,
+    OUTPUT_POINTS,
+    UP,
+    normalise_2d,
+    windows,
+)
+
 
 @dataclass
 class LifterConfig:
-    window: int = 9               # frames at 5 fps: 1.6 s of context
+    window: int = 9  # frames at 5 fps: 1.6 s of context
     hidden: int = 512
     blocks: int = 2
     dropout: float = 0.25
     lr: float = 1e-3
     epochs: int = 40
     batch_size: int = 512
-    cameras_per_frame: int = 1    # fresh random cameras every epoch
-    mirror: bool = True           # also train on every clip mirrored left-right
-    max_noise: float = 0.03       # 2D noise sigma, fraction of the torso length
+    cameras_per_frame: int = 1  # fresh random cameras every epoch
+    mirror: bool = True  # also train on every clip mirrored left-right
+    max_noise: float = 0.03  # 2D noise sigma, fraction of the torso length
     max_dropout: float = 0.15
     seed: int = 0
 
 
 @dataclass
 class LifterReport:
-    train_frames: int             # frames of the train-split clips (each also seen mirrored)
+    train_frames: int  # frames of the train-split clips (each also seen mirrored)
     eval_frames: int
-    mpjpe_mm: float               # held-out clips and cameras, half the training's maximum noise and dropout
-    mpjpe_clean_mm: float         # held-out clips and cameras, exact 2D
-    mpjpe_joints_mm: float        # the 20 non-root canonical joints only (no end sites), noisy input
-    pa_mpjpe_mm: float            # after a rigid (rotation) Procrustes fit per frame, noisy input
-    mpjpe_median_mm: float        # per-frame MPJPE distribution, noisy input
+    mpjpe_mm: float  # held-out clips and cameras, half the training's maximum noise and dropout
+    mpjpe_clean_mm: float  # held-out clips and cameras, exact 2D
+    mpjpe_joints_mm: float  # the 20 non-root canonical joints only (no end sites), noisy input
+    pa_mpjpe_mm: float  # after a rigid (rotation) Procrustes fit per frame, noisy input
+    mpjpe_median_mm: float  # per-frame MPJPE distribution, noisy input
     mpjpe_p90_mm: float
     seconds: float
     config: dict = field(default_factory=dict)
@@ -84,12 +104,14 @@ class LifterReport:
 def clip_points(rotations: np.ndarray, root_position: np.ndarray) -> np.ndarray:
     """A clip's 26 canonical points (T, 26, 3): joints then end sites."""
     from animgan.ops import kinematics
+
     return kinematics.forward_kinematics(rotations, root_position, with_end_sites=True)
 
 
 def coco18_from_points(points: np.ndarray, rotations: np.ndarray) -> np.ndarray:
     """(..., 26, 3) canonical points and (..., 21, 4) local rotations -> (..., 18, 3) COCO-18 in 3D."""
     from animgan.ops import kinematics
+
     lead = points.shape[:-2]
     g_head = kinematics.global_rotations(rotations.reshape(-1, sk.N_JOINTS, 4))[:, sk.INDEX["Head"]]
     g_head = g_head.reshape(lead + (3, 3))
@@ -119,9 +141,10 @@ def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
 @dataclass
 class Cameras:
     """N pinhole cameras: world -> camera rotation (rows: x right, y down, z forward), centre, focal."""
-    rotation: np.ndarray      # (N, 3, 3)
-    centre: np.ndarray        # (N, 3)
-    focal: np.ndarray         # (N,) pixels, for an image 1000 px wide
+
+    rotation: np.ndarray  # (N, 3, 3)
+    centre: np.ndarray  # (N, 3)
+    focal: np.ndarray  # (N,) pixels, for an image 1000 px wide
 
     def project(self, p: np.ndarray) -> np.ndarray:
         """World points (N, ..., 3) -> pixels (N, ..., 2), perspective."""
@@ -154,9 +177,11 @@ def random_cameras(target: np.ndarray, rng: np.random.Generator) -> Cameras:
     right = _unit(np.cross(fwd, UP))
     down = np.cross(fwd, right)
     base = np.stack([right, down, fwd], axis=1)
-    jitter = (_axis_rotation(2, np.radians(rng.uniform(-5, 5, n)))
-              @ _axis_rotation(0, np.radians(rng.uniform(-10, 10, n)))
-              @ _axis_rotation(1, np.radians(rng.uniform(-10, 10, n))))
+    jitter = (
+        _axis_rotation(2, np.radians(rng.uniform(-5, 5, n)))
+        @ _axis_rotation(0, np.radians(rng.uniform(-10, 10, n)))
+        @ _axis_rotation(1, np.radians(rng.uniform(-10, 10, n)))
+    )
     return Cameras(rotation=jitter @ base, centre=centre, focal=500.0 / np.tan(fov / 2))
 
 
@@ -164,9 +189,10 @@ def random_cameras(target: np.ndarray, rng: np.random.Generator) -> Cameras:
 @dataclass
 class LiftingData:
     """Every frame of a set of clips: 3D points, COCO-18 in 3D, and window indices."""
-    points: np.ndarray        # (F, 26, 3)
-    coco: np.ndarray          # (F, 18, 3)
-    index: np.ndarray         # (F, W) global frame indices of each frame's window
+
+    points: np.ndarray  # (F, 26, 3)
+    coco: np.ndarray  # (F, 18, 3)
+    index: np.ndarray  # (F, W) global frame indices of each frame's window
 
 
 def lifting_data(clips: list, window: int, mirror: bool = False) -> LiftingData:
@@ -176,7 +202,7 @@ def lifting_data(clips: list, window: int, mirror: bool = False) -> LiftingData:
     for c in clips:
         p = clip_points(c.rotations, c.root_position)
         k = coco18_from_points(p, c.rotations)
-        for pp, kk in ((p, k), (p[:, MIRROR_POINTS] * flip, k[:, MIRROR_KP] * flip))[:1 + mirror]:
+        for pp, kk in ((p, k), (p[:, MIRROR_POINTS] * flip, k[:, MIRROR_KP] * flip))[: 1 + mirror]:
             pts.append(pp)
             coco.append(kk)
             idx.append(windows(len(pp), window) + offset)
@@ -186,14 +212,15 @@ def lifting_data(clips: list, window: int, mirror: bool = False) -> LiftingData:
     return LiftingData(np.concatenate(pts), np.concatenate(coco), np.concatenate(idx))
 
 
-def make_samples(data: LiftingData, rng: np.random.Generator, noise: float | None, dropout: float | None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def make_samples(
+    data: LiftingData, rng: np.random.Generator, noise: float | None, dropout: float | None
+) -> tuple[np.ndarray, np.ndarray]:
     """One random camera per window -> (inputs (F, W, 56), targets (F, 25, 3)).  `noise` and
     `dropout` are maxima (each window draws its own level up to them); None or 0 = exact."""
     centre = data.index[:, data.index.shape[1] // 2]
     hips = data.points[centre, 0]
     cams = random_cameras(hips, rng)
-    kp3 = data.coco[data.index]                                              # (F, W, 18, 3)
+    kp3 = data.coco[data.index]  # (F, W, 18, 3)
     uv = cams.project(kp3)
     n, w = uv.shape[:2]
     conf = np.ones((n, w, N_KP))
@@ -217,6 +244,7 @@ def make_samples(data: LiftingData, rng: np.random.Generator, noise: float | Non
 def load_clips(shards_dirs: list[str | Path]) -> list:
     from animgan.pipeline.rows import table_to_clips
     from animgan.schemas import manifest as mf
+
     clips = []
     for d in shards_dirs:
         clips += table_to_clips(mf.read_table(Path(d)))
@@ -233,8 +261,14 @@ def _torch_model(cfg: LifterConfig):
     class Block(nn.Module):
         def __init__(self):
             super().__init__()
-            self.f = nn.Sequential(nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(), nn.Dropout(cfg.dropout),
-                                   nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(), nn.Dropout(cfg.dropout))
+            self.f = nn.Sequential(
+                nn.Linear(cfg.hidden, cfg.hidden),
+                nn.ReLU(),
+                nn.Dropout(cfg.dropout),
+                nn.Linear(cfg.hidden, cfg.hidden),
+                nn.ReLU(),
+                nn.Dropout(cfg.dropout),
+            )
 
         def forward(self, x):
             return x + self.f(x)
@@ -265,13 +299,20 @@ def procrustes_rotation_error(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
     u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(u @ vt))
     u[:, :, -1] *= d[:, None]
-    r = u @ vt                                       # pred @ r ~ true
+    r = u @ vt  # pred @ r ~ true
     return mpjpe(np.einsum("nki,nij->nkj", pred, r), true)
 
 
-def train_lifter(shards_dirs: list[str | Path], out_path: str | Path, epochs: int | None = None, seed: int = 0,
-                 cfg: LifterConfig | None = None, progress: bool = False, clips: list | None = None,
-                 max_eval_frames: int = 20000) -> LifterReport:
+def train_lifter(
+    shards_dirs: list[str | Path],
+    out_path: str | Path,
+    epochs: int | None = None,
+    seed: int = 0,
+    cfg: LifterConfig | None = None,
+    progress: bool = False,
+    clips: list | None = None,
+    max_eval_frames: int = 20000,
+) -> LifterReport:
     """Train on the train split of the clips in `shards_dirs`, export ONNX to `out_path` (a JSON
     report beside it), evaluate on the val+test clips with held-out cameras."""
     import torch
@@ -282,10 +323,10 @@ def train_lifter(shards_dirs: list[str | Path], out_path: str | Path, epochs: in
     cfg.seed = seed
     t0 = time.time()
     torch.manual_seed(seed)
-    torch.set_num_threads(1)     # small model; two threads on a busy 2-core machine were 10x slower
+    torch.set_num_threads(1)  # small model; two threads on a busy 2-core machine were 10x slower
     clips = clips if clips is not None else load_clips(shards_dirs)
     train_clips = [c for c in clips if c.split == "train"]
-    eval_clips = [c for c in clips if c.split != "train"] or train_clips[-max(1, len(train_clips) // 10):]
+    eval_clips = [c for c in clips if c.split != "train"] or train_clips[-max(1, len(train_clips) // 10) :]
     if not train_clips:
         raise ValueError("no training clips in " + ", ".join(map(str, shards_dirs)))
     train = lifting_data(train_clips, cfg.window, mirror=cfg.mirror)
@@ -297,6 +338,7 @@ def train_lifter(shards_dirs: list[str | Path], out_path: str | Path, epochs: in
     it = range(cfg.epochs)
     if progress:
         from tqdm import tqdm
+
         it = tqdm(it, desc="lifter", unit="epoch")
     for _ in it:
         model.train()
@@ -304,7 +346,7 @@ def train_lifter(shards_dirs: list[str | Path], out_path: str | Path, epochs: in
         x, y = torch.from_numpy(np.concatenate(xs)), torch.from_numpy(np.concatenate(ys))
         perm = torch.from_numpy(rng.permutation(len(x)))
         for i in range(0, len(x), cfg.batch_size):
-            b = perm[i:i + cfg.batch_size]
+            b = perm[i : i + cfg.batch_size]
             loss = (model(x[b]) - y[b]).norm(dim=-1).mean()
             opt.zero_grad()
             loss.backward()
@@ -325,12 +367,17 @@ def train_lifter(shards_dirs: list[str | Path], out_path: str | Path, epochs: in
     joints = slice(0, sk.N_JOINTS - 1)
     en = mpjpe(pn, yn) * 1000
     report = LifterReport(
-        train_frames=int(sum(c.n_frames for c in train_clips)), eval_frames=int(len(held.index)),
-        mpjpe_mm=float(en.mean()), mpjpe_clean_mm=float(mpjpe(pc, yc).mean() * 1000),
-        mpjpe_median_mm=float(np.median(en)), mpjpe_p90_mm=float(np.percentile(en, 90)),
+        train_frames=int(sum(c.n_frames for c in train_clips)),
+        eval_frames=int(len(held.index)),
+        mpjpe_mm=float(en.mean()),
+        mpjpe_clean_mm=float(mpjpe(pc, yc).mean() * 1000),
+        mpjpe_median_mm=float(np.median(en)),
+        mpjpe_p90_mm=float(np.percentile(en, 90)),
         mpjpe_joints_mm=float(mpjpe(pn[:, joints], yn[:, joints]).mean() * 1000),
         pa_mpjpe_mm=float(procrustes_rotation_error(pn, yn).mean() * 1000),
-        seconds=round(time.time() - t0, 2), config=asdict(cfg))
+        seconds=round(time.time() - t0, 2),
+        config=asdict(cfg),
+    )
     out_path.with_suffix(".json").write_text(json.dumps(asdict(report), indent=2))
     return report
 
@@ -342,12 +389,26 @@ def export_onnx(model, cfg: LifterConfig, path: Path) -> None:
 
     path.parent.mkdir(parents=True, exist_ok=True)
     dummy = torch.zeros(2, cfg.window, N_KP * 3 + 2)
-    with atomic_path(path) as tmp:     # the exporter and onnx.save take a file name
-        torch.onnx.export(model, (dummy,), str(tmp), input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-                          dynamic_axes={INPUT_NAME: {0: "n"}, OUTPUT_NAME: {0: "n"}}, opset_version=17, dynamo=False)
+    with atomic_path(path) as tmp:  # the exporter and onnx.save take a file name
+        torch.onnx.export(
+            model,
+            (dummy,),
+            str(tmp),
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            dynamic_axes={INPUT_NAME: {0: "n"}, OUTPUT_NAME: {0: "n"}},
+            opset_version=17,
+            dynamo=False,
+        )
         m = onnx.load(str(tmp))
-        meta = {"animgan": "lifter", "window": str(cfg.window), "fps": str(FPS), "input_layout": "coco18",
-                "output_points": ",".join(OUTPUT_POINTS), "output_frame": "upright camera: X right, Y up, Z to camera"}
+        meta = {
+            "animgan": "lifter",
+            "window": str(cfg.window),
+            "fps": str(FPS),
+            "input_layout": "coco18",
+            "output_points": ",".join(OUTPUT_POINTS),
+            "output_frame": "upright camera: X right, Y up, Z to camera",
+        }
         for k, v in meta.items():
             m.metadata_props.add(key=k, value=v)
         onnx.save(m, str(tmp))
@@ -355,8 +416,9 @@ def export_onnx(model, cfg: LifterConfig, path: Path) -> None:
 
 # ------------------------------------------------------------------------------ CLI
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m animgan.pipeline.lifting",
-                                 description="Train the 2D -> 3D keypoint lifter on built shards.")
+    ap = argparse.ArgumentParser(
+        prog="python -m animgan.pipeline.lifting", description="Train the 2D -> 3D keypoint lifter on built shards."
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train", help="train on the clips of one or more built data sets")
     t.add_argument("shards", nargs="+", help="output folders of `animgan build`")

@@ -5,6 +5,7 @@ against that file and the build goes on.  A dead worker's input is tried once mo
 reported, since a kill may have come from memory the other workers held.  Ctrl-C stops the pool
 in order (BuildInterrupted): queued inputs are cancelled, the parts already written are kept.
 """
+
 from __future__ import annotations
 
 import multiprocessing
@@ -16,6 +17,7 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 
 from pebble import ProcessExpired, ProcessPool
+
 from animgan.adapters.base import adapter_for, memory_bound, printable
 from animgan.pipeline import ingest
 from animgan.pipeline.ingest import InputResult, Settings, process_input
@@ -25,7 +27,6 @@ from animgan.pipeline.ingest import InputResult, Settings, process_input
 TIMEOUT_BASE_S = 600.0
 TIMEOUT_PER_MB_S = 20.0
 CRASH_RETRIES = 1
-
 
 
 def _worker_init(environ: dict[str, str]) -> None:
@@ -42,6 +43,7 @@ def _worker_init(environ: dict[str, str]) -> None:
     import scipy.signal  # noqa: F401  (ops.clips imports it lazily)
 
     from animgan.adapters.base import adapters
+
     adapters()
     a = np.ones((256, 256))
     a @ a
@@ -71,8 +73,9 @@ def _vm_data() -> int | None:
     return None
 
 
-def bounded(work: Callable[[str, Settings, str], InputResult], limit: int, path: str, settings: Settings,
-            parts_dir: str) -> InputResult:
+def bounded(
+    work: Callable[[str, Settings, str], InputResult], limit: int, path: str, settings: Settings, parts_dir: str
+) -> InputResult:
     """`work` under a data-segment limit of `limit` bytes above what the worker holds now
     (RLIMIT_DATA: heap and private writable mappings, not code or shared libraries), so an
     allocation past it fails as MemoryError in this input alone.  Linux; elsewhere unbounded."""
@@ -100,6 +103,7 @@ def _progress(it, total, desc, enabled):
     if not enabled:
         return it
     from tqdm import tqdm
+
     return tqdm(it, total=total, desc=desc, unit="file")
 
 
@@ -118,8 +122,9 @@ def _lost(path: str, why: str) -> InputResult:
     """An input whose worker gave no result: a failure against the file (not cached in the parts,
     so the next build tries it again, perhaps with a longer --timeout)."""
     adapter = adapter_for(Path(path))
-    return InputResult(printable(path), "", adapter.name if adapter else "?", "failed",
-                       error=f"{printable(path)}: {why}")
+    return InputResult(
+        printable(path), "", adapter.name if adapter else "?", "failed", error=f"{printable(path)}: {why}"
+    )
 
 
 def _death(e: ProcessExpired) -> str:
@@ -132,8 +137,9 @@ def _death(e: ProcessExpired) -> str:
         how = f"killed by {name}" + (" (out of memory?)" if -code == signal.SIGKILL else "")
     else:
         how = f"exit code {code}"
-    return (f"the worker reading this file died ({how}), {CRASH_RETRIES + 1} times; a native crash in a "
-            "reader, or memory")
+    return (
+        f"the worker reading this file died ({how}), {CRASH_RETRIES + 1} times; a native crash in a reader, or memory"
+    )
 
 
 class BuildInterrupted(KeyboardInterrupt):
@@ -144,13 +150,19 @@ class BuildInterrupted(KeyboardInterrupt):
         self.done, self.total = done, total
 
 
-INTERRUPT_GRACE_S = 3.0    # running inputs get this long to finish after Ctrl-C, then are killed
+INTERRUPT_GRACE_S = 3.0  # running inputs get this long to finish after Ctrl-C, then are killed
 
 
-def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: int,
-               progress: bool, timeout_s: float | None = None,
-               work: Callable[[str, Settings, str], InputResult] = process_input,
-               max_memory_mb: float | None = None) -> list[InputResult]:
+def run_inputs(
+    files: list[Path],
+    settings: Settings,
+    parts_dir: Path,
+    workers: int,
+    progress: bool,
+    timeout_s: float | None = None,
+    work: Callable[[str, Settings, str], InputResult] = process_input,
+    max_memory_mb: float | None = None,
+) -> list[InputResult]:
     """Every input through `work` (process_input), in worker processes (`workers` = 0: in this
     process, for debugging: no time limit, memory bound or crash isolation).  Results in input
     order.  Ctrl-C cancels what has not started, gives running inputs INTERRUPT_GRACE_S to finish
@@ -168,11 +180,14 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
         return done
     # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch) can
     # leave a child holding a dead thread's lock; the workers then die (seen with Ray).
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+    ctx = multiprocessing.get_context(
+        "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    )
     results: list[InputResult | None] = [None] * len(args)
     bar = _progress(None, len(args), "ingest", progress) if progress else None
-    pool = ProcessPool(max_workers=min(workers, len(args)), context=ctx, initializer=_worker_init,
-                       initargs=(dict(os.environ),))
+    pool = ProcessPool(
+        max_workers=min(workers, len(args)), context=ctx, initializer=_worker_init, initargs=(dict(os.environ),)
+    )
 
     def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
         limit = input_timeout(args[k], timeout_s)
@@ -184,8 +199,10 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
             results[k] = fut.result()
         except FutureTimeout:
             limit = input_timeout(args[k], timeout_s)
-            results[k] = _lost(args[k], f"no result after {limit:.0f} s: the reader hung or is too "
-                                        "slow (--timeout sets the limit per input)")
+            results[k] = _lost(
+                args[k],
+                f"no result after {limit:.0f} s: the reader hung or is too slow (--timeout sets the limit per input)",
+            )
         except ProcessExpired as e:
             if attempt < CRASH_RETRIES:
                 nf, key = submit(k, attempt + 1)
@@ -211,8 +228,8 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
         if bar is not None:
             bar.close()
         if finished:
-            pool.close()     # no work left: let every worker exit (stopping one still starting up
-        else:                # makes it print a traceback: its semaphores are already gone)
+            pool.close()  # no work left: let every worker exit (stopping one still starting up
+        else:  # makes it print a traceback: its semaphores are already gone)
             pool.stop()
         pool.join()
     return results  # type: ignore[return-value]
@@ -221,11 +238,11 @@ def run_inputs(files: list[Path], settings: Settings, parts_dir: Path, workers: 
 def _wind_down(pool: ProcessPool, pending: dict[Future, tuple[int, int]], results: list) -> None:
     """After Ctrl-C: cancel queued inputs, let running ones finish within the grace time."""
     for fut in pending:
-        fut.cancel()              # a queued input never starts; a running one is not cancelled
+        fut.cancel()  # a queued input never starts; a running one is not cancelled
     running = [f for f in pending if not f.cancelled()]
     try:
         finished, _ = wait(running, timeout=INTERRUPT_GRACE_S)
-    except KeyboardInterrupt:     # a second Ctrl-C: no grace
+    except KeyboardInterrupt:  # a second Ctrl-C: no grace
         finished = set()
     for fut in finished:
         k, _ = pending[fut]

@@ -30,6 +30,7 @@ ST-NBNN with NBNN and a 1-NN baseline;
 `python -m animgan.pipeline.main_joints --shards OUT --label-field label|style [--cv 5]
 [--model M.npz --out MJ.parquet]` runs them and stores per-clip main joints.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,13 +56,13 @@ FORMAT_VERSION = 1
 
 @dataclass(frozen=True)
 class Config:
-    snippet_len: int = 10          # L (nbnn.cpp RANGE_ACTION_SNIPPET)
-    n_stages: int = 15             # N (nbnn.cpp NUM_STAGES)
-    penalty: float = 1.0           # liblinear -c and the QP's C (demo.m `penalty`)
-    lam: float = 1.0               # the QP's L (demo.m `Lamdas`)
-    pos_weight: float = 10.0       # weight of the positive class (demo.m `weight`)
-    rounds: int = 1                # u/v alternations (stm_train.m T = 1)
-    top_k: int = 5                 # main joints per clip
+    snippet_len: int = 10  # L (nbnn.cpp RANGE_ACTION_SNIPPET)
+    n_stages: int = 15  # N (nbnn.cpp NUM_STAGES)
+    penalty: float = 1.0  # liblinear -c and the QP's C (demo.m `penalty`)
+    lam: float = 1.0  # the QP's L (demo.m `Lamdas`)
+    pos_weight: float = 10.0  # weight of the positive class (demo.m `weight`)
+    rounds: int = 1  # u/v alternations (stm_train.m T = 1)
+    top_k: int = 5  # main joints per clip
     threshold: float | None = None  # if set: main joints = normalised weight >= threshold
     svm_tol: float = 1e-4
     svm_max_iter: int = 5000
@@ -70,13 +71,14 @@ class Config:
 @dataclass
 class Model:
     """A fitted ST-NBNN: plain numpy arrays (NBNN is non-parametric, so the references are kept)."""
-    classes: np.ndarray            # (C,) str
-    refs: np.ndarray               # (R, D) float32: every training snippet
-    ref_class: np.ndarray          # (R,) int32 index into classes
-    u: np.ndarray                  # (C, D) spatial weights
-    v: np.ndarray                  # (C, N) temporal-stage weights (>= 0, sum N)
-    b: np.ndarray                  # (C,) bias of the temporal step
-    joint_weights: np.ndarray      # (C, 21) per-class joint importance (>= 0, sum 1)
+
+    classes: np.ndarray  # (C,) str
+    refs: np.ndarray  # (R, D) float32: every training snippet
+    ref_class: np.ndarray  # (R,) int32 index into classes
+    u: np.ndarray  # (C, D) spatial weights
+    v: np.ndarray  # (C, N) temporal-stage weights (>= 0, sum N)
+    b: np.ndarray  # (C,) bias of the temporal step
+    joint_weights: np.ndarray  # (C, 21) per-class joint importance (>= 0, sum 1)
     config: Config
 
     def save(self, path: str | Path) -> None:
@@ -99,13 +101,19 @@ class Model:
             kw = {f.name: z[f.name] for f in fields(cls) if f.name != "config"}
         model = cls(config=Config(**meta["config"]), **kw)
         n_cls, d = len(model.classes), 2 * model.config.snippet_len * J * 3
-        if (model.refs.shape[1:] != (d,) or model.u.shape != (n_cls, d) or len(model.ref_class) != len(model.refs)
-                or model.v.shape != (n_cls, model.config.n_stages) or model.joint_weights.shape != (n_cls, J)):
+        if (
+            model.refs.shape[1:] != (d,)
+            or model.u.shape != (n_cls, d)
+            or len(model.ref_class) != len(model.refs)
+            or model.v.shape != (n_cls, model.config.n_stages)
+            or model.joint_weights.shape != (n_cls, J)
+        ):
             raise ValueError(f"{path}: array shapes do not fit the model's configuration")
         return model
 
 
 # ----------------------------------------------------------------------------------------- descriptors
+
 
 def hips_relative_positions(clip: Clip) -> np.ndarray:
     """(T, 21, 3) joint positions from forward kinematics, minus the hips of the same frame
@@ -134,8 +142,8 @@ def snippets(p: np.ndarray, snippet_len: int, starts: np.ndarray | None = None) 
     p = pad_frames(np.asarray(p, dtype=np.float64), snippet_len)
     flat = p.reshape(len(p), -1)
     vel = np.zeros_like(flat)
-    vel[:-1] = flat[1:] - flat[:-1]      # nbnn.cpp: 0 for the last frame of the clip
-    win_p = np.lib.stride_tricks.sliding_window_view(flat, snippet_len, axis=0)   # (F-L+1, J*3, L)
+    vel[:-1] = flat[1:] - flat[:-1]  # nbnn.cpp: 0 for the last frame of the clip
+    win_p = np.lib.stride_tricks.sliding_window_view(flat, snippet_len, axis=0)  # (F-L+1, J*3, L)
     win_v = np.lib.stride_tricks.sliding_window_view(vel, snippet_len, axis=0)
     if starts is not None:
         win_p, win_v = win_p[starts], win_v[starts]
@@ -154,8 +162,9 @@ def stage_starts(n_frames: int, snippet_len: int, n_stages: int) -> np.ndarray:
 
 def stage_snippets(positions: Sequence[np.ndarray], cfg: Config) -> np.ndarray:
     """(n_clips, N, D) stage descriptors."""
-    return np.stack([snippets(p, cfg.snippet_len, stage_starts(len(p), cfg.snippet_len, cfg.n_stages))
-                     for p in positions])
+    return np.stack(
+        [snippets(p, cfg.snippet_len, stage_starts(len(p), cfg.snippet_len, cfg.n_stages)) for p in positions]
+    )
 
 
 def joint_of_dim(snippet_len: int) -> np.ndarray:
@@ -166,8 +175,10 @@ def joint_of_dim(snippet_len: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------- distances
 
-def _nearest(refs: np.ndarray, ref_group: np.ndarray, queries: np.ndarray,
-             query_group: np.ndarray | None) -> np.ndarray:
+
+def _nearest(
+    refs: np.ndarray, ref_group: np.ndarray, queries: np.ndarray, query_group: np.ndarray | None
+) -> np.ndarray:
     """Index (into refs) of each query's exact nearest reference, skipping references of the
     query's own group.  Exact brute-force search: a k-d tree gives no speed-up in D ~ 1260 and
     scikit-learn's 'auto' picks brute force there anyway; eps 0 as in the demo."""
@@ -189,8 +200,14 @@ def _nearest(refs: np.ndarray, ref_group: np.ndarray, queries: np.ndarray,
     return idx[np.arange(len(idx)), ok.argmax(axis=1)]
 
 
-def stage_neighbours(model_refs: np.ndarray, ref_class: np.ndarray, ref_group: np.ndarray | None,
-                     stages: np.ndarray, groups: np.ndarray | None, n_classes: int) -> np.ndarray:
+def stage_neighbours(
+    model_refs: np.ndarray,
+    ref_class: np.ndarray,
+    ref_group: np.ndarray | None,
+    stages: np.ndarray,
+    groups: np.ndarray | None,
+    n_classes: int,
+) -> np.ndarray:
     """(n, C, N) index of the nearest reference of class c to stage s of clip i."""
     n, n_st, d = stages.shape
     q = stages.reshape(-1, d)
@@ -225,10 +242,19 @@ def sample_means(dist: np.ndarray, n_dims: int) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------- learning
 
+
 def _svm_u(features: np.ndarray, y: np.ndarray, cfg: Config) -> np.ndarray:
     """liblinear `-s 2 -c C -w1 weight -w-1 1`, no bias (learn_weight.m)."""
-    svm = LinearSVC(C=cfg.penalty, loss="squared_hinge", penalty="l2", dual=False, fit_intercept=False,
-                    class_weight={1: cfg.pos_weight, -1: 1.0}, tol=cfg.svm_tol, max_iter=cfg.svm_max_iter)
+    svm = LinearSVC(
+        C=cfg.penalty,
+        loss="squared_hinge",
+        penalty="l2",
+        dual=False,
+        fit_intercept=False,
+        class_weight={1: cfg.pos_weight, -1: 1.0},
+        tol=cfg.svm_tol,
+        max_iter=cfg.svm_max_iter,
+    )
     svm.fit(features, y)
     return svm.coef_[0].astype(np.float64)
 
@@ -246,10 +272,16 @@ def _qp_v(features: np.ndarray, y: np.ndarray, cfg: Config) -> tuple[np.ndarray,
         return 0.5 * v @ v + ci @ (r * r), np.concatenate([v + features.T @ g_r, [g_r.sum()]])
 
     z0 = np.concatenate([np.ones(n_st), [0.0]])
-    cons = {"type": "eq", "fun": lambda z: z[:-1].sum() - n_st,
-            "jac": lambda z: np.concatenate([np.ones(n_st), [0.0]])}
-    res = minimize(f, z0, jac=True, method="SLSQP", bounds=[(0, None)] * n_st + [(None, None)],
-                   constraints=[cons], options={"maxiter": 500, "ftol": 1e-10})
+    cons = {"type": "eq", "fun": lambda z: z[:-1].sum() - n_st, "jac": lambda z: np.concatenate([np.ones(n_st), [0.0]])}
+    res = minimize(
+        f,
+        z0,
+        jac=True,
+        method="SLSQP",
+        bounds=[(0, None)] * n_st + [(None, None)],
+        constraints=[cons],
+        options={"maxiter": 500, "ftol": 1e-10},
+    )
     v = np.clip(res.x[:-1], 0, None)
     v *= n_st / v.sum() if v.sum() > 0 else 1.0
     return v, float(res.x[-1])
@@ -282,8 +314,12 @@ def joint_importance(contrib: np.ndarray, positive: np.ndarray) -> np.ndarray:
     return w / tot if tot > 0 else np.where(np.arange(J) > 0, 1.0 / (J - 1), 0.0)
 
 
-def fit(train_clips: Sequence[Clip], labels: Sequence[str], config: Config | None = None,
-        groups: Sequence[str] | None = None) -> Model:
+def fit(
+    train_clips: Sequence[Clip],
+    labels: Sequence[str],
+    config: Config | None = None,
+    groups: Sequence[str] | None = None,
+) -> Model:
     """Fit ST-NBNN.  `groups` (e.g. take ids) are left out together when a training clip's own
     matrix is built; default: each clip is its own group (the demo's leave-one-video-out)."""
     cfg = config or Config()
@@ -296,8 +332,9 @@ def fit(train_clips: Sequence[Clip], labels: Sequence[str], config: Config | Non
     classes, y = np.unique(np.asarray(labels, dtype=str), return_inverse=True)
     if len(classes) < 2:
         raise ValueError("ST-NBNN needs at least two classes")
-    g = np.unique(np.asarray(groups if groups is not None else np.arange(len(train_clips)), dtype=str),
-                  return_inverse=True)[1]
+    g = np.unique(
+        np.asarray(groups if groups is not None else np.arange(len(train_clips)), dtype=str), return_inverse=True
+    )[1]
     pos = [hips_relative_positions(c) for c in train_clips]
     ref_list = [snippets(p, cfg.snippet_len) for p in pos]
     refs = np.concatenate(ref_list)
@@ -310,16 +347,15 @@ def fit(train_clips: Sequence[Clip], labels: Sequence[str], config: Config | Non
     u, v, b = np.zeros((n_cls, d)), np.ones((n_cls, n_st)), np.zeros(n_cls)
     jw = np.zeros((n_cls, J))
     for c in range(n_cls):
-        xt = m[:, None, None] - stage_matrix(stages, refs, nn[:, c])     # (n, N, D): X~_c^T
+        xt = m[:, None, None] - stage_matrix(stages, refs, nn[:, c])  # (n, N, D): X~_c^T
         yc = np.where(y == c, 1, -1)
         vc, vb = np.ones(n_st), 0.0
         for _ in range(cfg.rounds):
-            u[c] = _svm_u(np.einsum("nsd,s->nd", xt, vc) + vb, yc, cfg)    # get_xv.m
-            vc, vb = _qp_v(np.einsum("nsd,d->ns", xt, u[c]), yc, cfg)      # get_ux.m (ub = 0)
+            u[c] = _svm_u(np.einsum("nsd,s->nd", xt, vc) + vb, yc, cfg)  # get_xv.m
+            vc, vb = _qp_v(np.einsum("nsd,d->ns", xt, u[c]), yc, cfg)  # get_ux.m (ub = 0)
         v[c], b[c] = vc, vb
         jw[c] = joint_importance(joint_contributions(m[:, None, None] - xt, u[c], vc, cfg.snippet_len), y == c)
-    return Model(classes=classes, refs=refs, ref_class=ref_class, u=u, v=v, b=b,
-                 joint_weights=jw, config=cfg)
+    return Model(classes=classes, refs=refs, ref_class=ref_class, u=u, v=v, b=b, joint_weights=jw, config=cfg)
 
 
 def _stages_and_neighbours(model: Model, clips: Sequence[Clip]) -> tuple[np.ndarray, np.ndarray]:
@@ -350,8 +386,9 @@ def main_joint_set(weights: np.ndarray, top_k: int = 5, threshold: float | None 
     return tuple(int(j) for j in order[:top_k])
 
 
-def predict(model: Model, clips: Sequence[Clip], top_k: int | None = None,
-            threshold: float | None = None) -> tuple[list[str], np.ndarray, list[tuple[int, ...]]]:
+def predict(
+    model: Model, clips: Sequence[Clip], top_k: int | None = None, threshold: float | None = None
+) -> tuple[list[str], np.ndarray, list[tuple[int, ...]]]:
     """Predicted labels, per-clip joint weights (n, 21) (those of the predicted class) and the
     main-joint sets (joint indices, strongest first)."""
     k = model.config.top_k if top_k is None else top_k
@@ -362,20 +399,25 @@ def predict(model: Model, clips: Sequence[Clip], top_k: int | None = None,
     return [str(model.classes[i]) for i in pred], weights, [main_joint_set(w, k, th) for w in weights]
 
 
-def main_joints_table(clips: Sequence[Clip], labels: Sequence[str], weights: np.ndarray,
-                      sets: Sequence[tuple[int, ...]]) -> pa.Table:
+def main_joints_table(
+    clips: Sequence[Clip], labels: Sequence[str], weights: np.ndarray, sets: Sequence[tuple[int, ...]]
+) -> pa.Table:
     """Per-clip result rows: seq_id, predicted label, 21 joint weights, main joint indices/names."""
-    return pa.table({
-        "seq_id": pa.array([c.seq_id for c in clips], pa.string()),
-        "predicted": pa.array(list(labels), pa.string()),
-        "joint_weights": pa.FixedSizeListArray.from_arrays(
-            pa.array(np.asarray(weights, np.float32).reshape(-1), pa.float32()), J),
-        "main_joints": pa.array([list(s) for s in sets], pa.list_(pa.int8())),
-        "main_joint_names": pa.array([[sk.JOINTS[j] for j in s] for s in sets], pa.list_(pa.string())),
-    })
+    return pa.table(
+        {
+            "seq_id": pa.array([c.seq_id for c in clips], pa.string()),
+            "predicted": pa.array(list(labels), pa.string()),
+            "joint_weights": pa.FixedSizeListArray.from_arrays(
+                pa.array(np.asarray(weights, np.float32).reshape(-1), pa.float32()), J
+            ),
+            "main_joints": pa.array([list(s) for s in sets], pa.list_(pa.int8())),
+            "main_joint_names": pa.array([[sk.JOINTS[j] for j in s] for s in sets], pa.list_(pa.string())),
+        }
+    )
 
 
 # ----------------------------------------------------------------------------------------- evaluation
+
 
 def resampled_descriptor(clip: Clip, n_frames: int = 32) -> np.ndarray:
     """Baseline descriptor: hips-relative positions linearly resampled to `n_frames`, flattened."""
@@ -388,8 +430,9 @@ def resampled_descriptor(clip: Clip, n_frames: int = 32) -> np.ndarray:
 
 
 def one_nn_baseline(train: Sequence[Clip], train_labels: Sequence[str], test: Sequence[Clip]) -> list[str]:
-    knn = KNeighborsClassifier(n_neighbors=1).fit(np.stack([resampled_descriptor(c) for c in train]),
-                                                  np.asarray(train_labels, dtype=str))
+    knn = KNeighborsClassifier(n_neighbors=1).fit(
+        np.stack([resampled_descriptor(c) for c in train]), np.asarray(train_labels, dtype=str)
+    )
     return [str(x) for x in knn.predict(np.stack([resampled_descriptor(c) for c in test]))] if len(test) else []
 
 
@@ -403,8 +446,9 @@ def _label(clip: Clip, field: str) -> str | None:
     return getattr(clip.provenance, field)
 
 
-def training_set(clips: Sequence[Clip], label_field: str,
-                 splits: Sequence[str] = ("train",)) -> tuple[list[Clip], list[str], list[str]]:
+def training_set(
+    clips: Sequence[Clip], label_field: str, splits: Sequence[str] = ("train",)
+) -> tuple[list[Clip], list[str], list[str]]:
     """The labelled clips of `splits`, less classes whose clips come from fewer than two takes
     (leave-one-take-out needs another take of the class): (clips, labels, dropped classes)."""
     train = [c for c in clips if c.split in splits and _label(c, label_field) is not None]
@@ -416,8 +460,9 @@ def training_set(clips: Sequence[Clip], label_field: str,
     return train, [_label(c, label_field) for c in train], sorted(set(takes) - keep)
 
 
-def _compare(train: list[Clip], y_train: list[str], test: Sequence[Clip], label_field: str,
-             cfg: Config) -> tuple[dict[str, np.ndarray], np.ndarray, Model | None]:
+def _compare(
+    train: list[Clip], y_train: list[str], test: Sequence[Clip], label_field: str, cfg: Config
+) -> tuple[dict[str, np.ndarray], np.ndarray, Model | None]:
     """Predictions of the three methods on the test clips whose class is in the training set."""
     keep = set(y_train)
     test = [c for c in test if _label(c, label_field) in keep]
@@ -426,19 +471,32 @@ def _compare(train: list[Clip], y_train: list[str], test: Sequence[Clip], label_
         return {}, y_test, None
     model = fit(train, y_train, cfg, groups=[take_key(c) for c in train])
     s, dist = scores(model, test)
-    return {"stnbnn": model.classes[s.argmax(axis=1)], "nbnn": model.classes[dist.argmin(axis=1)],
-            "1nn": np.asarray(one_nn_baseline(train, y_train, test), dtype=str)}, y_test, model
+    return (
+        {
+            "stnbnn": model.classes[s.argmax(axis=1)],
+            "nbnn": model.classes[dist.argmin(axis=1)],
+            "1nn": np.asarray(one_nn_baseline(train, y_train, test), dtype=str),
+        },
+        y_test,
+        model,
+    )
 
 
 def _accuracies(pred: dict[str, np.ndarray], truth: np.ndarray) -> dict:
     if not len(truth):
         return {"error": "fewer than two usable classes or no evaluation clips"}
-    return {"majority_rate": float(np.max(np.unique(truth, return_counts=True)[1]) / len(truth)),
-            **{f"acc_{k}": float(np.mean(v == truth)) for k, v in pred.items()}}
+    return {
+        "majority_rate": float(np.max(np.unique(truth, return_counts=True)[1]) / len(truth)),
+        **{f"acc_{k}": float(np.mean(v == truth)) for k, v in pred.items()},
+    }
 
 
-def evaluate(clips: Sequence[Clip], label_field: str = "label", config: Config | None = None,
-             eval_splits: Sequence[str] = ("val",)) -> dict:
+def evaluate(
+    clips: Sequence[Clip],
+    label_field: str = "label",
+    config: Config | None = None,
+    eval_splits: Sequence[str] = ("val",),
+) -> dict:
     """Train on the `train` split, report accuracy on `eval_splits` of ST-NBNN, NBNN (same
     references, no learning) and a 1-NN baseline on the resampled whole-clip descriptor.
     Clips without a label are dropped, so are classes `training_set` drops, and evaluation clips
@@ -446,22 +504,33 @@ def evaluate(clips: Sequence[Clip], label_field: str = "label", config: Config |
     cfg = config or Config()
     train, y_train, dropped = training_set(clips, label_field)
     pred, truth, model = _compare(train, y_train, [c for c in clips if c.split in eval_splits], label_field, cfg)
-    report = {"label_field": label_field, "eval_splits": list(eval_splits), "n_train": len(train),
-              "n_eval": len(truth), "classes": sorted(set(y_train)), "uniform_chance": 1.0 / max(len(set(y_train)), 1),
-              "dropped_classes": dropped, "config": asdict(cfg), **_accuracies(pred, truth)}
+    report = {
+        "label_field": label_field,
+        "eval_splits": list(eval_splits),
+        "n_train": len(train),
+        "n_eval": len(truth),
+        "classes": sorted(set(y_train)),
+        "uniform_chance": 1.0 / max(len(set(y_train)), 1),
+        "dropped_classes": dropped,
+        "config": asdict(cfg),
+        **_accuracies(pred, truth),
+    }
     if model is not None:
         report["main_joints_per_class"] = {
             str(cl): [sk.JOINTS[j] for j in main_joint_set(w, cfg.top_k, cfg.threshold)]
-            for cl, w in zip(model.classes, model.joint_weights)}
+            for cl, w in zip(model.classes, model.joint_weights)
+        }
     return report
 
 
-def cross_validate(clips: Sequence[Clip], label_field: str = "label", config: Config | None = None,
-                   folds: int = 5) -> dict:
+def cross_validate(
+    clips: Sequence[Clip], label_field: str = "label", config: Config | None = None, folds: int = 5
+) -> dict:
     """Take-grouped, class-stratified K-fold over every labelled clip, ignoring the `split`
     column: for corpora whose val/test splits hold a handful of clips.  Accuracies are pooled
     over the folds (StratifiedGroupKFold without shuffling: deterministic)."""
     from sklearn.model_selection import StratifiedGroupKFold
+
     cfg = config or Config()
     labelled = [c for c in clips if _label(c, label_field) is not None]
     y = np.asarray([_label(c, label_field) for c in labelled], dtype=str)
@@ -476,29 +545,44 @@ def cross_validate(clips: Sequence[Clip], label_field: str = "label", config: Co
             preds.setdefault(k, []).append(v)
         truths.append(truth if pred else np.zeros(0, str))
     truth = np.concatenate(truths) if truths else np.zeros(0, str)
-    return {"label_field": label_field, "folds": folds, "n_clips": len(labelled), "n_eval": len(truth),
-            "n_classes": len(set(y)), "uniform_chance": 1.0 / max(len(set(y)), 1), "config": asdict(cfg),
-            **_accuracies({k: np.concatenate(v) for k, v in preds.items()}, truth)}
+    return {
+        "label_field": label_field,
+        "folds": folds,
+        "n_clips": len(labelled),
+        "n_eval": len(truth),
+        "n_classes": len(set(y)),
+        "uniform_chance": 1.0 / max(len(set(y)), 1),
+        "config": asdict(cfg),
+        **_accuracies({k: np.concatenate(v) for k, v in preds.items()}, truth),
+    }
 
 
 def load_clips(shards: str | Path) -> list[Clip]:
     from animgan.pipeline.rows import table_to_clips
     from animgan.schemas.manifest import read_table
+
     return table_to_clips(read_table(Path(shards)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m animgan.pipeline.main_joints",
-                                 description="ST-NBNN main-joint detection: train on the train split, "
-                                             "report accuracy, optionally save the model and per-clip main joints")
+    ap = argparse.ArgumentParser(
+        prog="python -m animgan.pipeline.main_joints",
+        description="ST-NBNN main-joint detection: train on the train split, "
+        "report accuracy, optionally save the model and per-clip main joints",
+    )
     ap.add_argument("--shards", required=True, help="data set folder written by `animgan build`")
     ap.add_argument("--label-field", default="label", choices=["label", "style"])
     ap.add_argument("--eval-splits", default="val", help="comma-separated, e.g. val or val,test")
     ap.add_argument("--snippet-len", type=int, default=Config.snippet_len)
     ap.add_argument("--stages", type=int, default=Config.n_stages)
     ap.add_argument("--top-k", type=int, default=Config.top_k)
-    ap.add_argument("--cv", type=int, default=0, metavar="K",
-                    help="also report take-grouped K-fold cross-validation over all labelled clips")
+    ap.add_argument(
+        "--cv",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also report take-grouped K-fold cross-validation over all labelled clips",
+    )
     ap.add_argument("--model", help="also fit on the train split and save the model here (.npz)")
     ap.add_argument("--out", help="write per-clip main joints of every clip here (.parquet); needs --model")
     a = ap.parse_args(argv)
@@ -513,6 +597,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         model.save(a.model)
         if a.out:
             import pyarrow.parquet as pq
+
             labels, w, sets = predict(model, clips)
             pq.write_table(main_joints_table(clips, labels, w, sets), a.out)
     elif a.out:

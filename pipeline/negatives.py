@@ -7,6 +7,7 @@ val negatives; test is left alone) and their parent's label: `kind == "negative"
 them.  `training_pool` is the one place the trainer takes its real data from, so a negative can
 never be trained on as real motion.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -22,17 +23,17 @@ from animgan.pipeline.rows import clips_to_table, table_to_clips
 
 OPERATORS: tuple[str, ...] = ("reverse_rotation", "large_noise", "bounce")
 TRAINING_KINDS: tuple[str, ...] = ("real", "augmented")
-MIN_BOUNCE_FRAMES = 5          # a bounce of fewer frames has no motion to reverse
+MIN_BOUNCE_FRAMES = 5  # a bounce of fewer frames has no motion to reverse
 
 
 @dataclass(frozen=True)
 class NegativeOptions:
-    fraction: float = 0.1                    # of the real clips in `splits` ...
-    count: int | None = None                 # ... or exactly this many
+    fraction: float = 0.1  # of the real clips in `splits` ...
+    count: int | None = None  # ... or exactly this many
     splits: tuple[str, ...] = ("train", "val")
     operators: tuple[str, ...] = OPERATORS
     noise_sigma_deg: float = 60.0
-    reverse_joints: tuple[int, ...] | None = None   # default: every joint but the root
+    reverse_joints: tuple[int, ...] | None = None  # default: every joint but the root
 
 
 def make_negative(op: str, parent: Clip, rng: np.random.Generator, o: NegativeOptions, salt: str) -> Clip:
@@ -48,8 +49,13 @@ def make_negative(op: str, parent: Clip, rng: np.random.Generator, o: NegativeOp
     return child_clip([parent], op, rot, root, salt, kind="negative", info=info)
 
 
-def negatives(clips: list[Clip], seed: int, fraction: float | None = None, count: int | None = None,
-              options: NegativeOptions | None = None) -> list[Clip]:
+def negatives(
+    clips: list[Clip],
+    seed: int,
+    fraction: float | None = None,
+    count: int | None = None,
+    options: NegativeOptions | None = None,
+) -> list[Clip]:
     """Hard negatives from a sample of the real clips in `options.splits` (without replacement
     while there are enough clips), each by a randomly chosen operator."""
     o = options or NegativeOptions()

@@ -6,6 +6,7 @@ the holder's pid and host only for the message a second build prints; the file i
 deleted (deleting it would let two builds lock two different files of one name).  On network
 filesystems flock is only as good as the filesystem's lock support (NFSv4 and Lustre have it).
 """
+
 from __future__ import annotations
 
 import errno
@@ -36,7 +37,9 @@ def prepare(out: Path) -> None:
     except OSError as e:
         raise OutUnusable(f"{out}: cannot create the output folder: {e.strerror}") from None
     if not os.access(out, os.W_OK | os.X_OK):
-        raise OutUnusable(f"{out}: not writable ({'read-only file system' if _read_only(out) else 'permission denied'})")
+        raise OutUnusable(
+            f"{out}: not writable ({'read-only file system' if _read_only(out) else 'permission denied'})"
+        )
 
 
 def _read_only(path: Path) -> bool:
@@ -58,6 +61,7 @@ def hold(out: Path, wait: bool = False) -> Iterator[None]:
     """Hold OUT's lock for the block; raise OutBusy at once (or wait, with `wait`) when another
     process holds it."""
     import fcntl
+
     path = Path(out) / LOCK
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -69,10 +73,13 @@ def hold(out: Path, wait: bool = False) -> Iterator[None]:
         except OSError as e:
             if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
                 raise
-            raise OutBusy(f"{out} is being built by another process ({holder(out)}): wait for it to "
-                          "finish, or pass --wait") from None
+            raise OutBusy(
+                f"{out} is being built by another process ({holder(out)}): wait for it to finish, or pass --wait"
+            ) from None
         os.ftruncate(fd, 0)
-        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode())
+        os.write(
+            fd, f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode()
+        )
         try:
             yield
         finally:

@@ -8,6 +8,7 @@ one (names, channel orders, units, up axis, extra joints) so the build exercises
 Format writers are found by convention: any adapter module with a
 `write_sample(motion: SampleMotion, folder: Path) -> list[Path]` function contributes files.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -19,19 +20,21 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from animgan.core import skeleton as sk
-from animgan.ops import kinematics, quaternion as quat
+from animgan.ops import kinematics
+from animgan.ops import quaternion as quat
 
 
 @dataclass
 class SampleMotion:
     """A procedural motion on the canonical skeleton (source rate, not yet 5 fps)."""
-    name: str                    # file stem, unique in the corpus
-    label: str                   # action
+
+    name: str  # file stem, unique in the corpus
+    label: str  # action
     style: str
     subject: str
     fps: float
-    rotations: np.ndarray        # (T, 21, 4) local quaternions (w, x, y, z)
-    root_position: np.ndarray    # (T, 3) metres, Y up
+    rotations: np.ndarray  # (T, 21, 4) local quaternions (w, x, y, z)
+    root_position: np.ndarray  # (T, 3) metres, Y up
 
     @property
     def times(self) -> np.ndarray:
@@ -44,8 +47,13 @@ class SampleMotion:
         """World positions of the canonical joints and end sites, by body-point name."""
         p = self.joint_positions(with_end_sites=True)
         out = {n: p[:, i] for i, n in enumerate(sk.JOINTS)}
-        ends = {"Head": "HeadTop", "LeftHand": "LeftHandEnd", "RightHand": "RightHandEnd",
-                "LeftToeBase": "LeftToeEnd", "RightToeBase": "RightToeEnd"}
+        ends = {
+            "Head": "HeadTop",
+            "LeftHand": "LeftHandEnd",
+            "RightHand": "RightHandEnd",
+            "LeftToeBase": "LeftToeEnd",
+            "RightToeBase": "RightToeEnd",
+        }
         for k, j in enumerate(sk.END_SITES):
             out[ends[sk.JOINTS[j]]] = p[:, sk.N_JOINTS + k]
         return out
@@ -61,10 +69,14 @@ def _euler(T, **joints) -> np.ndarray:
     for name, xyz in joints.items():
         for k, v in enumerate(xyz):
             e[:, sk.INDEX[name], k] = v
-    return Rotation.from_euler("XYZ", e.reshape(-1, 3), degrees=True).as_quat(scalar_first=True).reshape(T, sk.N_JOINTS, 4)
+    return (
+        Rotation.from_euler("XYZ", e.reshape(-1, 3), degrees=True).as_quat(scalar_first=True).reshape(T, sk.N_JOINTS, 4)
+    )
 
 
-def make_motion(action: str, style: str, fps: float, seconds: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def make_motion(
+    action: str, style: str, fps: float, seconds: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Canonical (rotations, root) for a procedural action.  Angles are anatomical: flexion of the
     hip/shoulder about X, knee about +X (shin backwards), elbow about the arm's hinge."""
     T = max(2, int(round(seconds * fps)))
@@ -82,12 +94,18 @@ def make_motion(action: str, style: str, fps: float, seconds: float, rng: np.ran
         knee = lambda x: np.clip(x, 0, None)  # noqa: E731
         rot = _euler(
             T,
-            LeftUpLeg=(-amp * s, z, z), RightUpLeg=(amp * s, z, z),
-            LeftLeg=(knee(amp * 1.6 * c), z, z), RightLeg=(knee(-amp * 1.6 * c), z, z),
-            LeftArm=(z, z, -arms_down + 0 * s), RightArm=(z, z, arms_down + 0 * s),
-            LeftForeArm=(z, -20 - 10 * s, z), RightForeArm=(z, 20 - 10 * s, z),
-            LeftShoulder=(z, 0.5 * amp * s, z), RightShoulder=(z, 0.5 * amp * s, z),
-            Spine=(5 * a + 2 * c, 3 * s, z), Hips=(z, 6 * s, z),
+            LeftUpLeg=(-amp * s, z, z),
+            RightUpLeg=(amp * s, z, z),
+            LeftLeg=(knee(amp * 1.6 * c), z, z),
+            RightLeg=(knee(-amp * 1.6 * c), z, z),
+            LeftArm=(z, z, -arms_down + 0 * s),
+            RightArm=(z, z, arms_down + 0 * s),
+            LeftForeArm=(z, -20 - 10 * s, z),
+            RightForeArm=(z, 20 - 10 * s, z),
+            LeftShoulder=(z, 0.5 * amp * s, z),
+            RightShoulder=(z, 0.5 * amp * s, z),
+            Spine=(5 * a + 2 * c, 3 * s, z),
+            Hips=(z, 6 * s, z),
         )
         speed = (1.2 if action == "walk" else 3.0) * a
         root[:, 2] = speed * t
@@ -95,37 +113,51 @@ def make_motion(action: str, style: str, fps: float, seconds: float, rng: np.ran
     elif action == "wave":
         rot = _euler(
             T,
-            LeftArm=(z, z, -arms_down + z), RightArm=(z, -20 + z, -10 + 5 * s),
-            RightForeArm=(z, 60 + 30 * s * a, z), LeftForeArm=(z, -10 + z, z),
-            Head=(z, 10 * s, z), Spine=(z, z, 3 * s),
+            LeftArm=(z, z, -arms_down + z),
+            RightArm=(z, -20 + z, -10 + 5 * s),
+            RightForeArm=(z, 60 + 30 * s * a, z),
+            LeftForeArm=(z, -10 + z, z),
+            Head=(z, 10 * s, z),
+            Spine=(z, z, 3 * s),
         )
     elif action == "jump":
         crouch = np.clip(np.sin(ph), 0, None) ** 2
         air = np.clip(-np.sin(ph), 0, None)
         rot = _euler(
             T,
-            LeftUpLeg=(-70 * crouch, z, z), RightUpLeg=(-70 * crouch, z, z),
-            LeftLeg=(110 * crouch, z, z), RightLeg=(110 * crouch, z, z),
-            LeftFoot=(-40 * crouch, z, z), RightFoot=(-40 * crouch, z, z),
+            LeftUpLeg=(-70 * crouch, z, z),
+            RightUpLeg=(-70 * crouch, z, z),
+            LeftLeg=(110 * crouch, z, z),
+            RightLeg=(110 * crouch, z, z),
+            LeftFoot=(-40 * crouch, z, z),
+            RightFoot=(-40 * crouch, z, z),
             Spine=(30 * crouch, z, z),
-            LeftArm=(z, 40 * air, -arms_down + 120 * air), RightArm=(z, -40 * air, arms_down - 120 * air),
+            LeftArm=(z, 40 * air, -arms_down + 120 * air),
+            RightArm=(z, -40 * air, arms_down - 120 * air),
         )
         root[:, 1] += -0.25 * crouch + 0.35 * a * air
     elif action == "squat":
         d = 0.5 - 0.5 * c
         rot = _euler(
             T,
-            LeftUpLeg=(-90 * d, z, z), RightUpLeg=(-90 * d, z, z),
-            LeftLeg=(120 * d, z, z), RightLeg=(120 * d, z, z),
-            LeftFoot=(-30 * d, z, z), RightFoot=(-30 * d, z, z), Spine=(25 * d, z, z),
-            LeftArm=(z, 80 * d, -arms_down + 75 * d), RightArm=(z, -80 * d, arms_down - 75 * d),
+            LeftUpLeg=(-90 * d, z, z),
+            RightUpLeg=(-90 * d, z, z),
+            LeftLeg=(120 * d, z, z),
+            RightLeg=(120 * d, z, z),
+            LeftFoot=(-30 * d, z, z),
+            RightFoot=(-30 * d, z, z),
+            Spine=(25 * d, z, z),
+            LeftArm=(z, 80 * d, -arms_down + 75 * d),
+            RightArm=(z, -80 * d, arms_down - 75 * d),
         )
         root[:, 1] -= 0.38 * d
     elif action == "turn":
         rot = _euler(
             T,
-            LeftArm=(z, z, -arms_down + z), RightArm=(z, z, arms_down + z),
-            LeftUpLeg=(-10 * np.clip(s, 0, None), z, z), RightUpLeg=(-10 * np.clip(-s, 0, None), z, z),
+            LeftArm=(z, z, -arms_down + z),
+            RightArm=(z, z, arms_down + z),
+            LeftUpLeg=(-10 * np.clip(s, 0, None), z, z),
+            RightUpLeg=(-10 * np.clip(-s, 0, None), z, z),
             Head=(z, 20 * s, z),
         )
         heading = 90 * a * t
@@ -139,7 +171,9 @@ def make_motion(action: str, style: str, fps: float, seconds: float, rng: np.ran
     rot = quat.make_continuous(quat.normalize(rot))
     # stand on the ground
     p = kinematics.forward_kinematics(rot, root, with_end_sites=True)
-    root[:, 1] -= p[:, list(sk.FOOT_JOINTS), 1].min(axis=1).min() if action != "jump" else p[0, list(sk.FOOT_JOINTS), 1].min()
+    root[:, 1] -= (
+        p[:, list(sk.FOOT_JOINTS), 1].min(axis=1).min() if action != "jump" else p[0, list(sk.FOOT_JOINTS), 1].min()
+    )
     return rot, root
 
 
@@ -155,9 +189,17 @@ def motions(seed: int = 0, per_action: int = 3) -> list[SampleMotion]:
             fps = rates[k % len(rates)]
             seconds = float(rng.uniform(6, 14)) if k % 7 else 75.0  # one long take: split into clips
             rot, root = make_motion(action, style, fps, seconds, rng)
-            out.append(SampleMotion(name=f"{action}_{style}_{i:02d}", label=action, style=style,
-                                    subject=f"synthetic{k + 1:02d}", fps=fps,   # one performer a take
-                                    rotations=rot, root_position=root))
+            out.append(
+                SampleMotion(
+                    name=f"{action}_{style}_{i:02d}",
+                    label=action,
+                    style=style,
+                    subject=f"synthetic{k + 1:02d}",
+                    fps=fps,  # one performer a take
+                    rotations=rot,
+                    root_position=root,
+                )
+            )
             k += 1
     return out
 
@@ -165,6 +207,7 @@ def motions(seed: int = 0, per_action: int = 3) -> list[SampleMotion]:
 def writers() -> dict[str, object]:
     """format name -> write_sample function, from every adapter module that has one."""
     import animgan.adapters as pkg
+
     found = {}
     for m in pkgutil.iter_modules(pkg.__path__):
         mod = importlib.import_module(f"animgan.adapters.{m.name}")

@@ -1,4 +1,5 @@
 """Writing a set of shards with its manifest: bounded shard size, atomic files, content names."""
+
 from __future__ import annotations
 
 import hashlib
@@ -21,8 +22,14 @@ class ShardWriter:
     """Stream tables in; shards of at most `shard_rows` rows come out under `folder/shards/`,
     each written to a temporary name and renamed, named by its content hash."""
 
-    def __init__(self, folder: Path, shard_rows: int = 256, prefix: str = "part", split: str | None = None,
-                 fps: float = DEFAULT_FPS):
+    def __init__(
+        self,
+        folder: Path,
+        shard_rows: int = 256,
+        prefix: str = "part",
+        split: str | None = None,
+        fps: float = DEFAULT_FPS,
+    ):
         self.folder = Path(folder)
         self.metadata = schema_for(fps).metadata
         self.shard_rows = shard_rows
@@ -52,7 +59,7 @@ class ShardWriter:
         data = buf.getvalue().to_pybytes()
         digest = hashlib.sha256(data).hexdigest()
         name = f"{self.prefix}-{len(self.written):05d}-{digest[:12]}.parquet"
-        if not _same_file(self.folder / SHARDS / name, data, digest):   # a no-op rebuild writes nothing
+        if not _same_file(self.folder / SHARDS / name, data, digest):  # a no-op rebuild writes nothing
             atomic_write_bytes(self.folder / SHARDS / name, data)
         entry = {"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest}
         self.written.append(entry if self.split is None else {**entry, "split": self.split})
@@ -78,17 +85,23 @@ def remove_unlisted(folder: Path, shards: list[dict]) -> None:
             f.unlink(missing_ok=True)
 
 
-def write_shard_set(folder: Path, tables: list[pa.Table], extra: dict[str, Any], shard_rows: int = 256,
-                    fps: float = DEFAULT_FPS) -> dict:
+def write_shard_set(
+    folder: Path, tables: list[pa.Table], extra: dict[str, Any], shard_rows: int = 256, fps: float = DEFAULT_FPS
+) -> dict:
     """Write `tables` as one shard set with its manifest (the same format as the build's); `fps`
     is the rate of the data set they were made from."""
     w = ShardWriter(folder, shard_rows, fps=fps)
     for t in tables:
         w.add(t)
     shards = w.close()
-    manifest = {"schema_version": SCHEMA_VERSION, "created_unix": round(time.time(), 3), "skeleton": sk.describe(fps),
-                "shards": shards,
-                "totals": {"clips": sum(s["rows"] for s in shards)}, **extra}
+    manifest = {
+        "schema_version": SCHEMA_VERSION,
+        "created_unix": round(time.time(), 3),
+        "skeleton": sk.describe(fps),
+        "shards": shards,
+        "totals": {"clips": sum(s["rows"] for s in shards)},
+        **extra,
+    }
     atomic_write_json(Path(folder) / mf.MANIFEST, manifest)
     remove_unlisted(folder, shards)
     return manifest

@@ -16,6 +16,7 @@ the joined group: splits are stable for a fixed set of inputs, not across every 
 Rules (`--split-by`): `official` (official split, else subject, else take), `subject` (subject
 where known, else take), `take` (the take alone).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -39,6 +40,7 @@ _SUFFIXES = re.compile(r"(_mmm\.xml|\.xml|\.bvh|\.csv|\.c3d|\.skeleton|\.json|\.
 @dataclass
 class Take:
     """What decides one row's group: its take, its subject, an official split."""
+
     take: str
     subject: str | None = None
     # the source's benchmark split: "train", "val" or "test" as its lists say, or TRAIN_AND_VAL
@@ -51,22 +53,22 @@ def take_of(source: str, dataset: str, source_path: str, subject: str | None, me
     """The grouping keys of one row (see the module docstring)."""
     if source == "ntu" and {"setup", "performer", "replication", "action"} <= meta.keys():
         # the three Kinect views of one performance are one take: the camera is left out
-        take = (f"{dataset}:S{meta['setup']:03d}P{meta['performer']:03d}R{meta['replication']:03d}"
-                f"A{meta['action']:03d}")
+        take = f"{dataset}:S{meta['setup']:03d}P{meta['performer']:03d}R{meta['replication']:03d}A{meta['action']:03d}"
     elif isinstance(meta.get("take_id"), str) and meta["take_id"]:
-        take = f"{dataset}:take:{meta['take_id']}"           # declared by a sidecar ("take")
+        take = f"{dataset}:take:{meta['take_id']}"  # declared by a sidecar ("take")
     elif source == "openpose" and meta.get("frame_files"):
-        take = f"{dataset}:take:{Path(source_path).parent.name}"   # a folder of frame files
+        take = f"{dataset}:take:{Path(source_path).parent.name}"  # a folder of frame files
     else:
         take = f"{dataset}:take:{_SUFFIXES.sub('', Path(source_path).name).lower()}"
     official = None
     if rule == "official":
-        if meta.get("official_split") in ("train", "val", "test"):    # a source's own lists (HumanML3D)
+        if meta.get("official_split") in ("train", "val", "test"):  # a source's own lists (HumanML3D)
             official = meta["official_split"]
-        elif meta.get("xsub_split") in ("train", "test"):             # NTU: val is drawn from train
+        elif meta.get("xsub_split") in ("train", "test"):  # NTU: val is drawn from train
             official = "test" if meta["xsub_split"] == "test" else TRAIN_AND_VAL
-    return Take(take=take, subject=f"{dataset}:subject:{subject}" if subject and rule != "take" else None,
-                official=official)
+    return Take(
+        take=take, subject=f"{dataset}:subject:{subject}" if subject and rule != "take" else None, official=official
+    )
 
 
 def unit(key: str) -> float:
@@ -134,19 +136,20 @@ def assign(takes: list[Take], duplicate_pairs: list[tuple[int, int]] = ()) -> tu
     group_split: dict[int, str] = {}
     official: set[int] = set()
     for g, rows in members.items():
-        key = min(takes[i].take for i in rows)           # the group's name: stable under row order
+        key = min(takes[i].take for i in rows)  # the group's name: stable under row order
         officials = {takes[i].official for i in rows} - {None}
         if officials:
             official.add(g)
-            if "test" in officials:        # a group any list puts in test is test: nothing of it trains
+            if "test" in officials:  # a group any list puts in test is test: nothing of it trains
                 group_split[g] = "test"
             elif "val" in officials:
                 group_split[g] = "val"
             elif "train" in officials:
                 group_split[g] = "train"
             else:
-                group_split[g] = "val" if hashed_split(key, (("val", NTU_VAL_SHARE), ("train", 1.0))) == "val" \
-                    else "train"
+                group_split[g] = (
+                    "val" if hashed_split(key, (("val", NTU_VAL_SHARE), ("train", 1.0))) == "val" else "train"
+                )
         else:
             u[g] = unit(key)
             group_split[g] = hashed_split(key)

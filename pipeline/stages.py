@@ -5,6 +5,7 @@ what it was run on (a key over its inputs and settings).  A stage whose key matc
 not run again, so `animgan build` resumes after a kill and an unchanged data set is a no-op.
 Every stage is deterministic for a given seed.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -22,7 +23,7 @@ EMBEDDING_DIR = "embedding"
 # Arrow IPC (Feather v2), not Parquet: a side table with its own schema stays out of a recursive
 # *.parquet glob over OUT, which then finds clips only (pandas.read_feather, polars.read_ipc).
 MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.arrow"
-USER_MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.parquet"    # a user's own weights file
+USER_MAIN_JOINTS_FILE = Path("main_joints") / "main_joints.parquet"  # a user's own weights file
 STAGE_FILE = mf.STAGE_RECORD
 
 
@@ -35,7 +36,7 @@ class StageSettings:
     seed: int = 0
     embedding_poses: int = 1_000_000
     embedding_epochs: int = 30
-    embedding_model: str | None = None     # use this ONNX instead of training one
+    embedding_model: str | None = None  # use this ONNX instead of training one
 
 
 def _key(*parts) -> str:
@@ -54,6 +55,7 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     """Train (or reuse) the pose embedding on the train split's real poses; returns its record."""
     from animgan.pipeline import embedding as emb
     from animgan.pipeline.rows import table_to_clips
+
     out = Path(out)
     folder = out / EMBEDDING_DIR
     if st.embedding_model:
@@ -70,20 +72,31 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise StageSkipped("training the pose embedding needs torch (pip install 'animgan[train]'), "
-                           "or pass --embedding MODEL.onnx") from None
+        raise StageSkipped(
+            "training the pose embedding needs torch (pip install 'animgan[train]'), or pass --embedding MODEL.onnx"
+        ) from None
     clips = table_to_clips(table)
     train = [c.rotations for c in clips if c.split == "train" and c.kind == "real"]
     val = [c.rotations for c in clips if c.split == "val" and c.kind == "real"]
     if not train:
         raise StageSkipped("no train-split clips to train the pose embedding on")
     t0 = time.time()
-    report = emb.train(emb.sample_poses(train, cfg.max_poses, cfg.seed),
-                       emb.sample_poses(val, max(1, cfg.max_poses // 10), cfg.seed + 1),
-                       folder, cfg, progress=progress)
-    rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "model": str(model), "sha256": sha256_file(model),
-           "trained": True,
-           "report": asdict(report), "seconds": round(time.time() - t0, 2)}
+    report = emb.train(
+        emb.sample_poses(train, cfg.max_poses, cfg.seed),
+        emb.sample_poses(val, max(1, cfg.max_poses // 10), cfg.seed + 1),
+        folder,
+        cfg,
+        progress=progress,
+    )
+    rec = {
+        "key": key,
+        "ingest": mf.ingest_id(mf.load(out)),
+        "model": str(model),
+        "sha256": sha256_file(model),
+        "trained": True,
+        "report": asdict(report),
+        "seconds": round(time.time() - t0, 2),
+    }
     atomic_write_json(folder / STAGE_FILE, rec)
     return rec
 
@@ -93,13 +106,14 @@ def read_main_joints(out: Path, columns: list[str] | None = None):
     main_joints.parquet), or None."""
     import pyarrow.feather as feather
     import pyarrow.parquet as pq
+
     out = Path(out)
     if (out / MAIN_JOINTS_FILE).is_file():
         mf.check_stage(out, (out / MAIN_JOINTS_FILE).parent)
         return feather.read_table(out / MAIN_JOINTS_FILE, columns=columns)
     if (out / USER_MAIN_JOINTS_FILE).is_file():
         if (out / USER_MAIN_JOINTS_FILE).with_name(STAGE_FILE).is_file():
-            mf.check_stage(out, (out / USER_MAIN_JOINTS_FILE).parent)   # an older build's stage output
+            mf.check_stage(out, (out / USER_MAIN_JOINTS_FILE).parent)  # an older build's stage output
         return pq.read_table(out / USER_MAIN_JOINTS_FILE, columns=columns)
     return None
 
@@ -123,13 +137,17 @@ def run_stages(out: Path, st: StageSettings, progress: bool = True, only: list[s
         t0 = time.time()
         try:
             rec = fn(out, st, progress)
-            results[name] = {"status": "ok", "seconds": round(time.time() - t0, 2),
-                             **{k: v for k, v in rec.items() if k in ("report", "clips", "trained", "model")}}
+            results[name] = {
+                "status": "ok",
+                "seconds": round(time.time() - t0, 2),
+                **{k: v for k, v in rec.items() if k in ("report", "clips", "trained", "model")},
+            }
         except StageSkipped as e:
             results[name] = {"status": "skipped", "reason": str(e)}
     atomic_write_json(out / "stages.json", results)
     from animgan.pipeline.hub import write_readme
-    write_readme(out)          # the Hugging Face configs now list the stage sets too
+
+    write_readme(out)  # the Hugging Face configs now list the stage sets too
     return results
 
 
@@ -151,9 +169,13 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
     from animgan.pipeline.embedding import Embedder
     from animgan.pipeline.rows import clips_to_table, table_to_clips
     from animgan.pipeline.shardio import write_shard_set
+
     folder = Path(out) / "augmented"
-    emb = _record(Path(out) / EMBEDDING_DIR) if not st.embedding_model else {"sha256": sha256_file(Path(st.embedding_model)),
-                                                                               "model": st.embedding_model}
+    emb = (
+        _record(Path(out) / EMBEDDING_DIR)
+        if not st.embedding_model
+        else {"sha256": sha256_file(Path(st.embedding_model)), "model": st.embedding_model}
+    )
     if not emb or not Path(emb.get("model", "")).is_file():
         raise StageSkipped("no pose embedding (the embedding stage did not run)")
     opts = aug.AugmentOptions()
@@ -163,10 +185,18 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
         return rec
     clips = table_to_clips(mf.read_table(out))
     new, report = aug.augment(clips, Embedder(emb["model"]), st.seed, opts)
-    m = write_shard_set(folder, [clips_to_table(new)] if new else [],
-                        {"stage": "augment", "key": key, **_rate_of(out)}, fps=mf.rate(mf.load(out))[0])
+    m = write_shard_set(
+        folder,
+        [clips_to_table(new)] if new else [],
+        {"stage": "augment", "key": key, **_rate_of(out)},
+        fps=mf.rate(mf.load(out))[0],
+    )
     atomic_write_json(folder / "balance.json", report)
-    rec = {"key": key, "clips": m["totals"]["clips"], "report": {k: report[k] for k in report if "entropy" in k or "ratio" in k}}
+    rec = {
+        "key": key,
+        "clips": m["totals"]["clips"],
+        "report": {k: report[k] for k in report if "entropy" in k or "ratio" in k},
+    }
     atomic_write_json(folder / STAGE_FILE, rec)
     return rec
 
@@ -176,6 +206,7 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     from animgan.pipeline import negatives as neg
     from animgan.pipeline.rows import clips_to_table, table_to_clips
     from animgan.pipeline.shardio import write_shard_set
+
     folder = Path(out) / "negatives"
     opts = neg.NegativeOptions()
     key = _key("negatives", _input_key(out), st.seed, asdict(opts))
@@ -183,8 +214,12 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     if rec and rec.get("key") == key and (folder / mf.MANIFEST).is_file():
         return rec
     new = neg.negatives(table_to_clips(mf.read_table(out)), st.seed, options=opts)
-    m = write_shard_set(folder, [clips_to_table(new)] if new else [],
-                        {"stage": "negatives", "key": key, **_rate_of(out)}, fps=mf.rate(mf.load(out))[0])
+    m = write_shard_set(
+        folder,
+        [clips_to_table(new)] if new else [],
+        {"stage": "negatives", "key": key, **_rate_of(out)},
+        fps=mf.rate(mf.load(out))[0],
+    )
     ops: dict[str, int] = {}
     for c in new:
         ops[c.operator] = ops.get(c.operator, 0) + 1
@@ -201,6 +236,7 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
 
     from animgan.pipeline import main_joints as mj
     from animgan.pipeline.rows import table_to_clips
+
     out = Path(out)
     folder = out / "main_joints"
     aug = out / "augmented"
@@ -222,14 +258,23 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     buf = pa.BufferOutputStream()
     feather.write_feather(mj.main_joints_table(pool, pred, weights, sets), buf, compression="zstd")
     atomic_write_bytes(out / MAIN_JOINTS_FILE, buf.getvalue().to_pybytes())
-    with atomic_path(folder / "model.npz") as tmp:   # Model.save opens the path itself
+    with atomic_path(folder / "model.npz") as tmp:  # Model.save opens the path itself
         model.save(tmp)
     report = mj.evaluate(real, field, cfg, eval_splits=("val", "test"))
-    rec = {"key": key, "ingest": mf.ingest_id(mf.load(out)), "clips": len(pool), "label_field": field,
-           "report": {k: v for k, v in report.items() if k not in ("config",)}}
+    rec = {
+        "key": key,
+        "ingest": mf.ingest_id(mf.load(out)),
+        "clips": len(pool),
+        "label_field": field,
+        "report": {k: v for k, v in report.items() if k not in ("config",)},
+    }
     atomic_write_json(folder / STAGE_FILE, json.loads(json.dumps(rec, default=str)))
     return rec
 
 
-STAGES: list[tuple[str, object]] = [("embedding", embedding_stage), ("augment", augment_stage),
-                                    ("negatives", negatives_stage), ("main_joints", main_joints_stage)]
+STAGES: list[tuple[str, object]] = [
+    ("embedding", embedding_stage),
+    ("augment", augment_stage),
+    ("negatives", negatives_stage),
+    ("main_joints", main_joints_stage),
+]

@@ -1,6 +1,7 @@
 """Per-feature mean and std of a built data set, as HumanML3D's Mean.npy / Std.npy are used: a
 model normalises its inputs with them.  Fitted on the train split's clips only, so nothing of
 val or test leaks into a normaliser, and recorded in the manifest (`statistics`)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,7 +33,7 @@ class FeatureStats:
         for name, (column, width, _) in FEATURES.items():
             x, starts = frames_flat(table.column(column), width)
             x = x.astype(np.float64)
-            if name == "root_velocity":     # differences within a clip, never across two
+            if name == "root_velocity":  # differences within a clip, never across two
                 inner = np.ones(len(x), dtype=bool)
                 inner[starts[:-1][starts[:-1] < len(x)]] = False
                 x = (np.diff(x, axis=0, prepend=x[:1]) * self.fps)[inner]
@@ -45,7 +46,11 @@ class FeatureStats:
         for name, (_, width, doc) in FEATURES.items():
             n = self.n[name]
             mean = self.sum[name] / n if n else np.zeros(width)
-            var = np.maximum(self.sq[name] / n - mean ** 2, 0.0) if n else np.zeros(width)
-            out[name] = {"doc": doc, "values": n, "mean": [round(float(v), 6) for v in mean],
-                         "std": [round(float(v), 6) for v in np.sqrt(var)]}
+            var = np.maximum(self.sq[name] / n - mean**2, 0.0) if n else np.zeros(width)
+            out[name] = {
+                "doc": doc,
+                "values": n,
+                "mean": [round(float(v), 6) for v in mean],
+                "std": [round(float(v), 6) for v in np.sqrt(var)],
+            }
         return out

@@ -1,5 +1,6 @@
 """The manifest beside the shards: schema version, shard list with row counts and hashes, build
 settings and input hashes.  Readers go through it, so a shard it does not list is never seen."""
+
 from __future__ import annotations
 
 import hashlib
@@ -32,11 +33,16 @@ def load(out: Path) -> dict:
         raise ManifestError(f"{path}: not an animgan manifest")
     major = str(m.get("schema_version", "0")).split(".")[0]
     if major != SCHEMA_VERSION.split(".")[0]:
-        why = (" (2.0 renamed the clip-lineage column `parents` to `derived_from` and records the "
-               "frame rate)" if major == "1" else "")
-        raise ManifestError(f"{path}: schema version {m.get('schema_version')} is not readable by "
-                            f"this animgan (schema {SCHEMA_VERSION}){why}; rebuild the folder with "
-                            "`animgan build` of this version")
+        why = (
+            " (2.0 renamed the clip-lineage column `parents` to `derived_from` and records the frame rate)"
+            if major == "1"
+            else ""
+        )
+        raise ManifestError(
+            f"{path}: schema version {m.get('schema_version')} is not readable by "
+            f"this animgan (schema {SCHEMA_VERSION}){why}; rebuild the folder with "
+            "`animgan build` of this version"
+        )
     problem = _shape_problem(m)
     if problem:
         raise ManifestError(f"{path}: malformed manifest: {problem}")
@@ -108,8 +114,10 @@ def check_stage(out: Path, folder: Path) -> None:
     got = stage_ingest(folder)
     if got != want:
         how = "records no ingest set" if got is None else "was made from other ingest shards"
-        raise ManifestError(f"{folder}: {how} than {Path(out) / MANIFEST} lists (stale: the inputs changed "
-                            "since the stage ran); rerun `animgan build` with its stages, or remove the folder")
+        raise ManifestError(
+            f"{folder}: {how} than {Path(out) / MANIFEST} lists (stale: the inputs changed "
+            "since the stage ran); rerun `animgan build` with its stages, or remove the folder"
+        )
 
 
 def read_stage_table(out: Path, folder: Path, verify: bool = True, columns: list[str] | None = None) -> pa.Table:
@@ -149,8 +157,10 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
     tables = []
     for s, p in zip(m["shards"], shard_paths(out, m)):
         if not p.is_file():
-            raise ManifestError(f"{p}: listed in the manifest but missing (if a build of this folder is "
-                                "running, read it again when the build ends)")
+            raise ManifestError(
+                f"{p}: listed in the manifest but missing (if a build of this folder is "
+                "running, read it again when the build ends)"
+            )
         if verify and sha256_file(p) != s["sha256"]:
             raise ManifestError(f"{p}: content does not match the manifest's SHA-256 (corrupted or modified)")
         try:
@@ -161,9 +171,10 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
         have = schema if columns is None else pa.schema([schema.field(c) for c in columns if c in schema.names])
         if not have.equals(want, check_metadata=False):
             old = renamed_columns(schema.names)
-            raise ManifestError(f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} "
-                                + (f"({'; '.join(old)}: rebuild with this animgan)" if old
-                                   else "(wrong or tampered shard)"))
+            raise ManifestError(
+                f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} "
+                + (f"({'; '.join(old)}: rebuild with this animgan)" if old else "(wrong or tampered shard)")
+            )
         if meta.num_rows != s["rows"]:
             raise ManifestError(f"{p}: {meta.num_rows} rows, manifest says {s['rows']}")
         # Decoded size per column chunk: its uncompressed size, or its value count x value width
@@ -171,18 +182,21 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
         chunks = (meta.row_group(g).column(k) for g in range(meta.num_row_groups) for k in range(meta.num_columns))
         size = sum(max(c.total_uncompressed_size, c.num_values * width.get(c.physical_type, 1)) for c in chunks)
         if size > s["rows"] * per_row:
-            raise ManifestError(f"{p}: decodes to {size} bytes, over the bound of {s['rows'] * per_row} for "
-                                f"{s['rows']} rows (wrong or tampered shard)")
+            raise ManifestError(
+                f"{p}: decodes to {size} bytes, over the bound of {s['rows'] * per_row} for "
+                f"{s['rows']} rows (wrong or tampered shard)"
+            )
         try:
-            with pq.ParquetFile(p) as pf:      # not pq.read_table: its dataset layer imports pandas (0.3 s)
+            with pq.ParquetFile(p) as pf:  # not pq.read_table: its dataset layer imports pandas (0.3 s)
                 t = pf.read(columns=columns)
         except (pa.ArrowInvalid, OSError) as e:
             raise ManifestError(f"{p}: unreadable Parquet: {e}") from None
         if t.num_rows != s["rows"]:
             raise ManifestError(f"{p}: {t.num_rows} rows, manifest says {s['rows']}")
         if not t.schema.equals(want, check_metadata=False):
-            raise ManifestError(f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} "
-                                "(wrong or tampered shard)")
+            raise ManifestError(
+                f"{p}: columns or types differ from shard schema {SCHEMA_VERSION} (wrong or tampered shard)"
+            )
         tables.append(t)
     if not tables:
         return SCHEMA.empty_table() if columns is None else SCHEMA.empty_table().select(columns)

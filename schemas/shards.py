@@ -4,6 +4,7 @@ One row per clip.  `rotations` is a list of frames, each 84 float32 (21 joints x
 `root_position` a list of frames of 3 float32; `joint_positions` a list of frames of 63 float32
 (21 joints x, y, z world positions from the canonical forward kinematics).
 """
+
 from __future__ import annotations
 
 import json
@@ -19,9 +20,9 @@ from animgan.core import skeleton as sk
 SCHEMA_VERSION = "2.0.0"
 KINDS = ("real", "augmented", "negative")
 SPLITS = ("train", "val", "test")
-DEFAULT_FPS = 5.0           # the method's rate
-MAX_FRAMES = 300            # the method's clip length (the default of --max-frames)
-RENAMED = {"parents": "derived_from"}    # old column -> new (schema 1 -> 2)
+DEFAULT_FPS = 5.0  # the method's rate
+MAX_FRAMES = 300  # the method's clip length (the default of --max-frames)
+RENAMED = {"parents": "derived_from"}  # old column -> new (schema 1 -> 2)
 NORM_TOL = 1e-3
 
 _frames = lambda width: pa.list_(pa.list_(pa.float32(), width))  # noqa: E731
@@ -61,8 +62,12 @@ def schema_for(fps: float = DEFAULT_FPS) -> pa.Schema:
     since 1.0), "animgan_skeleton" everything FK needs and the frame rate."""
     return pa.schema(
         [pa.field(n, t, nullable=nullable, metadata={"doc": doc}) for n, t, nullable, doc in FIELDS],
-        metadata={"animgan_schema_version": SCHEMA_VERSION, "skeleton": json.dumps(list(sk.JOINTS)),
-                  "animgan_skeleton": json.dumps(sk.describe(fps))})
+        metadata={
+            "animgan_schema_version": SCHEMA_VERSION,
+            "skeleton": json.dumps(list(sk.JOINTS)),
+            "animgan_skeleton": json.dumps(sk.describe(fps)),
+        },
+    )
 
 
 SCHEMA = schema_for(DEFAULT_FPS)
@@ -79,8 +84,11 @@ def schema_fps(schema: pa.Schema) -> float | None:
 
 def renamed_columns(names: list[str]) -> list[str]:
     """A sentence for each column of an older schema that this one renamed ([] when none)."""
-    return [f"column {old!r} is {new!r} since shard schema 2.0" for old, new in RENAMED.items()
-            if old in names and new not in names]
+    return [
+        f"column {old!r} is {new!r} since shard schema 2.0"
+        for old, new in RENAMED.items()
+        if old in names and new not in names
+    ]
 
 
 REQUIRED = [n for n, _, nullable, _ in FIELDS if not nullable]
@@ -110,12 +118,18 @@ def validate_table(table: pa.Table, fps: float | None = None, max_frames: int = 
     rate (None: what the table's schema metadata records, else the default); `max_frames`: the
     build's clip length limit (the manifest's settings)."""
     problems: list[Problem] = []
-    have = set(table.column_names)   # the property builds a new list on every access
+    have = set(table.column_names)  # the property builds a new list on every access
     missing = [f.name for f in SCHEMA if f.name not in have]
     if missing:
         old = renamed_columns(list(have))
-        return [Problem(None, -1, f"missing columns: {', '.join(missing)}"
-                        + (f" ({'; '.join(old)}: rebuild with this animgan)" if old else ""))]
+        return [
+            Problem(
+                None,
+                -1,
+                f"missing columns: {', '.join(missing)}"
+                + (f" ({'; '.join(old)}: rebuild with this animgan)" if old else ""),
+            )
+        ]
     fps = float(fps) if fps is not None else (schema_fps(table.schema) or DEFAULT_FPS)
     for f in SCHEMA:
         got = table.schema.field(f.name).type
@@ -130,8 +144,10 @@ def validate_table(table: pa.Table, fps: float | None = None, max_frames: int = 
     rot_lists, root_lists, jp_lists = cols["rotations"], cols["root_position"], cols["joint_positions"]
     for r in range(n):
         sid = ids[r]
+
         def bad(reason, r=r, sid=sid):
             problems.append(Problem(sid, r, reason))
+
         for name in REQUIRED:
             if not cols[name][r].is_valid:
                 bad(f"{name} is null")
@@ -186,6 +202,7 @@ def validate_table(table: pa.Table, fps: float | None = None, max_frames: int = 
 def check_positions(table: pa.Table, atol: float = 2e-3) -> list[Problem]:
     """joint_positions must equal the forward kinematics of rotations + root_position."""
     from animgan.ops.kinematics import forward_kinematics
+
     out = []
     cols = {c: table.column(c).combine_chunks() for c in ("seq_id", "rotations", "root_position", "joint_positions")}
     for r in range(table.num_rows):

@@ -17,6 +17,7 @@ Import settings, and why (Blender 3.4 `io_anim_bvh`):
   enough; neither changes the frame mapping once use_fps_scale is off.
 - rotate_mode='NATIVE': each bone keeps the file's Euler order.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,9 +61,17 @@ def main(argv: list[str]) -> None:
     import_bvh.open = _open_without_u  # module global shadows the builtin inside the importer
     before = set(bpy.data.objects)
     result = bpy.ops.import_anim.bvh(
-        filepath=a.bvh, axis_forward="-Z", axis_up="Y", global_scale=1.0, rotate_mode="NATIVE",
-        frame_start=FRAME_START, use_fps_scale=False, update_scene_fps=True,
-        update_scene_duration=True, use_cyclic=False)
+        filepath=a.bvh,
+        axis_forward="-Z",
+        axis_up="Y",
+        global_scale=1.0,
+        rotate_mode="NATIVE",
+        frame_start=FRAME_START,
+        use_fps_scale=False,
+        update_scene_fps=True,
+        update_scene_duration=True,
+        use_cyclic=False,
+    )
     if result != {"FINISHED"}:
         raise SystemExit(f"import failed: {result}")
     arm = next(o for o in bpy.data.objects if o not in before and o.type == "ARMATURE")
@@ -85,7 +94,9 @@ def main(argv: list[str]) -> None:
     if a.meta:
         action = arm.animation_data.action
         meta = {
-            "file_frames": n, "frames": frames, "blender_frames": [FRAME_START + i for i in frames],
+            "file_frames": n,
+            "frames": frames,
+            "blender_frames": [FRAME_START + i for i in frames],
             "action_frame_range": list(action.frame_range),
             "keyframes_per_fcurve": sorted({len(c.keyframe_points) for c in action.fcurves}),
             "rotation_modes": {pb.name: pb.rotation_mode for pb in arm.pose.bones},
@@ -100,4 +111,4 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else [])
+    main(sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else [])

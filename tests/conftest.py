@@ -1,4 +1,5 @@
 """Shared fixtures: where the public sample data lives (tests that need it skip without it)."""
+
 from __future__ import annotations
 
 import os
@@ -30,6 +31,7 @@ def shared_data() -> Path:
 def sample_corpus(tmp_path_factory) -> Path:
     """The project's own sample corpus, written once per test session."""
     from animgan.pipeline.sample_corpus import write_corpus
+
     out = tmp_path_factory.mktemp("sample")
     write_corpus(out, seed=0)
     return out
@@ -42,6 +44,7 @@ def corpus(tmp_path_factory):
     from animgan.pipeline.build import build
     from animgan.pipeline.sample_corpus import write_corpus
     from animgan.schemas import manifest as mf
+
     d = tmp_path_factory.mktemp("bvh_sample")
     write_corpus(d / "in", seed=0, formats=["bvh"])
     build([d / "in"], d / "out", progress=False, workers=1)

@@ -6,6 +6,7 @@ shared real files.  `check_files` runs the adapters in a child process under a m
 per-file alarm, so a hang, a native crash or unbounded allocation is observed as such instead of
 taking the test run down.  Used by tests/test_robustness_*.py and benchmarks/robustness_report.py.
 """
+
 from __future__ import annotations
 
 import json
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve()
-CHECK_TIMEOUT_S = 20          # one file; the real parsers take well under a second on these
+CHECK_TIMEOUT_S = 20  # one file; the real parsers take well under a second on these
 MEMORY_CAP_BYTES = 3 * 1024**3  # address-space cap of the checker child: unbounded growth -> MemoryError
 
 
@@ -29,6 +30,7 @@ MEMORY_CAP_BYTES = 3 * 1024**3  # address-space cap of the checker child: unboun
 def small_motions(seconds: float = 2.0):
     """The sample corpus's motions cut to `seconds` (every action, rate and rig)."""
     from animgan.pipeline.sample_corpus import SampleMotion, motions
+
     out = []
     for m in motions(seed=0):
         n = max(12, int(seconds * m.fps))
@@ -41,6 +43,7 @@ def write_small_corpus(folder: Path, seconds: float = 2.0, per_format: int = 2) 
     adapter name -> data files (their sidecars beside them)."""
     from animgan.adapters.base import adapter_for
     from animgan.pipeline.sample_corpus import writers
+
     folder = Path(folder)
     found: dict[str, list[Path]] = {}
     ms = small_motions(seconds)
@@ -54,8 +57,11 @@ def write_small_corpus(folder: Path, seconds: float = 2.0, per_format: int = 2) 
             for f, a in made:
                 if a is not None and len(found.get(a.name, [])) < per_format:
                     found.setdefault(a.name, []).append(f)
-            if all(len(found.get(a.name, [])) >= per_format for _, a in made if a is not None) and \
-                    any(a is not None for _, a in made) and _enough(name, found, per_format):
+            if (
+                all(len(found.get(a.name, [])) >= per_format for _, a in made if a is not None)
+                and any(a is not None for _, a in made)
+                and _enough(name, found, per_format)
+            ):
                 break
     return found
 
@@ -71,6 +77,7 @@ def _enough(writer: str, found: dict[str, list[Path]], n: int) -> bool:
 def good_files(folder: Path) -> dict[str, list[Path]]:
     """adapter name -> files in `folder` an adapter claims (e.g. the sample corpus, shared data)."""
     from animgan.adapters.base import adapter_for
+
     out: dict[str, list[Path]] = {}
     for f in sorted(Path(folder).rglob("*")):
         if f.is_file() and not f.name.startswith("."):
@@ -83,10 +90,10 @@ def good_files(folder: Path) -> dict[str, list[Path]]:
 # ------------------------------------------------------------------------------- bad inputs
 @dataclass
 class Bad:
-    kind: str        # what was done to the file
-    source: str      # the good file it came from ("" for made from nothing)
+    kind: str  # what was done to the file
+    source: str  # the good file it came from ("" for made from nothing)
     data: bytes
-    suffix: str      # the name ending that selects the adapter (".bvh", "_mmm.xml", ...)
+    suffix: str  # the name ending that selects the adapter (".bvh", "_mmm.xml", ...)
 
 
 def suffix_of(path: Path) -> str:
@@ -106,10 +113,12 @@ def generic_mutations(path: Path, rng: random.Random, n_trunc: int = 12) -> list
     data = path.read_bytes()
     sfx = suffix_of(path)
     src = str(path)
-    out = [Bad("empty", src, b"", sfx),
-           Bad("garbage", src, rng.randbytes(min(len(data), 4096) or 64), sfx),
-           Bad("garbage-large", src, rng.randbytes(256 * 1024), sfx),
-           Bad("nul-bytes", src, b"\x00" * 1024, sfx)]
+    out = [
+        Bad("empty", src, b"", sfx),
+        Bad("garbage", src, rng.randbytes(min(len(data), 4096) or 64), sfx),
+        Bad("garbage-large", src, rng.randbytes(256 * 1024), sfx),
+        Bad("nul-bytes", src, b"\x00" * 1024, sfx),
+    ]
     # truncation: very short prefixes (inside the header) and spread over the whole file
     offsets = sorted({1, 2, 7, 16, 100, 512, *(rng.randrange(1, max(2, len(data))) for _ in range(n_trunc))})
     out += [Bad("truncated", src, data[:k], sfx) for k in offsets if k < len(data)]
@@ -128,11 +137,18 @@ def generic_mutations(path: Path, rng: random.Random, n_trunc: int = 12) -> list
         lines = text.splitlines(keepends=True)
         if len(lines) > 4:
             k = rng.randrange(len(lines) // 2, len(lines))
-            out.append(Bad("line-dropped", src, "".join(lines[:k] + lines[k + 1:]).encode(), sfx))
+            out.append(Bad("line-dropped", src, "".join(lines[:k] + lines[k + 1 :]).encode(), sfx))
             out.append(Bad("line-duplicated", src, "".join(lines[:k] + [lines[k]] * 3 + lines[k:]).encode(), sfx))
             short = lines[k].split()
             if len(short) > 2:
-                out.append(Bad("value-dropped", src, "".join(lines[:k] + [" ".join(short[:-1]) + "\n"] + lines[k + 1:]).encode(), sfx))
+                out.append(
+                    Bad(
+                        "value-dropped",
+                        src,
+                        "".join(lines[:k] + [" ".join(short[:-1]) + "\n"] + lines[k + 1 :]).encode(),
+                        sfx,
+                    )
+                )
     return out
 
 
@@ -159,13 +175,21 @@ def bvh_mutations(path: Path) -> list[Bad]:
         "channels-count-huge": _sub(t, r"CHANNELS 3", "CHANNELS 99999999999"),
         "channels-unknown-name": _sub(t, r"CHANNELS 3 (\w+)", r"CHANNELS 3 Wrotation"),
         "channels-repeated": _sub(t, r"CHANNELS 3 (\w+) (\w+) (\w+)", r"CHANNELS 3 \1 \1 \1"),
-        "joint-removed": re.sub(r"JOINT [^\n]*\n(\s*)\{\n\s*OFFSET[^\n]*\n\s*CHANNELS[^\n]*\n", r"JOINT Extra\n\1{\n", t, count=1),
-        "joint-extra-channels": _sub(t, r"CHANNELS 3 (\w+) (\w+) (\w+)", r"CHANNELS 6 Xposition Yposition Zposition \1 \2 \3"),
+        "joint-removed": re.sub(
+            r"JOINT [^\n]*\n(\s*)\{\n\s*OFFSET[^\n]*\n\s*CHANNELS[^\n]*\n", r"JOINT Extra\n\1{\n", t, count=1
+        ),
+        "joint-extra-channels": _sub(
+            t, r"CHANNELS 3 (\w+) (\w+) (\w+)", r"CHANNELS 6 Xposition Yposition Zposition \1 \2 \3"
+        ),
         "brace-unbalanced-open": t.replace("}", "", 1),
         "brace-unbalanced-close": t.replace("{", "", 1),
         "brace-extra-close": t.replace("MOTION", "}\n}\nMOTION", 1),
-        "cycle-joint-reuses-root-name": _sub(t, rf"JOINT {re.escape(joints[3])}\b", f"JOINT {root}") if len(joints) > 3 else t,
-        "cycle-joint-reuses-parent-name": _sub(t, rf"JOINT {re.escape(joints[1])}\b", f"JOINT {joints[0]}") if len(joints) > 1 else t,
+        "cycle-joint-reuses-root-name": _sub(t, rf"JOINT {re.escape(joints[3])}\b", f"JOINT {root}")
+        if len(joints) > 3
+        else t,
+        "cycle-joint-reuses-parent-name": _sub(t, rf"JOINT {re.escape(joints[1])}\b", f"JOINT {joints[0]}")
+        if len(joints) > 1
+        else t,
         "duplicate-names": t.replace(f"JOINT {joints[-1]}", f"JOINT {joints[-2]}") if len(joints) > 1 else t,
         "root-twice-nested": _sub(t, rf"JOINT {re.escape(joints[0])}\b", f"ROOT {joints[0]}") if joints else t,
         "no-motion": t.split("MOTION")[0],
@@ -173,8 +197,16 @@ def bvh_mutations(path: Path) -> list[Bad]:
         "end-site-with-channels": re.sub(r"(End Site\s*\{\s*OFFSET[^\n]*\n)", r"\1CHANNELS 1 Xrotation\n", t, count=1),
         "offset-nan": _sub(t, r"OFFSET\s+\S+", "OFFSET nan"),
         "offset-short": _sub(t, r"OFFSET\s+(\S+)\s+(\S+)\s+(\S+)", r"OFFSET \1"),
-        "deep-nesting": t.split("MOTION")[0].rstrip() + "".join(f"\nJOINT d{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation" for i in range(5000)) + "\n}" * 5000 + "\nMOTION" + t.split("MOTION", 1)[1],
-        "many-joints": "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Xrotation Yrotation Zrotation\n" + "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Xrotation Yrotation Zrotation\n}}\n" for i in range(6000)) + "}\nMOTION\nFrames: 1\nFrame Time: 0.1\n" + " ".join(["0"] * 3 * 6001) + "\n",
+        "deep-nesting": t.split("MOTION")[0].rstrip()
+        + "".join(f"\nJOINT d{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation" for i in range(5000))
+        + "\n}" * 5000
+        + "\nMOTION"
+        + t.split("MOTION", 1)[1],
+        "many-joints": "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Xrotation Yrotation Zrotation\n"
+        + "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Xrotation Yrotation Zrotation\n}}\n" for i in range(6000))
+        + "}\nMOTION\nFrames: 1\nFrame Time: 0.1\n"
+        + " ".join(["0"] * 3 * 6001)
+        + "\n",
         "text-after-motion": t + "\nthis is not a number\n",
     }
     return [Bad(k, src, v.encode(), s) for k, v in cases.items() if v != t]
@@ -200,17 +232,27 @@ def mmm_mutations(path: Path) -> list[Bad]:
     t = path.read_text()
     src, s = str(path), "_mmm.xml"
     body = re.sub(r"^<\?xml[^>]*\?>\s*", "", t)
-    ext = lambda decl, ref: f'<?xml version="1.0"?>\n<!DOCTYPE MMM [ {decl} ]>\n' + body.replace("<MMM", "<MMM a=\"x\"", 1).replace(">", f">{ref}", 1)  # noqa: E731
+    ext = lambda decl, ref: (
+        f'<?xml version="1.0"?>\n<!DOCTYPE MMM [ {decl} ]>\n'
+        + body.replace("<MMM", '<MMM a="x"', 1).replace(">", f">{ref}", 1)
+    )  # noqa: E731
     cases = {
         "xml-billion-laughs": BILLION_LAUGHS,
-        "xml-billion-laughs-in-motion": ('<?xml version="1.0"?>\n' + BILLION_LAUGHS.decode().split("<MMM>")[0] + body.replace('name="', 'name="&lol9;', 1)).encode(),
+        "xml-billion-laughs-in-motion": (
+            '<?xml version="1.0"?>\n'
+            + BILLION_LAUGHS.decode().split("<MMM>")[0]
+            + body.replace('name="', 'name="&lol9;', 1)
+        ).encode(),
         "xml-external-file": ext('<!ENTITY xxe SYSTEM "file:///etc/passwd">', "&xxe;").encode(),
         "xml-external-http": ext('<!ENTITY xxe SYSTEM "http://127.0.0.1:9/x">', "&xxe;").encode(),
-        "xml-external-dtd": ('<?xml version="1.0"?>\n<!DOCTYPE MMM SYSTEM "http://127.0.0.1:9/mmm.dtd">\n' + body).encode(),
+        "xml-external-dtd": (
+            '<?xml version="1.0"?>\n<!DOCTYPE MMM SYSTEM "http://127.0.0.1:9/mmm.dtd">\n' + body
+        ).encode(),
         "xml-parameter-entity": ext('<!ENTITY % p SYSTEM "file:///etc/passwd"> %p;', "").encode(),
         "xml-lowercase-doctype": ('<?xml version="1.0"?>\n<!doctype MMM [<!entity a "b">]>\n' + body).encode(),
-        "xml-xinclude": body.replace("<MMM", '<MMM xmlns:xi="http://www.w3.org/2001/XInclude"', 1).replace(
-            "</MMM>", '<xi:include href="file:///etc/passwd" parse="text"/></MMM>').encode(),
+        "xml-xinclude": body.replace("<MMM", '<MMM xmlns:xi="http://www.w3.org/2001/XInclude"', 1)
+        .replace("</MMM>", '<xi:include href="file:///etc/passwd" parse="text"/></MMM>')
+        .encode(),
         "xml-utf16": t.encode("utf-16"),
         "xml-unclosed": t[: len(t) // 2].encode(),
         "xml-no-motion": b"<MMM></MMM>",
@@ -232,25 +274,71 @@ def csv_mutations(path: Path, rng: random.Random) -> list[Bad]:
     src, s = str(path), suffix_of(path)
     n = len(lines)
     idx = [i for i in range(n) if lines[i].count(",") > 5]
-    data_rows = idx[len(idx) // 3:] or idx
+    data_rows = idx[len(idx) // 3 :] or idx
     out = []
     if data_rows:
         k = rng.choice(data_rows)
         cells = lines[k].rstrip("\r\n").split(",")
-        out.append(Bad("csv-ragged-short", src, "".join(lines[:k] + [",".join(cells[: len(cells) // 2]) + "\n"] + lines[k + 1:]).encode(), s))
-        out.append(Bad("csv-ragged-long", src, "".join(lines[:k] + [",".join(cells + ["1.0"] * 7) + "\n"] + lines[k + 1:]).encode(), s))
+        out.append(
+            Bad(
+                "csv-ragged-short",
+                src,
+                "".join(lines[:k] + [",".join(cells[: len(cells) // 2]) + "\n"] + lines[k + 1 :]).encode(),
+                s,
+            )
+        )
+        out.append(
+            Bad(
+                "csv-ragged-long",
+                src,
+                "".join(lines[:k] + [",".join(cells + ["1.0"] * 7) + "\n"] + lines[k + 1 :]).encode(),
+                s,
+            )
+        )
         rag = [ln if i not in data_rows[::3] else ",".join(ln.split(",")[:-2]) + "\n" for i, ln in enumerate(lines)]
         out.append(Bad("csv-ragged-many", src, "".join(rag).encode(), s))
-        out.append(Bad("csv-cells-text", src, "".join(lines[:k] + [",".join(["abc"] * len(cells)) + "\n"] + lines[k + 1:]).encode(), s))
-        out.append(Bad("csv-cells-nan", src, "".join(lines[:k] + [",".join(cells[:2] + ["nan"] * (len(cells) - 2)) + "\n"] + lines[k + 1:]).encode(), s))
-        out.append(Bad("csv-cells-inf", src, "".join(lines[:k] + [",".join(cells[:2] + ["inf"] * (len(cells) - 2)) + "\n"] + lines[k + 1:]).encode(), s))
-        out.append(Bad("csv-quote-unclosed", src, "".join(lines[:k] + ['"' + lines[k]] + lines[k + 1:]).encode(), s))
+        out.append(
+            Bad(
+                "csv-cells-text",
+                src,
+                "".join(lines[:k] + [",".join(["abc"] * len(cells)) + "\n"] + lines[k + 1 :]).encode(),
+                s,
+            )
+        )
+        out.append(
+            Bad(
+                "csv-cells-nan",
+                src,
+                "".join(
+                    lines[:k] + [",".join(cells[:2] + ["nan"] * (len(cells) - 2)) + "\n"] + lines[k + 1 :]
+                ).encode(),
+                s,
+            )
+        )
+        out.append(
+            Bad(
+                "csv-cells-inf",
+                src,
+                "".join(
+                    lines[:k] + [",".join(cells[:2] + ["inf"] * (len(cells) - 2)) + "\n"] + lines[k + 1 :]
+                ).encode(),
+                s,
+            )
+        )
+        out.append(Bad("csv-quote-unclosed", src, "".join(lines[:k] + ['"' + lines[k]] + lines[k + 1 :]).encode(), s))
     if idx:
         h = idx[0]
-        out.append(Bad("csv-header-dropped", src, "".join(lines[:h] + lines[h + 1:]).encode(), s))
+        out.append(Bad("csv-header-dropped", src, "".join(lines[:h] + lines[h + 1 :]).encode(), s))
         out.append(Bad("csv-header-only", src, "".join(lines[: h + 1]).encode(), s))
         out.append(Bad("csv-semicolons", src, t.replace(",", ";").encode(), s))
-    out.append(Bad("csv-time-reversed", src, "".join(lines[: idx[0] + 1] + lines[idx[0] + 1:][::-1]).encode() if idx else t.encode(), s))
+    out.append(
+        Bad(
+            "csv-time-reversed",
+            src,
+            "".join(lines[: idx[0] + 1] + lines[idx[0] + 1 :][::-1]).encode() if idx else t.encode(),
+            s,
+        )
+    )
     out.append(Bad("csv-one-huge-line", src, ("1," * 2_000_000 + "\n").encode(), s))
     return out
 
@@ -260,7 +348,8 @@ def ntu_mutations(path: Path) -> list[Bad]:
     src, s = str(path), ".skeleton"
 
     def with_line(k: int, v: str) -> bytes:
-        return "".join(lines[:k] + [v + "\n"] + lines[k + 1:]).encode()
+        return "".join(lines[:k] + [v + "\n"] + lines[k + 1 :]).encode()
+
     cases = {
         "ntu-frames-zero": with_line(0, "0"),
         "ntu-frames-negative": with_line(0, "-3"),
@@ -283,6 +372,7 @@ def ntu_mutations(path: Path) -> list[Bad]:
 def c3d_mutations(path: Path, rng: random.Random) -> list[Bad]:
     """Header fields made absurd (points, frames, parameter block pointer), blocks damaged."""
     import struct
+
     d = bytearray(path.read_bytes())
     src, s = str(path), ".c3d"
 
@@ -290,6 +380,7 @@ def c3d_mutations(path: Path, rng: random.Random) -> list[Bad]:
         b = bytearray(d)
         struct.pack_into(fmt, b, offset, *vals)
         return bytes(b)
+
     par = (d[0] - 1) * 512
     cases = {
         "c3d-points-huge": patched(2, "<H", 65535),
@@ -305,7 +396,7 @@ def c3d_mutations(path: Path, rng: random.Random) -> list[Bad]:
         "c3d-rate-zero": patched(20, "<f", 0.0),
         "c3d-rate-nan": patched(20, "<f", float("nan")),
         "c3d-header-only": bytes(d[:512]),
-        "c3d-params-garbage": bytes(d[: par + 4]) + rng.randbytes(4096) + bytes(d[par + 4 + 4096:]),
+        "c3d-params-garbage": bytes(d[: par + 4]) + rng.randbytes(4096) + bytes(d[par + 4 + 4096 :]),
         "c3d-magic-only": bytes([2, 0x50]) + rng.randbytes(2000),
     }
     return [Bad(k, src, v, s) for k, v in cases.items()]
@@ -314,6 +405,7 @@ def c3d_mutations(path: Path, rng: random.Random) -> list[Bad]:
 def _npy_bytes(shape: tuple, dtype: str = "<f4", data: bytes = b"") -> bytes:
     """An .npy file whose header declares `shape` and `dtype`, followed by `data` (need not fit)."""
     import io
+
     buf = io.BytesIO()
     np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False, "shape": shape})
     return buf.getvalue() + data
@@ -321,6 +413,7 @@ def _npy_bytes(shape: tuple, dtype: str = "<f4", data: bytes = b"") -> bytes:
 
 def _pickled_npy() -> bytes:
     import io
+
     buf = io.BytesIO()
     np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
     return buf.getvalue()
@@ -345,11 +438,15 @@ def npz_mutations(path: Path, rng: random.Random) -> list[Bad]:
     """A zip of arrays: a damaged member, a member's header claiming 10^9 frames, a pickled member."""
     import io
     import zipfile
+
     src, s = str(path), ".npz"
     with zipfile.ZipFile(path) as z:
         members = {n: z.read(n) for n in z.namelist()}
-    first = next(n for n in members if n in ("poses.npy", "global_orient.npy")) if \
-        any(n in members for n in ("poses.npy", "global_orient.npy")) else next(iter(members))
+    first = (
+        next(n for n in members if n in ("poses.npy", "global_orient.npy"))
+        if any(n in members for n in ("poses.npy", "global_orient.npy"))
+        else next(iter(members))
+    )
 
     def zipped(replace: dict[str, bytes], drop: str | None = None) -> bytes:
         buf = io.BytesIO()
@@ -358,15 +455,17 @@ def npz_mutations(path: Path, rng: random.Random) -> list[Bad]:
                 if n != drop:
                     z.writestr(n, b)
         return buf.getvalue()
+
     good = np.load(io.BytesIO(members[first]), allow_pickle=False)
     stored = bytearray(zipped({}))
     at = stored.find(members[first][:16]) + 200
-    damaged = bytes(stored[:at]) + rng.randbytes(64) + bytes(stored[at + 64:])
+    damaged = bytes(stored[:at]) + rng.randbytes(64) + bytes(stored[at + 64 :])
     cases = {
-        "npz-member-frames-huge": zipped({first: _npy_bytes((10**9,) + good.shape[1:], good.dtype.str,
-                                                            good.tobytes())}),
+        "npz-member-frames-huge": zipped(
+            {first: _npy_bytes((10**9,) + good.shape[1:], good.dtype.str, good.tobytes())}
+        ),
         "npz-member-pickled": zipped({first: _pickled_npy()}),
-        "npz-member-damaged": damaged,                     # its CRC no longer matches
+        "npz-member-damaged": damaged,  # its CRC no longer matches
         "npz-member-missing": zipped({}, drop=first),
     }
     return [Bad(k, src, v, s) for k, v in cases.items()]
@@ -399,8 +498,9 @@ def all_bad_inputs(good: dict[str, list[Path]], seed: int = 0, n_trunc: int = 12
 def sidecars_of(path: Path) -> list[Path]:
     """Files beside a good file that belong to it (mapping, labels, KIT meta)."""
     stem = path.name[: -len(suffix_of(path))] if path.name.lower().endswith(suffix_of(path)) else path.stem
-    return [p for p in path.parent.iterdir() if p != path and p.name.startswith(stem) and p.suffix == ".json"] + \
-        [p for p in (path.parent / "joints.json",) if p.is_file()]
+    return [p for p in path.parent.iterdir() if p != path and p.name.startswith(stem) and p.suffix == ".json"] + [
+        p for p in (path.parent / "joints.json",) if p.is_file()
+    ]
 
 
 def materialise(bad: list[Bad], folder: Path) -> list[tuple[Bad, Path]]:
@@ -417,7 +517,7 @@ def materialise(bad: list[Bad], folder: Path) -> list[tuple[Bad, Path]]:
             src = Path(b.source)
             src_stem = src.name[: -len(b.suffix)] if src.name.lower().endswith(b.suffix) else src.stem
             for side in sidecars_of(src):
-                name = side.name if side.name == "joints.json" else stem + side.name[len(src_stem):]
+                name = side.name if side.name == "joints.json" else stem + side.name[len(src_stem) :]
                 if not (folder / name).exists():
                     shutil.copyfile(side, folder / name)
         out.append((b, p))
@@ -429,6 +529,7 @@ def classify_one(path: str) -> dict:
     """Read every take of `path` with its adapter: "ok", "refused" (AdapterError naming the file)
     or "crash" (any other exception, or an AdapterError that does not name the file)."""
     from animgan.adapters.base import AdapterError, adapter_for
+
     p = Path(path)
     a = adapter_for(p)
     if a is None:
@@ -437,19 +538,32 @@ def classify_one(path: str) -> dict:
     from animgan.ops.retarget import RetargetError
     from animgan.pipeline.rows import clips_to_table
     from animgan.schemas.shards import validate_table
+
     try:
         takes = list(a.read(p))
     except AdapterError as e:
         named = str(p) in str(e)
-        return {"outcome": "refused" if named else "crash", "adapter": a.name,
-                "error": str(e)[:300] + ("" if named else "  [message does not name the file]")}
+        return {
+            "outcome": "refused" if named else "crash",
+            "adapter": a.name,
+            "error": str(e)[:300] + ("" if named else "  [message does not name the file]"),
+        }
     except Exception as e:  # noqa: BLE001 - the point: anything but AdapterError is a bug
-        return {"outcome": "crash", "adapter": a.name, "stage": "adapter", "error": f"{type(e).__name__}: {str(e)[:300]}"}
+        return {
+            "outcome": "crash",
+            "adapter": a.name,
+            "stage": "adapter",
+            "error": f"{type(e).__name__}: {str(e)[:300]}",
+        }
     # What the build does next (pipeline.ingest.process_input): these refusals are clean too.
-    for t in takes:   # NaN marks an unobserved point; infinity, or a NaN time, means nothing
+    for t in takes:  # NaN marks an unobserved point; infinity, or a NaN time, means nothing
         if np.isinf(np.stack(list(t.points.values()))).any() or not np.isfinite(t.times).all():
-            return {"outcome": "crash", "adapter": a.name, "stage": "adapter",
-                    "error": "adapter passed infinite points or non-finite times"}
+            return {
+                "outcome": "crash",
+                "adapter": a.name,
+                "stage": "adapter",
+                "error": "adapter passed infinite points or non-finite times",
+            }
     try:
         clips = [c for t in takes for c in clipops.take_to_clips(t)]
         problems = validate_table(clips_to_table(clips))
@@ -459,7 +573,12 @@ def classify_one(path: str) -> dict:
     except (clipops.ClipError, RetargetError) as e:
         return {"outcome": "refused", "adapter": a.name, "error": f"pipeline: {e}"}
     except Exception as e:  # noqa: BLE001 - a bug after the adapter (retargeting, clips, rows)
-        return {"outcome": "crash", "adapter": a.name, "stage": "pipeline", "error": f"{type(e).__name__}: {str(e)[:300]}"}
+        return {
+            "outcome": "crash",
+            "adapter": a.name,
+            "stage": "pipeline",
+            "error": f"{type(e).__name__}: {str(e)[:300]}",
+        }
 
 
 def _child_main(paths: list[str], timeout_s: int) -> None:
@@ -468,6 +587,7 @@ def _child_main(paths: list[str], timeout_s: int) -> None:
     import signal
     import tracemalloc
     import warnings
+
     warnings.simplefilter("ignore")
     soft = int(os.environ.get("ROBUSTNESS_MEMORY_CAP", MEMORY_CAP_BYTES))
     resource.setrlimit(resource.RLIMIT_AS, (soft, resource.getrlimit(resource.RLIMIT_AS)[1]))
@@ -477,8 +597,10 @@ def _child_main(paths: list[str], timeout_s: int) -> None:
 
     def on_alarm(*_):
         raise Hang()
+
     signal.signal(signal.SIGALRM, on_alarm)
     import animgan.adapters  # noqa: F401  (import cost outside the per-file alarm)
+
     for p in paths:
         print(json.dumps({"path": p, "start": True}), flush=True)
         tracemalloc.start()
@@ -502,12 +624,18 @@ def check_files(paths: list[Path], timeout_s: int = CHECK_TIMEOUT_S) -> list[dic
     was on as a crash; one silent for `timeout_s` (a loop inside native code, which SIGALRM cannot
     interrupt) is killed and the file marked as a hang; the rest go to a fresh child."""
     import selectors
+
     todo = [str(p) for p in paths]
     results: dict[str, dict] = {}
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     while todo:
-        proc = subprocess.Popen([sys.executable, str(HERE), "--child", str(timeout_s), *todo],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        proc = subprocess.Popen(
+            [sys.executable, str(HERE), "--child", str(timeout_s), *todo],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         sel = selectors.DefaultSelector()
         sel.register(proc.stdout, selectors.EVENT_READ)
         current, hung = None, False
@@ -533,10 +661,14 @@ def check_files(paths: list[Path], timeout_s: int = CHECK_TIMEOUT_S) -> list[dic
         proc.wait()
         err = proc.stderr.read()[-300:]
         sel.close()
-        if current is not None:   # the child died or stalled inside this file
-            results[current] = {"path": current, "outcome": "hang" if hung else "crash",
-                                "error": f"no answer in {timeout_s} s (native code)" if hung else
-                                f"checker process died (exit {proc.returncode}): {err}"}
+        if current is not None:  # the child died or stalled inside this file
+            results[current] = {
+                "path": current,
+                "outcome": "hang" if hung else "crash",
+                "error": f"no answer in {timeout_s} s (native code)"
+                if hung
+                else f"checker process died (exit {proc.returncode}): {err}",
+            }
         elif proc.returncode != 0 and len(results) < len(paths):
             raise RuntimeError(f"checker failed: {err}")
         todo = [p for p in todo if p not in results]
@@ -572,12 +704,14 @@ class alarm:
 
         def on_alarm(*_):
             raise Hang(f"no answer in {self.seconds} s")
+
         self.old = signal.signal(signal.SIGALRM, on_alarm)
         signal.alarm(self.seconds)
         return self
 
     def __exit__(self, *exc):
         import signal
+
         signal.alarm(0)
         signal.signal(signal.SIGALRM, self.old)
         return False
@@ -594,9 +728,9 @@ def mutate(data: bytes, edits: list[tuple[int, int, int, bytes]]) -> bytes:
         if op == 0:
             b[pos] ^= 1 << (n % 8)
         elif op == 1:
-            del b[pos: pos + 1 + n]
+            del b[pos : pos + 1 + n]
         elif op == 2:
             b[pos:pos] = ins
         else:
-            b[pos: pos + len(ins)] = ins
+            b[pos : pos + len(ins)] = ins
     return bytes(b)

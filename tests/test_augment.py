@@ -1,4 +1,5 @@
 """Augmentation operators (mutate, crossover, halve, mirror) and the cluster-driven stage."""
+
 from dataclasses import replace
 
 import numpy as np
@@ -6,10 +7,19 @@ import pytest
 
 from animgan.core import skeleton as sk
 from animgan.ops import augment as aug
-from animgan.ops import kinematics, quaternion as quat
+from animgan.ops import kinematics
+from animgan.ops import quaternion as quat
 from animgan.pipeline import rows
-from animgan.pipeline.augment import (OPERATORS, AugmentOptions, apply_operator, augment, augment_table, clip_features,
-                                      normalised_entropy, swap_sides)
+from animgan.pipeline.augment import (
+    OPERATORS,
+    AugmentOptions,
+    apply_operator,
+    augment,
+    augment_table,
+    clip_features,
+    normalised_entropy,
+    swap_sides,
+)
 from animgan.schemas.shards import check_positions, validate_table
 
 _W = np.random.default_rng(1234).standard_normal((sk.N_JOINTS * 4, 20))
@@ -21,7 +31,9 @@ def stand_in_embed(rotations: np.ndarray) -> np.ndarray:
 
 
 def by_label(clips, label, split=None):
-    return [c for c in clips if c.provenance.label == label and c.kind == "real" and (split is None or c.split == split)]
+    return [
+        c for c in clips if c.provenance.label == label and c.kind == "real" and (split is None or c.split == split)
+    ]
 
 
 def same_rotation(a, b, atol=1e-5):
@@ -42,15 +54,16 @@ def relative_rotvec(a, b):
 
 # ---- operators --------------------------------------------------------------------------------
 
+
 def test_mutate_small_smooth_noise(corpus):
     c = by_label(corpus, "walk")[1]
     out = aug.mutate(c.rotations, np.random.default_rng(0), sigma_deg=5.0, smooth_frames=2.0)
     assert out.shape == c.rotations.shape and out.dtype == np.float32
     assert_unit_continuous(out)
-    assert same_rotation(out[:, 0], c.rotations[:, 0])            # root orientation kept
+    assert same_rotation(out[:, 0], c.rotations[:, 0])  # root orientation kept
     noise = relative_rotvec(c.rotations[:, 1:], out[:, 1:])
     std = np.degrees(noise.std())
-    assert 3.0 < std < 7.0                                        # about sigma per component
+    assert 3.0 < std < 7.0  # about sigma per component
     # temporally smooth: frame-to-frame change far below white noise's sqrt(2) * sigma
     assert np.degrees(np.diff(noise, axis=0).std()) < 0.5 * np.sqrt(2) * std
     white = aug.mutate(c.rotations, np.random.default_rng(0), sigma_deg=5.0, smooth_frames=0.0)
@@ -59,20 +72,20 @@ def test_mutate_small_smooth_noise(corpus):
 
 
 def test_crossover_keeps_each_half_exactly(corpus):
-    a, b = by_label(corpus, "wave")[0], by_label(corpus, "walk")[0]   # 188 and 57 frames
+    a, b = by_label(corpus, "wave")[0], by_label(corpus, "walk")[0]  # 188 and 57 frames
     assert a.n_frames != b.n_frames
     rot, root = aug.crossover(a.rotations, a.root_position, b.rotations, b.root_position, start_a=40, start_b=5)
     n = min(a.n_frames - 40, b.n_frames - 5)
     assert rot.shape == (n, sk.N_JOINTS, 4) and root.shape == (n, 3)
     up, lo = list(sk.UPPER_BODY), list(sk.LOWER_BODY)
     assert sorted(up + lo) == list(range(sk.N_JOINTS))
-    np.testing.assert_array_equal(rot[:, up], a.rotations[40:40 + n, up])
-    np.testing.assert_array_equal(rot[:, lo], b.rotations[5:5 + n, lo])
-    np.testing.assert_array_equal(root, b.root_position[5:5 + n])
+    np.testing.assert_array_equal(rot[:, up], a.rotations[40 : 40 + n, up])
+    np.testing.assert_array_equal(rot[:, lo], b.rotations[5 : 5 + n, lo])
+    np.testing.assert_array_equal(root, b.root_position[5 : 5 + n])
     assert_unit_continuous(rot)
     # so the legs stand exactly where the lower-body parent's legs stood
     p = kinematics.forward_kinematics(rot, root)
-    pb = kinematics.forward_kinematics(b.rotations[5:5 + n], b.root_position[5:5 + n])
+    pb = kinematics.forward_kinematics(b.rotations[5 : 5 + n], b.root_position[5 : 5 + n])
     np.testing.assert_allclose(p[:, lo], pb[:, lo], atol=1e-6)
     with pytest.raises(ValueError):
         aug.crossover(a.rotations, a.root_position, b.rotations, b.root_position, start_b=b.n_frames)
@@ -82,22 +95,22 @@ def test_halve_is_halfway_from_rest(corpus):
     c = by_label(corpus, "squat")[0]
     out = aug.halve(c.rotations)
     assert_unit_continuous(out)
-    assert same_rotation(out[:, 0], c.rotations[:, 0])             # root orientation kept
+    assert same_rotation(out[:, 0], c.rotations[:, 0])  # root orientation kept
     full, half = aug._as_rotvec(c.rotations[:, 1:].astype(np.float64)), aug._as_rotvec(out[:, 1:].astype(np.float64))
-    np.testing.assert_allclose(half, 0.5 * full, atol=1e-5)        # same axis, half the angle
-    assert np.abs(full).max() > 0.5                                # the squat really bends
+    np.testing.assert_allclose(half, 0.5 * full, atol=1e-5)  # same axis, half the angle
+    assert np.abs(full).max() > 0.5  # the squat really bends
     rest = np.tile([1.0, 0, 0, 0], (3, sk.N_JOINTS, 1))
     np.testing.assert_allclose(aug.halve(rest), rest)
 
 
 def test_mirror_reflects_forward_kinematics(corpus):
-    c = by_label(corpus, "wave")[0]                                # one arm waves: not symmetric
+    c = by_label(corpus, "wave")[0]  # one arm waves: not symmetric
     rot, root = aug.mirror(c.rotations, c.root_position)
     assert_unit_continuous(rot)
     p = kinematics.forward_kinematics(c.rotations, c.root_position)
     pm = kinematics.forward_kinematics(rot, root)
     np.testing.assert_allclose(pm, aug.mirror_positions(p), atol=1e-5)
-    assert np.abs(pm - p).max() > 0.1                              # it really changed
+    assert np.abs(pm - p).max() > 0.1  # it really changed
     rot2, root2 = aug.mirror(rot, root)
     np.testing.assert_array_equal(rot2, c.rotations)
     np.testing.assert_array_equal(root2, c.root_position)
@@ -140,7 +153,7 @@ def test_augment_is_deterministic(corpus, augmented):
 def test_augmented_clips_come_from_train_only(corpus, augmented):
     new, report = augmented
     real_train = {c.seq_id: c for c in corpus if c.split == "train"}
-    assert any(c.split != "train" for c in corpus)                 # there is something to leak
+    assert any(c.split != "train" for c in corpus)  # there is something to leak
     assert len(new) == report["n_augmented"] == report["budget"] == len(real_train)
     assert {c.operator for c in new} == set(OPERATORS)
     ids = {c.seq_id for c in corpus}
@@ -179,10 +192,12 @@ def test_crossover_children_keep_parent_halves(corpus):
         lo, up, n = info["lower_body_start_frame"], info["upper_body_start_frame"], c.n_frames
         assert n == min(lower.n_frames, upper.n_frames)
         # local rotations below the root survive re-normalisation (only the root yaw may turn)
-        assert same_rotation(c.rotations[:, list(sk.LOWER_BODY[1:])], lower.rotations[lo:lo + n, list(sk.LOWER_BODY[1:])])
-        assert same_rotation(c.rotations[:, list(sk.UPPER_BODY)], upper.rotations[up:up + n, list(sk.UPPER_BODY)])
+        assert same_rotation(
+            c.rotations[:, list(sk.LOWER_BODY[1:])], lower.rotations[lo : lo + n, list(sk.LOWER_BODY[1:])]
+        )
+        assert same_rotation(c.rotations[:, list(sk.UPPER_BODY)], upper.rotations[up : up + n, list(sk.UPPER_BODY)])
         assert c.provenance.label == lower.provenance.label and c.provenance.text == []
-        assert c.provenance.meta["label_from"] == lower.seq_id          # the row says whose label it is
+        assert c.provenance.meta["label_from"] == lower.seq_id  # the row says whose label it is
         assert ("mixed-labels" in c.provenance.tags) == (lower.provenance.label != upper.provenance.label)
     a, b = next((x, y) for x in corpus for y in corpus if x.provenance.label != y.provenance.label)
     child = apply_operator("crossover", a, b, np.random.default_rng(0), OPTS, "t")
@@ -199,11 +214,11 @@ def test_balance_report_improves_on_one_clustering(corpus, augmented):
     assert report["entropy_after"] > report["entropy_before"]
     assert report["min_max_ratio_after"] > report["min_max_ratio_before"]
     assert report["entropy_before"] == round(normalised_entropy(np.array(before)), 4)
-    rf = report["real_fit"]                          # clusters of the real clips: none is empty
+    rf = report["real_fit"]  # clusters of the real clips: none is empty
     assert min(rf["sizes_before"]) >= 1 and sum(rf["sizes_after"]) == sum(after)
     assert rf["entropy_after"] > rf["entropy_before"]
     ks = [r["k"] for r in report["rounds"]]
-    assert ks == sorted(ks) and ks[0] == OPTS.k0 and len(set(ks)) > 1   # k grows round by round
+    assert ks == sorted(ks) and ks[0] == OPTS.k0 and len(set(ks)) > 1  # k grows round by round
     assert sum(report["operators"].values()) == len(new)
 
 
@@ -234,6 +249,7 @@ def test_clip_features_do_not_depend_on_batching(corpus):
 
 def test_cluster_count_grows_to_a_size_dependent_cap():
     from animgan.pipeline.augment import _k_schedule, k_max_for
+
     assert k_max_for(81, AugmentOptions()) == 6 and k_max_for(20_000, AugmentOptions()) == 64
     assert k_max_for(10, AugmentOptions(k_max=3)) == 3
     assert _k_schedule(4, 11, 2) == [4, 6, 8, 10, 11] and _k_schedule(4, 3, 2) == [3]

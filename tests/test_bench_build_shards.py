@@ -1,6 +1,7 @@
 """The build and shard-read benchmarks' helpers do the work they claim to time (no timings
 asserted): distinct copies for the memory runs, a child build that reports its figures, and
 readers that read the same clips and frames as the pyarrow ceiling."""
+
 from __future__ import annotations
 
 import shutil
@@ -9,12 +10,11 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # benchmarks/ is not in the package
-from benchmarks import bench_build, bench_shards  # noqa: E402
-
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/ is not in the package
 from animgan.core.files import sha256_file  # noqa: E402
 from animgan.pipeline.build import build  # noqa: E402
 from animgan.pipeline.ingest import list_inputs  # noqa: E402
+from benchmarks import bench_build, bench_shards  # noqa: E402
 
 
 def _two_formats(sample_corpus: Path, tmp_path: Path) -> Path:
@@ -22,7 +22,7 @@ def _two_formats(sample_corpus: Path, tmp_path: Path) -> Path:
     for fmt in ("bvh", "ntu"):
         shutil.copytree(sample_corpus / fmt, base / fmt)
         files, _, _ = list_inputs([base / fmt])
-        for extra in files[2:]:        # two inputs per format (their sidecars may stay)
+        for extra in files[2:]:  # two inputs per format (their sidecars may stay)
             extra.unlink()
     return base
 

@@ -1,5 +1,6 @@
 """Smoke test of `make bench`: the BVH benchmark runs in quick mode on two small sample-corpus
 files, prints its table and writes its JSON.  No assertion on timings, only on their shape."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -14,7 +15,8 @@ import pytest
 # Appended, not prepended, so the repo's folders never shadow an installed module.
 if importlib.util.find_spec("benchmarks") is None:
     sys.path.append(str(Path(__file__).resolve().parents[1]))
-from benchmarks import bench_bvh, run as bench_run  # noqa: E402
+from benchmarks import bench_bvh  # noqa: E402
+from benchmarks import run as bench_run
 
 
 def _two_small(sample_corpus: Path) -> list[Path]:
@@ -25,8 +27,9 @@ def _two_small(sample_corpus: Path) -> list[Path]:
 
 
 def _bench(files: list[Path]) -> bench_run.Bench:
-    return bench_run.Bench("bvh", lambda quick: bench_bvh.run(quick, files=files), bench_bvh.summarize,
-                           bench_bvh.COLUMNS)
+    return bench_run.Bench(
+        "bvh", lambda quick: bench_bvh.run(quick, files=files), bench_bvh.summarize, bench_bvh.COLUMNS
+    )
 
 
 def _positive(row: dict, key: str) -> bool:
@@ -53,10 +56,14 @@ def test_quick_bench_on_sample_files(sample_corpus, tmp_path, capsys):
             else:  # pybvh refuses rigs with translation channels on every joint: a recorded failure
                 assert _positive(r, f"{lib}_fps") or r.get(f"{lib}_error"), (lib, r)
     if importlib.util.find_spec("bvhio") is not None:
-        assert all(_positive(r, "bvhio_fps") for r in rows)   # the sample rigs are plain BVH
+        assert all(_positive(r, "bvhio_fps") for r in rows)  # the sample rigs are plain BVH
 
     totals = entry["summary"]["totals"]
-    assert totals["animgan_e2e"]["fps"] > 0 and totals["animgan_e2e"]["cpu_fps"] > 0 and totals["animgan_e2e"]["frames"] == sum(r["frames"] for r in rows)
+    assert (
+        totals["animgan_e2e"]["fps"] > 0
+        and totals["animgan_e2e"]["cpu_fps"] > 0
+        and totals["animgan_e2e"]["frames"] == sum(r["frames"] for r in rows)
+    )
     printed = capsys.readouterr().out
     assert all(f.name in printed for f in files) and "target:" in printed
 
@@ -102,6 +109,7 @@ def test_runner_discovers_modules_and_survives_a_crash(tmp_path, capsys):
     assert bench_run.main(["--json", str(out)], benches={"boom": bench_run.Bench("boom", boom), "ok": ok}) == 0
     doc = json.loads(out.read_text())
     assert "broken benchmark" in doc["benchmarks"]["boom"]["error"]
-    assert doc["benchmarks"]["ok"]["rows"] == [{"bench": "ok", "case": "c", "speed_fps": 5.0, "other_fps": None,
-                                                "other_error": "why"}]
+    assert doc["benchmarks"]["ok"]["rows"] == [
+        {"bench": "ok", "case": "c", "speed_fps": 5.0, "other_fps": None, "other_error": "why"}
+    ]
     assert "FAIL(why)" in capsys.readouterr().out

@@ -4,6 +4,7 @@ Each test writes a clip with `animgan.adapters.bvh.clip_to_bvh`, imports it with
 BVH importer (tests/blender_import.py, once per file, every frame in one run) and compares the
 pose-bone world positions with animgan's forward kinematics seen in Blender's axes.
 """
+
 from __future__ import annotations
 
 import json
@@ -13,21 +14,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from animgan.adapters import bvh
-from animgan.formats import bvh as bvh_format
-from animgan.ops import canonical_bvh
-from animgan.core import skeleton as sk
-from animgan.core.motion import Clip
-from animgan.ops.clips import take_to_clips
-from animgan.ops.kinematics import forward_kinematics
 
 from animgan import cli
+from animgan.adapters import bvh
+from animgan.core import skeleton as sk
+from animgan.core.motion import Clip
+from animgan.formats import bvh as bvh_format
+from animgan.ops import canonical_bvh
+from animgan.ops.clips import take_to_clips
+from animgan.ops.kinematics import forward_kinematics
 
 pytestmark = pytest.mark.blender
 
 BLENDER = shutil.which("blender")
 SCRIPT = Path(__file__).with_name("blender_import.py")
-TOL_M = 1e-3          # measured error is ~1e-5 m (6-decimal text, float32 in Blender)
+TOL_M = 1e-3  # measured error is ~1e-5 m (6-decimal text, float32 in Blender)
 BLENDER_TIMEOUT_S = 120
 
 # Blender's importer defaults axis_forward='-Z', axis_up='Y': file -Z -> Blender +Y and file
@@ -49,13 +50,28 @@ def _run_blender(path: Path) -> tuple[dict, dict, dict]:
     out = path.with_suffix(".heads.json")
     tails = path.with_suffix(".tails.json")
     meta = path.with_suffix(".meta.json")
-    blender = shutil.which("blender")      # at call time: other modules' tests call this too
+    blender = shutil.which("blender")  # at call time: other modules' tests call this too
     assert blender, "blender is not installed"
-    cmd = [blender, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(SCRIPT),
-           "--", str(path), str(out), "--tails", str(tails), "--meta", str(meta)]
+    cmd = [
+        blender,
+        "-b",
+        "--factory-startup",
+        "--python-exit-code",
+        "1",
+        "--python",
+        str(SCRIPT),
+        "--",
+        str(path),
+        str(out),
+        "--tails",
+        str(tails),
+        "--meta",
+        str(meta),
+    ]
     r = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=BLENDER_TIMEOUT_S)
-    assert r.returncode == 0 and out.is_file(), \
+    assert r.returncode == 0 and out.is_file(), (
         f"blender failed ({r.returncode}):\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    )
     return json.loads(out.read_text()), json.loads(tails.read_text()), json.loads(meta.read_text())
 
 
@@ -94,7 +110,7 @@ def assert_blender_matches(path: Path, rotations: np.ndarray, root_position: np.
     assert meta["parents"] == {n: (sk.JOINTS[p] if p >= 0 else None) for n, p in zip(sk.JOINTS, sk.PARENTS)}
     fk = forward_kinematics(rotations, root_position, with_end_sites=True) @ TO_BLENDER.T
     joint_err = np.linalg.norm(heads - fk[:, : sk.N_JOINTS], axis=-1)
-    end_err = np.linalg.norm(ends - fk[:, sk.N_JOINTS:], axis=-1)
+    end_err = np.linalg.norm(ends - fk[:, sk.N_JOINTS :], axis=-1)
     assert joint_err.max() < TOL_M, f"joints off by {worst(joint_err, list(sk.JOINTS))}"
     assert end_err.max() < TOL_M, f"End Sites off by {worst(end_err, END_SITE_BONES)}"
     return heads
@@ -147,6 +163,7 @@ def test_cli_export_bvh_imports_in_blender(sample_corpus, tmp_path):
     from animgan.pipeline.build import build
     from animgan.schemas import manifest as mf
     from animgan.schemas.shards import frames_array
+
     inputs = [sample_file(sample_corpus, "run_*.bvh"), sample_file(sample_corpus, "turn_*.bvh")]
     out = tmp_path / "ds"
     build(inputs, out, progress=False, workers=1)

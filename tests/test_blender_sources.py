@@ -1,22 +1,28 @@
 """Issue 3's check in a real animation tool: clips from the Kinect, MMM and Motive files, exported
 to BVH and imported in Blender, stand upright with the limbs where the source has them."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy.interpolate import interp1d
+from test_blender import TO_BLENDER, _need_blender, assert_blender_matches, blender_import  # noqa: F401  (_need_blender: autouse skip)
 
 from animgan.adapters import adapter_for
-from animgan.formats import bvh as bvh_format
 from animgan.core import skeleton as sk
-from animgan.ops import canonical_bvh, clips as clipops, retarget
-
-from test_blender import TO_BLENDER, _need_blender, assert_blender_matches, blender_import  # noqa: F401  (_need_blender: autouse skip)
+from animgan.formats import bvh as bvh_format
+from animgan.ops import canonical_bvh, retarget
+from animgan.ops import clips as clipops
 
 pytestmark = pytest.mark.blender
 
-SOURCES = ["ntu/S001C001P001R001A001.skeleton", "kit/00001_mmm.xml", "csv/optitrack_motive_gaga_example.csv",
-           "bvh/dataset-1_walk_normal_001.bvh", "video/hybrik_taiji.mp4"]
+SOURCES = [
+    "ntu/S001C001P001R001A001.skeleton",
+    "kit/00001_mmm.xml",
+    "csv/optitrack_motive_gaga_example.csv",
+    "bvh/dataset-1_walk_normal_001.bvh",
+    "video/hybrik_taiji.mp4",
+]
 
 
 def _yaw_align(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -42,7 +48,7 @@ def test_source_clip_in_blender(shared_data, tmp_path, rel):
     f = tmp_path / "clip.bvh"
     bvh_format.write(f, canonical_bvh.clip_to_bvh(clip.rotations, clip.root_position))
     heads = assert_blender_matches(f, clip.rotations, clip.root_position)
-    y_up = heads @ TO_BLENDER          # back from Blender's Z-up to Y-up (TO_BLENDER is orthogonal)
+    y_up = heads @ TO_BLENDER  # back from Blender's Z-up to Y-up (TO_BLENDER is orthogonal)
     # upright: head above hips above feet on every frame
     i = sk.INDEX
     assert (y_up[:, i["Head"], 1] > y_up[:, i["Hips"], 1]).all()
@@ -51,14 +57,20 @@ def test_source_clip_in_blender(shared_data, tmp_path, rel):
     names = [n for n in retarget.BODY_POINTS if n in take.points]
     stack = np.stack([clipops.fill_gaps(np.asarray(take.points[n], float), take.times) for n in names], axis=1)
     t = take.times[0] + clip.start_time + np.arange(clip.n_frames) * 0.2
-    src = dict(zip(names, np.moveaxis(interp1d(take.times, stack, axis=0, bounds_error=False,
-                                               fill_value=(stack[0], stack[-1]))(t), 1, 0)))
+    src = dict(
+        zip(
+            names,
+            np.moveaxis(
+                interp1d(take.times, stack, axis=0, bounds_error=False, fill_value=(stack[0], stack[-1]))(t), 1, 0
+            ),
+        )
+    )
     src_vecs, dst_vecs = [], []
     for b in sk.LIMB_BONES:
         src_vecs.append(src[b.child] - src[b.parent])
         dst_vecs.append(y_up[:, i[b.child]] - y_up[:, i[b.parent]])
     s, d = np.concatenate(src_vecs), np.concatenate(dst_vecs)
-    s = s @ _yaw_align(s, d).T      # undo the clip's one heading rotation
+    s = s @ _yaw_align(s, d).T  # undo the clip's one heading rotation
     cos = np.sum(s * d, 1) / (np.linalg.norm(s, axis=1) * np.linalg.norm(d, axis=1))
     ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
     assert np.median(ang) < 10 and np.percentile(ang, 90) < 20, (np.median(ang), np.percentile(ang, 90))

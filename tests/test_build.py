@@ -1,5 +1,6 @@
 """`animgan build`: every input converts or is refused with its reason; resumable, incremental,
 atomic, and independent of the worker count."""
+
 import json
 import shutil
 from pathlib import Path
@@ -51,7 +52,10 @@ def test_every_shared_bvh_converts_or_is_refused_with_reason(shared_data, tmp_pa
             assert i["status"] == "ok" and i["clips"] >= 1, (name, i["error"])
     t = mf.read_table(out)
     assert validate_table(t) == []
-    rows = {r["source_path"].split("/")[-1]: r for r in t.select(["source_path", "label", "style", "subject", "dataset"]).to_pylist()}
+    rows = {
+        r["source_path"].split("/")[-1]: r
+        for r in t.select(["source_path", "label", "style", "subject", "dataset"]).to_pylist()
+    }
     assert rows["dataset-1_walk_normal_001.bvh"]["label"] == "walk"
     assert rows["dataset-1_walk_normal_001.bvh"]["style"] == "normal"
     assert rows["xia_angry_13_000.bvh"]["style"] == "angry"
@@ -91,7 +95,7 @@ def test_unreadable_files_failed_when_named_and_listed_when_found(sample_corpus,
     assert json.loads((out / mf.MANIFEST).read_text())["totals"]["companion_files"] == 1
     assert f"{bad}: no adapter reads this file: its extension is read by" in printed
     assert "optitrack" in printed and "1 .txt" in printed
-    assert "README.txt:" not in printed and f"{sidecar}:" not in printed    # counted, not listed
+    assert "README.txt:" not in printed and f"{sidecar}:" not in printed  # counted, not listed
 
     m = build([bad, src / "README.txt"], tmp_path / "out2", progress=False, workers=1)
     errs = {Path(i["path"]).name: i["error"] for i in m["inputs"]}
@@ -121,8 +125,12 @@ def test_incremental_change_and_removal(sample_corpus, tmp_path):
     removed_ids = {r["seq_id"] for r in mf.read_table(out).to_pylist() if r["source_path"] == str(removed)}
     removed.unlink()
     text = changed.read_text().splitlines()
-    changed.write_text("\n".join(text[:-10]).replace(f"Frames: {len(text) - text.index('MOTION') - 3}",
-                                                    f"Frames: {len(text) - text.index('MOTION') - 13}") + "\n")
+    changed.write_text(
+        "\n".join(text[:-10]).replace(
+            f"Frames: {len(text) - text.index('MOTION') - 3}", f"Frames: {len(text) - text.index('MOTION') - 13}"
+        )
+        + "\n"
+    )
     m = build([src], out, progress=False, workers=1)
     t = mf.read_table(out)
     assert not removed_ids & set(t.column("seq_id").to_pylist())
@@ -167,6 +175,7 @@ def test_manifest_path_escape_is_refused(sample_corpus, tmp_path):
 def test_cli_build_validate_info_export(sample_corpus, tmp_path, capsys):
     from animgan.formats import bvh as bvh_format
     from animgan.ops import canonical_bvh
+
     src = _bvh_subset(sample_corpus, tmp_path, 2)
     out = tmp_path / "out"
     assert main(["build", str(src), "-o", str(out), "-q", "--workers", "1"]) == 0
@@ -208,7 +217,9 @@ def hang_crash_or_read(path: str, settings, parts_dir: str):
     import os
     import signal
     import time
+
     from animgan.pipeline.ingest import process_input
+
     p = Path(path)
     if p.name.startswith("hang"):
         time.sleep(120)
@@ -222,6 +233,7 @@ def hang_crash_or_read(path: str, settings, parts_dir: str):
 def test_hung_and_crashing_inputs_fail_alone(sample_corpus, tmp_path):
     from animgan.pipeline.ingest import Settings
     from animgan.pipeline.local_pool import run_inputs
+
     src = _bvh_subset(sample_corpus, tmp_path, 1)
     good = next(src.glob("*.bvh"))
     for name in ("hang.bvh", "crash.bvh", "crash_once.bvh"):
@@ -230,9 +242,9 @@ def test_hung_and_crashing_inputs_fail_alone(sample_corpus, tmp_path):
     parts = tmp_path / "parts"
     parts.mkdir()
     res = run_inputs(files, Settings(), parts, workers=2, progress=False, timeout_s=3, work=hang_crash_or_read)
-    assert [Path(r.path).name for r in res] == [f.name for f in files]          # input order
+    assert [Path(r.path).name for r in res] == [f.name for f in files]  # input order
     by = {Path(r.path).name: r for r in res}
-    assert by[good.name].status == by["crash_once.bvh"].status == "ok"           # retried once
+    assert by[good.name].status == by["crash_once.bvh"].status == "ok"  # retried once
     assert by["hang.bvh"].status == "failed" and "no result after 3 s" in by["hang.bvh"].error
     assert by["crash.bvh"].status == "failed" and "died (killed by SIGKILL" in by["crash.bvh"].error
     assert all(str(src / n) in by[n].error for n in ("hang.bvh", "crash.bvh"))

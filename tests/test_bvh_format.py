@@ -1,14 +1,16 @@
 """BVH reader/writer: the grammar, and the round trip over all Euler orders (property tests)."""
+
 import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from animgan.adapters import bvh
+from animgan.adapters.base import AdapterError
 from animgan.formats import bvh as bvh_format
 from animgan.ops import bvh_kinematics
-from animgan.adapters.base import AdapterError
 
 ORDERS = ["".join(p) for p in itertools.permutations("XYZ")]
 
@@ -33,16 +35,24 @@ def _random_bvh(draw_orders, n_joints, rng, six_everywhere=False):
             is_end.append(True)
     order = sorted(range(len(names)), key=lambda i: _depth_first_key(i, parents))
     remap = {old: new for new, old in enumerate(order)}
-    b = bvh_format.Bvh([names[i] for i in order], [remap[parents[i]] if parents[i] >= 0 else -1 for i in order],
-                np.array([offsets[i] for i in order]), [channels[i] for i in order], [is_end[i] for i in order],
-                1 / 30, np.zeros((0, 0)))
+    b = bvh_format.Bvh(
+        [names[i] for i in order],
+        [remap[parents[i]] if parents[i] >= 0 else -1 for i in order],
+        np.array([offsets[i] for i in order]),
+        [channels[i] for i in order],
+        [is_end[i] for i in order],
+        1 / 30,
+        np.zeros((0, 0)),
+    )
     n_ch = sum(len(c) for c in b.channels)
     frames = 7
     b.motion = rng.uniform(-180, 180, (frames, n_ch))
     for i, (chs, sl) in enumerate(zip(b.channels, b.channel_slices())):
         for k, c in enumerate(chs):
             if c.endswith("position"):
-                b.motion[:, sl.start + k] = b.offsets[i]["xyz".index(c[0])] if (six_everywhere and i) else rng.normal(0, 50, frames)
+                b.motion[:, sl.start + k] = (
+                    b.offsets[i]["xyz".index(c[0])] if (six_everywhere and i) else rng.normal(0, 50, frames)
+                )
     return b
 
 
@@ -54,8 +64,12 @@ def _depth_first_key(i, parents):
 
 
 @settings(max_examples=40, deadline=None)
-@given(orders=st.lists(st.sampled_from(ORDERS), min_size=1, max_size=6), n=st.integers(1, 12),
-       seed=st.integers(0, 10_000), six=st.booleans())
+@given(
+    orders=st.lists(st.sampled_from(ORDERS), min_size=1, max_size=6),
+    n=st.integers(1, 12),
+    seed=st.integers(0, 10_000),
+    six=st.booleans(),
+)
 def test_round_trip_any_euler_orders(orders, n, seed, six):
     b = _random_bvh(orders, n, np.random.default_rng(seed), six_everywhere=six)
     back = bvh_format.parse(bvh_format.format_bvh(b, precision=8))
@@ -94,14 +108,19 @@ Frame Time: 0.04
     np.testing.assert_allclose(pos[0, 2], [-1, 1, 0], atol=1e-9)
 
 
-@pytest.mark.parametrize("mangle", [
-    lambda t: t.replace("\n", "\r\n"),
-    lambda t: t.replace("  ", "\t"),
-    lambda t: t.replace("Frames: 1", "Frames:\t1").replace("Frame Time: 0.04", "Frame Time:   .04"),
-    lambda t: t.replace("{", "  {  ").replace(" 0 0 0\n", "   0    0\t0   \n", 1),
-    lambda t: t.replace("ROOT A\n{", "ROOT A {"),
-    lambda t: t[:t.index("Frame Time")] + t[t.index("Frame Time"):].replace(" 0 0 0\n", " 0\n0 0\n"),  # ragged wrap
-])
+@pytest.mark.parametrize(
+    "mangle",
+    [
+        lambda t: t.replace("\n", "\r\n"),
+        lambda t: t.replace("  ", "\t"),
+        lambda t: t.replace("Frames: 1", "Frames:\t1").replace("Frame Time: 0.04", "Frame Time:   .04"),
+        lambda t: t.replace("{", "  {  ").replace(" 0 0 0\n", "   0    0\t0   \n", 1),
+        lambda t: t.replace("ROOT A\n{", "ROOT A {"),
+        lambda t: (
+            t[: t.index("Frame Time")] + t[t.index("Frame Time") :].replace(" 0 0 0\n", " 0\n0 0\n")
+        ),  # ragged wrap
+    ],
+)
 def test_whitespace_variants(mangle):
     base = """HIERARCHY
 ROOT A
@@ -147,23 +166,26 @@ def test_several_roots():
     assert b.parents == [-1, -1] and b.motion.shape == (2, 6)
 
 
-@pytest.mark.parametrize("edit,reason", [
-    (lambda t: t[: t.index("MOTION")], "no MOTION"),
-    (lambda t: t.replace("Frames: 2", "Frames: 3"), "truncated"),
-    (lambda t: t.rstrip()[:-2], "mid-frame"),
-    (lambda t: t.replace("2 2 2 0 0 0", "2 2 x 0 0 0"), "non-numeric"),
-    (lambda t: t.replace("2 2 2 0 0 0", "2 2 nan 0 0 0"), "non-finite"),
-    (lambda t: t.replace("2 2 2 0 0 0", "2 2 2 0 0 0 # last frame"), "non-numeric"),   # no comments
-    (lambda t: t.replace("Frame Time: 0.1", "Frame Time: 0"), "Frame Time"),
-    (lambda t: t.replace("Frame Time: 0.1", "Frame Time: -1"), "Frame Time"),
-    (lambda t: t.replace("Frames: 2", "Frames: 0"), "Frames"),
-    (lambda t: t.replace("ROOT B", "ROOT A"), "duplicate"),
-    (lambda t: t.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation"), "channel"),
-    (lambda t: t.replace("CHANNELS 3 Zrotation", "CHANNELS 9 Zrotation"), "CHANNELS 9"),
-    (lambda t: t.replace("}\nMOTION", "MOTION"), "unclosed"),
-    (lambda t: "NONSENSE\n" + t, "HIERARCHY"),
-    (lambda t: t.replace("Frames: 2", "Frames: 999999999999"), "limit"),
-])
+@pytest.mark.parametrize(
+    "edit,reason",
+    [
+        (lambda t: t[: t.index("MOTION")], "no MOTION"),
+        (lambda t: t.replace("Frames: 2", "Frames: 3"), "truncated"),
+        (lambda t: t.rstrip()[:-2], "mid-frame"),
+        (lambda t: t.replace("2 2 2 0 0 0", "2 2 x 0 0 0"), "non-numeric"),
+        (lambda t: t.replace("2 2 2 0 0 0", "2 2 nan 0 0 0"), "non-finite"),
+        (lambda t: t.replace("2 2 2 0 0 0", "2 2 2 0 0 0 # last frame"), "non-numeric"),  # no comments
+        (lambda t: t.replace("Frame Time: 0.1", "Frame Time: 0"), "Frame Time"),
+        (lambda t: t.replace("Frame Time: 0.1", "Frame Time: -1"), "Frame Time"),
+        (lambda t: t.replace("Frames: 2", "Frames: 0"), "Frames"),
+        (lambda t: t.replace("ROOT B", "ROOT A"), "duplicate"),
+        (lambda t: t.replace("CHANNELS 3 Zrotation", "CHANNELS 3 Wrotation"), "channel"),
+        (lambda t: t.replace("CHANNELS 3 Zrotation", "CHANNELS 9 Zrotation"), "CHANNELS 9"),
+        (lambda t: t.replace("}\nMOTION", "MOTION"), "unclosed"),
+        (lambda t: "NONSENSE\n" + t, "HIERARCHY"),
+        (lambda t: t.replace("Frames: 2", "Frames: 999999999999"), "limit"),
+    ],
+)
 def test_errors_are_precise(edit, reason, tmp_path):
     good = TWO_ROOTS
     f = tmp_path / "bad.bvh"
@@ -198,15 +220,20 @@ def test_translation_channels_replace_the_offset_as_blender_reads_them(shared_da
 
 def test_euler_matrices_match_scipy():
     from scipy.spatial.transform import Rotation
+
     rng = np.random.default_rng(0)
     ang = rng.uniform(-180, 180, (50, 3))
     for order in ORDERS:
-        np.testing.assert_allclose(bvh_kinematics.euler_matrices(order, ang),
-                                   Rotation.from_euler(order, ang, degrees=True).as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(
+            bvh_kinematics.euler_matrices(order, ang),
+            Rotation.from_euler(order, ang, degrees=True).as_matrix(),
+            atol=1e-12,
+        )
 
 
 def test_euler_matrices_two_axes_and_stacked_shapes():
     from scipy.spatial.transform import Rotation
+
     ang = np.random.default_rng(1).uniform(-180, 180, (7, 5, 2))
     got = bvh_kinematics.euler_matrices("ZX", ang)
     want = Rotation.from_euler("ZX", ang.reshape(-1, 2), degrees=True).as_matrix().reshape(7, 5, 3, 3)
@@ -217,5 +244,5 @@ def test_cmu_descriptions_follow_an_edited_table(tmp_path):
     table = tmp_path / "cmu-mocap-index-CMU_data.csv"
     table.write_text("Subject,Trial #,Motion Description\n2,3,walk forward\n")
     assert bvh.labels_for(tmp_path / "02_03.bvh")["label"] == "walk forward"
-    table.write_text("Subject,Trial #,Motion Description\n2,3,\"run in a circle, then stop\"\n")
+    table.write_text('Subject,Trial #,Motion Description\n2,3,"run in a circle, then stop"\n')
     assert bvh.labels_for(tmp_path / "02_03.bvh")["label"] == "run in a circle, then stop"

@@ -1,11 +1,13 @@
 """Takes -> canonical clips: 5 fps, <= 300 frames, split not dropped, normalised, stable ids."""
+
 import numpy as np
 import pytest
 
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
-from animgan.ops import clips, kinematics, quaternion as quat
-from animgan.pipeline.sample_corpus import make_motion, SampleMotion
+from animgan.ops import clips, kinematics
+from animgan.ops import quaternion as quat
+from animgan.pipeline.sample_corpus import SampleMotion, make_motion
 
 
 def _take(action="walk", seconds=10.0, fps=30.0, seed=0, yaw=0.7, shift=(3.0, 0.4, -2.0)):
@@ -53,7 +55,7 @@ def test_normalised_origin_ground_and_facing():
 def test_pose_survives_normalisation():
     """Normalising moves and turns the clip as a whole: poses relative to the hips are unchanged
     up to the heading rotation."""
-    take, m = _take(action="squat", yaw=0.0, shift=(0, 0, 0))   # slow: the 2 Hz low-pass keeps it
+    take, m = _take(action="squat", yaw=0.0, shift=(0, 0, 0))  # slow: the 2 Hz low-pass keeps it
     c = clips.take_to_clips(take)[0]
     src = kinematics.forward_kinematics(m.rotations, m.root_position)
     t5 = np.arange(c.n_frames) * 0.2
@@ -86,8 +88,8 @@ def test_too_short_take_is_refused():
 def test_gaps_short_filled_long_kept():
     t = np.arange(100) / 10.0
     x = np.stack([t, t, t], 1)
-    x[10:13] = np.nan      # 0.3 s: filled
-    x[40:60] = np.nan      # 2 s: kept
+    x[10:13] = np.nan  # 0.3 s: filled
+    x[40:60] = np.nan  # 2 s: kept
     out = clips.fill_gaps(x, t)
     assert np.isfinite(out[10:13]).all() and np.isnan(out[40:60]).all()
     np.testing.assert_allclose(out[10:13, 0], t[10:13])

@@ -1,6 +1,7 @@
 """`animgan.data`: one-line loading of a built folder (`load`, `ClipDataset`, `pad_collate`, `fps`,
 `skeleton`), on a real build of the sample corpus with its stages, and the README's loading
 snippets run as written."""
+
 from __future__ import annotations
 
 import json
@@ -31,8 +32,12 @@ def built(sample_corpus, tmp_path_factory):
     embedding, augmentation and negatives stages (small embedding: only the stage sets matter)."""
     out = tmp_path_factory.mktemp("data_api") / "out"
     build([sample_corpus], out, progress=False, workers=2, keep_duplicates=True)
-    res = run_stages(out, StageSettings(embedding_epochs=3, embedding_poses=5000), progress=False,
-                     only=["embedding", "augment", "negatives"])
+    res = run_stages(
+        out,
+        StageSettings(embedding_epochs=3, embedding_poses=5000),
+        progress=False,
+        only=["embedding", "augment", "negatives"],
+    )
     assert {k: v["status"] for k, v in res.items()} == {"embedding": "ok", "augment": "ok", "negatives": "ok"}
     return out
 
@@ -41,6 +46,7 @@ def built(sample_corpus, tmp_path_factory):
 def reference(built):
     """The non-frame columns of every set, read without animgan.data (pandas)."""
     import pandas as pd
+
     parts = [mf.read_table(built, columns=META).to_pandas()]
     for sub in ("augmented", "negatives"):
         parts.append(mf.read_stage_table(built, built / sub, columns=META).to_pandas())
@@ -57,8 +63,12 @@ def test_splits_are_disjoint_and_their_union_is_the_ingest_set(built, reference)
     ingest = _ids(mf.read_table(built, columns=["seq_id"]))
     by_split = {s: ad.load(built, split=s) for s in SPLITS}
     for s, t in by_split.items():
-        assert t.num_rows > 0 and set(t.column("split").to_pylist()) == {s} and set(t.column("kind").to_pylist()) == {"real"}
-        assert t.schema.names == SCHEMA.names          # provenance columns stay
+        assert (
+            t.num_rows > 0
+            and set(t.column("split").to_pylist()) == {s}
+            and set(t.column("kind").to_pylist()) == {"real"}
+        )
+        assert t.schema.names == SCHEMA.names  # provenance columns stay
     ids = {s: set(_ids(t)) for s, t in by_split.items()}
     assert not (ids["train"] & ids["val"] or ids["train"] & ids["test"] or ids["val"] & ids["test"])
     assert sorted(ids["train"] | ids["val"] | ids["test"]) == ingest == _ids(ad.load(built))
@@ -71,27 +81,57 @@ def test_kinds_read_the_stage_sets(built, reference):
     assert aug.num_rows > 0 and set(aug.column("kind").to_pylist()) == {"augmented"}
     assert _ids(aug) == _ids(mf.read_stage_table(built, built / "augmented", columns=["seq_id"]))
     real = set(_ids(ad.load(built)))
-    assert all(d and d[0] in real for d in aug.column("derived_from").to_pylist())   # lineage kept
+    assert all(d and d[0] in real for d in aug.column("derived_from").to_pylist())  # lineage kept
     neg = ad.load(built, kinds="negative", columns=["seq_id", "kind", "operator"])
     assert neg.column_names == ["seq_id", "kind", "operator"] and set(neg.column("kind").to_pylist()) == {"negative"}
     everything = ad.load(built, kinds=None)
     assert _ids(everything) == _ids(ad.load(built, kinds=KINDS)) == sorted(reference.seq_id)
     assert _ids(ad.load(built, split="train", kinds=("real", "augmented"))) == sorted(
-        reference.seq_id[(reference.split == "train") & reference.kind.isin(["real", "augmented"])])
+        reference.seq_id[(reference.split == "train") & reference.kind.isin(["real", "augmented"])]
+    )
 
 
-@pytest.mark.parametrize("split, kinds, where, ref", [
-    (None, ("real",), {"source": "bvh", "label": ["walk", "run"]},
-     lambda d: (d.kind == "real") & (d.source == "bvh") & d.label.isin(["walk", "run"])),
-    ("train", None, {"dataset": "animgan-sample", "style": ["tired", "energetic"]},
-     lambda d: (d.split == "train") & (d.dataset == "animgan-sample") & d["style"].isin(["tired", "energetic"])),
-    (None, None, {"style": None}, lambda d: d["style"].isna()),
-    (None, None, {"text": ["jump", "walk"]}, lambda d: d.text.map(lambda t: bool({"jump", "walk"} & set(t)))),  # any item
-    (["val", "test"], ("real",), {"source": ["ntu", "mmm", "vicon"], "n_frames": list(range(40, 300))},
-     lambda d: d.split.isin(["val", "test"]) & (d.kind == "real") & d.source.isin(["ntu", "mmm", "vicon"])
-     & (d.n_frames >= 40)),
-    (None, ("augmented", "negative"), {"operator": ["mirror", "bounce"]}, lambda d: d.operator.isin(["mirror", "bounce"])),
-])
+@pytest.mark.parametrize(
+    "split, kinds, where, ref",
+    [
+        (
+            None,
+            ("real",),
+            {"source": "bvh", "label": ["walk", "run"]},
+            lambda d: (d.kind == "real") & (d.source == "bvh") & d.label.isin(["walk", "run"]),
+        ),
+        (
+            "train",
+            None,
+            {"dataset": "animgan-sample", "style": ["tired", "energetic"]},
+            lambda d: (d.split == "train") & (d.dataset == "animgan-sample") & d["style"].isin(["tired", "energetic"]),
+        ),
+        (None, None, {"style": None}, lambda d: d["style"].isna()),
+        (
+            None,
+            None,
+            {"text": ["jump", "walk"]},
+            lambda d: d.text.map(lambda t: bool({"jump", "walk"} & set(t))),
+        ),  # any item
+        (
+            ["val", "test"],
+            ("real",),
+            {"source": ["ntu", "mmm", "vicon"], "n_frames": list(range(40, 300))},
+            lambda d: (
+                d.split.isin(["val", "test"])
+                & (d.kind == "real")
+                & d.source.isin(["ntu", "mmm", "vicon"])
+                & (d.n_frames >= 40)
+            ),
+        ),
+        (
+            None,
+            ("augmented", "negative"),
+            {"operator": ["mirror", "bounce"]},
+            lambda d: d.operator.isin(["mirror", "bounce"]),
+        ),
+    ],
+)
 def test_where_matches_a_pandas_reference(built, reference, split, kinds, where, ref):
     got = ad.load(built, split=split, kinds=kinds, where=where)
     want = sorted(reference.seq_id[ref(reference)])
@@ -101,9 +141,14 @@ def test_where_matches_a_pandas_reference(built, reference, split, kinds, where,
 
 
 def test_unknown_names_raise_value_error_naming_the_valid_ones(built):
-    for kwargs, valid in [({"where": {"lable": "walk"}}, "label"), ({"columns": ["seq_id", "labels"]}, "label"),
-                          ({"split": "training"}, "train, val, test"), ({"kinds": ("real", "fake")}, "negative"),
-                          ({"where": {"rotations": 1.0}}, "source"), ({"where": {"n_frames": "long"}}, "int32")]:
+    for kwargs, valid in [
+        ({"where": {"lable": "walk"}}, "label"),
+        ({"columns": ["seq_id", "labels"]}, "label"),
+        ({"split": "training"}, "train, val, test"),
+        ({"kinds": ("real", "fake")}, "negative"),
+        ({"where": {"rotations": 1.0}}, "source"),
+        ({"where": {"n_frames": "long"}}, "int32"),
+    ]:
         with pytest.raises(ValueError, match=valid):
             ad.load(built, **kwargs)
     with pytest.raises(ValueError, match="joint_positions"):
@@ -120,8 +165,11 @@ def test_a_tampered_shard_raises_the_manifest_error(built, tmp_path):
     data = bytearray(shard.read_bytes())
     data[len(data) // 2] ^= 0xFF
     shard.write_bytes(bytes(data))
-    for call in (lambda: ad.load(out), lambda: ad.load(out, split="val", columns=["seq_id"]),
-                 lambda: ad.ClipDataset(out)):
+    for call in (
+        lambda: ad.load(out),
+        lambda: ad.load(out, split="val", columns=["seq_id"]),
+        lambda: ad.ClipDataset(out),
+    ):
         with pytest.raises(mf.ManifestError, match="SHA-256"):
             call()
     # a stage set's shard too; the real clips of an intact copy still load
@@ -138,13 +186,13 @@ def test_a_stale_stage_set_is_refused(built, tmp_path):
     out = tmp_path / "stale"
     shutil.copytree(built, out)
     m = json.loads((out / "negatives" / mf.MANIFEST).read_text())
-    m["ingest"] = "0" * 64          # made from other ingest shards
+    m["ingest"] = "0" * 64  # made from other ingest shards
     (out / "negatives" / mf.MANIFEST).write_text(json.dumps(m))
     for kinds in (("negative",), None):
         with pytest.raises(mf.ManifestError, match="stale"):
             ad.load(out, kinds=kinds)
     assert ad.load(out, kinds=("real", "augmented")).num_rows > 0
-    shutil.rmtree(out / "augmented")      # asked for, not built
+    shutil.rmtree(out / "augmented")  # asked for, not built
     with pytest.raises(mf.ManifestError, match="augmented"):
         ad.load(out, kinds="augmented")
 
@@ -152,6 +200,7 @@ def test_a_stale_stage_set_is_refused(built, tmp_path):
 def test_pad_collate_over_the_test_split_masks_the_real_frames(built):
     import torch
     from torch.utils.data import DataLoader, Dataset
+
     ds = ad.ClipDataset(built, split="test", features=("rotations", "root_position", "joint_positions"))
     assert isinstance(ds, Dataset) and ds.collate is ad.pad_collate
     ref = ad.load(built, split="test")
@@ -170,9 +219,11 @@ def test_pad_collate_over_the_test_split_masks_the_real_frames(built):
             assert mask[k, :n].all() and not mask[k, n:].any()
             rot = batch["rotations"][k].numpy()
             assert np.array_equal(rot[:n], frames_array(ref.column("rotations"), row[sid], 84).reshape(-1, 21, 4))
-            assert np.array_equal(batch["root_position"][k, :n].numpy(), frames_array(ref.column("root_position"), row[sid], 3))
+            assert np.array_equal(
+                batch["root_position"][k, :n].numpy(), frames_array(ref.column("root_position"), row[sid], 3)
+            )
             for name in ("rotations", "root_position", "joint_positions"):
-                assert not batch[name][k, n:].any()       # padding is zeros, past the clip's end only
+                assert not batch[name][k, n:].any()  # padding is zeros, past the clip's end only
             padded += int(t - n)
         seen += batch["seq_id"]
     assert sorted(seen) == _ids(ref) and padded > 0
@@ -196,8 +247,11 @@ def test_label_indices_agree_with_the_vocabulary(built, reference):
     # a missing label is its own class, never another label's
     table = ad.load(built)
     unlabelled = pa.array(np.arange(table.num_rows) < 3)
-    table = table.set_column(table.schema.get_field_index("label"), "label",
-                             pc.if_else(unlabelled, pa.scalar(None, pa.string()), table.column("label")))
+    table = table.set_column(
+        table.schema.get_field_index("label"),
+        "label",
+        pc.if_else(unlabelled, pa.scalar(None, pa.string()), table.column("label")),
+    )
     ds = ad.ClipDataset(table)
     none = ds.vocab.index(ad.NO_LABEL)
     assert ds.vocab == sorted(ds.vocab) and ds.labels[:3].tolist() == [none] * 3 and none not in ds.labels[3:]
@@ -224,8 +278,10 @@ def test_fps_and_skeleton_come_from_the_manifest(built):
 
 
 def test_load_needs_no_torch(built):
-    code = (f"import sys, animgan.data as ad; t = ad.load({str(built)!r}, split='test'); "
-            "assert t.num_rows > 0; assert 'torch' not in sys.modules, 'torch imported'")
+    code = (
+        f"import sys, animgan.data as ad; t = ad.load({str(built)!r}, split='test'); "
+        "assert t.num_rows > 0; assert 'torch' not in sys.modules, 'torch imported'"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert r.returncode == 0, r.stderr
 
@@ -233,22 +289,24 @@ def test_load_needs_no_torch(built):
 def _readme_snippets(out) -> list[str]:
     """The lines of the README's loading snippet, with OUT the built folder."""
     text = (REPO / "README.md").read_text()
-    section = text[text.index("## Load a build in your own tools"):]
+    section = text[text.index("## Load a build in your own tools") :]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     return [line.replace('"OUT', f'"{out}').replace("'OUT", f"'{out}") for line in code.splitlines() if line.strip()]
 
 
 def test_polars_snippet_counts_each_clip_once(built, reference):
     pl = pytest.importorskip("polars")
-    line, = [s for s in _readme_snippets(built) if s.startswith("import polars")]
+    (line,) = [s for s in _readme_snippets(built) if s.startswith("import polars")]
     ns: dict = {}
     exec(line, ns)
     per_kind = {r["kind"]: r for r in ns["per_kind"].to_dicts()}
-    assert (built / ".parts").is_dir()        # the build's cache is beside the shards, not counted
+    assert (built / ".parts").is_dir()  # the build's cache is beside the shards, not counted
     assert set(per_kind) == set(KINDS)
     for kind, r in per_kind.items():
         assert r["len"] == r["seq_id"] == (reference.kind == kind).sum()
-    n, distinct = pl.scan_parquet(f"{built}/**/*.parquet").select(pl.len(), pl.col("seq_id").n_unique()).collect().row(0)
+    n, distinct = (
+        pl.scan_parquet(f"{built}/**/*.parquet").select(pl.len(), pl.col("seq_id").n_unique()).collect().row(0)
+    )
     assert n == distinct == len(reference)
 
 
@@ -256,11 +314,19 @@ def test_readme_snippets_run_on_a_build(built, reference, tmp_path, monkeypatch)
     for module in ("pandas", "polars", "duckdb", "datasets", "torch"):
         pytest.importorskip(module)
     import datasets
+
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
     monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", tmp_path / "hf")
     lines = _readme_snippets(built)
-    assert [s.split()[1].rstrip(";") for s in lines] == ["animgan.data", "pandas", "polars", "duckdb", "datasets", "torch.utils.data"]
+    assert [s.split()[1].rstrip(";") for s in lines] == [
+        "animgan.data",
+        "pandas",
+        "polars",
+        "duckdb",
+        "datasets",
+        "torch.utils.data",
+    ]
     ns: dict = {}
     exec("\n".join(lines), ns)
     real = reference[reference.kind == "real"]

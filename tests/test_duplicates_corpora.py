@@ -9,6 +9,7 @@ near-duplicate set with its original.  The negatives are real takes of one actor
 closest to each other (different styles of one Xia content clip, Bandai-Namco motions of one
 style): none may be reported.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -40,10 +41,14 @@ REEXPORTED = [
 VARIANTS = ("numbers", "cut1", "half", "cutframe", "tail")
 # different performances that come within 4-5 cm of each other at 5 fps
 NEGATIVES = [
-    "corpora/xia_style/proud_22_000.bvh", "corpora/xia_style/neutral_22_000.bvh",
-    "corpora/xia_style/neutral_18_000.bvh", "corpora/xia_style/sexy_18_000.bvh",
-    "corpora/bandai_dataset-1/dataset-1_bow_giant_001.bvh", "corpora/bandai_dataset-1/dataset-1_bow_chimpira_001.bvh",
-    "corpora/bandai_dataset-1/dataset-1_bye_sad_001.bvh", "corpora/bandai_dataset-1/dataset-1_byebye_sad_001.bvh",
+    "corpora/xia_style/proud_22_000.bvh",
+    "corpora/xia_style/neutral_22_000.bvh",
+    "corpora/xia_style/neutral_18_000.bvh",
+    "corpora/xia_style/sexy_18_000.bvh",
+    "corpora/bandai_dataset-1/dataset-1_bow_giant_001.bvh",
+    "corpora/bandai_dataset-1/dataset-1_bow_chimpira_001.bvh",
+    "corpora/bandai_dataset-1/dataset-1_bye_sad_001.bvh",
+    "corpora/bandai_dataset-1/dataset-1_byebye_sad_001.bvh",
 ]
 
 
@@ -66,17 +71,17 @@ def _reexport(src: Path, kind: str, dst: Path) -> Path:
     lines = motion.strip().splitlines()
     frame_time = float(lines[1].split(":")[1])
     frames = [ln for ln in lines[2:] if ln.strip()]
-    per = round(1 / frame_time / 5)                      # source frames in one 5 fps frame
+    per = round(1 / frame_time / 5)  # source frames in one 5 fps frame
     if kind == "numbers":
         frames = [" ".join(f"{float(x):.4f}" for x in ln.split()) for ln in frames]
     elif kind == "cut1":
         frames = frames[1:]
     elif kind == "half":
-        frames = frames[per // 2:]
+        frames = frames[per // 2 :]
     elif kind == "cutframe":
         frames = frames[per:]
     elif kind == "tail":
-        frames = frames[:-(per + 1)]
+        frames = frames[: -(per + 1)]
     out = dst / f"{src.stem}__{kind}.bvh"
     out.write_text(f"{head}MOTION\nFrames: {len(frames)}\nFrame Time: {frame_time:.6f}\n" + "\n".join(frames) + "\n")
     return out
@@ -128,9 +133,9 @@ def test_reexported_takes_are_found_with_their_original(corpus_build):
         group = {str(files[rel])} | {str(re_exports[(rel, k)]) for k in VARIANTS}
         missed = [p for p in group if p not in first]
         assert not missed, (rel, missed)
-        assert len({first[p] for p in group}) == 1, (rel, {p: first[p] for p in group})   # one set
+        assert len({first[p] for p in group}) == 1, (rel, {p: first[p] for p in group})  # one set
         members = {p for p, f in first.items() if f == first[str(files[rel])]}
-        assert members == group, (rel, members - group)                                # nothing else in it
+        assert members == group, (rel, members - group)  # nothing else in it
     for d in report["near_duplicates"]:
         assert d["pose_error_cm"] < 5 and d["root_error_cm"] < 10, d
     # one row per set is left unlinked; the rest repeat it
@@ -141,8 +146,11 @@ def test_different_performances_are_not_duplicates(corpus_build):
     files, _, _, report = corpus_build
     flagged = {d["path"] for d in report["near_duplicates"]} | {d["same_as_path"] for d in report["near_duplicates"]}
     wrong = sorted(rel for rel in NEGATIVES + [b for pair in BYTE_PAIRS for b in pair] if str(files[rel]) in flagged)
-    assert not wrong, [d for d in report["near_duplicates"]
-                       if d["path"] in {str(files[r]) for r in wrong} or d["same_as_path"] in {str(files[r]) for r in wrong}]
+    assert not wrong, [
+        d
+        for d in report["near_duplicates"]
+        if d["path"] in {str(files[r]) for r in wrong} or d["same_as_path"] in {str(files[r]) for r in wrong}
+    ]
 
 
 def test_repeated_takes_of_one_gesture_are_kept_in_one_split(shared_data, tmp_path):

@@ -1,4 +1,5 @@
 """Evaluation metrics and recogniser (model/evaluate.py, model/recogniser.py) on synthetic data."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,7 +24,7 @@ def test_fid_of_a_set_with_itself_is_zero():
 def test_fid_grows_with_shift():
     a, b = _feats(seed=0), _feats(seed=1)
     base = ev.fid(a, b)
-    assert ev.fid(a, b + 0.5) > base + 0.5 * 8 * 0.5      # ||mu shift||^2 = 8 * 0.25 = 2
+    assert ev.fid(a, b + 0.5) > base + 0.5 * 8 * 0.5  # ||mu shift||^2 = 8 * 0.25 = 2
     assert ev.fid(a, b + 2.0) > ev.fid(a, b + 0.5)
 
 
@@ -46,7 +47,7 @@ def test_dtw_identity_symmetry_and_warp():
     a, b = rng.normal(size=(20, 5, 3)), rng.normal(size=(13, 5, 3))
     assert ev.dtw(a, a) == 0.0
     assert ev.dtw(a, b) == pytest.approx(ev.dtw(b, a))
-    assert ev.dtw(a, np.repeat(a, 2, axis=0)) == 0.0       # time-stretched copy: free under DTW
+    assert ev.dtw(a, np.repeat(a, 2, axis=0)) == 0.0  # time-stretched copy: free under DTW
     assert ev.dtw(a, b) > 0.1
 
 
@@ -54,8 +55,13 @@ def _walk(t=40, seed=0, amp=0.5):
     """A smooth synthetic clip: legs and arms swing sinusoidally, root moves forward."""
     ph = np.linspace(0, 4 * np.pi, t) + seed
     rot = np.tile([1.0, 0.0, 0.0, 0.0], (t, sk.N_JOINTS, 1))
-    for j, s in ((sk.INDEX["LeftUpLeg"], 1), (sk.INDEX["RightUpLeg"], -1), (sk.INDEX["LeftArm"], -1), (sk.INDEX["RightArm"], 1)):
-        half = s * amp * np.sin(ph) / 2                      # rotation about X
+    for j, s in (
+        (sk.INDEX["LeftUpLeg"], 1),
+        (sk.INDEX["RightUpLeg"], -1),
+        (sk.INDEX["LeftArm"], -1),
+        (sk.INDEX["RightArm"], 1),
+    ):
+        half = s * amp * np.sin(ph) / 2  # rotation about X
         rot[:, j] = np.stack([np.cos(half), np.sin(half), 0 * ph, 0 * ph], -1)
     root = np.stack([0 * ph, np.full(t, sk.OFFSETS[0, 1]), np.linspace(0, 4, t)], -1)
     return rot, root
@@ -67,7 +73,7 @@ def test_bone_length_is_exact_for_canonical_clips():
     for r in (rot, noisy):
         assert ev.bone_length_error(kinematics.forward_kinematics(r, root)) < 1e-9
     pos = kinematics.forward_kinematics(rot, root)
-    pos[:, sk.INDEX["LeftHand"]] += 0.1                      # a stretched bone is seen
+    pos[:, sk.INDEX["LeftHand"]] += 0.1  # a stretched bone is seen
     assert ev.bone_length_error(pos) > 0.05
 
 
@@ -95,7 +101,7 @@ def test_foot_skating():
     planted = np.stack([np.zeros(40), np.full(40, sk.OFFSETS[0, 1]), np.zeros(40)], -1)
     still = np.tile([1.0, 0.0, 0.0, 0.0], (40, sk.N_JOINTS, 1))
     assert ev.foot_skating(kinematics.forward_kinematics(still, planted)) == 0.0
-    sliding = kinematics.forward_kinematics(still, root)     # feet on the ground, body slides 4 m
+    sliding = kinematics.forward_kinematics(still, root)  # feet on the ground, body slides 4 m
     assert ev.foot_skating(sliding) == pytest.approx(4 / 39 * 5, rel=1e-6)
     assert ev.foot_contact(sliding) == 1.0
     assert ev.foot_contact(kinematics.forward_kinematics(still, planted + [0.0, 0.5, 0.0])) == 0.0
@@ -126,8 +132,11 @@ def test_verdict_follows_the_numbers():
     from animgan.model.evaluate import interval, verdict
 
     def cand(fd, dtw_, agree, fid_):
-        return {k: interval([v * (1 + 0.01 * i) for i in range(5)])
-                for k, v in (("feature_distance", fd), ("dtw_main", dtw_), ("agreement", agree), ("fid", fid_))}
+        return {
+            k: interval([v * (1 + 0.01 * i) for i in range(5)])
+            for k, v in (("feature_distance", fd), ("dtw_main", dtw_), ("agreement", agree), ("fid", fid_))
+        }
+
     real = cand(0.0, 0.0, 1.0, 7.0)
     good = verdict({"real": real, "stc": cand(4.0, 0.15, 0.9, 20.0), "cgan": cand(15.0, 0.35, 0.2, 250.0)})
     assert good["stc_beats_cgan"] and "**STC-GAN beats C-GAN**" in good["text"]
@@ -142,6 +151,7 @@ def test_fid_with_fewer_samples_than_dimensions():
     """Two or three clips against 32-d features (Xia's test split): singular covariances still give
     a finite FID, 0 for a set with itself."""
     from animgan.model.evaluate import fid
+
     rng = np.random.default_rng(1)
     x, y = rng.normal(size=(3, 32)), rng.normal(size=(200, 32))
     assert abs(fid(x, x)) < 1e-3

@@ -1,4 +1,5 @@
 """core.files: an atomic write leaves the old file or the new one, and never a temporary."""
+
 from __future__ import annotations
 
 import errno
@@ -47,6 +48,7 @@ def test_failed_rename_keeps_the_old_file_and_names_it(tmp_path, monkeypatch, ho
 
     def refuse(src, dst):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
     monkeypatch.setattr(files.os, "replace", refuse)
     with pytest.raises(OSError) as e:
         if how == "bytes":
@@ -87,11 +89,12 @@ def test_a_rename_is_made_durable_and_a_folder_fsync_failure_is_ignored(tmp_path
         if synced[-1]:
             raise OSError(errno.EINVAL, "folder fsync not supported")
         real(fd)
+
     monkeypatch.setattr(files.os, "fsync", fsync)
     files.atomic_write_bytes(tmp_path / "x", b"data")
     assert (tmp_path / "x").read_bytes() == b"data"
     if os.name == "posix" and os.path.isdir("/proc/self/fd"):
-        assert synced == [False, True]     # the file, then its folder
+        assert synced == [False, True]  # the file, then its folder
 
 
 def test_tmp_name_and_hash(tmp_path):

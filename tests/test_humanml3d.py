@@ -1,5 +1,6 @@
 """HumanML3D joints (`new_joints/<id>.npy`) with captions and the official split lists: the real
 sample, fixtures written by the project's own writer, and bad files."""
+
 from __future__ import annotations
 
 import json
@@ -17,13 +18,17 @@ from animgan.schemas import manifest as mf
 from animgan.schemas.shards import check_positions, validate_table
 
 # canonical bone (joint -> child) <- SMPL bone, for direction checks
-BONES = {("LeftArm", "LeftForeArm"): ("left_shoulder", "left_elbow"),
-         ("LeftForeArm", "LeftHand"): ("left_elbow", "left_wrist"),
-         ("RightArm", "RightForeArm"): ("right_shoulder", "right_elbow"),
-         ("RightForeArm", "RightHand"): ("right_elbow", "right_wrist"),
-         ("LeftUpLeg", "LeftLeg"): ("left_hip", "left_knee"), ("LeftLeg", "LeftFoot"): ("left_knee", "left_ankle"),
-         ("RightUpLeg", "RightLeg"): ("right_hip", "right_knee"), ("RightLeg", "RightFoot"): ("right_knee", "right_ankle"),
-         ("Hips", "Neck"): ("pelvis", "neck")}
+BONES = {
+    ("LeftArm", "LeftForeArm"): ("left_shoulder", "left_elbow"),
+    ("LeftForeArm", "LeftHand"): ("left_elbow", "left_wrist"),
+    ("RightArm", "RightForeArm"): ("right_shoulder", "right_elbow"),
+    ("RightForeArm", "RightHand"): ("right_elbow", "right_wrist"),
+    ("LeftUpLeg", "LeftLeg"): ("left_hip", "left_knee"),
+    ("LeftLeg", "LeftFoot"): ("left_knee", "left_ankle"),
+    ("RightUpLeg", "RightLeg"): ("right_hip", "right_knee"),
+    ("RightLeg", "RightFoot"): ("right_knee", "right_ankle"),
+    ("Hips", "Neck"): ("pelvis", "neck"),
+}
 
 
 def _unit(v):
@@ -37,10 +42,24 @@ def bone_errors(canonical: np.ndarray, smpl: np.ndarray) -> np.ndarray:
     for yaw in np.radians(np.arange(0.0, 360.0, 0.5)):
         c, s = np.cos(yaw), np.sin(yaw)
         turn = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        err = np.stack([np.degrees(np.arccos(np.clip(np.sum(
-            _unit(canonical[:, sk.INDEX[b]] - canonical[:, sk.INDEX[a]]) *
-            (_unit(smpl[:, h.J[e]] - smpl[:, h.J[d]]) @ turn.T), -1), -1, 1)))
-            for (a, b), (d, e) in BONES.items()])
+        err = np.stack(
+            [
+                np.degrees(
+                    np.arccos(
+                        np.clip(
+                            np.sum(
+                                _unit(canonical[:, sk.INDEX[b]] - canonical[:, sk.INDEX[a]])
+                                * (_unit(smpl[:, h.J[e]] - smpl[:, h.J[d]]) @ turn.T),
+                                -1,
+                            ),
+                            -1,
+                            1,
+                        )
+                    )
+                )
+                for (a, b), (d, e) in BONES.items()
+            ]
+        )
         if best is None or np.median(err) < np.median(best):
             best = err
     return best
@@ -49,7 +68,8 @@ def bone_errors(canonical: np.ndarray, smpl: np.ndarray) -> np.ndarray:
 def _at(times_src, xyz, times):
     flat = xyz.reshape(len(xyz), -1)
     return np.stack([np.interp(times, times_src, flat[:, k]) for k in range(flat.shape[1])], 1).reshape(
-        len(times), *xyz.shape[1:])
+        len(times), *xyz.shape[1:]
+    )
 
 
 def _only_clip(out):
@@ -75,7 +95,7 @@ def test_the_real_sample_keeps_its_bone_directions(shared_data, tmp_path):
     # upright, on the floor: the feet's lowest points sit at y = 0 within the documented 2 cm
     feet = jp[:, list(sk.FOOT_JOINTS), 1]
     assert abs(np.median(feet.min(1))) < 0.03 and feet.min() > -0.021
-    assert np.median(jp[:, sk.INDEX["Head"], 1] - jp[:, sk.INDEX["Hips"], 1]) > 0.4      # upright
+    assert np.median(jp[:, sk.INDEX["Head"], 1] - jp[:, sk.INDEX["Hips"], 1]) > 0.4  # upright
 
 
 @pytest.fixture(scope="module")
@@ -117,8 +137,9 @@ def test_captions_and_official_splits(written, tmp_path):
     (root / "test.txt").write_text(f"{a}\n")
     (root / "train.txt").write_text(f"M{a}\n{b}\n")
     (root / "val.txt").write_text(f"{c}\n")
-    (root / "texts" / f"{b}.txt").write_text("a person waves#a/DET#0.0#0.0\nthen bows low#then/ADV#2.5#4.0\n"
-                                            "broken line#tok#x#y\n")
+    (root / "texts" / f"{b}.txt").write_text(
+        "a person waves#a/DET#0.0#0.0\nthen bows low#then/ADV#2.5#4.0\nbroken line#tok#x#y\n"
+    )
     m = build([root], tmp_path / "out", progress=False, workers=0)
     assert m["split"]["official_groups"] == 3 and m["totals"]["companion_files"] == 4
     rows = mf.read_table(tmp_path / "out").to_pylist()
@@ -138,14 +159,16 @@ def test_captions_and_official_splits(written, tmp_path):
     for f in ("test.txt", "train.txt", "val.txt"):
         (root / f).unlink()
     build([root], tmp_path / "out2", progress=False, workers=0)
-    split = {json.loads(r["meta_json"])["humanml3d_id"]: r["split"] for r in mf.read_table(tmp_path / "out2").to_pylist()}
+    split = {
+        json.loads(r["meta_json"])["humanml3d_id"]: r["split"] for r in mf.read_table(tmp_path / "out2").to_pylist()
+    }
     assert split[a] == split[f"M{a}"]
 
 
 def test_bad_files_are_refused_by_name(tmp_path):
     ok = np.zeros((10, 22, 3), np.float32)
     np.save(tmp_path / "objects.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
-    np.save(tmp_path / "wide.npy", np.zeros((10, 263), np.float32))        # HumanML3D's feature vectors
+    np.save(tmp_path / "wide.npy", np.zeros((10, 263), np.float32))  # HumanML3D's feature vectors
     np.save(tmp_path / "good.npy", ok)
     (tmp_path / "cut.npy").write_bytes((tmp_path / "good.npy").read_bytes()[:200])
     (tmp_path / "nan.npy").write_bytes(b"")
@@ -167,6 +190,7 @@ def test_an_option_the_format_does_not_take_is_reported(written, tmp_path, capsy
     """--unit on HumanML3D files (metres by definition) had no effect: the build says so."""
     from animgan.adapters.base import honoured_options
     from animgan.cli import main
+
     assert "unit" not in honoured_options(h.ADAPTER)
     assert main(["build", str(written[0]), "-o", str(tmp_path / "out"), "--unit", "cm", "--stages", "none", "-q"]) == 0
     assert json.loads((tmp_path / "out" / mf.REPORT).read_text())["options_not_used"] == {"unit": ["humanml3d"]}

@@ -1,4 +1,5 @@
 """The import rules of the source tree (tools/check_layers.py): layers, cycles, private names."""
+
 from __future__ import annotations
 
 import shutil
@@ -32,8 +33,9 @@ def test_it_finds_each_kind_of_break(tmp_path):
     (repo / "core" / "upward.py").write_text("def f():\n    from animgan.pipeline import build\n    return build\n")
     (repo / "ops" / "cyc_a.py").write_text("from animgan.ops import cyc_b\n")
     (repo / "ops" / "cyc_b.py").write_text("from animgan.ops.cyc_a import *\n")
-    (repo / "model" / "peek.py").write_text("from animgan.model.generate import _secret\n"
-                                            "from animgan.pipeline import build as b\nx = b._hidden\n")
+    (repo / "model" / "peek.py").write_text(
+        "from animgan.model.generate import _secret\nfrom animgan.pipeline import build as b\nx = b._hidden\n"
+    )
     found = "\n".join(check_layers.problems(repo))
     assert "animgan.core.upward:2: imports animgan.pipeline.build (core may not import pipeline" in found
     assert "import cycle: animgan.ops.cyc_a <-> animgan.ops.cyc_b" in found

@@ -1,5 +1,6 @@
 """A built folder loads in a researcher's own tools: a recursive *.parquet glob (DuckDB) finds each
 clip once, and Hugging Face `datasets.load_dataset(OUT)` gives the splits and the stage configs."""
+
 from __future__ import annotations
 
 import json
@@ -25,9 +26,13 @@ def built(sample_corpus, tmp_path_factory):
 def test_a_recursive_glob_counts_every_clip_once(built):
     duckdb = pytest.importorskip("duckdb")
     out, real, neg = built
-    (n, distinct), = duckdb.sql(f"SELECT count(*), count(DISTINCT seq_id) FROM read_parquet('{out}/**/*.parquet')").fetchall()
+    ((n, distinct),) = duckdb.sql(
+        f"SELECT count(*), count(DISTINCT seq_id) FROM read_parquet('{out}/**/*.parquet')"
+    ).fetchall()
     assert n == distinct == len(real["seq_id"]) + neg
-    by_split = dict(duckdb.sql(f"SELECT split, count(*) FROM read_parquet('{out}/shards/*.parquet') GROUP BY split").fetchall())
+    by_split = dict(
+        duckdb.sql(f"SELECT split, count(*) FROM read_parquet('{out}/shards/*.parquet') GROUP BY split").fetchall()
+    )
     assert by_split == {s: real["split"].count(s) for s in set(real["split"])}
 
 

@@ -1,4 +1,5 @@
 """ST-NBNN main-joint detection (pipeline/main_joints.py)."""
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -20,8 +21,16 @@ FAST = mj.Config(n_stages=8)
 def _clip(key: str, rot: np.ndarray, root: np.ndarray, label: str, take: str | None = None) -> Clip:
     sha = take or key
     prov = Provenance("synthetic", "synthetic", key, sha, label=label)
-    return Clip(seq_id=key, rotations=rot.astype(np.float32), root_position=root.astype(np.float32),
-                start_time=0.0, clip_index=0, n_clips_in_take=1, source_fps=5.0, provenance=prov)
+    return Clip(
+        seq_id=key,
+        rotations=rot.astype(np.float32),
+        root_position=root.astype(np.float32),
+        start_time=0.0,
+        clip_index=0,
+        n_clips_in_take=1,
+        source_fps=5.0,
+        provenance=prov,
+    )
 
 
 def _arm_swing_clips(side: str, n_per_class: int, seed: int) -> tuple[list[Clip], list[str]]:
@@ -48,6 +57,7 @@ def _arm_swing_clips(side: str, n_per_class: int, seed: int) -> tuple[list[Clip]
 def sample_shards(sample_corpus, tmp_path_factory):
     """The sample corpus's BVH files built into shards (one format is enough here)."""
     from animgan.pipeline.build import build
+
     out = tmp_path_factory.mktemp("mj_shards")
     build([sample_corpus / "bvh"], out, progress=False, workers=2)
     return out
@@ -83,7 +93,7 @@ def test_descriptor_layout_and_stages():
     vel = np.diff(p, axis=0, append=p[-1:]).reshape(13, -1)
     b = vel[3:13].reshape(-1)
     np.testing.assert_allclose(d[3, half:], b / np.linalg.norm(b), rtol=1e-5, atol=1e-6)
-    assert (mj.joint_of_dim(10)[half + 3 * 4: half + 3 * 5] == 4).all()
+    assert (mj.joint_of_dim(10)[half + 3 * 4 : half + 3 * 5] == 4).all()
     np.testing.assert_array_equal(mj.stage_starts(40, 10, 15), np.floor(np.arange(15) * 30 / 14))
     # clips shorter than L: the last frame is held, one snippet, stages all start at 0
     short = mj.snippets(p[:4], 10)
@@ -95,8 +105,11 @@ def test_leave_one_take_out_excludes_own_take():
     rng = np.random.default_rng(3)
     rot, root = make_motion("wave", "neutral", 5.0, 6.0, rng)
     rot2, root2 = make_motion("wave", "neutral", 5.0, 6.0, rng)
-    same_take = [_clip("a", rot, root, "wave", take="t1"), _clip("b", rot, root, "wave", take="t1"),
-                 _clip("c", rot2, root2, "wave", take="t2")]
+    same_take = [
+        _clip("a", rot, root, "wave", take="t1"),
+        _clip("b", rot, root, "wave", take="t1"),
+        _clip("c", rot2, root2, "wave", take="t2"),
+    ]
     pos = [mj.hips_relative_positions(c) for c in same_take]
     refs = np.concatenate([mj.snippets(p, 10) for p in pos])
     n_ref = [len(mj.snippets(p, 10)) for p in pos]
@@ -106,7 +119,7 @@ def test_leave_one_take_out_excludes_own_take():
     nn = mj.stage_neighbours(refs, np.zeros(len(refs), np.int32), ref_group, stages, groups, 1)
     assert (ref_group[nn[:2]] == 1).all() and (ref_group[nn[2]] == 0).all()
     d = mj.stage_distances(stages, refs, nn)
-    assert (d[:2] > 0).all()           # the identical clip "b" was not used for "a"
+    assert (d[:2] > 0).all()  # the identical clip "b" was not used for "a"
     # as separate takes, "a" and "b" find each other at distance 0
     groups = np.array([0, 1, 2])
     nn = mj.stage_neighbours(refs, np.zeros(len(refs), np.int32), np.repeat(groups, n_ref), stages, groups, 1)
@@ -157,7 +170,7 @@ def test_save_load_round_trip_without_pickle(tmp_path):
     model = mj.fit(train, y, replace(FAST, top_k=3))
     path = tmp_path / "model.npz"
     model.save(path)
-    with np.load(path, allow_pickle=False) as z:     # no object arrays anywhere in the file
+    with np.load(path, allow_pickle=False) as z:  # no object arrays anywhere in the file
         assert all(z[k].dtype != object for k in z.files)
     back = mj.Model.load(path)
     assert back.config == model.config
@@ -179,7 +192,7 @@ def test_fit_rejects_bad_input():
     train, y = _arm_swing_clips("Left", 2, seed=8)
     with pytest.raises(ValueError, match="two classes"):
         mj.fit(train, ["still"] * len(train), FAST)
-    with pytest.raises(ValueError, match="one take"):     # every 'swing' clip in one take
+    with pytest.raises(ValueError, match="one take"):  # every 'swing' clip in one take
         mj.fit(train, y, FAST, groups=[lb if lb == "swing" else str(i) for i, lb in enumerate(y)])
     with pytest.raises(ValueError, match="label field"):
         mj.evaluate(train, "colour")
@@ -191,8 +204,22 @@ def test_evaluate_and_cli(sample_clips, sample_shards, tmp_path, capsys):
     assert r["n_eval"] > 0 and all(0 <= r[k] <= 1 for k in ("acc_stnbnn", "acc_nbnn", "acc_1nn"))
     assert set(r["main_joints_per_class"]) == set(r["classes"])
     model, out = tmp_path / "m.npz", tmp_path / "mj.parquet"
-    rc = mj.main(["--shards", str(sample_shards), "--label-field", "label", "--stages", "8",
-                  "--eval-splits", "val,test", "--model", str(model), "--out", str(out)])
+    rc = mj.main(
+        [
+            "--shards",
+            str(sample_shards),
+            "--label-field",
+            "label",
+            "--stages",
+            "8",
+            "--eval-splits",
+            "val,test",
+            "--model",
+            str(model),
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     assert '"acc_stnbnn"' in capsys.readouterr().out
     table = pq.read_table(out)
@@ -204,6 +231,7 @@ def test_evaluate_and_cli(sample_clips, sample_shards, tmp_path, capsys):
 def test_temporal_qp_reaches_the_constrained_optimum():
     """The v-step (learn_weightT.m's CVX problem, solved with SLSQP) against an independent solver."""
     from scipy.optimize import minimize
+
     rng = np.random.default_rng(4)
     x = rng.normal(size=(60, 6))
     y = np.where(x[:, 0] + 0.5 * x[:, 3] + rng.normal(0, 0.3, 60) > 0, 1, -1)
@@ -215,8 +243,13 @@ def test_temporal_qp_reaches_the_constrained_optimum():
     def obj(z):
         return 0.5 * z[:-1] @ z[:-1] + ci @ np.maximum(0, 1 - y * (x @ z[:-1] + z[-1])) ** 2
 
-    ref = minimize(obj, np.r_[np.ones(6), 0.0], method="trust-constr",
-                   bounds=[(0, None)] * 6 + [(None, None)],
-                   constraints=[{"type": "eq", "fun": lambda z: z[:-1].sum() - 6}], options={"maxiter": 5000})
+    ref = minimize(
+        obj,
+        np.r_[np.ones(6), 0.0],
+        method="trust-constr",
+        bounds=[(0, None)] * 6 + [(None, None)],
+        constraints=[{"type": "eq", "fun": lambda z: z[:-1].sum() - 6}],
+        options={"maxiter": 5000},
+    )
     assert obj(np.r_[v, b]) <= ref.fun + 1e-4 * max(1.0, abs(ref.fun))
     assert obj(np.r_[v, b]) < obj(np.r_[np.ones(6), 0.0])

@@ -1,5 +1,6 @@
 """KIT-ML / MMM adapter: model facts, conventions on the real motion, both layouts, sidecars,
 malformed and hostile input, the writer's round trip, and the build over the shared KIT folder."""
+
 from __future__ import annotations
 
 import copy
@@ -55,12 +56,12 @@ def test_model_json_regenerates_from_the_reference_xml(kit):
 def test_model_is_a_1m_winter_body_with_chain_order_from_child_links():
     d = json.loads(mmm.MODEL_JSON.read_text())
     assert d["reference_height_m"] == pytest.approx(1.0, abs=1e-6)
-    f = d["height_fractions"]    # Winter (2009): hip joint 0.530 H, shoulder 0.818 H, chin 0.870 H
+    f = d["height_fractions"]  # Winter (2009): hip joint 0.530 H, shoulder 0.818 H, chin 0.870 H
     assert f["LeftUpLeg"] == pytest.approx(0.530, abs=1e-3)
     assert f["LeftArm"] == pytest.approx(0.818, abs=1e-3) and f["Neck"] == pytest.approx(0.818, abs=1e-3)
     assert f["Head"] == pytest.approx(0.870, abs=1e-3)
     plan = mmm.ik_plan()
-    assert plan["LeftArm"]["dofs"] == ["LSx_joint", "LSz_joint", "LSy_joint"]   # not x, y, z
+    assert plan["LeftArm"]["dofs"] == ["LSx_joint", "LSz_joint", "LSy_joint"]  # not x, y, z
     assert plan["LeftFoot"]["dofs"] == ["LAx_joint", "LAz_joint", "LAy_joint"]
     assert plan["LeftForeArm"]["dofs"] == ["LEx_joint", "LEz_joint"]
     assert plan["RightLeg"]["dofs"] == ["RKx_joint"]
@@ -81,15 +82,17 @@ def test_real_walk_is_upright_on_the_floor_and_walks_forward(real_take):
     assert np.all(p["Head"][:, 1] - p["Hips"][:, 1] > 0.4)
     assert np.all(p["HeadTop"][:, 1] > p["Head"][:, 1])
     low = np.minimum(p["LeftFoot"][:, 1], p["RightFoot"][:, 1])
-    assert low.max() - low.min() < 0.05          # one ankle always near the floor
-    assert 0.05 < low.min() < 0.15               # the ankle joint, ~0.04 H above the sole
+    assert low.max() - low.min() < 0.05  # one ankle always near the floor
+    assert 0.05 < low.min() < 0.15  # the ankle joint, ~0.04 H above the sole
     assert np.median(p["HeadTop"][:, 1] - low) == pytest.approx(1.82 - 0.039 * 1.82, abs=0.08)
     # walks the way it faces: travel along the body's forward (hips -> left hip x up)
     lat = p["LeftUpLeg"] - p["RightUpLeg"]
     fwd = np.cross(lat, [0.0, 1.0, 0.0])
     move = p["Hips"][-1] - p["Hips"][150]
     assert np.linalg.norm(move[[0, 2]]) > 1.0
-    assert np.dot(np.mean(fwd[150:], axis=0), move) > 0.9 * np.linalg.norm(np.mean(fwd[150:], axis=0)) * np.linalg.norm(move)
+    assert np.dot(np.mean(fwd[150:], axis=0), move) > 0.9 * np.linalg.norm(np.mean(fwd[150:], axis=0)) * np.linalg.norm(
+        move
+    )
     # alternate steps: each ankle leaves the floor, the left one first
     lift = {s: t.times[np.argmax(p[s + "Foot"][:, 1] > p[s + "Foot"][:, 1].min() + 0.03)] for s in ("Left", "Right")}
     assert 1.5 < lift["Left"] < lift["Right"] < 3.0
@@ -106,14 +109,13 @@ def test_root_rotation_is_rz_ry_rx(real, monkeypatch):
     q = {n: m.joint_positions[stand, k] for k, n in enumerate(m.joint_names)}
 
     def sole_gap():
-        pos, _ = mmm.forward_kinematics(model, q, m.root_position_mm[stand] / 1000, m.root_rotation[stand],
-                                        m.height_m)
+        pos, _ = mmm.forward_kinematics(model, q, m.root_position_mm[stand] / 1000, m.root_rotation[stand], m.height_m)
         z = pos[:, [model.index[n] for n in mmm.SOLE_NODES], 2]
         return np.median(np.abs(z[:, 0] - z[:, 1]))
 
     assert sole_gap() < 0.003
     monkeypatch.setattr(mmm, "root_matrix", lambda rpy: Rotation.from_euler("XYZ", rpy).as_matrix())
-    assert sole_gap() > 0.015     # Rx(roll) Ry(pitch) Rz(yaw)
+    assert sole_gap() > 0.015  # Rx(roll) Ry(pitch) Rz(yaw)
 
 
 def test_real_clip_is_upright_and_faithful(real_take):
@@ -122,11 +124,11 @@ def test_real_clip_is_upright_and_faithful(real_take):
     c = cs[0]
     fk = kinematics.forward_kinematics(c.rotations, c.root_position, with_end_sites=True)
     assert np.all(fk[:, sk.INDEX["Head"], 1] > fk[:, sk.INDEX["Hips"], 1] + 0.3)
-    lowest = fk[:, :, 1].min(axis=1)                      # feet (toes): the clip stands on y = 0
+    lowest = fk[:, :, 1].min(axis=1)  # feet (toes): the clip stands on y = 0
     # (its planted feet flat on it, nothing sunk more than clips.MAX_DIG_M into it)
     assert -clips.MAX_DIG_M - 1e-6 < lowest.min() < 0.02 and np.all(lowest < 0.06)
     assert np.all(fk[:, list(sk.FOOT_JOINTS), 1].min(axis=1) < 0.1)
-    assert c.root_position[-1, 2] - c.root_position[0, 2] > 1.0      # forward is +Z after normalising
+    assert c.root_position[-1, 2] - c.root_position[0, 2] > 1.0  # forward is +Z after normalising
     err = np.concatenate(list(fidelity.bone_direction_errors(real_take).values()))
     assert np.median(err) < 10.0 and np.percentile(err, 90) < 20.0
 
@@ -164,7 +166,9 @@ def _to_v2(src: Path, dst: Path, split_at: int | None = None, kin_every: int = 1
         vals = f.findtext("JointPosition").split()
         k = 0
         for g, km in zip(groups, kins):
-            ET.SubElement(ET.SubElement(km, "Measurement", timestep=ts), "JointPosition").text = " ".join(vals[k:k + len(g)])
+            ET.SubElement(ET.SubElement(km, "Measurement", timestep=ts), "JointPosition").text = " ".join(
+                vals[k : k + len(g)]
+            )
             k += len(g)
     ET.ElementTree(new).write(dst, encoding="utf-8", xml_declaration=True)
 
@@ -185,7 +189,7 @@ def test_v2_layout_gives_the_same_clip(real, real_take, tmp_path, split_at):
 
 def test_v2_unsynchronised_joint_sensor_is_interpolated(real, real_take, tmp_path):
     f = tmp_path / "00001_mmm.xml"
-    _to_v2(real, f, kin_every=2)            # joints at 50 Hz, root at 100 Hz
+    _to_v2(real, f, kin_every=2)  # joints at 50 Hz, root at 100 Hz
     take = next(mmm.read_takes(f))
     assert len(take.times) == len(real_take.times)
     for k in ("LeftHand", "RightFoot", "Head"):
@@ -223,17 +227,32 @@ def _second_joint_position(text: str, fn) -> str:
     return text[:a] + fn(text[a:b]) + text[b:]
 
 
-@pytest.mark.parametrize("case, edit, reason", [
-    ("truncated", lambda t: t[: len(t) // 2], "malformed XML"),
-    ("nojointorder", lambda t: t[: t.index("<JointOrder>")] + t[t.index("</JointOrder>") + 13:], "no <JointOrder>"),
-    ("shortframe", lambda t: _second_joint_position(t, lambda s: s.split(None, 1)[1]), "frame 1: <JointPosition> has 43 values, expected 44"),
-    ("nan", lambda t: _second_joint_position(t, lambda s: "nan " + s.split(None, 1)[1]), "frame 1: non-finite"),
-    ("word", lambda t: _second_joint_position(t, lambda s: "x1 " + s.split(None, 1)[1]), "frame 1: non-numeric"),
-    ("badroot", lambda t: t.replace("<RootPosition>1142.89 -252.863 973.795", "<RootPosition>1142.89 -252.863", 1), "frame 1: <RootPosition> has 2 values"),
-    ("time", lambda t: t.replace("<Timestep>0.01</Timestep>", "<Timestep>0</Timestep>", 1), "does not increase"),
-    ("notmmm", lambda t: t.replace("<MMM>", "<Robot>").replace("</MMM>", "</Robot>"), "expected <MMM>"),
-    ("dupjoint", lambda t: t.replace("name='BLNy_joint'", "name='BLNx_joint'", 1), "repeats joints"),
-])
+@pytest.mark.parametrize(
+    "case, edit, reason",
+    [
+        ("truncated", lambda t: t[: len(t) // 2], "malformed XML"),
+        (
+            "nojointorder",
+            lambda t: t[: t.index("<JointOrder>")] + t[t.index("</JointOrder>") + 13 :],
+            "no <JointOrder>",
+        ),
+        (
+            "shortframe",
+            lambda t: _second_joint_position(t, lambda s: s.split(None, 1)[1]),
+            "frame 1: <JointPosition> has 43 values, expected 44",
+        ),
+        ("nan", lambda t: _second_joint_position(t, lambda s: "nan " + s.split(None, 1)[1]), "frame 1: non-finite"),
+        ("word", lambda t: _second_joint_position(t, lambda s: "x1 " + s.split(None, 1)[1]), "frame 1: non-numeric"),
+        (
+            "badroot",
+            lambda t: t.replace("<RootPosition>1142.89 -252.863 973.795", "<RootPosition>1142.89 -252.863", 1),
+            "frame 1: <RootPosition> has 2 values",
+        ),
+        ("time", lambda t: t.replace("<Timestep>0.01</Timestep>", "<Timestep>0</Timestep>", 1), "does not increase"),
+        ("notmmm", lambda t: t.replace("<MMM>", "<Robot>").replace("</MMM>", "</Robot>"), "expected <MMM>"),
+        ("dupjoint", lambda t: t.replace("name='BLNy_joint'", "name='BLNx_joint'", 1), "repeats joints"),
+    ],
+)
 def test_malformed_files_are_refused_with_the_file_named(real, tmp_path, case, edit, reason):
     f = _variant(real, tmp_path, f"{case}_mmm.xml", edit)
     with pytest.raises(AdapterError) as e:
@@ -265,7 +284,7 @@ def test_entity_attacks_are_refused(tmp_path, data):
     with pytest.raises(AdapterError, match="XML refused") as e:
         next(mmm.read_takes(f))
     assert str(f) in str(e.value)
-    with pytest.raises(AdapterError, match="declares a DTD"):      # the byte scan on its own
+    with pytest.raises(AdapterError, match="declares a DTD"):  # the byte scan on its own
         mmm.parse_xml_bytes(data, f, use_defused=False)
     # the second guard on its own: defusedxml refuses the same documents
     pytest.importorskip("defusedxml")
@@ -312,13 +331,16 @@ def test_write_sample_round_trip(tmp_path, name):
     assert clips.take_to_clips(take)
     # the twists survive too: back of each hand (canonical +Y) and the face (canonical +Z)
     idx = np.round(take.times * m.fps).astype(int)
-    same = np.abs(idx / m.fps - take.times) < 1e-6          # instants both rates share
+    same = np.abs(idx / m.fps - take.times) < 1e-6  # instants both rates share
     G = kinematics.global_rotations(m.rotations)[idx[same]]
-    for point, joint, axis, tol in (("LeftHandUp", "LeftHand", 1, 5.0), ("RightHandUp", "RightHand", 1, 5.0),
-                                    ("HeadFront", "Head", 2, 2.0)):
+    for point, joint, axis, tol in (
+        ("LeftHandUp", "LeftHand", 1, 5.0),
+        ("RightHandUp", "RightHand", 1, 5.0),
+        ("HeadFront", "Head", 2, 2.0),
+    ):
         want = G[:, sk.INDEX[joint], :, axis]
         got_v = (take.points[point] - take.points[joint])[same]
-        if point == "HeadFront":   # the eyes sit above the neck joint: keep the forward part
+        if point == "HeadFront":  # the eyes sit above the neck joint: keep the forward part
             up = (take.points["HeadTop"] - take.points["Head"])[same]
             got_v = got_v - np.sum(got_v * up, 1, keepdims=True) / np.sum(up * up, 1, keepdims=True) * up
         cos = np.sum(want * got_v, 1) / np.linalg.norm(got_v, axis=1)
@@ -328,6 +350,7 @@ def test_write_sample_round_trip(tmp_path, name):
 # ---------------------------------------------------------------------------- the build
 def test_build_over_the_shared_kit_folder_validates(kit, tmp_path, capsys):
     from animgan.cli import main
+
     out = tmp_path / "out"
     assert main(["build", str(kit), "-o", str(out), "--quiet", "--strict", "--workers", "1"]) == 0
     report = json.loads((out / "report.json").read_text())

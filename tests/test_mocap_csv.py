@@ -1,4 +1,5 @@
 """Mocap CSV / C3D adapters: OptiTrack Motive, Vicon Nexus CSV, C3D, generic joint CSV."""
+
 from __future__ import annotations
 
 import json
@@ -7,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animgan.adapters import AdapterError, adapter_for, joint_csv, markersets as ms, optitrack, vicon
+from animgan.adapters import AdapterError, adapter_for, joint_csv, optitrack, vicon
+from animgan.adapters import markersets as ms
 from animgan.ops import clips as clipops
 from animgan.ops import fidelity
 from animgan.pipeline.sample_corpus import SampleMotion, make_motion
@@ -17,8 +19,15 @@ ACTIONS = ("walk", "run", "wave", "jump", "squat", "turn")
 
 def _motion(action: str, fps: float, seconds: float = 3.0, take: str = "_00", seed: int = 1) -> SampleMotion:
     rot, root = make_motion(action, "neutral", fps, seconds, np.random.default_rng(seed))
-    return SampleMotion(name=f"{action}_neutral{take}", label=action, style="neutral", subject="s01",
-                        fps=fps, rotations=rot, root_position=root)
+    return SampleMotion(
+        name=f"{action}_neutral{take}",
+        label=action,
+        style="neutral",
+        subject="s01",
+        fps=fps,
+        rotations=rot,
+        root_position=root,
+    )
 
 
 def _direction_errors(take, motion: SampleMotion) -> np.ndarray:
@@ -79,8 +88,9 @@ def test_motive_orientation_points_follow_the_head(tmp_path):
     p.write_text(optitrack.format_motive(m))
     (take,) = optitrack.read_takes(p)
     from animgan.ops import kinematics
+
     g = kinematics.global_rotations(m.rotations)
-    face = g[:, 4] @ np.array([0.0, 0.0, 1.0])          # the head's forward
+    face = g[:, 4] @ np.array([0.0, 0.0, 1.0])  # the head's forward
     got = take.points["HeadFront"] - take.points["Head"]
     cos = np.sum(face * got, 1) / np.linalg.norm(got, axis=1)
     assert cos.min() > 0.9999
@@ -98,15 +108,15 @@ def test_plug_in_gait_round_trip(tmp_path, fmt, action):
         vicon.write_c3d(path, labels, xyz, rate, ms.sample_measurements())
     name, take = _one(path)
     assert name == ("vicon" if fmt == "csv" else "c3d")
-    assert take.provenance.meta["up_axis"] == "z"          # detected: the lab is Z up
+    assert take.provenance.meta["up_axis"] == "z"  # detected: the lab is Z up
     src = m.points()
     ok = np.isfinite(take.points["Chest"]).all(axis=1)
-    assert ok.sum() >= len(ok) - 4                          # the written 4-frame occlusion (CSV)
+    assert ok.sum() >= len(ok) - 4  # the written 4-frame occlusion (CSV)
     for joint in ("Hips", "LeftUpLeg", "RightLeg", "LeftFoot", "RightArm", "LeftHand", "Neck", "Head"):
         err = np.linalg.norm(take.points[joint][ok] - src[joint][ok], axis=1)
-        assert err.max() < 2e-3, joint                      # joint centres back to 2 mm
+        assert err.max() < 2e-3, joint  # joint centres back to 2 mm
     elbow = np.linalg.norm(take.points["LeftForeArm"][ok] - src["LeftForeArm"][ok], axis=1)
-    assert elbow.max() < 0.015                              # 11 mm: jitter-bent straight arms
+    assert elbow.max() < 0.015  # 11 mm: jitter-bent straight arms
     d = _direction_errors(take, m)
     assert np.nanmedian(d) < 1.0 and np.nanpercentile(d, 95) < 3.0
     assert np.median(_fidelity(take)) < 4.0
@@ -116,7 +126,7 @@ def test_c3d_uses_processing_widths(tmp_path):
     m = _motion("walk", 100.0, take="_01")
     labels, xyz, rate = vicon.sample_markers(m)
     wide = ms.sample_measurements()
-    wide.knee_width = {"L": 0.16, "R": 0.16}              # a wrong width moves the knee centre
+    wide.knee_width = {"L": 0.16, "R": 0.16}  # a wrong width moves the knee centre
     a, b = tmp_path / "a.c3d", tmp_path / "b.c3d"
     vicon.write_c3d(a, labels, xyz, rate, ms.sample_measurements())
     vicon.write_c3d(b, labels, xyz, rate, wide)
@@ -140,8 +150,8 @@ def test_up_option_overrides_detection(tmp_path):
     assert not np.allclose(auto.points["Head"], y.points["Head"])
 
 
-@pytest.mark.parametrize("action", ["jump", "walk"])     # jump: mm, Z up, frame + fps, marker line;
-def test_joint_csv_round_trip(tmp_path, action):        # walk: cm, Y up, time column, ".X" spelling
+@pytest.mark.parametrize("action", ["jump", "walk"])  # jump: mm, Z up, frame + fps, marker line;
+def test_joint_csv_round_trip(tmp_path, action):  # walk: cm, Y up, time column, ".X" spelling
     m = _motion(action, 30.0, take="_02")
     files = joint_csv.write_sample(m, tmp_path)
     name, take = _one(files[0])
@@ -157,7 +167,7 @@ def test_joint_csv_folder_mapping_and_shared_table(tmp_path):
     text = joint_csv.format_joint_csv(m, joint_csv.SAMPLE_NAMES, 1000.0, "z", marker=False, time_column=True)
     (tmp_path / "take.csv").write_text(text)
     (tmp_path / "names.json").write_text(json.dumps(joint_csv.SAMPLE_NAMES))
-    assert adapter_for(tmp_path / "take.csv") is None       # no marker line, no mapping yet
+    assert adapter_for(tmp_path / "take.csv") is None  # no marker line, no mapping yet
     (tmp_path / "joints.json").write_text(json.dumps({"units": "mm", "up": "z", "joints": "names.json"}))
     name, take = _one(tmp_path / "take.csv")
     assert name == "joint_csv"
@@ -217,9 +227,9 @@ def test_gaps_become_nan_and_are_bridged(tmp_path):
     out = []
     for i, line in enumerate(lines):
         cells = line.split(",")
-        if 20 <= i < 24:                      # a short dropout of the left hand's position
-            j = 2 + 8 * 7 + 4                 # bone 8 (LeftHand): 4 rotation + 3 position columns
-            cells[j:j + 3] = ["", "", ""]
+        if 20 <= i < 24:  # a short dropout of the left hand's position
+            j = 2 + 8 * 7 + 4  # bone 8 (LeftHand): 4 rotation + 3 position columns
+            cells[j : j + 3] = ["", "", ""]
         out.append(",".join(cells))
     p = tmp_path / "gaps.csv"
     p.write_text("\n".join(out) + "\n")
@@ -249,17 +259,26 @@ def test_motive_marker_exports(tmp_path):
     """Markers only: refused unless they are a full-body Plug-in Gait set (then converted)."""
     m = _motion("walk", 100.0)
     labels, xyz, rate = vicon.sample_markers(m)
-    xyz = xyz @ ms.up_rotation("z").T        # back to Motive's Y up
+    xyz = xyz @ ms.up_rotation("z").T  # back to Motive's Y up
+
     def motive_markers(names):
         T = len(xyz)
-        head = (f"Format Version,1.23,Take Name,x,Export Frame Rate,{rate:g},Rotation Type,Quaternion,"
-                "Length Units,Millimeters,Coordinate Space,Global")
-        rows = [head, "", ",Type," + ",".join("Marker,Marker,Marker" for _ in names),
-                ",Name," + ",".join(f"{n},{n},{n}" for n in names), ",ID," + ",".join("1,1,1" for _ in names),
-                ",," + ",".join("Position,Position,Position" for _ in names),
-                "Frame,Time (Seconds)," + ",".join("X,Y,Z" for _ in names)]
+        head = (
+            f"Format Version,1.23,Take Name,x,Export Frame Rate,{rate:g},Rotation Type,Quaternion,"
+            "Length Units,Millimeters,Coordinate Space,Global"
+        )
+        rows = [
+            head,
+            "",
+            ",Type," + ",".join("Marker,Marker,Marker" for _ in names),
+            ",Name," + ",".join(f"{n},{n},{n}" for n in names),
+            ",ID," + ",".join("1,1,1" for _ in names),
+            ",," + ",".join("Position,Position,Position" for _ in names),
+            "Frame,Time (Seconds)," + ",".join("X,Y,Z" for _ in names),
+        ]
         body = np.concatenate([np.arange(T)[:, None], (np.arange(T) / rate)[:, None], xyz.reshape(T, -1)], 1)
         return "\n".join(rows + [",".join(f"{v:.4f}" for v in r) for r in body]) + "\n"
+
     pig = tmp_path / "pig.csv"
     pig.write_text(motive_markers(labels))
     (take,) = optitrack.read_takes(pig)
@@ -283,8 +302,8 @@ def test_c3d_refusals(tmp_path):
     garbage.write_bytes(b"\x02\x50" + bytes(range(256)) * 8)
     _refused(garbage, "C3D")
     big = bytearray(data)
-    big[6:10] = (1).to_bytes(2, "little") + (65535).to_bytes(2, "little")   # frames 1..65535
-    big[2:4] = (60000).to_bytes(2, "little")                                 # 60000 points
+    big[6:10] = (1).to_bytes(2, "little") + (65535).to_bytes(2, "little")  # frames 1..65535
+    big[2:4] = (60000).to_bytes(2, "little")  # 60000 points
     huge = tmp_path / "huge.c3d"
     huge.write_bytes(bytes(big))
     _refused(huge, "limit")
@@ -318,7 +337,7 @@ def test_sniffers_are_strict(tmp_path, shared_data):
     (tmp_path / "table.csv").write_text("Subject,Trial #,Motion Description\n1,1,walk\n")
     assert adapter_for(tmp_path / "table.csv") is None
     (tmp_path / "xyz.csv").write_text("frame,a_x,a_y,a_z,b_x,b_y,b_z,c_x,c_y,c_z\n0,1,2,3,4,5,6,7,8,9\n")
-    assert adapter_for(tmp_path / "xyz.csv") is None          # joint-like, but no mapping
+    assert adapter_for(tmp_path / "xyz.csv") is None  # joint-like, but no mapping
     for f in (shared_data / "bvh").glob("*.csv"):
         a = adapter_for(f)
         assert a is None or a.name not in ("optitrack", "vicon", "joint_csv"), f
@@ -334,11 +353,13 @@ def test_real_motive_skeleton(shared_data):
     assert take.source_fps == 120.0 and len(take.times) == 32
     assert meta["bones"]["Hips"] == "763:763" and meta["bones"]["LeftArm"] == "763:LUArm"
     height = take.points["Head"][:, 1] - take.points["LeftFoot"][:, 1]
-    assert 1.2 < np.median(height) < 1.8                       # metres, upright
+    assert 1.2 < np.median(height) < 1.8  # metres, upright
     # head orientation agrees with the face direction the positions imply (within 45 degrees)
     fwd = take.points["HeadFront"] - take.points["Head"]
     lat = take.points["LeftArm"] - take.points["RightArm"]
-    assert np.all(np.sum(np.cross(lat, [0, 1, 0]) * fwd, 1) / np.linalg.norm(lat, axis=1) / np.linalg.norm(fwd, axis=1) > 0.7)
+    assert np.all(
+        np.sum(np.cross(lat, [0, 1, 0]) * fwd, 1) / np.linalg.norm(lat, axis=1) / np.linalg.norm(fwd, axis=1) > 0.7
+    )
     clips = clipops.take_to_clips(take)
     assert len(clips) == 1 and clips[0].n_frames == 2
 
@@ -351,7 +372,9 @@ def test_real_marker_files_are_refused_with_reason(shared_data, fname):
 
 def test_real_c3d_and_csv_hold_the_same_trial(shared_data):
     labels_c, xyz_c, rate_c, unit_c, _ = vicon.read_c3d(shared_data / "csv" / "pyomeca_markers_analogs.c3d")
-    labels_v, xyz_v, rate_v, unit_v, frames = vicon.read_nexus_csv(shared_data / "csv" / "pyomeca_vicon_nexus_markers.csv")
+    labels_v, xyz_v, rate_v, unit_v, frames = vicon.read_nexus_csv(
+        shared_data / "csv" / "pyomeca_vicon_nexus_markers.csv"
+    )
     assert labels_c == labels_v and rate_c == rate_v == 100.0 and unit_c == unit_v == "mm"
     assert xyz_c.shape == xyz_v.shape == (580, 51, 3)
     both = np.isfinite(xyz_c) & np.isfinite(xyz_v)
@@ -363,6 +386,7 @@ def test_build_real_and_sample_files(tmp_path, shared_data):
     from animgan.pipeline.ingest import Settings
     from animgan.schemas import manifest as mf
     from animgan.schemas.shards import validate_table
+
     src = tmp_path / "src"
     src.mkdir()
     for mod, take in ((optitrack, "_00"), (vicon, "_01"), (joint_csv, "_02")):
@@ -374,8 +398,7 @@ def test_build_real_and_sample_files(tmp_path, shared_data):
     assert by["optitrack_motive_gaga_example.csv"]["status"] == "ok"
     for f in ("pyomeca_vicon_nexus_markers.csv", "pyomeca_markers_analogs.c3d"):
         assert by[f]["status"] == "failed" and "Plug-in Gait" in by[f]["error"]
-    sample = [i for n, i in by.items() if not n.startswith(("optitrack_", "pyomeca_"))
-              and n.endswith((".csv", ".c3d"))]
+    sample = [i for n, i in by.items() if not n.startswith(("optitrack_", "pyomeca_")) and n.endswith((".csv", ".c3d"))]
     assert len(sample) == 6 and all(i["status"] == "ok" for i in sample)
     assert {i["adapter"] for i in sample} == {"optitrack", "joint_csv", "vicon", "c3d"}
     assert validate_table(mf.read_table(out)) == []
@@ -385,11 +408,11 @@ def test_build_real_and_sample_files(tmp_path, shared_data):
 
 def test_sample_writers_stay_small(tmp_path):
     from animgan.pipeline.sample_corpus import motions
+
     for mod in (optitrack, vicon, joint_csv):
         folder = tmp_path / mod.__name__.rsplit(".", 1)[-1]
         folder.mkdir()
-        data = [f for m in motions(0) for f in mod.write_sample(m, folder)
-                if f.suffix in (".csv", ".c3d")]
+        data = [f for m in motions(0) for f in mod.write_sample(m, folder) if f.suffix in (".csv", ".c3d")]
         assert 3 <= len(data) <= 20
 
 

@@ -1,4 +1,5 @@
 """STC-GAN / C-GAN: differentiable FK, network shapes, training, resume, checkpoints, generation."""
+
 from __future__ import annotations
 
 import csv
@@ -11,22 +12,29 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from animgan.adapters import bvh  # noqa: E402
-from animgan.formats import bvh as bvh_format  # noqa: E402
-from animgan.ops import canonical_bvh  # noqa: E402
 from animgan.core import skeleton as sk  # noqa: E402
+from animgan.formats import bvh as bvh_format  # noqa: E402
 from animgan.model import data as mdata  # noqa: E402
 from animgan.model import fk  # noqa: E402
 from animgan.model.generate import generate, generate_main  # noqa: E402
 from animgan.model.networks import Discriminator, Generator, spatial_adjacency  # noqa: E402
-from animgan.model.train import (TrainConfig, build_networks, hold_last, load_checkpoint, st_loss,  # noqa: E402
-                                 train)
-from animgan.ops import contacts  # noqa: E402
+from animgan.model.train import TrainConfig, build_networks, hold_last, load_checkpoint, st_loss, train  # noqa: E402
+from animgan.ops import canonical_bvh, contacts  # noqa: E402
 from animgan.ops.kinematics import forward_kinematics  # noqa: E402
 from animgan.pipeline.rows import clips_to_table  # noqa: E402
 from animgan.schemas.shards import validate_table  # noqa: E402
 
-TINY = dict(batch_size=8, frames=8, g_hidden=16, d_channels=8, max_steps_per_epoch=2, neg_batch=2,
-            progress=False, threads=1, tensorboard=False)
+TINY = dict(
+    batch_size=8,
+    frames=8,
+    g_hidden=16,
+    d_channels=8,
+    max_steps_per_epoch=2,
+    neg_batch=2,
+    progress=False,
+    threads=1,
+    tensorboard=False,
+)
 
 
 def _random_quats(rng, shape):
@@ -41,7 +49,7 @@ def test_fk_matches_numpy():
     want = forward_kinematics(q, root, with_end_sites=True)
     got = fk.forward_kinematics(torch.from_numpy(q), torch.from_numpy(root), with_end_sites=True).numpy()
     assert np.abs(got - want).max() < 1e-5
-    rel = fk.forward_kinematics(torch.from_numpy(q)).numpy()       # hips-relative
+    rel = fk.forward_kinematics(torch.from_numpy(q)).numpy()  # hips-relative
     assert np.abs(rel - (want[:, :21] - root[:, None])).max() < 1e-5
     qt = torch.from_numpy(q).float().requires_grad_()
     fk.forward_kinematics(qt).sum().backward()
@@ -51,10 +59,12 @@ def test_fk_matches_numpy():
 def test_adjacency_is_the_skeleton():
     A = spatial_adjacency()
     assert A.shape == (3, 21, 21)
-    np.testing.assert_allclose(A.sum(axis=(0, 1)), 1.0, atol=1e-6)   # normalize_digraph columns
+    np.testing.assert_allclose(A.sum(axis=(0, 1)), 1.0, atol=1e-6)  # normalize_digraph columns
     for j, p in enumerate(sk.PARENTS):
         if p >= 0:
-            assert A[1, p, j] > 0 and A[2, j, p] > 0    # parent -> child is centripetal input, child -> parent centrifugal
+            assert (
+                A[1, p, j] > 0 and A[2, j, p] > 0
+            )  # parent -> child is centripetal input, child -> parent centrifugal
     assert (A[1:].sum(0) > 0).sum() == 2 * (sk.N_JOINTS - 1)
 
 
@@ -80,11 +90,11 @@ def test_losses_and_padding():
     total, cond, smooth = st_loss(p, p, w, mask, 1.0, 0.5)
     assert float(cond) == 0.0 and float(smooth) > 0
     static = p[:, :1].expand(-1, 5, -1, -1)
-    assert float(st_loss(p, static, w, mask, 1.0, 0.5)[2]) == 0.0   # a still pose is perfectly smooth
+    assert float(st_loss(p, static, w, mask, 1.0, 0.5)[2]) == 0.0  # a still pose is perfectly smooth
     w2 = torch.zeros(2, 21)
-    w2[:, 7] = 21.0                                                    # only one joint matters
+    w2[:, 7] = 21.0  # only one joint matters
     q = p.clone()
-    q[..., 3, :] += 1.0                                                # move another joint
+    q[..., 3, :] += 1.0  # move another joint
     assert float(st_loss(p, q, w2, mask, 1.0, 0.0)[1]) == 0.0
 
 
@@ -92,6 +102,7 @@ def test_losses_and_padding():
 def dataset(sample_corpus, tmp_path_factory):
     from animgan.pipeline.build import build
     from animgan.pipeline.stages import StageSettings, run_stages
+
     out = tmp_path_factory.mktemp("model_ds")
     build([sample_corpus], out, progress=False, workers=1)
     # the ST-NBNN stage is slow and has its own tests; without it the trainer weighs joints equally
@@ -114,7 +125,7 @@ def test_dataset_reads_shards(dataset):
     for e in range(2, 6):
         ds.set_epoch(e)
         starts.add(ds.window(long)[0])
-    assert len(starts) > 1                                              # random windows per epoch
+    assert len(starts) > 1  # random windows per epoch
     short = int(np.argmin(lengths))
     it = mdata.WindowDataset(td.train, int(lengths[short]) + 3)[short]
     assert it["mask"].sum() == lengths[short] and (it["rotations"][-1] == it["rotations"][-4]).all()
@@ -133,11 +144,13 @@ def test_main_joint_weights_file(tmp_path):
     (tmp_path / "main_joints").mkdir()
     w = np.zeros((2, 21), np.float32)
     w[0, [6, 7]] = [3.0, 1.0]
-    pq.write_table(pa.table({"seq_id": ["a", "b"], "weights": w.tolist()}), tmp_path / "main_joints" / "main_joints.parquet")
+    pq.write_table(
+        pa.table({"seq_id": ["a", "b"], "weights": w.tolist()}), tmp_path / "main_joints" / "main_joints.parquet"
+    )
     got = mdata.load_main_joint_weights(tmp_path)
     np.testing.assert_allclose(got["a"].mean(), 1.0, rtol=1e-6)
     assert got["a"][6] == pytest.approx(3 * got["a"][7]) and got["a"][0] == 0
-    np.testing.assert_allclose(got["b"], 1.0)                           # all zero -> equal weights
+    np.testing.assert_allclose(got["b"], 1.0)  # all zero -> equal weights
 
 
 def _tensors(sd):
@@ -151,7 +164,7 @@ def test_training_moves_and_resumes_identically(dataset, tmp_path):
         rows = list(csv.DictReader(f))
     assert len(rows) == 4 and [int(r["step"]) for r in rows] == [1, 2, 3, 4]
     assert len({r["loss_g"] for r in rows}) > 1 and len({r["loss_d"] for r in rows}) > 1
-    ck = torch.load(a / "last.pt", weights_only=True)                   # plain tensors and metadata only
+    ck = torch.load(a / "last.pt", weights_only=True)  # plain tensors and metadata only
     assert ck["epoch"] == 2 and ck["step"] == 4
     g0, _ = build_networks(TrainConfig.from_dict(ck["config"]), len(ck["vocab"]))
     moved = [k for k, v in g0.state_dict().items() if not torch.equal(v, ck["G"][k])]
@@ -172,10 +185,11 @@ def test_training_moves_and_resumes_identically(dataset, tmp_path):
     assert [r["loss_g"] for r in ra] == [r["loss_g"] for r in rb] and len(ra) == 8
     assert (a / "loss_curves.png").stat().st_size > 0 and (a / "checkpoints" / "epoch_0003.pt").is_file()
     import json
-    assert json.loads((a / "summary.json").read_text())["seconds"] >= ck["seconds"] > 0   # time adds up
+
+    assert json.loads((a / "summary.json").read_text())["seconds"] >= ck["seconds"] > 0  # time adds up
     before = (a / "summary.json").read_text()
     assert train(dataset, a, "stc", epochs=4, seed=3, resume=True, **TINY) == json.loads(before)  # nothing to do
-    assert (a / "summary.json").read_text() == before                                      # the record is kept
+    assert (a / "summary.json").read_text() == before  # the record is kept
 
 
 @pytest.fixture(scope="module")
@@ -189,7 +203,8 @@ def _check_bvh_files(files):
     for f in files:
         parsed = bvh_format.parse(open(f).read())
         assert [n for n, e in zip(parsed.names, parsed.is_end) if not e] == [
-            n for n in canonical_bvh.canonical_hierarchy()[0] if n in sk.JOINTS]
+            n for n in canonical_bvh.canonical_hierarchy()[0] if n in sk.JOINTS
+        ]
         assert set(sk.JOINTS) <= set(parsed.names)
         assert parsed.frame_time == pytest.approx(0.2)
         rot, root = canonical_bvh.bvh_to_canonical(parsed)
@@ -205,19 +220,31 @@ def test_generate_from_seq_id_and_bvh(dataset, stc_run, tmp_path, sample_corpus)
     parsed = _check_bvh_files(s["files"])
     assert parsed.n_frames == int(np.diff(td.train.starts)[0])
     from PIL import Image
+
     with Image.open(s["preview"]) as im:
         assert im.n_frames == parsed.n_frames
     # the BVH, read back, makes clips that pass the shard validator
-    from animgan.ops.clips import normalise
     from dataclasses import replace
+
     from animgan.model.generate import reference_clip
+    from animgan.ops.clips import normalise
+
     base = reference_clip(ref, dataset)
     clips = []
     for i, f in enumerate(s["files"]):
         r, p = canonical_bvh.bvh_to_canonical(bvh_format.parse(open(f).read()))
         r, p = normalise(r, p)
-        clips.append(replace(base, seq_id=f"gen{i}", rotations=r.astype(np.float32), root_position=p.astype(np.float32),
-                             kind="augmented", derived_from=[ref], operator="stc-gan"))
+        clips.append(
+            replace(
+                base,
+                seq_id=f"gen{i}",
+                rotations=r.astype(np.float32),
+                root_position=p.astype(np.float32),
+                kind="augmented",
+                derived_from=[ref],
+                operator="stc-gan",
+            )
+        )
     assert validate_table(clips_to_table(clips)) == []
     # a BVH file as the reference
     src = sorted((sample_corpus / "bvh").rglob("*.bvh"))[0]
@@ -229,7 +256,11 @@ def test_generate_from_seq_id_and_bvh(dataset, stc_run, tmp_path, sample_corpus)
     assert open(s3["files"][0]).read() != open(s["files"][0]).read()
     # the feet are planted by default; --no-foot-cleanup writes the generator's own, and the
     # cleanup only ever turns the legs' hip, knee and ankle
-    assert len(s3["foot_cleanup"]) == 1 and set(s3["foot_cleanup"][0]) == {"contact_left", "contact_right", "frames_edited"}
+    assert len(s3["foot_cleanup"]) == 1 and set(s3["foot_cleanup"][0]) == {
+        "contact_left",
+        "contact_right",
+        "frames_edited",
+    }
     raw = generate(stc_run, ref, 1, tmp_path / "g4", seed=2, preview=False, foot_cleanup=False)
     assert raw["foot_cleanup"] is None
     r_clean, _ = canonical_bvh.bvh_to_canonical(bvh_format.parse(open(s3["files"][0]).read()))
@@ -246,15 +277,27 @@ def test_cgan_with_label(dataset, tmp_path, capsys):
     assert ck["config"]["model"] == "cgan" and any("embedding" in k for k in ck["G"])
     label = next(v for v in ck["vocab"] if v != mdata.NO_LABEL)
     td = mdata.load_training_data(dataset, "cgan")
-    rc = generate_main([str(run), "--reference", td.train.seq_ids[0], "-n", "2", "-o", str(tmp_path / "out"),
-                        "--label", label, "--no-preview"])
+    rc = generate_main(
+        [
+            str(run),
+            "--reference",
+            td.train.seq_ids[0],
+            "-n",
+            "2",
+            "-o",
+            str(tmp_path / "out"),
+            "--label",
+            label,
+            "--no-preview",
+        ]
+    )
     assert rc == 0
     files = sorted((tmp_path / "out").glob("*.bvh"))
     assert len(files) == 2
     _check_bvh_files(files)
     assert generate_main([str(run), "-n", "1", "-o", str(tmp_path / "o2"), "--label", "no-such-label"]) == 2
     assert "not one the C-GAN was trained on" in capsys.readouterr().err
-    s = generate(run, None, 1, tmp_path / "o3", label=label, frames=6, preview=False)   # no reference at all
+    s = generate(run, None, 1, tmp_path / "o3", label=label, frames=6, preview=False)  # no reference at all
     assert bvh_format.parse(open(s["files"][0]).read()).n_frames == 6
 
 
@@ -262,6 +305,7 @@ def test_cgan_on_the_style_column(dataset, tmp_path):
     """--label-field style: the C-GAN's vocabulary is the styles, a reference's style is the
     default condition, and the generated clips carry it in their style column."""
     from animgan.schemas import manifest as mf
+
     styles = {s for s in mf.read_table(dataset, columns=["style", "split"]).column("style").to_pylist() if s}
     assert len(styles) >= 2
     run = tmp_path / "cgan_style"
@@ -279,22 +323,49 @@ def test_cgan_on_the_style_column(dataset, tmp_path):
 def test_ddp_two_cpu_processes(dataset, tmp_path):
     """`torchrun --nproc_per_node 2 -m animgan train ...` on the CPU (gloo): each rank reads its
     own part of the shards; rank 0 writes metrics and the checkpoint."""
+    import socket
     import subprocess
     import sys
-    import socket
+
     run = tmp_path / "ddp"
-    with socket.socket() as sock:   # a free port, so parallel runs on one machine do not collide
+    with socket.socket() as sock:  # a free port, so parallel runs on one machine do not collide
         sock.bind(("127.0.0.1", 0))
         port = str(sock.getsockname()[1])
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", port,
-           "-m", "animgan", "train", str(dataset), "-o", str(run), "--model", "cgan", "--epochs", "1",
-           "--max-steps-per-epoch", "2", "--batch-size", "4", "--frames", "8", "--threads", "1", "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        port,
+        "-m",
+        "animgan",
+        "train",
+        str(dataset),
+        "-o",
+        str(run),
+        "--model",
+        "cgan",
+        "--epochs",
+        "1",
+        "--max-steps-per-epoch",
+        "2",
+        "--batch-size",
+        "4",
+        "--frames",
+        "8",
+        "--threads",
+        "1",
+        "--no-progress",
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert (run / "checkpoints" / "last.pt").is_file() or (run / "last.pt").is_file() or any(run.rglob("last.pt"))
     rows = (run / "metrics.csv").read_text().strip().splitlines()
     assert len(rows) >= 2
     import torch
+
     ck = torch.load(next(run.rglob("last.pt")), weights_only=True)
     assert isinstance(ck, dict)
 
@@ -307,8 +378,9 @@ def test_generate_onto_a_user_rig(dataset, stc_run, tmp_path):
     bvh_format.write(template, bvh.rig_bvh(rot, root, 30.0, "mixamo"))
     s = generate(stc_run, td.train.seq_ids[0], 1, tmp_path / "g", seed=0, preview=False, rig=template)
     out = bvh_format.parse(open(s["files"][0]).read())
-    assert [n for n, e in zip(out.names, out.is_end) if not e] == \
-        [n for n, e in zip(bvh.read(template).names, bvh.read(template).is_end) if not e]
+    assert [n for n, e in zip(out.names, out.is_end) if not e] == [
+        n for n, e in zip(bvh.read(template).names, bvh.read(template).is_end) if not e
+    ]
     assert out.names[0].startswith("mixamorig:") and out.frame_time == pytest.approx(0.2)
 
 
@@ -317,6 +389,7 @@ def test_choose_lambdas_on_val(dataset, tmp_path):
     import json
 
     from animgan.model.train import choose_lambdas
+
     res = choose_lambdas(dataset, tmp_path / "sweep", grid1=(0.25, 1.0), grid2=(0.0,), epochs=1, seed=0, **TINY)
     assert [(s["lambda1"], s["lambda2"]) for s in res["scores"]] == [(0.25, 0.0), (1.0, 0.0)]
     assert all(np.isfinite(s["score"]) and s["val_st_cond"] > 0 for s in res["scores"])
@@ -328,7 +401,7 @@ def test_choose_lambdas_on_val(dataset, tmp_path):
 
 
 def test_configs_saved_before_a_setting_keep_their_behaviour():
-    old = TrainConfig.from_dict({"model": "stc", "lambda1": 1.0})      # a config older than g_skip etc.
+    old = TrainConfig.from_dict({"model": "stc", "lambda1": 1.0})  # a config older than g_skip etc.
     assert old.g_skip is False and old.phi_scale == 1.0 and old.label_field == "label"
     assert (old.d_optim, old.d_cond, old.ms_weight) == ("sgd", "concat", 0.0)
     new = TrainConfig.from_dict(vars(TrainConfig()))
@@ -337,6 +410,7 @@ def test_configs_saved_before_a_setting_keep_their_behaviour():
 
 def test_noise_per_clip_or_per_frame():
     from animgan.model.networks import sample_noise
+
     z = sample_noise(3, 7, torch.Generator().manual_seed(0), "clip")
     assert z.shape == (3, 7, 30) and torch.equal(z[:, :1].expand(-1, 7, -1), z) and not torch.equal(z[0], z[1])
     zf = sample_noise(3, 7, torch.Generator().manual_seed(0), "frame")
@@ -349,9 +423,11 @@ def test_noise_per_clip_or_per_frame():
 def test_generated_bvh_imports_in_blender(stc_run, dataset, tmp_path):
     """Generated files (canonical rig) import in Blender with the joints where our FK puts them."""
     import shutil
+
     if shutil.which("blender") is None:
         pytest.skip("blender is not installed")
     from test_blender import assert_blender_matches
+
     ref = mdata.load_training_data(dataset, "stc").val.seq_ids[0]
     s = generate(stc_run, ref, 1, tmp_path / "gen", preview=False)
     path = s["files"][0]
@@ -361,12 +437,13 @@ def test_generated_bvh_imports_in_blender(stc_run, dataset, tmp_path):
 
 def test_smooth_noise_is_a_slow_unit_variance_path():
     from animgan.model.networks import SMOOTH_RHO, sample_noise
+
     z = sample_noise(400, 40, torch.Generator().manual_seed(0), "smooth").double()
     assert z.shape == (400, 40, 30)
-    assert abs(float(z.var()) - 1.0) < 0.05                                       # unit variance at every frame
+    assert abs(float(z.var()) - 1.0) < 0.05  # unit variance at every frame
     lag1 = float((z[:, 1:] * z[:, :-1]).mean())
-    assert abs(lag1 - SMOOTH_RHO) < 0.03                                           # neighbours correlate
-    assert abs(float((z[:, 20:] * z[:, :-20]).mean()) - SMOOTH_RHO ** 20) < 0.03   # far frames much less
+    assert abs(lag1 - SMOOTH_RHO) < 0.03  # neighbours correlate
+    assert abs(float((z[:, 20:] * z[:, :-20]).mean()) - SMOOTH_RHO**20) < 0.03  # far frames much less
 
 
 def test_train_step_outside_train_needs_a_settled_config(dataset):
@@ -376,6 +453,7 @@ def test_train_step_outside_train_needs_a_settled_config(dataset):
     from torch.utils.data import DataLoader
 
     from animgan.model.train import build_optimisers, settle_config, train_step
+
     td = mdata.load_training_data(dataset, "cgan")
     cfg = TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8)
     batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
@@ -384,7 +462,7 @@ def test_train_step_outside_train_needs_a_settled_config(dataset):
     settle_config(cfg, td.pose_spread, td.label_spread)
     assert cfg.phi_scale == td.pose_spread > 0 and cfg.noise == "smooth"
     assert cfg.ms_target == td.label_spread > 0
-    assert (cfg.d_optim, cfg.d_cond, cfg.dropout) == ("adam", "projection", 0.0)   # the C-GAN's own
+    assert (cfg.d_optim, cfg.d_cond, cfg.dropout) == ("adam", "projection", 0.0)  # the C-GAN's own
     g, d = build_networks(cfg, len(td.vocab))
     opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
     assert isinstance(opt_d, torch.optim.Adam) and d.cond_mode == "projection"
@@ -410,15 +488,17 @@ def test_mode_seeking_term_trains(dataset):
     from torch.utils.data import DataLoader
 
     from animgan.model.train import build_optimisers, settle_config, train_step
+
     td = mdata.load_training_data(dataset, "cgan")
-    cfg = settle_config(TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8),
-                        td.pose_spread, td.label_spread)
+    cfg = settle_config(
+        TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8), td.pose_spread, td.label_spread
+    )
     assert cfg.ms_weight > 0 and cfg.ms_target == td.label_spread
     batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
     g, d = build_networks(cfg, len(td.vocab))
     opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
     m = train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
-    assert 0 < m["loss_g_ms"] <= 1    # hinge: an untrained G's two samples are closer than real ones
+    assert 0 < m["loss_g_ms"] <= 1  # hinge: an untrained G's two samples are closer than real ones
     assert m["loss_g"] == pytest.approx(m["loss_g_adv"] + m["loss_st"] + cfg.ms_weight * m["loss_g_ms"], rel=1e-5)
 
 
@@ -426,13 +506,21 @@ def _clips(poses_per_clip: list[np.ndarray], labels: list[int]) -> mdata.ClipArr
     rot = np.concatenate(poses_per_clip).astype(np.float32)
     starts = np.concatenate([[0], np.cumsum([len(p) for p in poses_per_clip])]).astype(np.int64)
     n = len(poses_per_clip)
-    return mdata.ClipArrays([f"c{i}" for i in range(n)], rot, np.zeros((len(rot), 3), np.float32),
-                            np.zeros((len(rot), 20), np.float32), starts, np.array(labels, dtype=np.int64),
-                            np.ones((n, 21), np.float32), ["train"] * n)
+    return mdata.ClipArrays(
+        [f"c{i}" for i in range(n)],
+        rot,
+        np.zeros((len(rot), 3), np.float32),
+        np.zeros((len(rot), 20), np.float32),
+        starts,
+        np.array(labels, dtype=np.int64),
+        np.ones((n, 21), np.float32),
+        ["train"] * n,
+    )
 
 
 def test_label_spread_measures_same_label_pairs():
     from scipy.spatial.transform import Rotation
+
     ident = np.tile([1.0, 0, 0, 0], (4, 21, 1))
     bent = ident.copy()
     bent[:, sk.INDEX["LeftArm"]] = Rotation.from_euler("z", 80, degrees=True).as_quat(scalar_first=True)
@@ -440,7 +528,7 @@ def test_label_spread_measures_same_label_pairs():
     assert mdata.label_spread(_clips([ident, ident, bent, bent], [0, 0, 1, 1])) == 0.0
     mixed = mdata.label_spread(_clips([ident, bent, ident, bent], [0, 0, 1, 1]))
     assert mixed > 0.01
-    assert mdata.label_spread(_clips([ident, bent], [0, 1])) == 0.0      # no label has two clips
+    assert mdata.label_spread(_clips([ident, bent], [0, 1])) == 0.0  # no label has two clips
     assert mdata.label_spread(_clips([ident, bent, ident, bent], [0, 0, 1, 1]), seed=0) == mixed
 
 

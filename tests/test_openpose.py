@@ -1,4 +1,5 @@
 """OpenPose / Kinetics-skeleton adapter and the 2D -> 3D lifter (trained here on the sample corpus)."""
+
 from __future__ import annotations
 
 import json
@@ -11,11 +12,13 @@ import pytest
 
 from animgan.adapters import openpose as op
 from animgan.adapters.base import AdapterError, adapter_for
-from animgan.core import skeleton as sk
-from animgan.ops import clips as clipops, kinematics
 from animgan.adapters.lifter import Lifter
+from animgan.core import skeleton as sk
+from animgan.ops import clips as clipops
+from animgan.ops import kinematics
 from animgan.ops import pose2d as P
-from animgan.pipeline import lifting as L, rows
+from animgan.pipeline import lifting as L
+from animgan.pipeline import rows
 from animgan.schemas.shards import validate_table
 
 TREADMILL = ("dme_treadmill_27", "dme_treadmill_32", "dme_treadmill_95")
@@ -25,6 +28,7 @@ TREADMILL = ("dme_treadmill_27", "dme_treadmill_32", "dme_treadmill_95")
 def tiny_lifter(sample_corpus, tmp_path_factory) -> tuple[Path, L.LifterReport]:
     """A small lifter trained on the BVH part of the sample corpus (a few seconds on one core)."""
     from animgan.pipeline.build import build
+
     out = tmp_path_factory.mktemp("lifter")
     build([sample_corpus / "bvh"], out / "shards", progress=False, workers=1)
     cfg = L.LifterConfig(hidden=256, blocks=1, epochs=12, cameras_per_frame=3, dropout=0.1)
@@ -45,6 +49,7 @@ def _camera(yaw_deg: float = 35.0, pitch_deg: float = 12.0, dist: float = 6.0, t
 
 def _motion(name: str = "walk_energetic_01"):
     from animgan.pipeline.sample_corpus import motions
+
     return next(m for m in motions(0) if m.name == name)
 
 
@@ -68,7 +73,7 @@ def _write_openpose(folder: Path, people_per_frame: list[list[np.ndarray]], body
             if body25:
                 b = np.zeros((25, 3))
                 b[list(P.BODY25_TO_COCO18)] = kp
-                b[8] = 0.5 * (kp[8] + kp[11])        # MidHip
+                b[8] = 0.5 * (kp[8] + kp[11])  # MidHip
                 kp = b
             out.append({"person_id": [-1], "pose_keypoints_2d": [round(float(v), 3) for v in kp.ravel()]})
         p = folder / f"clip_{f:012d}_keypoints.json"
@@ -112,13 +117,13 @@ def test_projection_and_targets_are_consistent():
     cam = _camera(yaw_deg=yaw, pitch_deg=25.0, target=pts[0, 0])
     up = cam.upright()[0]
     rel = (pts[0] - pts[0, 0]) @ up.T
-    assert rel[sk.INDEX["Head"], 1] > 0.4                                  # upright
+    assert rel[sk.INDEX["Head"], 1] > 0.4  # upright
     assert rel[sk.INDEX["LeftUpLeg"], 0] > rel[sk.INDEX["RightUpLeg"], 0]  # left at +X
     toe = rel[sk.INDEX["LeftToeBase"]] - rel[sk.INDEX["LeftFoot"]]
-    assert toe[2] > 0                                                       # facing +Z, the camera
+    assert toe[2] > 0  # facing +Z, the camera
     uv = cam.project(L.coco18_from_points(pts, m.rotations[:1])[None])[0, 0]
-    assert uv[P.KP["Nose"], 1] < uv[P.KP["RHip"], 1]                       # image y is down
-    assert uv[P.KP["LShoulder"], 0] > uv[P.KP["RShoulder"], 0]             # facing us: their left on our right
+    assert uv[P.KP["Nose"], 1] < uv[P.KP["RHip"], 1]  # image y is down
+    assert uv[P.KP["LShoulder"], 0] > uv[P.KP["RShoulder"], 0]  # facing us: their left on our right
 
 
 def test_normalise_2d_is_scale_and_translation_invariant():
@@ -130,11 +135,12 @@ def test_normalise_2d_is_scale_and_translation_invariant():
     moved[..., :2] = kp[..., :2] * 3.0 + np.array([40.0, -7.0])
     assert a.shape == (4, 9, 56)
     np.testing.assert_allclose(P.normalise_2d(moved), a, atol=1e-5)
-    assert a[0, 2, 5 * 3 + 2] == 0 and a[0, 2, 5 * 3] == 0                 # dropped point: flag and position 0
+    assert a[0, 2, 5 * 3 + 2] == 0 and a[0, 2, 5 * 3] == 0  # dropped point: flag and position 0
 
 
 def test_lifter_onnx_matches_torch(tmp_path):
     import torch
+
     cfg = L.LifterConfig(hidden=64, blocks=1, window=5)
     model = L._torch_model(cfg)
     model.eval()
@@ -176,6 +182,7 @@ def test_lifter_found_through_the_environment_is_in_the_cache_key(tiny_lifter, t
     rebuilds the 2D clips with the model now found (before: the first model's clips were kept)."""
     from animgan.pipeline.build import build
     from animgan.schemas import manifest as mf
+
     uv, _ = _project(_motion(), _camera())
     _write_openpose(tmp_path / "clip", [[u] for u in uv])
     first, second = tmp_path / "first.onnx", tmp_path / "second.onnx"
@@ -185,6 +192,7 @@ def test_lifter_found_through_the_environment_is_in_the_cache_key(tiny_lifter, t
 
     def rotations(out):
         return mf.read_table(out, columns=["rotations"]).column("rotations").to_pylist()
+
     out = tmp_path / "out"
     for model, fresh in ((first, "fresh_first"), (second, "fresh_second")):
         monkeypatch.setenv(op.ENV_VAR, str(model))
@@ -194,7 +202,7 @@ def test_lifter_found_through_the_environment_is_in_the_cache_key(tiny_lifter, t
     assert rotations(tmp_path / "fresh_first") != rotations(tmp_path / "fresh_second")
     monkeypatch.setenv(op.ENV_VAR, str(first))
     build([tmp_path / "clip"], out, progress=False, workers=1)
-    shutil.copy(second, first)                                 # retrained in place
+    shutil.copy(second, first)  # retrained in place
     build([tmp_path / "clip"], out, progress=False, workers=1)
     assert rotations(out) == rotations(tmp_path / "fresh_second")
 
@@ -247,8 +255,13 @@ def test_kinetics_skeleton_json(tiny_lifter, tmp_path):
     uv, _ = _project(motion, cam)
     w, h = op.KINETICS_SIZE
     uv = (uv - np.array([640.0, 360.0])) * 0.25 + np.array([w / 2, h / 2])
-    data = [{"frame_index": i + 1, "skeleton": [{"pose": [round(float(v), 4) for v in (uv[i] / (w, h)).ravel()],
-                                                   "score": [0.8] * 18}]} for i in range(len(uv))]
+    data = [
+        {
+            "frame_index": i + 1,
+            "skeleton": [{"pose": [round(float(v), 4) for v in (uv[i] / (w, h)).ravel()], "score": [0.8] * 18}],
+        }
+        for i in range(len(uv))
+    ]
     p = tmp_path / "kin" / "abc123.json"
     p.parent.mkdir()
     p.write_text(json.dumps({"data": data, "label": "walking the dog", "label_index": 391}))
@@ -265,14 +278,21 @@ def test_bad_frame_files_name_the_file(tiny_lifter, tmp_path, case):
     uv, _ = _project(_motion(), _camera(), seconds=1.5)
     files = _write_openpose(tmp_path / case, [[u] for u in uv])
     bad = files[7]
-    body = {"malformed": '{"people": [{"pose_keypoints_2d": [1, 2,',
-            "count": json.dumps({"people": [{"pose_keypoints_2d": [1.0] * 51}]}),
-            "nan": '{"people": [{"pose_keypoints_2d": [' + ", ".join(["NaN"] * 54) + "]}]}",
-            "text": json.dumps({"people": [{"pose_keypoints_2d": ["1"] * 54}]}),
-            "people": json.dumps({"people": {"0": 1}})}[case]
+    body = {
+        "malformed": '{"people": [{"pose_keypoints_2d": [1, 2,',
+        "count": json.dumps({"people": [{"pose_keypoints_2d": [1.0] * 51}]}),
+        "nan": '{"people": [{"pose_keypoints_2d": [' + ", ".join(["NaN"] * 54) + "]}]}",
+        "text": json.dumps({"people": [{"pose_keypoints_2d": ["1"] * 54}]}),
+        "people": json.dumps({"people": {"0": 1}}),
+    }[case]
     bad.write_text(body)
-    reason = {"malformed": "malformed JSON", "count": "51 values", "nan": "non-finite",
-              "text": "not a list of numbers", "people": "no \"people\" list"}[case]
+    reason = {
+        "malformed": "malformed JSON",
+        "count": "51 values",
+        "nan": "non-finite",
+        "text": "not a list of numbers",
+        "people": 'no "people" list',
+    }[case]
     with pytest.raises(AdapterError, match=re.escape(reason)) as e:
         list(op.read_takes(files[0], lifter=tiny_lifter[0]))
     assert e.value.path == str(bad)
@@ -306,15 +326,15 @@ def test_treadmill_folders(shared_data, tiny_lifter, tmp_path, folder):
     claimed = [f for f in sorted(src.iterdir()) if adapter_for(f)]
     assert claimed == [src / "000.json"]
     takes = list(op.read_takes(clip / "000.json", lifter=tiny_lifter[0]))
-    assert len(takes) == 1          # the spurious extra detections are short tracks, dropped
+    assert len(takes) == 1  # the spurious extra detections are short tracks, dropped
     t = takes[0]
     assert t.provenance.style == style and t.provenance.meta["layout"] == "BODY_25"
-    assert t.times[-1] - t.times[0] > 2.0                 # 90 frames at 30 fps
+    assert t.times[-1] - t.times[0] > 2.0  # 90 frames at 30 fps
     clips, table = _clips_table(takes)
     assert clips and not validate_table(table)
     for c in clips:
         j = kinematics.forward_kinematics(c.rotations, c.root_position)
-        assert (j[:, sk.INDEX["Head"], 1] > j[:, 0, 1] + 0.3).all()       # upright
+        assert (j[:, sk.INDEX["Head"], 1] > j[:, 0, 1] + 0.3).all()  # upright
 
 
 def test_a_frame_folder_build_lists_no_frame_file_as_unread(shared_data, tiny_lifter, tmp_path):
@@ -323,6 +343,7 @@ def test_a_frame_folder_build_lists_no_frame_file_as_unread(shared_data, tiny_li
     from animgan.pipeline.build import build
     from animgan.pipeline.ingest import Settings
     from animgan.schemas import manifest as mf
+
     src = shared_data / "openpose" / TREADMILL[0]
     if not src.is_dir():
         pytest.skip(f"{src} not present")

@@ -31,9 +31,10 @@ def test_yaw_turns_z_towards_x():
 
 def test_from_matrix_fast_path_equals_the_checked_one():
     from scipy.spatial.transform import Rotation
+
     m = Rotation.random(50, random_state=3).as_matrix()
-    m[7, :, 1] *= 1.01               # a matrix that is not orthonormal must not take the fast path
-    m[9] *= 2.0                      # nor a scaled one
+    m[7, :, 1] *= 1.01  # a matrix that is not orthonormal must not take the fast path
+    m[9] *= 2.0  # nor a scaled one
     fast = quat.from_matrix(m.reshape(5, 10, 3, 3), orthonormal=True)
     checked = quat.from_matrix(m.reshape(5, 10, 3, 3))
     np.testing.assert_allclose(np.abs(np.einsum("...i,...i->...", fast, checked)), 1.0, atol=1e-12)

@@ -1,6 +1,7 @@
 """The data set's rate and clip length are build settings (`--fps`, `--max-frames`): recorded in
 the manifest and the schema metadata, and read back by the validator, the trainer, generation and
 evaluation (`evaluate --references` included); the feature statistics beside them."""
+
 from __future__ import annotations
 
 import json
@@ -22,8 +23,17 @@ from animgan.model import evaluate as ev  # noqa: E402
 from animgan.model.generate import generate  # noqa: E402
 from animgan.model.train import load_checkpoint, train  # noqa: E402
 
-TINY = dict(batch_size=8, frames=8, g_hidden=16, d_channels=8, max_steps_per_epoch=2, neg_batch=2,
-            progress=False, threads=1, tensorboard=False)
+TINY = dict(
+    batch_size=8,
+    frames=8,
+    g_hidden=16,
+    d_channels=8,
+    max_steps_per_epoch=2,
+    neg_batch=2,
+    progress=False,
+    threads=1,
+    tensorboard=False,
+)
 STAGES = ["--stages", "embedding,augment,negatives", "--embedding-epochs", "3", "-q"]
 
 
@@ -58,12 +68,14 @@ def test_the_rate_is_recorded_everywhere_and_validates(builds, capsys):
 
 def test_the_same_takes_last_as_long_at_either_rate(builds):
     """Resampling follows the rate: each take's clips cover the same seconds at 5 and 20 fps."""
+
     def seconds(out):
         d = mf.read_table(out, columns=["source_sha256", "n_frames", "fps"]).to_pydict()
         total: dict[str, float] = {}
         for sha, n, fps in zip(d["source_sha256"], d["n_frames"], d["fps"]):
             total[sha] = total.get(sha, 0.0) + (n - 1) / fps
         return total
+
     a, b = seconds(builds[0]), seconds(builds[1])
     assert set(a) == set(b)
     # a clip boundary at 20 fps can drop up to one 5 fps frame interval per piece
@@ -92,8 +104,9 @@ def test_feature_statistics_are_those_of_the_train_split(builds):
     train = t.filter(np.asarray([s == "train" for s in t.column("split").to_pylist()]))
     rot = np.concatenate([np.asarray(r, np.float64) for r in train.column("rotations").to_pylist()])
     jp = np.concatenate([np.asarray(r, np.float64) for r in train.column("joint_positions").to_pylist()])
-    vel = np.concatenate([np.diff(np.asarray(r, np.float64), axis=0) * 5.0
-                          for r in train.column("root_position").to_pylist()])
+    vel = np.concatenate(
+        [np.diff(np.asarray(r, np.float64), axis=0) * 5.0 for r in train.column("root_position").to_pylist()]
+    )
     assert stats["clips"] == train.num_rows
     for name, ref in (("rotations", rot), ("joint_positions", jp), ("root_velocity", vel)):
         assert stats[name]["values"] == len(ref)
@@ -111,9 +124,8 @@ def test_a_20_fps_build_trains_and_generates_at_20_fps(builds, tmp_path):
     assert parsed.frame_time == pytest.approx(0.05) and parsed.n_frames == 10 and s["fps"] == 20.0
     stc = tmp_path / "stc20"
     train(at20, stc, "stc", epochs=1, seed=0, **TINY)
-    with pytest.raises(ValueError, match="trained at 20 fps"):      # a 20 fps run scored on 5 fps data
-        ev.evaluate(stc, None, builds[0], tmp_path / "ev", n_refs=2, repeats=1, recogniser_epochs=1,
-                    figures=False)
+    with pytest.raises(ValueError, match="trained at 20 fps"):  # a 20 fps run scored on 5 fps data
+        ev.evaluate(stc, None, builds[0], tmp_path / "ev", n_refs=2, repeats=1, recogniser_epochs=1, figures=False)
 
 
 def test_evaluate_against_references_from_another_build(builds, sample_corpus, tmp_path):
@@ -125,15 +137,16 @@ def test_evaluate_against_references_from_another_build(builds, sample_corpus, t
     train(at5, cgan, "cgan", epochs=1, seed=0, **TINY)
     other_in = tmp_path / "other_inputs"
     shutil.copytree(sample_corpus / "mmm", other_in / "mmm")
-    shutil.copytree(sample_corpus / "ntu", other_in / "ntu")     # NTU action names: not the runs' labels
+    shutil.copytree(sample_corpus / "ntu", other_in / "ntu")  # NTU action names: not the runs' labels
     seen = sorted((sample_corpus / "bvh").glob("walk_*.bvh"))[0]
-    shutil.copyfile(seen, other_in / seen.name)                  # an input the runs were trained on
+    shutil.copyfile(seen, other_in / seen.name)  # an input the runs were trained on
     shutil.copyfile(seen.with_suffix(".labels.json"), other_in / seen.with_suffix(".labels.json").name)
     other = tmp_path / "other"
     _build([other_in], other, "--stages", "none", "-q", "--keep-duplicates")
     other_ids = set(mf.read_table(other, columns=["seq_id"]).column("seq_id").to_pylist())
-    res = ev.evaluate(stc, cgan, at5, tmp_path / "ev", n_refs=6, repeats=1, recogniser_epochs=2, figures=False,
-                      references=other)
+    res = ev.evaluate(
+        stc, cgan, at5, tmp_path / "ev", n_refs=6, repeats=1, recogniser_epochs=2, figures=False, references=other
+    )
     assert res["references"] and set(res["references"]) <= other_ids
     left = res["references_from"]["left_out"]
     assert left["in_training_build"] >= 1 and left["label_unknown_to_the_runs"] >= 1

@@ -1,5 +1,6 @@
 """`animgan build --executor ray`: the same shards, byte for byte, as a local build; results in
 input order; only a Ray started by the build is shut down by it."""
+
 from __future__ import annotations
 
 import sys
@@ -37,7 +38,7 @@ def _same_output(a: Path, b: Path) -> None:
 
 
 def test_missing_ray_names_the_extra(monkeypatch, tmp_path):
-    monkeypatch.setitem(sys.modules, "ray", None)    # `import ray` now raises ImportError
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
     with pytest.raises(ImportError, match=r"pip install 'animgan\[ray\]'"):
         executors.run_inputs_ray([], Settings(), tmp_path)
 
@@ -58,7 +59,7 @@ def test_adapter_can_ask_for_an_actor_pool(monkeypatch, sample_corpus):
     assert executors._pool_size(executors.ActorSpec(), 10, {"CPU": 8, "GPU": 3}, use_gpu=True) == 3
 
 
-try:   # the tests above run without Ray; those below need it
+try:  # the tests above run without Ray; those below need it
     import ray
 except ImportError:
     ray = None
@@ -76,8 +77,9 @@ def test_ray_started_here_is_shut_down(sample_corpus, tmp_path):
     remote = executors.run_inputs_ray(files, Settings(), tmp_path / "b", progress=False, num_cpus=2)
     assert not ray.is_initialized()
     assert [r.path for r in remote] == [str(f) for f in files]
-    assert [(r.sha256, r.status, r.clips, r.frames) for r in remote] == \
-        [(r.sha256, r.status, r.clips, r.frames) for r in local]
+    assert [(r.sha256, r.status, r.clips, r.frames) for r in remote] == [
+        (r.sha256, r.status, r.clips, r.frames) for r in local
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +97,7 @@ def test_ray_build_equals_local_build(ray_2cpu, sample_corpus, tmp_path):
     files = _small_corpus(sample_corpus)
     m_local = build(files, tmp_path / "local", progress=False, workers=2)
     m_ray = build(files, tmp_path / "ray", progress=False, executor="ray")
-    assert ray_2cpu.is_initialized()                   # not ours to shut down
+    assert ray_2cpu.is_initialized()  # not ours to shut down
     assert m_ray["totals"] == m_local["totals"] and m_ray["totals"]["failed"] == 0
     _same_output(tmp_path / "local", tmp_path / "ray")
 
@@ -105,7 +107,7 @@ def test_actor_pool_build_equals_local_build(ray_2cpu, monkeypatch, sample_corpu
     """Files of a heavy adapter go through actors; the output still matches a local build."""
     files = _small_corpus(sample_corpus)
     monkeypatch.setattr(executors, "_HEAVY", {})
-    executors.mark_heavy("bvh", gpu=True)              # no GPU here: CPU-only actors
+    executors.mark_heavy("bvh", gpu=True)  # no GPU here: CPU-only actors
     assert any(adapter_for(f).name == "bvh" for f in files)
     m_local = build(files, tmp_path / "local", progress=False, workers=1)
     m_ray = build(files, tmp_path / "ray", progress=False, executor="ray")

@@ -1,6 +1,7 @@
 """Reliability, second round: inputs that change during a build, builds that race on one OUT, stage
 outputs that go stale, Ctrl-C, memory bounds, awkward file names, one-line reasons instead of
 tracebacks, symlinked and renamed folders.  Concurrency and signals use real processes."""
+
 from __future__ import annotations
 
 import json
@@ -18,8 +19,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from reliability_helpers import (cli, cli_popen, fresh_build, lengthen, one_line_failure, sample_bvhs,  # noqa: E402
-                                 shard_hashes)
+from reliability_helpers import cli, cli_popen, fresh_build, lengthen, one_line_failure, sample_bvhs, shard_hashes  # noqa: E402
 
 from animgan.pipeline.build import build  # noqa: E402
 from animgan.schemas import manifest as mf  # noqa: E402
@@ -28,8 +28,10 @@ from animgan.schemas import manifest as mf  # noqa: E402
 def _rows_by_sha(out: Path) -> dict[tuple[str, int], tuple[str, bytes]]:
     t = mf.read_table(out, columns=["source_sha256", "clip_index", "seq_id", "rotations"])
     d = t.to_pydict()
-    return {(s, c): (i, np.asarray(r, np.float32).tobytes())
-            for s, c, i, r in zip(d["source_sha256"], d["clip_index"], d["seq_id"], d["rotations"])}
+    return {
+        (s, c): (i, np.asarray(r, np.float32).tobytes())
+        for s, c, i, r in zip(d["source_sha256"], d["clip_index"], d["seq_id"], d["rotations"])
+    }
 
 
 # ------------------------------------------------------------------ 1. inputs rewritten during a build
@@ -61,7 +63,7 @@ def test_input_rewritten_during_a_build_never_poisons_the_cache(sample_corpus, t
             time.sleep(0.001)
 
     out = tmp_path / "out"
-    for _ in range(2):   # two rounds: the second reuses what the first cached
+    for _ in range(2):  # two rounds: the second reuses what the first cached
         th = threading.Thread(target=swapper)
         th.start()
         try:
@@ -101,7 +103,9 @@ def _swapped_during(target: Path, other: bytes):
                 return read(*args, **kwargs)
             finally:
                 put(own)
+
         return swapping
+
     return wrap, done
 
 
@@ -112,6 +116,7 @@ def test_file_rewritten_and_set_back_during_its_read_is_refused(sample_corpus, t
     The BVH adapter names the take by the hash of the bytes it parsed, and the build compares the
     file's inode and times: each guard alone refuses the file, and nothing is cached for it."""
     from animgan.pipeline import ingest as b
+
     a, other = sample_bvhs(sample_corpus)[:2]
     src = tmp_path / "in"
     src.mkdir()
@@ -128,7 +133,7 @@ def test_file_rewritten_and_set_back_during_its_read_is_refused(sample_corpus, t
     assert res.status == "failed" and "changed while it was being read" in res.error, res
     assert list(parts.iterdir()) == []
     monkeypatch.undo()
-    again = b.process_input(str(target), b.Settings(), str(parts))     # set back for good: read it
+    again = b.process_input(str(target), b.Settings(), str(parts))  # set back for good: read it
     assert again.status == "ok" and again.sha256 == res.sha256
 
 
@@ -136,7 +141,9 @@ def test_file_swapped_during_a_read_by_path_is_refused(sample_corpus, tmp_path, 
     """Readers that open the file by its path (numpy here, like ezc3d and OpenCV) hash it apart from
     what they parse: the build's inode and time comparison is what refuses the file."""
     import numpy
+
     from animgan.pipeline import ingest as b
+
     src = tmp_path / "humanml3d"
     shutil.copytree(sample_corpus / "humanml3d", src)
     joints = sorted((src / "new_joints").glob("*.npy"))
@@ -166,7 +173,7 @@ def test_edited_sidecar_relabels_the_take(sample_corpus, tmp_path):
     side.write_text(json.dumps({**json.loads(side.read_text()), "label": "relabelled"}))
     build([src], out, progress=False, workers=1)
     assert set(mf.read_table(out, columns=["label"]).column("label").to_pylist()) == {"relabelled"}
-    side.unlink()                                      # and a removed sidecar too
+    side.unlink()  # and a removed sidecar too
     build([src], out, progress=False, workers=1)
     assert shard_hashes(out) == fresh_build([src], tmp_path / "fresh")
 
@@ -227,11 +234,12 @@ def test_second_build_is_refused_while_one_holds_out(sample_corpus, tmp_path):
 def test_stage_outputs_never_outlive_their_ingest_set(sample_corpus, tmp_path):
     from animgan.model.data import read_all
     from animgan.pipeline.stages import StageSettings, run_stages
+
     many, few = tmp_path / "many", tmp_path / "few"
     many.mkdir()
     few.mkdir()
     for k, f in enumerate(sample_bvhs(sample_corpus)[:8]):
-        for d in ((many, few) if k < 2 else (many,)):
+        for d in (many, few) if k < 2 else (many,):
             shutil.copy(f, d / f.name)
             shutil.copy(f.with_suffix(".labels.json"), d / f.with_suffix(".labels.json").name)
     out = tmp_path / "out"
@@ -267,7 +275,7 @@ def test_ctrl_c_stops_the_build_keeps_its_parts_and_resumes(sample_corpus, tmp_p
     try:
         _wait_for(lambda: (out / ".parts").is_dir() and any((out / ".parts").glob("*.json")), timeout=120)
         t0 = time.time()
-        os.killpg(p.pid, signal.SIGINT)             # what a terminal sends its foreground job
+        os.killpg(p.pid, signal.SIGINT)  # what a terminal sends its foreground job
         rc = p.wait(timeout=60)
         stopped_in = time.time() - t0
     finally:
@@ -309,13 +317,13 @@ def test_any_file_name_the_os_allows_builds(sample_corpus, tmp_path):
     a, b = sample_bvhs(sample_corpus)[:2]
     latin1 = os.fsencode(src) + b"/caf\xe9_walk.bvh"
     shutil.copyfile(a, latin1)
-    long_name = src / ("x" * 246 + ".bvh")                    # 250 bytes: its sidecar's name is too long
+    long_name = src / ("x" * 246 + ".bvh")  # 250 bytes: its sidecar's name is too long
     shutil.copyfile(b, long_name)
     (Path(os.fsdecode(os.fsencode(src) + b"/d\xe9g\xe2t.bvh"))).write_bytes(b"not a bvh at all")
     out = tmp_path / "out"
     r = cli("build", src, "-o", out, "--workers", "1", "--stages", "none", env={"PYTHONIOENCODING": "ascii:strict"})
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
-    assert "d\\xe9g\\xe2t.bvh" in r.stdout                    # the refused one, named in escapes
+    assert "d\\xe9g\\xe2t.bvh" in r.stdout  # the refused one, named in escapes
     m = json.loads((out / mf.MANIFEST).read_text())
     assert m["totals"]["ok"] == 2, m["inputs"]
     paths = mf.read_table(out, columns=["source_path"]).column("source_path").to_pylist()
@@ -327,8 +335,12 @@ def test_any_file_name_the_os_allows_builds(sample_corpus, tmp_path):
 def _mount_tmpfs(path: Path, size: str) -> bool:
     path.mkdir(parents=True, exist_ok=True)
     try:
-        return subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
-                              capture_output=True, timeout=30).returncode == 0
+        return (
+            subprocess.run(
+                ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True, timeout=30
+            ).returncode
+            == 0
+        )
     except (OSError, subprocess.SubprocessError):
         return False
 
@@ -356,7 +368,7 @@ def test_full_disk_and_read_only_output_are_one_line_reasons(sample_corpus, tmp_
         subprocess.run(["mount", "-o", "remount,ro", str(mnt)], check=True)
         r = cli("build", src, "-o", out, "--workers", "1", "--stages", "none", "-q")
         assert r.returncode == 2 and one_line_failure(r.stderr) and "read-only file system" in r.stderr, r.stderr
-        assert cli("validate", out).returncode == 0           # reading it still works
+        assert cli("validate", out).returncode == 0  # reading it still works
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
@@ -366,10 +378,12 @@ def _simulated_full_disk(src: Path, tmp_path: Path, monkeypatch) -> None:
     import errno
 
     from animgan.cli import main
+
     out = tmp_path / "out"
 
     def full(fd):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
     monkeypatch.setattr(os, "fsync", full)
     assert main(["build", str(src), "-o", str(out), "--workers", "0", "--stages", "none", "-q"]) == 1
     assert not list(out.rglob(".*.tmp"))
@@ -382,8 +396,9 @@ def test_output_that_is_a_file_and_odd_input_paths(sample_corpus, tmp_path):
     fifo = tmp_path / "pipe.bvh"
     os.mkfifo(fifo)
     out = tmp_path / "out"
-    r = cli("build", f, fifo, tmp_path / "missing.bvh", "-o", out, "--workers", "1", "--stages", "none", "-q",
-            timeout=120)
+    r = cli(
+        "build", f, fifo, tmp_path / "missing.bvh", "-o", out, "--workers", "1", "--stages", "none", "-q", timeout=120
+    )
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     assert "pipe.bvh: not a regular file (a FIFO)" in r.stdout and "missing.bvh: no such file or folder" in r.stdout
     assert json.loads((out / mf.MANIFEST).read_text())["totals"]["ok"] == 1
@@ -396,9 +411,11 @@ MALFORMED = {
     "a list": "[]",
     "shards not a list": '{"schema_version": "1.0", "shards": 5}',
     "a shard without a path": '{"schema_version": "1.0", "shards": [{"rows": 1}]}',
-    "rows not a number": '{"schema_version": "1.0", "shards": [{"path": "shards/a.parquet", "rows": "x", "sha256": "%s"}]}' % ("0" * 64),
+    "rows not a number": '{"schema_version": "1.0", "shards": [{"path": "shards/a.parquet", "rows": "x", "sha256": "%s"}]}'
+    % ("0" * 64),
     "no hash": '{"schema_version": "1.0", "shards": [{"path": "shards/a.parquet", "rows": 1}]}',
-    "a path outside": '{"schema_version": "1.0", "shards": [{"path": "../../etc/passwd", "rows": 1, "sha256": "%s"}]}' % ("0" * 64),
+    "a path outside": '{"schema_version": "1.0", "shards": [{"path": "../../etc/passwd", "rows": 1, "sha256": "%s"}]}'
+    % ("0" * 64),
     "totals not an object": '{"schema_version": "1.0", "shards": [], "totals": 3}',
 }
 
@@ -406,6 +423,7 @@ MALFORMED = {
 @pytest.mark.parametrize("case", sorted(MALFORMED))
 def test_malformed_manifest_is_one_line_in_every_reader(case, tmp_path):
     from animgan.schemas.shards import SCHEMA_VERSION
+
     out = tmp_path / "out"
     out.mkdir()
     (out / mf.MANIFEST).write_text(MALFORMED[case].replace('"1.0"', json.dumps(SCHEMA_VERSION)))
@@ -430,6 +448,7 @@ def test_damaged_checkpoint_is_one_line_in_generate(tmp_path):
         assert r.returncode != 0 and one_line_failure(r.stderr) and "last.pt" in r.stderr, (name, r.stderr)
     # the right format tag over missing contents
     from animgan.model.train import CHECKPOINT_FORMAT
+
     torch.save({"format": CHECKPOINT_FORMAT, "config": {}}, run / "last.pt")
     r = cli("generate", run, "--reference", "x.bvh", "-n", "1", "-o", tmp_path / "gen")
     assert r.returncode != 0 and one_line_failure(r.stderr) and "damaged checkpoint" in r.stderr, r.stderr
@@ -445,7 +464,7 @@ def test_symlinked_subfolders_are_followed_once(sample_corpus, tmp_path):
     shutil.copy(b, other / b.name)
     shutil.copy(c, other / c.name)
     (src / "linked").symlink_to(other, target_is_directory=True)
-    (src / "loop").symlink_to(src, target_is_directory=True)          # a cycle ends, not hangs
+    (src / "loop").symlink_to(src, target_is_directory=True)  # a cycle ends, not hangs
     m = build([src], tmp_path / "out", progress=False, workers=1)
     names = sorted(Path(i["path"]).name for i in m["inputs"])
     assert names == sorted([a.name, b.name, c.name]), names

@@ -11,6 +11,7 @@ Peaks are measured in a child process: its VmHWM (peak RSS) less its RSS after t
 ru_maxrss, which after exec also counts the forking parent's, pytest's, peak).  Every file is made
 here from the project's own writers; nothing is committed as data.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,10 +29,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
 
 from animgan.adapters import bvh, joint_csv, optitrack, vicon  # noqa: E402
-from animgan.formats import bvh as bvh_format
 from animgan.adapters import markersets as ms  # noqa: E402
 from animgan.adapters.base import AdapterError, adapter_for  # noqa: E402
 from animgan.core.files import sha256_file  # noqa: E402
+from animgan.formats import bvh as bvh_format
 from animgan.schemas import manifest as mf  # noqa: E402
 
 MB = 10**6
@@ -73,7 +74,7 @@ def run_child(path: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def motion():
-    return rc.small_motions(2.0)[3]          # 2 s at 120 fps
+    return rc.small_motions(2.0)[3]  # 2 s at 120 fps
 
 
 # ----------------------------------------------------------------------------- CSV files
@@ -111,7 +112,7 @@ def csv_text(fmt: str, m, folder: Path, stem: str) -> tuple[str, int, int]:
 
 def with_line(text: str, index: int, line: str, replace: bool = False) -> str:
     lines = text.split("\n")
-    lines[index: index + replace] = [line]
+    lines[index : index + replace] = [line]
     return "\n".join(lines)
 
 
@@ -135,7 +136,7 @@ def test_huge_data_row_refused_quickly_in_little_memory(fmt, motion, tmp_path):
     used to take 3.7 GB and 10 s to be refused by the column count)."""
     text, first, n_cols = csv_text(fmt, motion, tmp_path, "huge")
     row = "1.25," * (HUGE_ROW_BYTES // 5) + "1.25"
-    at = first + 3                                      # the fourth data row, 0-based line index
+    at = first + 3  # the fourth data row, 0-based line index
     p = tmp_path / "huge.csv"
     p.write_text(with_line(text, at, row))
     size = p.stat().st_size
@@ -143,8 +144,9 @@ def test_huge_data_row_refused_quickly_in_little_memory(fmt, motion, tmp_path):
     assert r["adapter"] == fmt
     assert "error" in r, r
     assert str(p) in r["error"]
-    assert f"data line {at + 1} is {len(row)} characters: too long for the {n_cols} columns the header names" \
-        in r["error"], r["error"]
+    assert (
+        f"data line {at + 1} is {len(row)} characters: too long for the {n_cols} columns the header names" in r["error"]
+    ), r["error"]
     assert r["seconds"] < 5, r
     # the text read (bytes, then str) is all it holds: 2x the file
     assert r["peak"] < 2.6 * size + 32 * MB, f"peak {r['peak'] / MB:.0f} MB for a {size / MB:.0f} MB file"
@@ -159,8 +161,9 @@ def test_too_many_cells_refused_before_parsing(fmt, motion, tmp_path):
     with pytest.raises(AdapterError) as e:
         list(adapter_for(p).read(p))
     assert str(p) in str(e.value)
-    assert f"data line {first + 6} has {3 * n_cols} cells: more than the {n_cols} columns the header names" \
-        in str(e.value)
+    assert f"data line {first + 6} has {3 * n_cols} cells: more than the {n_cols} columns the header names" in str(
+        e.value
+    )
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
@@ -168,7 +171,7 @@ def test_huge_header_row_refused_unsplit(fmt, motion, tmp_path):
     """A header row over 1 MiB is refused before the csv module splits it into cells."""
     text, first, _ = csv_text(fmt, motion, tmp_path, "header")
     lines = text.split("\n")
-    k = {"optitrack": 3, "vicon": first - 3, "joint_csv": 1}[fmt]   # Name row / marker names / header
+    k = {"optitrack": 3, "vicon": first - 3, "joint_csv": 1}[fmt]  # Name row / marker names / header
     lines[k] += ",x" * ms.MAX_HEADER_LINE_CHARS
     p = tmp_path / "header.csv"
     p.write_text("\n".join(lines))
@@ -234,6 +237,7 @@ def test_long_motive_csv_within_a_few_times_its_size(motion, tmp_path):
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
     from animgan.pipeline.build import build
+
     src = tmp_path_factory.mktemp("memsrc")
     for m in rc.small_motions(2.0)[:10]:
         bvh.write_sample(m, src)
@@ -249,6 +253,7 @@ def ds(built, tmp_path, monkeypatch) -> Path:
     """A copy of the set; decoding a shard (pq.read_table) fails the test, so a refusal must
     come from the footer."""
     import shutil
+
     out = tmp_path / "ds"
     shutil.copytree(built, out)
     monkeypatch.setattr(mf.pq, "read_table", _no_decoding)
@@ -273,6 +278,7 @@ def _bomb(table: pa.Table, frames: int) -> pa.Table:
     """`table` with row 0's rotations replaced by `frames` frames of zeros (same schema)."""
     from animgan.pipeline.rows import frames_column
     from animgan.schemas.shards import frames_array
+
     col = table.column("rotations").combine_chunks()
     items = [np.zeros((frames, 84), np.float32)] + [frames_array(col, r, 84) for r in range(1, table.num_rows)]
     k = table.schema.get_field_index("rotations")

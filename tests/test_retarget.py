@@ -1,11 +1,13 @@
 """The shared retargeting stage: exact on canonical motion, faithful on real takes."""
+
 import numpy as np
 import pytest
 
 from animgan.adapters import bvh
 from animgan.core import skeleton as sk
 from animgan.core.motion import Provenance, Take
-from animgan.ops import kinematics, quaternion as quat, retarget
+from animgan.ops import kinematics, retarget
+from animgan.ops import quaternion as quat
 from animgan.ops.fidelity import bone_direction_errors
 from animgan.pipeline.sample_corpus import motions
 
@@ -20,7 +22,9 @@ def test_recovers_canonical_motion_exactly():
     assert np.abs(fk_out - fk_in).max() < 1e-6
     # and the rotations themselves, end effectors included (their twist comes from end sites)
     g_in, g_out = kinematics.global_rotations(m.rotations), kinematics.global_rotations(rot)
-    body = [j for j in range(21) if sk.JOINTS[j] not in ("Head", "LeftHand", "RightHand", "LeftToeBase", "RightToeBase")]
+    body = [
+        j for j in range(21) if sk.JOINTS[j] not in ("Head", "LeftHand", "RightHand", "LeftToeBase", "RightToeBase")
+    ]
     assert np.abs(g_in[:, body] - g_out[:, body]).max() < 0.35  # twist may differ where under-determined
 
 
@@ -59,8 +63,7 @@ def test_fidelity_check_can_fail():
     swapped = dict(pts)
     for a, b in (("LeftForeArm", "RightForeArm"), ("LeftHand", "RightHand")):
         swapped[a], swapped[b] = pts[b], pts[a]
-    take = Take(points=swapped, times=m.times, source_fps=m.fps,
-                provenance=Provenance("test", "t", "x", "0" * 64))
+    take = Take(points=swapped, times=m.times, source_fps=m.fps, provenance=Provenance("test", "t", "x", "0" * 64))
     err = bone_direction_errors(take)
     rot, hips = retarget.solve(pts)  # the unswapped solution, compared against swapped "source"
     fk = kinematics.forward_kinematics(rot, hips)
@@ -73,12 +76,17 @@ def test_fidelity_check_can_fail():
 
 def test_quaternion_helpers_used_by_solve_are_consistent():
     q = quat.normalize(np.random.default_rng(0).normal(size=(5, 4)))
-    np.testing.assert_allclose(quat.from_matrix(quat.to_matrix(q)) * np.sign(q[:, :1]) * np.sign(quat.from_matrix(quat.to_matrix(q))[:, :1]), q, atol=1e-9)
+    np.testing.assert_allclose(
+        quat.from_matrix(quat.to_matrix(q)) * np.sign(q[:, :1]) * np.sign(quat.from_matrix(quat.to_matrix(q))[:, :1]),
+        q,
+        atol=1e-9,
+    )
 
 
 def test_every_body_point_has_an_anatomical_definition():
     """The adapter contract: each point a Take may carry is defined in words beside Take."""
     from animgan.core import motion
+
     assert set(motion.POINT_DEFINITIONS) == set(motion.BODY_POINTS)
     assert set(motion.REQUIRED) <= set(motion.BODY_POINTS) and len(set(motion.BODY_POINTS)) == len(motion.BODY_POINTS)
     assert all(len(d) > 20 for d in motion.POINT_DEFINITIONS.values())

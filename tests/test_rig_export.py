@@ -1,5 +1,6 @@
 """Export onto the user's own rig: every mapped bone of the rig points where the canonical bone
 points, on rigs with other names, Euler orders, units, Z-up and non-T-pose rest poses."""
+
 from __future__ import annotations
 
 import shutil
@@ -8,15 +9,21 @@ import numpy as np
 import pytest
 
 from animgan.adapters import bvh
-from animgan.formats import bvh as bvh_format
-from animgan.ops import bvh_kinematics
 from animgan.core import skeleton as sk
-from animgan.ops import kinematics, rig_export, rigmap
+from animgan.formats import bvh as bvh_format
+from animgan.ops import bvh_kinematics, kinematics, rig_export, rigmap
 from animgan.ops.retarget import CANONICAL_LEG
 from animgan.pipeline.sample_corpus import make_motion
 
-BONES = [("LeftArm", "LeftForeArm"), ("LeftForeArm", "LeftHand"), ("RightArm", "RightForeArm"),
-         ("RightUpLeg", "RightLeg"), ("RightLeg", "RightFoot"), ("LeftUpLeg", "LeftLeg"), ("Neck", "Head")]
+BONES = [
+    ("LeftArm", "LeftForeArm"),
+    ("LeftForeArm", "LeftHand"),
+    ("RightArm", "RightForeArm"),
+    ("RightUpLeg", "RightLeg"),
+    ("RightLeg", "RightFoot"),
+    ("LeftUpLeg", "LeftLeg"),
+    ("Neck", "Head"),
+]
 
 
 @pytest.fixture(scope="module")
@@ -53,13 +60,22 @@ def test_sample_rigs(motion, rig):
     assert _bone_error(pos, m, rot, root) < 0.01
     # the hips follow the canonical hips, in the rig's units (leg-length ratio)
     rest = rigmap.Rig.of(template).rest_positions()
-    leg = np.linalg.norm(rest[m.nodes["LeftLeg"]] - rest[m.nodes["LeftUpLeg"]]) + \
-        np.linalg.norm(rest[m.nodes["LeftFoot"]] - rest[m.nodes["LeftLeg"]])
+    leg = np.linalg.norm(rest[m.nodes["LeftLeg"]] - rest[m.nodes["LeftUpLeg"]]) + np.linalg.norm(
+        rest[m.nodes["LeftFoot"]] - rest[m.nodes["LeftLeg"]]
+    )
     np.testing.assert_allclose(pos[:, m.nodes["Hips"]] / leg, root / CANONICAL_LEG, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["cmu_01_01.bvh", "test_freebvh.bvh", "dataset-1_walk_normal_001.bvh",
-                                  "test_mocapbank.bvh", "pybvh_bvh_test3_60j.bvh"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "cmu_01_01.bvh",
+        "test_freebvh.bvh",
+        "dataset-1_walk_normal_001.bvh",
+        "test_mocapbank.bvh",
+        "pybvh_bvh_test3_60j.bvh",
+    ],
+)
 def test_real_rigs(shared_data, motion, name):
     """CMU, Mixamo, Bandai (rest pose with every bone along X), mocapbank, a Z-up 60-joint rig."""
     rot, root = motion
@@ -72,6 +88,7 @@ def test_rig_export_in_blender(shared_data, motion, tmp_path):
     if shutil.which("blender") is None:
         pytest.skip("blender is not installed")
     from test_blender import TO_BLENDER, blender_import_any
+
     rot, root = motion
     template = bvh.read(shared_data / "bvh" / "test_freebvh.bvh")
     m = rigmap.map_rig(rigmap.Rig.of(template))
@@ -79,7 +96,7 @@ def test_rig_export_in_blender(shared_data, motion, tmp_path):
     f = tmp_path / "mixamo.bvh"
     bvh_format.write(f, rig_export.to_bvh(rot, root, template, up))
     heads = blender_import_any(f)
-    pos = {k: np.asarray(v) @ TO_BLENDER for k, v in heads.items()}   # Blender -> file axes
+    pos = {k: np.asarray(v) @ TO_BLENDER for k, v in heads.items()}  # Blender -> file axes
     fk = kinematics.forward_kinematics(rot, root)
     for a, b in BONES:
         s = (pos[template.names[m.nodes[b]]] - pos[template.names[m.nodes[a]]]) @ up.T

@@ -1,23 +1,49 @@
 """Any humanoid rig maps onto the canonical joints: names, topology fallback, user mapping."""
+
 import json
 
 import numpy as np
 import pytest
 
 from animgan.adapters import bvh
-from animgan.formats import bvh as bvh_format
 from animgan.adapters.base import AdapterError
+from animgan.formats import bvh as bvh_format
 from animgan.ops import rigmap
 
 EXPECT = {
-    "cmu_01_01.bvh": {"Hips": "Hips", "LeftShoulder": "LeftShoulder", "LeftArm": "LeftArm",
-                      "LeftHand": "LeftHand", "LeftUpLeg": "LeftUpLeg", "LeftFoot": "LeftFoot", "Neck": "Neck"},
-    "test_mocapbank.bvh": {"LeftShoulder": "LeftCollar", "LeftArm": "LeftShoulder", "LeftForeArm": "LeftElbow",
-                           "LeftHand": "LeftWrist", "LeftUpLeg": "LeftHip", "LeftLeg": "LeftKnee", "LeftFoot": "LeftAnkle"},
-    "dataset-1_walk_normal_001.bvh": {"Hips": "Hips", "LeftShoulder": "Shoulder_L", "LeftArm": "UpperArm_L",
-                                      "LeftForeArm": "LowerArm_L", "RightHand": "Hand_R", "LeftUpLeg": "UpperLeg_L"},
-    "test_freebvh.bvh": {"Hips": "mixamorig:Hips", "LeftArm": "mixamorig:LeftArm", "LeftHand": "mixamorig:LeftHand",
-                         "LeftShoulder": "mixamorig:LeftShoulder", "Head": "mixamorig:Head"},
+    "cmu_01_01.bvh": {
+        "Hips": "Hips",
+        "LeftShoulder": "LeftShoulder",
+        "LeftArm": "LeftArm",
+        "LeftHand": "LeftHand",
+        "LeftUpLeg": "LeftUpLeg",
+        "LeftFoot": "LeftFoot",
+        "Neck": "Neck",
+    },
+    "test_mocapbank.bvh": {
+        "LeftShoulder": "LeftCollar",
+        "LeftArm": "LeftShoulder",
+        "LeftForeArm": "LeftElbow",
+        "LeftHand": "LeftWrist",
+        "LeftUpLeg": "LeftHip",
+        "LeftLeg": "LeftKnee",
+        "LeftFoot": "LeftAnkle",
+    },
+    "dataset-1_walk_normal_001.bvh": {
+        "Hips": "Hips",
+        "LeftShoulder": "Shoulder_L",
+        "LeftArm": "UpperArm_L",
+        "LeftForeArm": "LowerArm_L",
+        "RightHand": "Hand_R",
+        "LeftUpLeg": "UpperLeg_L",
+    },
+    "test_freebvh.bvh": {
+        "Hips": "mixamorig:Hips",
+        "LeftArm": "mixamorig:LeftArm",
+        "LeftHand": "mixamorig:LeftHand",
+        "LeftShoulder": "mixamorig:LeftShoulder",
+        "Head": "mixamorig:Head",
+    },
     "ganimator_mixamo_Joe_Walk-In-Circle.bvh": {"LeftHand": "mixamorig7:LeftHand", "Neck": "mixamorig7:Neck"},
     "AV_8Walk_Meredith_HVHA_Rep1.bvh": {"LeftHand": "LeftHand", "LeftShoulder": "LeftShoulder", "Head": "Head"},
     "bvhtoolbox_walk01.bvh": {"LeftArm": "LeftArm", "RightFoot": "RightFoot", "Neck": "Neck"},
@@ -34,9 +60,18 @@ def test_names_map_real_rigs(shared_data, name):
 
 
 def test_side_conventions():
-    for name, side in [("LeftArm", "Left"), ("UpperArm_L", "Left"), ("Bip01_R_Thigh", "Right"), ("L_Knee", "Left"),
-                       ("thigh.L", "Left"), ("mixamorig:RightHand", "Right"), ("lShldr", "Left"), ("Spine", None),
-                       ("RHipJoint", "Right"), ("Hand.R", "Right")]:
+    for name, side in [
+        ("LeftArm", "Left"),
+        ("UpperArm_L", "Left"),
+        ("Bip01_R_Thigh", "Right"),
+        ("L_Knee", "Left"),
+        ("thigh.L", "Left"),
+        ("mixamorig:RightHand", "Right"),
+        ("lShldr", "Left"),
+        ("Spine", None),
+        ("RHipJoint", "Right"),
+        ("Hand.R", "Right"),
+    ]:
         assert rigmap.side_of(name) == side, name
 
 
@@ -53,8 +88,18 @@ def test_topology_fallback_agrees_with_names(shared_data, name):
     with pytest.raises(rigmap.RigError):
         rigmap.map_by_names(rigmap.Rig.of(anon))
     by_topo = rigmap.map_rig(rigmap.Rig.of(anon)).nodes
-    core = ["Hips", "Head", "LeftArm", "LeftForeArm", "LeftHand", "RightHand", "LeftUpLeg", "LeftLeg",
-            "LeftFoot", "RightFoot"]
+    core = [
+        "Hips",
+        "Head",
+        "LeftArm",
+        "LeftForeArm",
+        "LeftHand",
+        "RightHand",
+        "LeftUpLeg",
+        "LeftLeg",
+        "LeftFoot",
+        "RightFoot",
+    ]
     assert {k: by_topo[k] for k in core} == {k: by_names[k] for k in core}
 
 
@@ -84,15 +129,19 @@ def test_non_humanoid_refused_with_reason(shared_data):
 
 def test_rig_without_limbs_refused(tmp_path):
     f = tmp_path / "stick.bvh"
-    f.write_text("HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
-                 "End Site\n{\nOFFSET 0 1 0\n}\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n")
+    f.write_text(
+        "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
+        "End Site\n{\nOFFSET 0 1 0\n}\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n"
+    )
     with pytest.raises(AdapterError, match="humanoid"):
         next(bvh.read_takes(f))
 
 
 def test_units_and_up_axis_detected(shared_data):
-    metas = {f: next(bvh.read_takes(shared_data / "bvh" / f)).provenance.meta
-             for f in ("cmu_01_01.bvh", "dataset-1_walk_normal_001.bvh", "pybvh_bvh_test3_60j.bvh")}
+    metas = {
+        f: next(bvh.read_takes(shared_data / "bvh" / f)).provenance.meta
+        for f in ("cmu_01_01.bvh", "dataset-1_walk_normal_001.bvh", "pybvh_bvh_test3_60j.bvh")
+    }
     assert metas["cmu_01_01.bvh"]["unit"] == "cmu"
     assert metas["dataset-1_walk_normal_001.bvh"]["unit"] == "cm"
     assert metas["pybvh_bvh_test3_60j.bvh"]["up_axis"] == "z"

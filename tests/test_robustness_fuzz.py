@@ -2,6 +2,7 @@
 deletions, insertions, overwrites) must end in a Take or an AdapterError naming the file, never
 another exception, within a few seconds.  ROBUSTNESS_EXAMPLES scales the example count (the report
 script runs more)."""
+
 from __future__ import annotations
 
 import os
@@ -11,7 +12,8 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
@@ -19,12 +21,20 @@ import robustness_corpus as rc  # noqa: E402
 from animgan.adapters.base import AdapterError, adapters  # noqa: E402
 
 EXAMPLES = int(os.environ.get("ROBUSTNESS_EXAMPLES", "150"))
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    database=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 PER_EXAMPLE_S = 20
 
-edits = st.lists(st.tuples(st.integers(0, 3), st.integers(0, 2**31), st.integers(0, 64),
-                           st.binary(min_size=1, max_size=24)), min_size=1, max_size=6)
+edits = st.lists(
+    st.tuples(st.integers(0, 3), st.integers(0, 2**31), st.integers(0, 64), st.binary(min_size=1, max_size=24)),
+    min_size=1,
+    max_size=6,
+)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +47,7 @@ def seeds(tmp_path_factory) -> dict[str, Path]:
 def read_all(adapter: str, seed: Path, data: bytes) -> None:
     """Write `data` in place of `seed` (sidecars beside) and read it with the adapter's entry point."""
     with tempfile.TemporaryDirectory() as d:
-        (b, p), = rc.materialise([rc.Bad("fuzz", str(seed), data, rc.suffix_of(seed))], Path(d))
+        ((b, p),) = rc.materialise([rc.Bad("fuzz", str(seed), data, rc.suffix_of(seed))], Path(d))
         try:
             with rc.alarm(PER_EXAMPLE_S):
                 list(adapters()[adapter].read(p))
@@ -61,6 +71,7 @@ def test_mutated_good_file_never_crashes(adapter, seeds):
     @given(edits)
     def run(e):
         read_all(adapter, seed, rc.mutate(data, e))
+
     run()
 
 
@@ -69,21 +80,25 @@ def test_arbitrary_bytes_never_crash(adapter, seeds):
     if adapter not in seeds:
         pytest.skip(f"no sample writer output for {adapter}")
     seed = seeds[adapter]
-    head = seed.read_bytes()[:64]   # sometimes keep the real start, so sniffing and headers pass
+    head = seed.read_bytes()[:64]  # sometimes keep the real start, so sniffing and headers pass
 
     @settings(FUZZ, max_examples=max(10, EXAMPLES // 2))
     @given(st.binary(max_size=4096), st.booleans())
     def run(blob, keep_head):
         read_all(adapter, seed, (head + blob) if keep_head else blob)
+
     run()
 
 
 # Text-level parsers: many more examples are cheap here, and a crash shows the exact input.
-@pytest.mark.parametrize("fmt,module,error", [("bvh", "animgan.formats.bvh", "BvhFormatError"),
-                                              ("ntu", "animgan.adapters.ntu", "NtuFormatError")])
+@pytest.mark.parametrize(
+    "fmt,module,error",
+    [("bvh", "animgan.formats.bvh", "BvhFormatError"), ("ntu", "animgan.adapters.ntu", "NtuFormatError")],
+)
 def test_text_parser_fuzz(seeds, fmt, module, error):
     """formats.bvh.parse / ntu.parse on mutated text raise only their own format error."""
     import importlib
+
     mod = importlib.import_module(module)
     err = getattr(mod, error)
     text = seeds[fmt].read_text()
@@ -97,11 +112,13 @@ def test_text_parser_fuzz(seeds, fmt, module, error):
                 mod.parse(t)
         except err:
             pass
+
     run()
 
 
 def test_mmm_parse_xml_fuzz(seeds):
     from animgan.adapters import mmm
+
     data = seeds["mmm"].read_bytes()
 
     @settings(FUZZ, max_examples=EXAMPLES * 2)
@@ -112,6 +129,7 @@ def test_mmm_parse_xml_fuzz(seeds):
                 mmm.parse_motion(mmm.parse_xml_bytes(rc.mutate(data, e), "fuzz.xml"))
         except (AdapterError, mmm.MmmFormatError):
             pass
+
     run()
 
 

@@ -1,6 +1,7 @@
 """Bad inputs made from good files (tests/robustness_corpus.py): every one is refused with an
 AdapterError naming the file (or read, when the damage leaves a valid file), in bounded time and
 memory; the build finishes with every good file's clips; nothing executes or expands data."""
+
 from __future__ import annotations
 
 import json
@@ -35,14 +36,36 @@ def checked(small, tmp_path_factory):
 def test_corpus_covers_every_format_and_kind(small, checked):
     pairs, _ = checked
     from animgan.adapters import adapters
-    assert set(adapters()) - {"video", "openpose"} <= set(small)      # every writer-backed adapter
+
+    assert set(adapters()) - {"video", "openpose"} <= set(small)  # every writer-backed adapter
     kinds = {b.kind for b, _ in pairs}
-    for k in ("truncated", "empty", "garbage", "utf-16", "latin-1-bytes", "value-nan", "value-inf",
-              "frames-huge", "frame-time-zero", "frame-time-negative", "channels-count-wrong",
-              "cycle-joint-reuses-root-name", "duplicate-names", "brace-unbalanced-open",
-              "xml-billion-laughs", "xml-external-file", "xml-external-http", "csv-ragged-short",
-              "ntu-frames-huge", "ntu-joints-wrong", "npy-frames-huge", "npy-pickled", "npz-member-pickled",
-              "npz-member-frames-huge", "npz-member-damaged"):
+    for k in (
+        "truncated",
+        "empty",
+        "garbage",
+        "utf-16",
+        "latin-1-bytes",
+        "value-nan",
+        "value-inf",
+        "frames-huge",
+        "frame-time-zero",
+        "frame-time-negative",
+        "channels-count-wrong",
+        "cycle-joint-reuses-root-name",
+        "duplicate-names",
+        "brace-unbalanced-open",
+        "xml-billion-laughs",
+        "xml-external-file",
+        "xml-external-http",
+        "csv-ragged-short",
+        "ntu-frames-huge",
+        "ntu-joints-wrong",
+        "npy-frames-huge",
+        "npy-pickled",
+        "npz-member-pickled",
+        "npz-member-frames-huge",
+        "npz-member-damaged",
+    ):
         assert k in kinds, k
     assert len(pairs) > 300
 
@@ -50,8 +73,11 @@ def test_corpus_covers_every_format_and_kind(small, checked):
 def test_every_bad_input_refused_cleanly(checked):
     """No crash (another exception type, in the adapter or the pipeline after it), no hang."""
     pairs, results = checked
-    bad = [(b.kind, p.name, r["outcome"], r.get("stage"), r.get("error")) for (b, p), r in zip(pairs, results)
-           if r["outcome"] not in ("refused", "ok", "no-adapter")]
+    bad = [
+        (b.kind, p.name, r["outcome"], r.get("stage"), r.get("error"))
+        for (b, p), r in zip(pairs, results)
+        if r["outcome"] not in ("refused", "ok", "no-adapter")
+    ]
     assert not bad, bad[:10]
 
 
@@ -74,11 +100,31 @@ def test_specific_refusals(checked):
     by_kind: dict[str, list[dict]] = {}
     for (b, _), r in zip(pairs, results):
         by_kind.setdefault(b.kind, []).append(r)
-    for kind in ("frames-huge", "frames-zero", "frames-negative", "frame-time-zero", "frame-time-negative",
-                 "frame-time-huge", "frame-time-nan", "cycle-joint-reuses-root-name", "duplicate-names",
-                 "brace-unbalanced-open", "brace-unbalanced-close", "root-twice-nested", "xml-billion-laughs",
-                 "xml-external-file", "xml-external-http", "xml-external-dtd", "xml-parameter-entity",
-                 "ntu-frames-huge", "ntu-joints-huge", "empty", "garbage", "nul-bytes", "utf-16"):
+    for kind in (
+        "frames-huge",
+        "frames-zero",
+        "frames-negative",
+        "frame-time-zero",
+        "frame-time-negative",
+        "frame-time-huge",
+        "frame-time-nan",
+        "cycle-joint-reuses-root-name",
+        "duplicate-names",
+        "brace-unbalanced-open",
+        "brace-unbalanced-close",
+        "root-twice-nested",
+        "xml-billion-laughs",
+        "xml-external-file",
+        "xml-external-http",
+        "xml-external-dtd",
+        "xml-parameter-entity",
+        "ntu-frames-huge",
+        "ntu-joints-huge",
+        "empty",
+        "garbage",
+        "nul-bytes",
+        "utf-16",
+    ):
         rs = by_kind.get(kind, [])
         assert rs, kind
         assert all(r["outcome"] in ("refused", "no-adapter") for r in rs), (kind, rs)
@@ -87,6 +133,7 @@ def test_specific_refusals(checked):
 def test_huge_header_refused_before_allocating(tmp_path, small):
     """A BVH claiming 10^12 frames, an NTU file claiming 10^12 frames: refused with a small peak."""
     from animgan.adapters import bvh, ntu
+
     t = small["bvh"][0].read_text()
     p = tmp_path / "huge.bvh"
     p.write_text(re.sub(r"^Frames:.*$", "Frames: 1000000000000", t, count=1, flags=re.M))
@@ -106,11 +153,14 @@ def test_huge_header_refused_before_allocating(tmp_path, small):
 # ------------------------------------------------------------------------------ XML
 def test_billion_laughs_and_external_entities_refused_by_both_guards(tmp_path):
     from animgan.adapters import mmm
-    cases = {"laughs": rc.BILLION_LAUGHS,
-             "file": b'<?xml version="1.0"?><!DOCTYPE MMM [<!ENTITY x SYSTEM "file:///etc/passwd">]><MMM>&x;</MMM>',
-             "http": b'<?xml version="1.0"?><!DOCTYPE MMM [<!ENTITY x SYSTEM "http://127.0.0.1:9/">]><MMM>&x;</MMM>'}
+
+    cases = {
+        "laughs": rc.BILLION_LAUGHS,
+        "file": b'<?xml version="1.0"?><!DOCTYPE MMM [<!ENTITY x SYSTEM "file:///etc/passwd">]><MMM>&x;</MMM>',
+        "http": b'<?xml version="1.0"?><!DOCTYPE MMM [<!ENTITY x SYSTEM "http://127.0.0.1:9/">]><MMM>&x;</MMM>',
+    }
     for name, data in cases.items():
-        for scan in (True, False):   # the byte scan, and defusedxml alone
+        for scan in (True, False):  # the byte scan, and defusedxml alone
             t0 = time.monotonic()
             with rc.alarm(10), pytest.raises(AdapterError) as e:
                 mmm.parse_xml_bytes(data, f"{name}.xml", scan=scan)
@@ -119,7 +169,7 @@ def test_billion_laughs_and_external_entities_refused_by_both_guards(tmp_path):
         p.write_bytes(data)
         with pytest.raises(AdapterError) as e:
             list(adapters()["mmm"].read(p))
-        assert str(p) in str(e.value) and "root:" not in str(e.value)   # /etc/passwd never read into it
+        assert str(p) in str(e.value) and "root:" not in str(e.value)  # /etc/passwd never read into it
 
 
 # ------------------------------------------------------------------------------ paths
@@ -129,7 +179,7 @@ def test_joint_csv_mapping_path_escape_refused(small, tmp_path, joints):
     (tmp_path / "outside.json").write_text(json.dumps({"Hips": "pelvis"}))
     folder = tmp_path / "data"
     folder.mkdir()
-    (b, p), = rc.materialise([rc.Bad("escape", str(src), src.read_bytes(), rc.suffix_of(src))], folder)
+    ((b, p),) = rc.materialise([rc.Bad("escape", str(src), src.read_bytes(), rc.suffix_of(src))], folder)
     mp = p.with_suffix(".mapping.json")
     m = json.loads(mp.read_text())
     m["joints"] = joints
@@ -145,6 +195,7 @@ def test_build_finishes_with_every_good_files_clips(small, checked, tmp_path):
     exactly the clips a build of the good files alone makes."""
     from animgan.pipeline.build import build
     from animgan.schemas import manifest as mf
+
     pairs, results = checked
     good_dir = next(iter(small.values()))[0].parent.parent
     ref = build([good_dir], tmp_path / "ref", workers=1, progress=False)
@@ -155,6 +206,7 @@ def test_build_finishes_with_every_good_files_clips(small, checked, tmp_path):
             picks.append(p)
     mixed = tmp_path / "mixed"
     import shutil
+
     shutil.copytree(good_dir, mixed / "good")
     for p in picks:
         for f in p.parent.glob(p.name.split("_")[0] + "_*"):
@@ -187,6 +239,7 @@ def test_video_that_does_not_decode(tmp_path):
 def test_model_file_that_is_not_a_model(tmp_path):
     pytest.importorskip("onnxruntime")
     from animgan.pipeline.embedding import Embedder
+
     for name, data in (("garbage.onnx", bytes(range(256)) * 16), ("empty.onnx", b""), ("json.onnx", b"{}")):
         p = tmp_path / name
         p.write_bytes(data)
@@ -213,14 +266,20 @@ DANGEROUS = {
 }
 ALLOWED = {
     # (file, pattern): why it is safe
-    ("adapters/mmm.py", r"\bET\.(parse|fromstring|iterparse|XMLParser)\("):
-        "the plain-ElementTree branch only runs after the DTD/entity byte scan and when defusedxml is absent",
+    (
+        "adapters/mmm.py",
+        r"\bET\.(parse|fromstring|iterparse|XMLParser)\(",
+    ): "the plain-ElementTree branch only runs after the DTD/entity byte scan and when defusedxml is absent",
 }
 
 
 def test_no_code_executes_data():
-    files = [p for d in ("adapters", "core", "ops", "pipeline", "schemas", "animgan", "model", "benchmarks")
-             for p in (REPO / d).rglob("*.py") if (REPO / d).is_dir()]
+    files = [
+        p
+        for d in ("adapters", "core", "ops", "pipeline", "schemas", "animgan", "model", "benchmarks")
+        for p in (REPO / d).rglob("*.py")
+        if (REPO / d).is_dir()
+    ]
     assert len(files) > 20
     hits = []
     for f in files:
@@ -237,12 +296,23 @@ def test_no_code_executes_data():
 
 
 def test_the_scan_catches_what_it_looks_for():
-    samples = ["x = pickle.loads(b)", "np.load(p, allow_pickle=True)", "eval(s)", "yaml.load(f)",
-               "torch.load(p)", "subprocess.run(c, shell=True)", "ET.fromstring(data)"]
+    samples = [
+        "x = pickle.loads(b)",
+        "np.load(p, allow_pickle=True)",
+        "eval(s)",
+        "yaml.load(f)",
+        "torch.load(p)",
+        "subprocess.run(c, shell=True)",
+        "ET.fromstring(data)",
+    ]
     for s in samples:
         assert any(re.search(p, s) for p in DANGEROUS), s
-    for s in ["torch.load(p, weights_only=True)", "yaml.load(f, Loader=yaml.SafeLoader)", "model.eval()",
-              "_defused_et.fromstring(data)"]:
+    for s in [
+        "torch.load(p, weights_only=True)",
+        "yaml.load(f, Loader=yaml.SafeLoader)",
+        "model.eval()",
+        "_defused_et.fromstring(data)",
+    ]:
         assert not any(re.search(p, s) for p in DANGEROUS), s
 
 
@@ -255,7 +325,10 @@ def test_bad_inputs_from_real_files(shared_data, tmp_path):
     assert picks
     pairs = rc.materialise(rc.all_bad_inputs(picks, seed=1, n_trunc=4), tmp_path)
     results = rc.check_files([p for _, p in pairs])
-    bad = [(b.kind, b.source, r["outcome"], r.get("error")) for (b, _), r in zip(pairs, results)
-           if r["outcome"] not in ("refused", "ok", "no-adapter")]
+    bad = [
+        (b.kind, b.source, r["outcome"], r.get("error"))
+        for (b, _), r in zip(pairs, results)
+        if r["outcome"] not in ("refused", "ok", "no-adapter")
+    ]
     assert not bad, bad[:10]
     assert sum(r["outcome"] == "refused" for r in results) > len(results) // 2

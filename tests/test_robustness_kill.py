@@ -1,5 +1,6 @@
 """Crash safety: SIGKILL the build at random points; a reader never sees a partial shard, and every
 rerun ends with the same shards and table as an uninterrupted build, with no temporary left."""
+
 from __future__ import annotations
 
 import json
@@ -20,12 +21,14 @@ from animgan.schemas import manifest as mf  # noqa: E402
 from animgan.schemas.shards import validate_table  # noqa: E402
 
 KILLS = int(os.environ.get("ROBUSTNESS_KILLS", "6"))
-SHARD_ROWS = 3          # several shards from a small corpus, so kills land between shard writes
+SHARD_ROWS = 3  # several shards from a small corpus, so kills land between shard writes
 
 
 def build_cmd(src: Path, out: Path, workers: int) -> list[str]:
-    code = ("import sys; from animgan.pipeline.build import build; "
-            f"build([sys.argv[1]], sys.argv[2], workers={workers}, shard_rows={SHARD_ROWS}, progress=False)")
+    code = (
+        "import sys; from animgan.pipeline.build import build; "
+        f"build([sys.argv[1]], sys.argv[2], workers={workers}, shard_rows={SHARD_ROWS}, progress=False)"
+    )
     return [sys.executable, "-c", code, str(src), str(out)]
 
 
@@ -36,8 +39,9 @@ def run_build(src: Path, out: Path, workers: int = 2, timeout: float = 300) -> N
 def killed_build(src: Path, out: Path, after_s: float, workers: int = 2) -> bool:
     """Start a build in its own process group and SIGKILL the whole group (the pool's workers too)
     after `after_s` seconds; True if it was killed before finishing."""
-    p = subprocess.Popen(build_cmd(src, out, workers), start_new_session=True,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        build_cmd(src, out, workers), start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     try:
         p.wait(timeout=after_s)
         return False
@@ -90,7 +94,7 @@ def test_killed_builds_resume_to_the_same_shards(corpus, reference, tmp_path):
     assert len(ref_shards) > 1 and ref_table.num_rows > 0
     rng = random.Random(1234)
     killed, attempts = 0, 0
-    scale = 1.0     # halved after a build that finished before its kill: the machine got faster
+    scale = 1.0  # halved after a build that finished before its kill: the machine got faster
     for r in range(max(1, KILLS // 2)):
         out = tmp_path / f"out{r}"
         # Kill points spread over a whole build (imports, ingest, assembly, manifest), then a
@@ -109,7 +113,7 @@ def test_killed_builds_resume_to_the_same_shards(corpus, reference, tmp_path):
         assert mf.read_table(out).equals(ref_table)
         assert not leftovers(out), leftovers(out)
         listed = {Path(p).name for p, _, _ in ref_shards}
-        assert {p.name for p in (out / "shards").iterdir()} == listed   # no orphaned shard stays
+        assert {p.name for p in (out / "shards").iterdir()} == listed  # no orphaned shard stays
     assert killed >= max(1, KILLS // 2), f"only {killed} of {attempts} builds were killed before finishing"
 
 
@@ -124,8 +128,11 @@ def test_rebuild_over_a_finished_build_changes_nothing(corpus, reference, tmp_pa
     assert not leftovers(out)
 
 
-STALE = {"shards": ".train-00000-0123456789ab.parquet.4242.tmp", ".parts": ".0abc-def.part.4242.tmp",
-         ".": ".manifest.json.4242.tmp"}
+STALE = {
+    "shards": ".train-00000-0123456789ab.parquet.4242.tmp",
+    ".parts": ".0abc-def.part.4242.tmp",
+    ".": ".manifest.json.4242.tmp",
+}
 
 
 @pytest.fixture(scope="module")

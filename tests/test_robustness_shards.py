@@ -1,5 +1,6 @@
 """Shards and manifests are checked when read: tampered, truncated, re-schemaed or mis-counted
 shards, and manifest paths leaving the data set, are refused with a clear error, never half-read."""
+
 from __future__ import annotations
 
 import json
@@ -104,7 +105,9 @@ def test_missing_shard_refused(ds):
     refused(ds, p.name, "missing")
 
 
-@pytest.mark.parametrize("bad", ["../outside.parquet", "/etc/passwd", "shards/../../x.parquet", "shards/../../../etc/passwd"])
+@pytest.mark.parametrize(
+    "bad", ["../outside.parquet", "/etc/passwd", "shards/../../x.parquet", "shards/../../../etc/passwd"]
+)
 def test_manifest_path_escape_refused(ds, bad):
     (ds.parent / "outside.parquet").write_bytes(shard(ds).read_bytes())
     m = manifest(ds)
@@ -124,8 +127,9 @@ def test_symlink_escape_refused(ds, tmp_path):
     refused(ds, "leaves the data set folder")
 
 
-@pytest.mark.parametrize("text", ["", "{", "[]", '{"shards": []', '{"no": "shards"}',
-                                  '{"schema_version": "99.0", "shards": []}'])
+@pytest.mark.parametrize(
+    "text", ["", "{", "[]", '{"shards": []', '{"no": "shards"}', '{"schema_version": "99.0", "shards": []}']
+)
 def test_damaged_manifest_refused(ds, text):
     (ds / mf.MANIFEST).write_text(text)
     refused(ds, "manifest.json")
@@ -140,7 +144,6 @@ def _replace_with(ds: Path, table: pa.Table) -> Path:
     m["shards"][0].update(sha256=sha256_file(p), rows=table.num_rows, bytes=p.stat().st_size)
     save(ds, m)
     return p
-
 
 
 def test_wrong_schema_with_fixed_up_hash_refused(ds):

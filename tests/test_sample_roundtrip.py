@@ -1,11 +1,12 @@
 """Generator -> file -> adapter -> canonical clip recovers the generated motion, on every rig
 variant the sample corpus writes (names, Euler orders, units, Z-up, 6-channel joints)."""
+
 import numpy as np
 import pytest
 
 from animgan.adapters import bvh
-from animgan.formats import bvh as bvh_format
 from animgan.core import skeleton as sk
+from animgan.formats import bvh as bvh_format
 from animgan.ops import clips, kinematics
 from animgan.ops.fidelity import bone_direction_errors
 from animgan.pipeline.sample_corpus import make_motion
@@ -31,7 +32,7 @@ def test_rig_round_trip(rig, action, tmp_path):
     limb = [sk.INDEX[n] for n in ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "Head")]
     d_src = np.linalg.norm(src[:, limb] - src[:, :1], axis=-1)
     d_got = np.linalg.norm(got[:, limb] - got[:, :1], axis=-1)
-    tol = 0.02 if action != "walk" else 0.08   # the anti-alias filter smooths the quick walk
+    tol = 0.02 if action != "walk" else 0.08  # the anti-alias filter smooths the quick walk
     assert np.abs(d_src - d_got).max() < tol
 
 

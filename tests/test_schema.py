@@ -1,4 +1,5 @@
 """The shard contract guards itself: every violation is reported with its reason."""
+
 import json
 
 import numpy as np
@@ -16,7 +17,9 @@ from animgan.schemas import shards
 def table():
     out = []
     for m in motions(seed=0)[:3]:
-        take = Take(m.points(), m.times, m.fps, Provenance("test", "unit", m.name, m.name.ljust(64, "0"), label=m.label))
+        take = Take(
+            m.points(), m.times, m.fps, Provenance("test", "unit", m.name, m.name.ljust(64, "0"), label=m.label)
+        )
         out += clipops.take_to_clips(take)
     return clips_to_table(out)
 
@@ -39,23 +42,44 @@ def _rot_with(table, row, fn):
     return _replace(table, "rotations", col)
 
 
-@pytest.mark.parametrize("mutate,reason", [
-    (lambda t: _replace(t, "fps", [30.0] * t.num_rows), "fps"),
-    (lambda t: _replace(t, "split", ["holdout"] + t.column("split").to_pylist()[1:]), "split"),
-    (lambda t: _replace(t, "kind", ["fake"] + t.column("kind").to_pylist()[1:]), "kind"),
-    (lambda t: _replace(t, "kind", ["augmented"] + t.column("kind").to_pylist()[1:]), "no derived_from"),
-    (lambda t: _replace(t, "derived_from", [["x"]] + t.column("derived_from").to_pylist()[1:]),
-     "real clip is derived_from"),
-    (lambda t: _replace(t, "seq_id", [t.column("seq_id")[1].as_py()] + t.column("seq_id").to_pylist()[1:]), "duplicate"),
-    (lambda t: _replace(t, "n_frames", [t.column("n_frames")[0].as_py() + 1] + t.column("n_frames").to_pylist()[1:]), "frames"),
-    (lambda t: _replace(t, "n_frames", [301] + t.column("n_frames").to_pylist()[1:]), "n_frames"),
-    (lambda t: _rot_with(t, 0, lambda a: a * 1.1), "norm"),
-    (lambda t: _rot_with(t, 0, lambda a: np.concatenate([a[:1], -a[1:2], a[2:]])), "sign flip"),
-    (lambda t: _rot_with(t, 0, lambda a: np.where(np.arange(a.size).reshape(a.shape) == 5, np.nan, a)), "non-finite"),
-    (lambda t: _replace(t, "meta_json", ["[1]"] + t.column("meta_json").to_pylist()[1:]), "meta_json"),
-    (lambda t: t.drop_columns(["label"]), "missing columns"),
-    (lambda t: t.set_column(t.schema.get_field_index("n_frames"), "n_frames", t.column("n_frames").cast(pa.int64())), "type"),
-])
+@pytest.mark.parametrize(
+    "mutate,reason",
+    [
+        (lambda t: _replace(t, "fps", [30.0] * t.num_rows), "fps"),
+        (lambda t: _replace(t, "split", ["holdout"] + t.column("split").to_pylist()[1:]), "split"),
+        (lambda t: _replace(t, "kind", ["fake"] + t.column("kind").to_pylist()[1:]), "kind"),
+        (lambda t: _replace(t, "kind", ["augmented"] + t.column("kind").to_pylist()[1:]), "no derived_from"),
+        (
+            lambda t: _replace(t, "derived_from", [["x"]] + t.column("derived_from").to_pylist()[1:]),
+            "real clip is derived_from",
+        ),
+        (
+            lambda t: _replace(t, "seq_id", [t.column("seq_id")[1].as_py()] + t.column("seq_id").to_pylist()[1:]),
+            "duplicate",
+        ),
+        (
+            lambda t: _replace(
+                t, "n_frames", [t.column("n_frames")[0].as_py() + 1] + t.column("n_frames").to_pylist()[1:]
+            ),
+            "frames",
+        ),
+        (lambda t: _replace(t, "n_frames", [301] + t.column("n_frames").to_pylist()[1:]), "n_frames"),
+        (lambda t: _rot_with(t, 0, lambda a: a * 1.1), "norm"),
+        (lambda t: _rot_with(t, 0, lambda a: np.concatenate([a[:1], -a[1:2], a[2:]])), "sign flip"),
+        (
+            lambda t: _rot_with(t, 0, lambda a: np.where(np.arange(a.size).reshape(a.shape) == 5, np.nan, a)),
+            "non-finite",
+        ),
+        (lambda t: _replace(t, "meta_json", ["[1]"] + t.column("meta_json").to_pylist()[1:]), "meta_json"),
+        (lambda t: t.drop_columns(["label"]), "missing columns"),
+        (
+            lambda t: t.set_column(
+                t.schema.get_field_index("n_frames"), "n_frames", t.column("n_frames").cast(pa.int64())
+            ),
+            "type",
+        ),
+    ],
+)
 def test_each_violation_is_caught(table, mutate, reason):
     problems = shards.validate_table(mutate(table))
     assert problems, reason
@@ -99,6 +123,7 @@ def test_fk_from_the_shard_metadata_alone(corpus, tmp_path):
     import pyarrow.parquet as pq
 
     from animgan.pipeline import rows
+
     path = tmp_path / "clips.parquet"
     pq.write_table(rows.clips_to_table(corpus[:5]), path)
     meta = json.loads(pq.read_schema(path).metadata[b"animgan_skeleton"])
@@ -108,9 +133,14 @@ def test_fk_from_the_shard_metadata_alone(corpus, tmp_path):
         q = np.asarray(table.column("rotations")[r].as_py(), np.float64).reshape(-1, len(parents), 4)
         root = np.asarray(table.column("root_position")[r].as_py(), np.float64)
         w, x, y, z = np.moveaxis(q, -1, 0)
-        rot = np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+        rot = np.stack(
+            [
+                np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+            ],
+            -2,
+        )
         g, p = np.zeros_like(rot), np.zeros(q.shape[:2] + (3,))
         for j, pa_ in enumerate(parents):
             g[:, j] = rot[:, j] if pa_ < 0 else g[:, pa_] @ rot[:, j]

@@ -1,6 +1,7 @@
 """SMPL-family parameters: AMASS takes (the real samples, checked against their own mocap
 markers), an AMASS folder tree with its shape.npz companions, video-mocap SMPL parameters, a
 user's body model, and bad files."""
+
 from __future__ import annotations
 
 import json
@@ -71,7 +72,7 @@ def test_limbs_are_where_the_mocap_markers_are(shared_data, name):
     take = next(smpl.read_takes(path))
     assert take.source_fps == pytest.approx(120.0, abs=1e-3) and take.provenance.meta["smpl_layout"] == "smplh"
     for (a, b), v in marker_directions(path).items():
-        err = _angle(take.points[b] - take.points[a], v)        # NaN where a marker was occluded
+        err = _angle(take.points[b] - take.points[a], v)  # NaN where a marker was occluded
         assert np.isfinite(err).sum() >= 60 and np.nanmedian(err) < 12.0, (name, a, b, np.nanmedian(err))
 
 
@@ -81,7 +82,9 @@ def _yaw_aligned(errors_for) -> dict:
     for yaw in np.radians(np.arange(0.0, 360.0, 0.5)):
         c, s = np.cos(yaw), np.sin(yaw)
         e = errors_for(np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]))
-        if best is None or np.nanmedian(np.concatenate(list(e.values()))) < np.nanmedian(np.concatenate(list(best.values()))):
+        if best is None or np.nanmedian(np.concatenate(list(e.values()))) < np.nanmedian(
+            np.concatenate(list(best.values()))
+        ):
             best = e
     return best
 
@@ -103,14 +106,18 @@ def test_amass_build_validates_upright_on_the_floor_and_on_the_markers(amass_bui
         assert r["source"] == "smpl" and meta["body_shape"].startswith("mean shape")
         jp = np.asarray(r["joint_positions"]).reshape(-1, 21, 3)
         feet = jp[:, list(sk.FOOT_JOINTS), 1]
-        assert abs(np.median(feet.min(1))) < 0.03 and feet.min() > -0.021          # on the floor
-        assert np.median(jp[:, sk.INDEX["Head"], 1] - jp[:, sk.INDEX["Hips"], 1]) > 0.4   # upright
+        assert abs(np.median(feet.min(1))) < 0.03 and feet.min() > -0.021  # on the floor
+        assert np.median(jp[:, sk.INDEX["Head"], 1] - jp[:, sk.INDEX["Hips"], 1]) > 0.4  # upright
         path = shared_data / "amass" / Path(r["source_path"]).name
-        if path.name != "amass_sample.npz":     # the other take's markers cover too few of its 10 clip frames
+        if path.name != "amass_sample.npz":  # the other take's markers cover too few of its 10 clip frames
             continue
         markers = marker_directions(path, r["start_time"] + np.arange(len(jp)) / r["fps"])
-        err = _yaw_aligned(lambda turn: {bone: _angle(jp[:, sk.INDEX[bone[1]]] - jp[:, sk.INDEX[bone[0]]], v @ turn.T)
-                                         for bone, v in markers.items()})
+        err = _yaw_aligned(
+            lambda turn: {
+                bone: _angle(jp[:, sk.INDEX[bone[1]]] - jp[:, sk.INDEX[bone[0]]], v @ turn.T)
+                for bone, v in markers.items()
+            }
+        )
         assert all(np.nanmedian(e) < 12.0 for e in err.values()), {k: np.nanmedian(e) for k, e in err.items()}
 
 
@@ -123,7 +130,7 @@ def test_an_amass_folder_tree_with_shape_files(shared_data, tmp_path):
         folder = root / sub / subject
         folder.mkdir(parents=True, exist_ok=True)
         d = dict(np.load(src, allow_pickle=False))
-        cut = {"01_01": 0, "01_02": 200, "0001_walk": 100}[take]      # three different takes
+        cut = {"01_01": 0, "01_02": 200, "0001_walk": 100}[take]  # three different takes
         d = {k: (v[cut:] if k in ("poses", "trans", "dmpls", "marker_data") else v) for k, v in d.items()}
         np.savez(folder / f"{take}_poses.npz", **d)
         np.savez(folder / "shape.npz", betas=d["betas"], gender=d["gender"])
@@ -133,12 +140,15 @@ def test_an_amass_folder_tree_with_shape_files(shared_data, tmp_path):
     # the two shape.npz and the CMU description table: companions, never listed as unread
     assert m["totals"]["failed"] == 0 and report["ignored"] == [] and m["totals"]["companion_files"] == 3
     labels = {json.loads(r["meta_json"])["take_id"]: r["label"] for r in mf.read_table(tmp_path / "out").to_pylist()}
-    assert labels["CMU/01/01_01"] == "playground - forward jumps, turn around" and labels["CMU/01/01_02"] == \
-        "playground - climb" and labels["BMLrub/rub001/0001_walk"] is None
+    assert (
+        labels["CMU/01/01_01"] == "playground - forward jumps, turn around"
+        and labels["CMU/01/01_02"] == "playground - climb"
+        and labels["BMLrub/rub001/0001_walk"] is None
+    )
     rows = mf.read_table(tmp_path / "out").to_pylist()
     got = {json.loads(r["meta_json"])["take_id"]: (r["dataset"], r["subject"], r["split"]) for r in rows}
     assert got["CMU/01/01_01"][:2] == ("CMU", "01") and got["BMLrub/rub001/0001_walk"][:2] == ("BMLrub", "rub001")
-    assert got["CMU/01/01_01"][2] == got["CMU/01/01_02"][2] == "train"    # AMASS's split: CMU trains
+    assert got["CMU/01/01_01"][2] == got["CMU/01/01_02"][2] == "train"  # AMASS's split: CMU trains
     assert m["split"]["official_groups"] == 2
     assert smpl.amass_split("HumanEva") == "val" and smpl.amass_split("Transitions_mocap") == "test"
     assert smpl.amass_split("BMLmovi") == "train" and smpl.amass_split("MyLab") is None
@@ -148,19 +158,31 @@ def test_video_mocap_parameters_one_track_a_person(shared_data, tmp_path):
     """global_orient/body_pose/transl per frame (persons x T x ...), Y-up world or camera frame:
     the same motion read through either layout gives the same joints."""
     d = np.load(shared_data / "amass" / "amass_sample.npz", allow_pickle=False)
-    poses, trans = d["poses"][:240:4], d["trans"][:240:4]                 # 30 fps
+    poses, trans = d["poses"][:240:4], d["trans"][:240:4]  # 30 fps
     to_y = Rotation.from_matrix(smpl.Z_UP_TO_Y_UP)
-    go = (to_y * Rotation.from_rotvec(poses[:, :3])).as_rotvec()           # the body turned into Y up
+    go = (to_y * Rotation.from_rotvec(poses[:, :3])).as_rotvec()  # the body turned into Y up
     body = poses[:, 3:66]
     rest = smpl.MEAN_REST
-    transl = (trans + rest[0]) @ smpl.Z_UP_TO_Y_UP.T - rest[0]              # pelvis where it was
+    transl = (trans + rest[0]) @ smpl.Z_UP_TO_Y_UP.T - rest[0]  # pelvis where it was
     shifted = transl + np.array([1.0, 0.0, 0.0])
-    np.savez(tmp_path / "two.npz", global_orient=np.stack([go, go]), body_pose=np.stack([body, body]),
-             transl=np.stack([transl, shifted]), fps=np.float64(30.0), frame=np.str_("world"))
+    np.savez(
+        tmp_path / "two.npz",
+        global_orient=np.stack([go, go]),
+        body_pose=np.stack([body, body]),
+        transl=np.stack([transl, shifted]),
+        fps=np.float64(30.0),
+        frame=np.str_("world"),
+    )
     cam = (Rotation.from_matrix(smpl.CAMERA_TO_Y_UP) * Rotation.from_rotvec(go)).as_rotvec()
     cam_t = (transl + rest[0]) @ smpl.CAMERA_TO_Y_UP.T - rest[0]
-    np.savez(tmp_path / "cam.npz", global_orient=cam, body_pose=body.reshape(-1, 21, 3), transl=cam_t,
-             fps=np.float64(30.0), frame=np.str_("camera"))
+    np.savez(
+        tmp_path / "cam.npz",
+        global_orient=cam,
+        body_pose=body.reshape(-1, 21, 3),
+        transl=cam_t,
+        fps=np.float64(30.0),
+        frame=np.str_("camera"),
+    )
     amass = next(smpl.read_takes(shared_data / "amass" / "amass_sample.npz"))
     two = list(smpl.read_takes(tmp_path / "two.npz"))
     one = next(smpl.read_takes(tmp_path / "cam.npz"))
@@ -195,8 +217,12 @@ def test_a_users_body_model_gives_the_subjects_joints(shared_data, tmp_path):
     np.testing.assert_allclose(smpl.rest_joints(model, betas)[:22], expect[:22], atol=1e-12)
     take = next(smpl.read_takes(shared_data / "amass" / "amass_sample.npz", body_model=tmp_path / "model.npz"))
     assert take.provenance.meta["body_shape"] == "betas applied to the body model model.npz"
-    np.savez(tmp_path / "pickled.npz", v_template=np.array([object()], dtype=object), shapedirs=shapedirs,
-             J_regressor=J_regressor)
+    np.savez(
+        tmp_path / "pickled.npz",
+        v_template=np.array([object()], dtype=object),
+        shapedirs=shapedirs,
+        J_regressor=J_regressor,
+    )
     with pytest.raises(AdapterError, match="pickle"):
         smpl.load_body_model(tmp_path / "pickled.npz")
 
@@ -209,10 +235,14 @@ def test_bad_files_are_refused_by_name(shared_data, tmp_path):
     np.savez(tmp_path / "nan.npz", **{**good, "trans": np.full_like(good["trans"], np.nan)})
     np.savez(tmp_path / "shape.npz", betas=good["betas"])
     (tmp_path / "cut.npz").write_bytes((shared_data / "amass" / "amass_sample.npz").read_bytes()[:5000])
-    assert adapter_for(tmp_path / "cut.npz") is None            # a damaged zip: listed, not claimed
+    assert adapter_for(tmp_path / "cut.npz") is None  # a damaged zip: listed, not claimed
     assert adapter_for(tmp_path / "shape.npz") is None and adapter_for(tmp_path / "objects.npz") is smpl.ADAPTER
-    for name, why in (("objects.npz", "pickle"), ("width.npz", "expected T x 66"), ("norate.npz", "no frame rate"),
-                      ("nan.npz", "non-finite")):
+    for name, why in (
+        ("objects.npz", "pickle"),
+        ("width.npz", "expected T x 66"),
+        ("norate.npz", "no frame rate"),
+        ("nan.npz", "non-finite"),
+    ):
         with pytest.raises(AdapterError, match=why) as e:
             list(smpl.read_takes(tmp_path / name))
         assert name in str(e.value)
@@ -220,7 +250,7 @@ def test_bad_files_are_refused_by_name(shared_data, tmp_path):
     failed = {Path(i["path"]).name for i in m["inputs"] if i["status"] == "failed"}
     assert {"objects.npz", "width.npz", "norate.npz", "nan.npz"} <= failed
     ignored = json.loads((tmp_path / "out" / mf.REPORT).read_text())["ignored"]
-    assert any(p.endswith("cut.npz") for p in ignored) and m["totals"]["companion_files"] == 1   # shape.npz
+    assert any(p.endswith("cut.npz") for p in ignored) and m["totals"]["companion_files"] == 1  # shape.npz
 
 
 def test_the_sample_writer_round_trips(tmp_path):
@@ -230,18 +260,44 @@ def test_the_sample_writer_round_trips(tmp_path):
     from animgan.ops import kinematics
     from animgan.ops.clips import take_to_clips
     from animgan.pipeline.sample_corpus import motions
-    limbs = [sk.INDEX[n] for n in ("LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg", "LeftArm", "LeftForeArm",
-                                   "RightArm", "RightForeArm")]
+
+    limbs = [
+        sk.INDEX[n]
+        for n in (
+            "LeftUpLeg",
+            "LeftLeg",
+            "RightUpLeg",
+            "RightLeg",
+            "LeftArm",
+            "LeftForeArm",
+            "RightArm",
+            "RightForeArm",
+        )
+    ]
     for m in [m for m in motions() if m.name.endswith(smpl.SAMPLE_TAKE)][:3]:
         path, shape, side = smpl.write_sample(m, tmp_path)
         assert path.parent.parent.name == "SampleSet" and shape.name == "shape.npz"
         take = next(smpl.read_takes(path))
         assert (take.provenance.label, take.provenance.subject) == (m.label, m.subject)
         truth = m.points()
-        for a, b in (("LeftArm", "LeftForeArm"), ("RightForeArm", "RightHand"), ("LeftUpLeg", "LeftLeg"),
-                     ("RightLeg", "RightFoot")):
-            assert np.degrees(np.nanmax(np.arccos(np.clip(np.sum(
-                _unit(take.points[b] - take.points[a]) * _unit(truth[b] - truth[a]), -1), -1, 1)))) < 0.01
+        for a, b in (
+            ("LeftArm", "LeftForeArm"),
+            ("RightForeArm", "RightHand"),
+            ("LeftUpLeg", "LeftLeg"),
+            ("RightLeg", "RightFoot"),
+        ):
+            assert (
+                np.degrees(
+                    np.nanmax(
+                        np.arccos(
+                            np.clip(
+                                np.sum(_unit(take.points[b] - take.points[a]) * _unit(truth[b] - truth[a]), -1), -1, 1
+                            )
+                        )
+                    )
+                )
+                < 0.01
+            )
         got = take_to_clips(take)[0]
         ref = take_to_clips(Take(points=truth, times=m.times, source_fps=m.fps, provenance=take.provenance))[0]
         ga = kinematics.global_rotations(got.rotations.astype(np.float64))
@@ -252,39 +308,53 @@ def test_the_sample_writer_round_trips(tmp_path):
 
 
 @pytest.mark.blender
-def test_exported_amass_clip_imports_in_blender_upright_on_the_floor_on_the_markers(amass_build, shared_data,
-                                                                                   tmp_path):
+def test_exported_amass_clip_imports_in_blender_upright_on_the_floor_on_the_markers(amass_build, shared_data, tmp_path):
     """An AMASS clip exported as BVH (`animgan export-bvh`) and imported by Blender's own BVH
     importer stands upright with its feet on the floor, its limbs along the file's markers."""
     import shutil as _shutil
+
     if _shutil.which("blender") is None:
         pytest.skip("blender is not installed")
     from test_blender import TO_BLENDER, blender_import
+
     from animgan.cli import main
+
     out, _ = amass_build
-    row = next(r for r in mf.read_table(out).to_pylist() if r["source_path"].endswith("amass_sample.npz")
-               and r["clip_index"] == 0)
+    row = next(
+        r
+        for r in mf.read_table(out).to_pylist()
+        if r["source_path"].endswith("amass_sample.npz") and r["clip_index"] == 0
+    )
     f = tmp_path / "amass.bvh"
     assert main(["export-bvh", str(out), "--id", row["seq_id"], "-o", str(f)]) == 0
-    heads, _, _ = blender_import(f)                 # (T, 21, 3) in Blender's Z-up axes
+    heads, _, _ = blender_import(f)  # (T, 21, 3) in Blender's Z-up axes
     assert len(heads) == row["n_frames"]
     z = heads[..., 2]
-    assert np.median(z[:, sk.INDEX["Head"]] - z[:, sk.INDEX["Hips"]]) > 0.4            # upright in Blender
+    assert np.median(z[:, sk.INDEX["Head"]] - z[:, sk.INDEX["Hips"]]) > 0.4  # upright in Blender
     feet = z[:, list(sk.FOOT_JOINTS)]
-    assert abs(np.median(feet.min(1))) < 0.03 and feet.min() > -0.021                  # on its floor
-    pos = heads @ TO_BLENDER                                                          # back to Y up
-    markers = marker_directions(shared_data / "amass" / "amass_sample.npz",
-                                row["start_time"] + np.arange(len(pos)) / row["fps"])
-    err = _yaw_aligned(lambda turn: {bone: _angle(pos[:, sk.INDEX[bone[1]]] - pos[:, sk.INDEX[bone[0]]], v @ turn.T)
-                                     for bone, v in markers.items()})
+    assert abs(np.median(feet.min(1))) < 0.03 and feet.min() > -0.021  # on its floor
+    pos = heads @ TO_BLENDER  # back to Y up
+    markers = marker_directions(
+        shared_data / "amass" / "amass_sample.npz", row["start_time"] + np.arange(len(pos)) / row["fps"]
+    )
+    err = _yaw_aligned(
+        lambda turn: {
+            bone: _angle(pos[:, sk.INDEX[bone[1]]] - pos[:, sk.INDEX[bone[0]]], v @ turn.T)
+            for bone, v in markers.items()
+        }
+    )
     assert all(np.nanmedian(e) < 12.0 for e in err.values()), {k: np.nanmedian(e) for k, e in err.items()}
 
 
 def test_a_zip_bomb_is_refused_before_it_unpacks(tmp_path):
     """An .npz whose members unpack to over 100x its size (and 64 MB) is refused from the zip
     directory alone."""
-    np.savez_compressed(tmp_path / "bomb.npz", poses=np.zeros((100_000, 156)), trans=np.zeros((100_000, 3)),
-                        mocap_framerate=np.float64(120.0))
+    np.savez_compressed(
+        tmp_path / "bomb.npz",
+        poses=np.zeros((100_000, 156)),
+        trans=np.zeros((100_000, 3)),
+        mocap_framerate=np.float64(120.0),
+    )
     assert (tmp_path / "bomb.npz").stat().st_size < 1 << 20
     with pytest.raises(AdapterError, match="zip bomb"):
         list(smpl.read_takes(tmp_path / "bomb.npz"))
@@ -303,10 +373,16 @@ def test_torch_files_of_smpl_parameters_load_as_tensors_only(shared_data, tmp_pa
     poses, trans = d["poses"][:240:4], d["trans"][:240:4]
     go = (Rotation.from_matrix(smpl.Z_UP_TO_Y_UP) * Rotation.from_rotvec(poses[:, :3])).as_rotvec()
     transl = (trans + smpl.MEAN_REST[0]) @ smpl.Z_UP_TO_Y_UP.T - smpl.MEAN_REST[0]
-    params = {"global_orient": torch.tensor(go), "body_pose": torch.tensor(poses[:, 3:66]),
-              "transl": torch.tensor(transl), "betas": torch.zeros(60, 10)}
-    torch.save({"smpl_params_global": params, "smpl_params_incam": params, "K_fullimg": torch.eye(3)},
-               tmp_path / "hmr4d_results.pt")
+    params = {
+        "global_orient": torch.tensor(go),
+        "body_pose": torch.tensor(poses[:, 3:66]),
+        "transl": torch.tensor(transl),
+        "betas": torch.zeros(60, 10),
+    }
+    torch.save(
+        {"smpl_params_global": params, "smpl_params_incam": params, "K_fullimg": torch.eye(3)},
+        tmp_path / "hmr4d_results.pt",
+    )
     (tmp_path / "hmr4d_results.labels.json").write_text(json.dumps({"fps": 30, "label": "walk"}))
     np.savez(tmp_path / "same.npz", global_orient=go, body_pose=poses[:, 3:66], transl=transl, fps=np.float64(30.0))
     assert adapter_for(tmp_path / "hmr4d_results.pt") is smpl.ADAPTER

@@ -1,4 +1,5 @@
 """Group-disjoint splits and cross-source near-duplicates (pipeline.splits, pipeline.duplicates)."""
+
 from __future__ import annotations
 
 import json
@@ -21,6 +22,7 @@ def _motion_of(source: str, source_path: str) -> str:
     """The sample motion a row was written from (each format names its files its own way)."""
     from animgan.adapters import ntu
     from animgan.pipeline.sample_corpus import motions
+
     stem = Path(source_path).name.split(".")[0]
     if source == "ntu":
         return {ntu.sample_name(m): m.name for m in motions(0) if ntu.sample_name(m)}[stem]
@@ -30,8 +32,11 @@ def _motion_of(source: str, source_path: str) -> str:
 @pytest.fixture(scope="module")
 def sample_builds(sample_corpus, tmp_path_factory):
     d = tmp_path_factory.mktemp("splits")
-    return (build([sample_corpus], d / "one", progress=False, workers=2),
-            build([sample_corpus], d / "all", progress=False, workers=2, keep_duplicates=True), d)
+    return (
+        build([sample_corpus], d / "one", progress=False, workers=2),
+        build([sample_corpus], d / "all", progress=False, workers=2, keep_duplicates=True),
+        d,
+    )
 
 
 def test_no_sample_motion_or_performer_in_two_splits(sample_builds):
@@ -57,7 +62,7 @@ def test_same_motion_in_other_formats_is_found_and_kept_once(sample_builds):
     kept = defaultdict(int)
     for s, p in zip(t_one["source"], t_one["source_path"]):
         kept[_motion_of(s, p)] += 1
-    assert set(kept) == set(motions_all) and max(kept.values()) <= 2       # the 75 s take is two clips
+    assert set(kept) == set(motions_all) and max(kept.values()) <= 2  # the 75 s take is two clips
     report = json.loads((d / "one" / mf.REPORT).read_text())
     assert len(report["near_duplicates"]) == one["totals"]["near_duplicates_dropped"]
     for r in report["near_duplicates"]:
@@ -82,7 +87,7 @@ def test_split_survives_resaving_and_rule_is_recorded(sample_corpus, tmp_path):
     a = build([src], tmp_path / "a", progress=False, workers=1, split_by="take")
     assert a["split"]["rule"] == "take" and a["split"]["groups"] == 6
     before = dict(zip(*mf.read_table(tmp_path / "a", columns=["source_path", "split"]).to_pydict().values()))
-    for f in src.glob("*.bvh"):                        # re-saved with Windows line endings: other bytes
+    for f in src.glob("*.bvh"):  # re-saved with Windows line endings: other bytes
         f.write_bytes(f.read_bytes().replace(b"\n", b"\r\n"))
     build([src], tmp_path / "a", progress=False, workers=1, split_by="take")
     after = dict(zip(*mf.read_table(tmp_path / "a", columns=["source_path", "split"]).to_pydict().values()))
@@ -93,6 +98,7 @@ def test_split_survives_resaving_and_rule_is_recorded(sample_corpus, tmp_path):
 
 def test_ntu_cross_subject_follows_the_published_list(shared_data, tmp_path):
     from animgan.adapters.ntu import XSUB_TRAIN
+
     files = sorted((shared_data / "ntu").glob("*.skeleton"))
     if not files:
         pytest.skip("no NTU skeleton files in the shared data")
@@ -103,14 +109,21 @@ def test_ntu_cross_subject_follows_the_published_list(shared_data, tmp_path):
 
 
 def test_take_groups_ntu_camera_views_and_subject_links_takes():
-    rows = [("ntu", "ntu-rgbd-120", f"S001C00{c}P001R001A001.skeleton", "P001",
-             {"setup": 1, "camera": c, "performer": 1, "replication": 1, "action": 1, "xsub_split": "train"})
-            for c in (1, 2, 3)]
+    rows = [
+        (
+            "ntu",
+            "ntu-rgbd-120",
+            f"S001C00{c}P001R001A001.skeleton",
+            "P001",
+            {"setup": 1, "camera": c, "performer": 1, "replication": 1, "action": 1, "xsub_split": "train"},
+        )
+        for c in (1, 2, 3)
+    ]
     rows += [("bvh", "cmu", f"{s}_{k:02d}.bvh", s, {}) for s in ("01", "02") for k in range(5)]
     for rule in splits.RULES:
         takes = [splits.take_of(*r[:4], r[4], rule) for r in rows]
         split, summary = splits.assign(takes)
-        assert len(set(split[:3])) == 1                                   # three views, one take
+        assert len(set(split[:3])) == 1  # three views, one take
         if rule == "take":
             assert summary["groups"] == 1 + 10
         else:
@@ -122,9 +135,13 @@ def test_near_duplicate_search_finds_noisy_copies_only():
     n = 40
     base = rng.normal(0, 0.3, (n, 63)).astype(np.float32)
     root = np.cumsum(rng.normal(0, 0.02, (n, 3)), 0).astype(np.float32)
-    clips = {0: (base, root), 1: (base + rng.normal(0, 0.005, base.shape).astype(np.float32), root + 0.01),
-             2: (rng.normal(0, 0.3, (n, 63)).astype(np.float32), root), 3: (base, root)}
-    inputs = {0: "A", 1: "B", 2: "C", 3: "A"}          # clip 3 comes from clip 0's input: never its duplicate
+    clips = {
+        0: (base, root),
+        1: (base + rng.normal(0, 0.005, base.shape).astype(np.float32), root + 0.01),
+        2: (rng.normal(0, 0.3, (n, 63)).astype(np.float32), root),
+        3: (base, root),
+    }
+    inputs = {0: "A", 1: "B", 2: "C", 3: "A"}  # clip 3 comes from clip 0's input: never its duplicate
     prints = [duplicates.Print(i, inputs[i], n, duplicates.fingerprint(*clips[i])) for i in clips]
     pairs = duplicates.find(prints, lambda row: clips[row])
     assert [(p["a"], p["b"]) for p in pairs] == [(0, 1), (1, 3)]
@@ -135,7 +152,7 @@ def test_rows_carry_paths_relative_to_the_input_root(sample_corpus, tmp_path):
     """The build machine's absolute paths do not travel in the rows; the manifest keeps them."""
     f = sorted((sample_corpus / "bvh").glob("*.bvh"))[0]
     single = tmp_path / "single.bvh"
-    single.write_bytes(f.read_bytes() + b"\n")          # other bytes, the same motion: kept here
+    single.write_bytes(f.read_bytes() + b"\n")  # other bytes, the same motion: kept here
     m = build([sample_corpus / "bvh", single], tmp_path / "out", progress=False, workers=1, keep_duplicates=True)
     paths = mf.read_table(tmp_path / "out", columns=["source_path"]).column("source_path").to_pylist()
     assert f"bvh/{f.name}" in paths and "single.bvh" in paths

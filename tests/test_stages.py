@@ -1,5 +1,6 @@
 """The stages after ingest, end to end on the sample corpus: embedding, augmentation, negatives,
 card; deterministic, resumable, with provenance back to real clips."""
+
 import json
 
 import pytest
@@ -22,8 +23,12 @@ def built(sample_corpus, tmp_path_factory):
 
 def test_every_stage_ran_and_validates(built):
     out, res = built
-    assert {k: v["status"] for k, v in res.items()} == {"embedding": "ok", "augment": "ok", "negatives": "ok",
-                                                        "main_joints": "ok"}
+    assert {k: v["status"] for k, v in res.items()} == {
+        "embedding": "ok",
+        "augment": "ok",
+        "negatives": "ok",
+        "main_joints": "ok",
+    }
     emb = res["embedding"]["report"]
     assert emb["val_angle_error_deg"] < 20 and emb["code_zero_fraction"] > 0.3
     real = mf.read_table(out)
@@ -34,10 +39,10 @@ def test_every_stage_ran_and_validates(built):
         assert t.num_rows > 0 and validate_table(t) == []
         for r in t.select(["kind", "derived_from", "operator", "split", "seq_id"]).to_pylist():
             assert r["kind"] == kind and r["operator"] and r["derived_from"]
-            assert set(r["derived_from"]) <= ids            # provenance links to real parents
+            assert set(r["derived_from"]) <= ids  # provenance links to real parents
             assert r["seq_id"] not in ids
             if kind == "augmented":
-                assert r["split"] == "train" and set(r["derived_from"]) <= train_ids   # no leak into val/test
+                assert r["split"] == "train" and set(r["derived_from"]) <= train_ids  # no leak into val/test
     b = json.loads((out / "augmented" / "balance.json").read_text())
     assert b["entropy_after"] >= b["entropy_before"]
 
@@ -46,8 +51,9 @@ def test_main_joints_cover_every_training_clip(built):
     import pyarrow.feather as feather
 
     from animgan.pipeline.stages import MAIN_JOINTS_FILE, read_main_joints
+
     out, res = built
-    mj = feather.read_table(out / MAIN_JOINTS_FILE)           # Arrow IPC: out of a *.parquet glob's way
+    mj = feather.read_table(out / MAIN_JOINTS_FILE)  # Arrow IPC: out of a *.parquet glob's way
     assert read_main_joints(out).equals(mj)
     real = set(mf.read_table(out).column("seq_id").to_pylist())
     aug = set(mf.read_table(out / "augmented").column("seq_id").to_pylist())
@@ -59,9 +65,12 @@ def test_main_joints_cover_every_training_clip(built):
 
 def test_stages_are_deterministic_and_resume(built, tmp_path, sample_corpus):
     out, _ = built
-    before = {n: json.loads((out / n / "stage.json").read_text())["key"] for n in ("embedding", "augmented", "negatives", "main_joints")}
+    before = {
+        n: json.loads((out / n / "stage.json").read_text())["key"]
+        for n in ("embedding", "augmented", "negatives", "main_joints")
+    }
     shards = {n: [s["sha256"] for s in mf.load(out / n)["shards"]] for n in ("augmented", "negatives")}
-    res = run_stages(out, StageSettings(embedding_epochs=15), progress=False)   # unchanged: a no-op
+    res = run_stages(out, StageSettings(embedding_epochs=15), progress=False)  # unchanged: a no-op
     assert all(r["status"] == "ok" and r["seconds"] < 5 for r in res.values())
     assert {n: [s["sha256"] for s in mf.load(out / n)["shards"]] for n in ("augmented", "negatives")} == shards
     assert {n: json.loads((out / n / "stage.json").read_text())["key"] for n in before} == before
@@ -76,8 +85,15 @@ def test_card_and_cli_validate(built):
     out, _ = built
     card = write_card(out)
     text = card.read_text()
-    for needle in ("Clips per source", "Clips per label", "What each stage added", "Refused inputs",
-                   "Cluster balance", "Pose embedding", "durations.png"):
+    for needle in (
+        "Clips per source",
+        "Clips per label",
+        "What each stage added",
+        "Refused inputs",
+        "Cluster balance",
+        "Pose embedding",
+        "durations.png",
+    ):
         assert needle in text
     assert (card.parent / "durations.png").stat().st_size > 1000
     assert main(["validate", str(out)]) == 0

@@ -1,4 +1,5 @@
 """Video adapter: BlazePose geometry (pure functions), model checks, and real videos end to end."""
+
 from __future__ import annotations
 
 import shutil
@@ -7,11 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animgan.adapters import video, video_models as vm, video_pose as vp
+from animgan.adapters import video
+from animgan.adapters import video_models as vm
+from animgan.adapters import video_pose as vp
 from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
 from animgan.core.motion import Take
-from animgan.ops import clips as clipops, fidelity
+from animgan.ops import clips as clipops
+from animgan.ops import fidelity
 
 cv2 = pytest.importorskip("cv2")
 
@@ -45,9 +49,9 @@ def taiji(models_dir, videos) -> tuple[list[Take], dict]:
 def test_anchors_layout():
     a = vp.ssd_anchors()
     assert a.shape == (2254, 2)
-    np.testing.assert_allclose(a[0], a[1])                       # 2 anchors per stride-8 cell
+    np.testing.assert_allclose(a[0], a[1])  # 2 anchors per stride-8 cell
     np.testing.assert_allclose(a[0], [0.5 / 28, 0.5 / 28])
-    np.testing.assert_allclose(a[2], [1.5 / 28, 0.5 / 28])        # row-major: x moves first
+    np.testing.assert_allclose(a[2], [1.5 / 28, 0.5 / 28])  # row-major: x moves first
     np.testing.assert_allclose(a[28 * 28 * 2], [0.5 / 14, 0.5 / 14])
     np.testing.assert_allclose(a[-6:], np.tile([6.5 / 7, 6.5 / 7], (6, 1)))
 
@@ -67,7 +71,7 @@ def test_decode_and_weighted_nms():
     np.testing.assert_allclose(kps[:, 1] - vp.ANCHORS[[100, 700, 702]], [[0, -60 / 224]] * 3, atol=1e-9)
     b, k, s = vp.weighted_nms(boxes, kps, scores)
     assert len(s) == 2
-    expected = (vp.ANCHORS[700, 0] + vp.ANCHORS[702, 0] + 2 / 224) / 2   # equal scores: the plain mean
+    expected = (vp.ANCHORS[700, 0] + vp.ANCHORS[702, 0] + 2 / 224) / 2  # equal scores: the plain mean
     assert np.min(np.abs(b[:, 0] - expected)) < 1e-9
     assert np.min(np.abs(b[:, 0] - vp.ANCHORS[100, 0])) < 1e-9
 
@@ -75,7 +79,7 @@ def test_decode_and_weighted_nms():
 def test_crop_geometry_round_trip():
     up = vp.crop_from_points([600, 400], [600, 100])
     assert up.angle == pytest.approx(0.0) and up.side == pytest.approx(2 * 300 * 1.25)
-    lying = vp.crop_from_points([600, 400], [900, 400])           # head to the frame's right
+    lying = vp.crop_from_points([600, 400], [900, 400])  # head to the frame's right
     assert lying.angle == pytest.approx(np.pi / 2)
     pts = np.random.default_rng(0).uniform(0, 256, (39, 2))
     for crop in (up, lying, vp.Crop(10.0, 20.0, 77.0, -2.5)):
@@ -92,7 +96,7 @@ def test_warp_crop_samples_the_frame():
     rgb[100:200, 150:250] = 255
     x = vp.warp_crop(rgb, vp.Crop(200.0, 150.0, 100.0, 0.0))
     assert x.shape == (1, 256, 256, 3) and x.dtype == np.float32
-    assert x[0, 20:236, 20:236].min() > 0.99                   # the white square fills the crop
+    assert x[0, 20:236, 20:236].min() > 0.99  # the white square fills the crop
 
 
 def test_letterbox_maps_back():
@@ -110,8 +114,8 @@ def test_associate_one_to_one():
 # ------------------------------------------------------------------------------ landmarks -> points
 def test_smoothing_has_no_lag():
     t = np.linspace(0, 3, 31)
-    quad = np.stack([t ** 2, -t, 0.5 * t], axis=1)
-    np.testing.assert_allclose(video.smooth(quad, 5), quad, atol=1e-9)   # order 2 keeps a parabola exactly
+    quad = np.stack([t**2, -t, 0.5 * t], axis=1)
+    np.testing.assert_allclose(video.smooth(quad, 5), quad, atol=1e-9)  # order 2 keeps a parabola exactly
     noisy = quad + np.random.default_rng(1).normal(0, 0.02, quad.shape)
     noisy[10:12] = np.nan
     out = video.smooth(noisy, 5)
@@ -122,15 +126,15 @@ def test_smoothing_has_no_lag():
 def test_split_runs_cuts_long_gaps():
     t = np.arange(30) / 10.0
     seen = np.ones(30, bool)
-    seen[5:8] = False      # 0.4 s gap: bridged
-    seen[15:28] = False    # 1.4 s gap: cut
+    seen[5:8] = False  # 0.4 s gap: bridged
+    seen[15:28] = False  # 1.4 s gap: cut
     assert video.split_runs(seen, t, 1.0) == [(0, 15), (28, 30)]
 
 
 def test_weak_perspective_root_recovers_position():
     rng = np.random.default_rng(2)
     world = rng.normal(0, 0.4, (4, 39, 3))
-    world[:, 23], world[:, 24] = (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0)      # hips centred on the origin
+    world[:, 23], world[:, 24] = (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0)  # hips centred on the origin
     hip = np.array([[0.5, 0.2, 3.0], [-0.4, 0.1, 4.0], [0.0, 0.0, 2.5], [1.0, -0.3, 5.0]])
     w, h, f = 1280, 720, 1280 / (2 * np.tan(np.radians(30)))
     # weak perspective: every point at the hip's depth
@@ -143,13 +147,13 @@ def test_body_points_are_y_up_and_not_mirrored():
     """A person facing the camera in BlazePose's axes (x right, y down, z away): their left
     shoulder is at image +x.  In the canonical frame they must face +Z with their left at +X."""
     w = np.zeros((1, 39, 3))
-    w[0, 11], w[0, 12] = (0.2, -0.5, 0.0), (-0.2, -0.5, 0.0)    # shoulders (up = -y)
+    w[0, 11], w[0, 12] = (0.2, -0.5, 0.0), (-0.2, -0.5, 0.0)  # shoulders (up = -y)
     w[0, 23], w[0, 24] = (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0)
-    w[0, 7], w[0, 8], w[0, 0] = (0.08, -0.7, 0.0), (-0.08, -0.7, 0.0), (0.0, -0.7, -0.1)   # nose nearer the camera
+    w[0, 7], w[0, 8], w[0, 0] = (0.08, -0.7, 0.0), (-0.08, -0.7, 0.0), (0.0, -0.7, -0.1)  # nose nearer the camera
     p = video.body_points(w, None)
     up = p["Neck"] - p["Hips"]
     assert up[0, 1] > 0
-    forward = np.cross(p["LeftUpLeg"] - p["RightUpLeg"], up)     # canonical: X (left) x Y (up) = Z (forward)
+    forward = np.cross(p["LeftUpLeg"] - p["RightUpLeg"], up)  # canonical: X (left) x Y (up) = Z (forward)
     assert np.dot(forward[0], p["HeadFront"][0] - p["Head"][0]) > 0
     assert p["LeftArm"][0, 0] > p["RightArm"][0, 0]
 
@@ -157,9 +161,9 @@ def test_body_points_are_y_up_and_not_mirrored():
 def test_complete_runs_drops_optional_points_with_long_gaps():
     t = np.arange(20) / 10.0
     pts = {n: np.zeros((20, 3)) for n in video.POINT_LANDMARKS}
-    pts["LeftToeBase"][12:] = np.nan           # missing at the end: cannot be bridged
-    pts["LeftHand"][3:5] = np.nan              # required, 0.3 s: bridged later by the shared stage
-    pts["RightFoot"][8:17] = np.nan            # required, 1 s: cut
+    pts["LeftToeBase"][12:] = np.nan  # missing at the end: cannot be bridged
+    pts["LeftHand"][3:5] = np.nan  # required, 0.3 s: bridged later by the shared stage
+    pts["RightFoot"][8:17] = np.nan  # required, 1 s: cut
     runs = list(video.complete_runs(pts, t))
     assert [(c, d) for c, d, _, _ in runs] == [(0, 8), (17, 20)]
     assert runs[0][3] == [] and "LeftToeBase" in runs[1][3]
@@ -182,12 +186,12 @@ def test_sample_frames_by_time(tmp_path):
     got = list(video.sample_frames(cap, fps, 10.0, None, info))
     times = np.array([t for t, _ in got])
     assert (fps, w, h) == (24.0, 64, 48)
-    assert len(got) == 25 and info["grabbed"] == 60               # 2.5 s at 10 fps; every frame grabbed
+    assert len(got) == 25 and info["grabbed"] == 60  # 2.5 s at 10 fps; every frame grabbed
     assert np.diff(times).max() <= 3 / 24 + 1e-9 and np.diff(times).mean() == pytest.approx(0.1, abs=0.01)
     assert got[0][1].shape == (48, 64, 3)
     cap.release()
     cap, fps, *_ = video.open_video(p)
-    assert len(list(video.sample_frames(cap, fps, 10.0, 1.0, {}))) == 10   # max_seconds
+    assert len(list(video.sample_frames(cap, fps, 10.0, 1.0, {}))) == 10  # max_seconds
     cap.release()
 
 
@@ -213,7 +217,7 @@ def test_vouched_model_with_wrong_tensors_is_refused(tmp_path, models_dir, video
     """A file listed in a local SHA256SUMS (as `fetch` writes) must still be BlazePose."""
     d = tmp_path / "models"
     d.mkdir()
-    shutil.copy(models_dir / vm.LANDMARK["lite"], d / vm.DETECTOR)    # a real model, the wrong one
+    shutil.copy(models_dir / vm.LANDMARK["lite"], d / vm.DETECTOR)  # a real model, the wrong one
     shutil.copy(models_dir / vm.LANDMARK["lite"], d / vm.LANDMARK["lite"])
     (d / vm.SUMS_FILE).write_text(f"{vm.sha256_of(d / vm.DETECTOR)}  {vm.DETECTOR}\n")
     with pytest.raises(AdapterError, match="not BlazePose"):
@@ -265,7 +269,7 @@ def test_taiji_gives_validated_upright_clips(taiji):
     assert len(takes) >= 1
     take = takes[0]
     assert stats["sampled"] == pytest.approx(80, abs=2) and stats["frames_read"] == pytest.approx(8 * 23.976, abs=2)
-    assert stats["calls"]["landmark"] == stats["sampled"]         # one person, one landmark call a frame
+    assert stats["calls"]["landmark"] == stats["sampled"]  # one person, one landmark call a frame
     m = take.provenance.meta
     assert take.provenance.source == "video" and take.provenance.dataset == "video"
     assert m["video_fps"] == pytest.approx(23.976, abs=1e-3) and (m["width"], m["height"]) == (1280, 720)
@@ -276,7 +280,7 @@ def test_taiji_gives_validated_upright_clips(taiji):
     assert validate_table(table) == []
     jp = np.concatenate([c for c in _joint_positions(table)])
     head, hips = jp[:, sk.INDEX["Head"]], jp[:, sk.INDEX["Hips"]]
-    assert (head[:, 1] - hips[:, 1] > 0.4).all()                   # upright every frame
+    assert (head[:, 1] - hips[:, 1] > 0.4).all()  # upright every frame
     feet = jp[:, list(sk.FOOT_JOINTS), 1].min(axis=1)
     # on the ground: within what monocular foot noise and the canonical proportions allow
     # (normalise puts the clip's single lowest foot at 0; measured median 0.07-0.08 m)
@@ -305,21 +309,24 @@ def test_taiji_facing_matches_the_face(taiji):
 
 def test_taiji_bone_directions(taiji):
     take = taiji[0][0]
-    filled = Take({k: clipops.fill_gaps(v, take.times) for k, v in take.points.items()}, take.times,
-                  take.source_fps, take.provenance)
+    filled = Take(
+        {k: clipops.fill_gaps(v, take.times) for k, v in take.points.items()},
+        take.times,
+        take.source_fps,
+        take.provenance,
+    )
     err = np.concatenate(list(fidelity.bone_direction_errors(filled).values()))
     err = err[np.isfinite(err)]
     assert np.median(err) < 10 and np.percentile(err, 90) < 20
 
 
 def test_multi_person_gives_two_tracks(models_dir, videos):
-    takes = list(video.read_takes(videos / "mmhuman3d_multi_person_demo.mp4", models_dir=models_dir,
-                                  max_seconds=2.0))
+    takes = list(video.read_takes(videos / "mmhuman3d_multi_person_demo.mp4", models_dir=models_dir, max_seconds=2.0))
     assert len(takes) >= 2
     people = {t.provenance.meta["person"] for t in takes}
     assert len(people) >= 2 and [t.provenance.track for t in takes] == list(range(len(takes)))
     hips = [np.nanmean(t.points["Hips"], axis=0) for t in takes]
-    assert np.linalg.norm(hips[0][[0, 2]] - hips[1][[0, 2]]) > 0.5      # two places, not one person twice
+    assert np.linalg.norm(hips[0][[0, 2]] - hips[1][[0, 2]]) > 0.5  # two places, not one person twice
     for t in takes:
         assert clipops.take_to_clips(t)
 
@@ -331,7 +338,7 @@ def test_preview_png(tmp_path, models_dir, videos):
     out = preview(videos / "mmpose_demo.mp4", tmp_path / "p.png", frames=2, models_dir=models_dir)
     img = cv2.imread(str(out))
     assert img is not None and img.shape[0] > 300 and img.shape[1] > 300
-    assert img.std() > 10                                          # a picture, not a blank page
+    assert img.std() > 10  # a picture, not a blank page
 
 
 def test_sidecar_labels_and_dataset(tmp_path, models_dir, videos):
@@ -360,7 +367,7 @@ class _Scene:
     one present, the landmark model finds the one inside its crop (hip centre + scale point)."""
 
     def __init__(self, where):
-        self.where = where          # frame index -> {person: (x, y)}
+        self.where = where  # frame index -> {person: (x, y)}
         self.calls = {"detector": 0, "landmark": 0}
 
     def _crop(self, c):
@@ -373,20 +380,30 @@ class _Scene:
     def landmarks(self, frame, crop):
         self.calls["landmark"] += 1
         xy = np.zeros((39, 2))
-        hits = [np.array(c, float) for c in self.where(int(frame[0, 0, 0])).values()
-                if np.hypot(c[0] - crop.cx, c[1] - crop.cy) < crop.side / 4]
+        hits = [
+            np.array(c, float)
+            for c in self.where(int(frame[0, 0, 0])).values()
+            if np.hypot(c[0] - crop.cx, c[1] - crop.cy) < crop.side / 4
+        ]
         if hits:
             xy[33], xy[34] = hits[0], hits[0] - (0.0, 100.0)
-        return vp.Landmarks(xy=xy, z=np.zeros(39), visibility=np.ones(39), presence=np.ones(39),
-                            world=np.zeros((39, 3)), score=1.0 if hits else 0.0, crop=crop)
+        return vp.Landmarks(
+            xy=xy,
+            z=np.zeros(39),
+            visibility=np.ones(39),
+            presence=np.ones(39),
+            world=np.zeros((39, 3)),
+            score=1.0 if hits else 0.0,
+            crop=crop,
+        )
 
 
 def test_tracking_follows_people_and_cuts_long_gaps():
     def where(k):
         people = {}
-        if not 20 <= k < 36:                   # A leaves for 1.6 s and comes back
+        if not 20 <= k < 36:  # A leaves for 1.6 s and comes back
             people["A"] = (200.0 + 3 * k, 400.0)
-        if k >= 7:                             # B walks in at frame 7
+        if k >= 7:  # B walks in at frame 7
             people["B"] = (900.0, 400.0 - k)
         return people
 
@@ -399,7 +416,7 @@ def test_tracking_follows_people_and_cuts_long_gaps():
     # came (frame 10), A again from the first periodic detection after its return (frame 40)
     assert [s[0] for s in spans] == [0, 10, 40]
     assert spans[0][2] == 20 and spans[0][1] <= 32 and spans[1][2] == 40 and spans[2][2] == 10
-    assert scene.calls["landmark"] < 50 * 2 + 12       # tracked, not re-detected, in between
+    assert scene.calls["landmark"] < 50 * 2 + 12  # tracked, not re-detected, in between
 
 
 def test_rotated_frame_gives_the_same_pose(models_dir, videos):
@@ -414,11 +431,11 @@ def test_rotated_frame_gives_the_same_pose(models_dir, videos):
     def pose(img):
         crop, _ = m.detect(img)[0]
         first = m.landmarks(img, crop)
-        return crop, m.landmarks(img, vp.crop_from_points(first.xy[33], first.xy[34]))   # one tracking step
+        return crop, m.landmarks(img, vp.crop_from_points(first.xy[33], first.xy[34]))  # one tracking step
 
     _, a = pose(rgb)
-    crop, b = pose(cv2.rotate(rgb, cv2.ROTATE_90_CLOCKWISE))        # frame (x, y) -> (h-1-y, x)
+    crop, b = pose(cv2.rotate(rgb, cv2.ROTATE_90_CLOCKWISE))  # frame (x, y) -> (h-1-y, x)
     assert crop.angle == pytest.approx(np.pi / 2, abs=0.15)
     back = np.stack([b.xy[:, 1], rgb.shape[0] - 1 - b.xy[:, 0]], axis=1)
-    assert np.median(np.linalg.norm(back[:33] - a.xy[:33], axis=1)) < 8.0       # pixels, person ~600 px tall
+    assert np.median(np.linalg.norm(back[:33] - a.xy[:33], axis=1)) < 8.0  # pixels, person ~600 px tall
     assert np.median(np.linalg.norm(b.world[:33] - a.world[:33], axis=1)) < 0.04  # metres

@@ -17,13 +17,15 @@ Layers, lowest first (a module may import its own layer and those below it, neve
 Every import counts, also one inside a function: a lazy import still ties the rooms together.
 The packages and their folders are read from pyproject.toml's package-dir, as installed.
 """
+
 from __future__ import annotations
 
 import ast
 import sys
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+import tomllib
 
 LAYERS = ("core", "formats", "ops", "schemas", "adapters", "pipeline", "model", "cli")
 TOP = "animgan"
@@ -31,9 +33,9 @@ TOP = "animgan"
 
 @dataclass(frozen=True)
 class Import:
-    source: str     # importing module
-    target: str     # imported module
-    name: str       # the imported name ("" for a whole module)
+    source: str  # importing module
+    target: str  # imported module
+    name: str  # the imported name ("" for a whole module)
     line: int
 
 
@@ -57,7 +59,7 @@ def _resolve(module: str, level: int, target: str | None, is_pkg: bool) -> str:
         return target or ""
     base = module.split(".")
     base = base if is_pkg else base[:-1]
-    base = base[:len(base) - (level - 1)]
+    base = base[: len(base) - (level - 1)]
     return ".".join(base + ([target] if target else []))
 
 
@@ -82,17 +84,23 @@ def imports(repo: Path) -> tuple[dict[str, Path], list[Import], list[str]]:
                     continue
                 for a in node.names:
                     sub = f"{target}.{a.name}"
-                    if sub in mods:                 # `from animgan.ops import rigmap`: a module
+                    if sub in mods:  # `from animgan.ops import rigmap`: a module
                         found.append(Import(mod, sub, "", node.lineno))
                         aliases[a.asname or a.name] = sub
                     else:
                         found.append(Import(mod, target, a.name, node.lineno))
         for node in ast.walk(tree):
-            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
-                    and node.value.id in aliases and node.attr.startswith("_") and not node.attr.startswith("__")
-                    and aliases[node.value.id] != mod):
-                private_uses.append(f"{mod}:{node.lineno}: uses {aliases[node.value.id]}.{node.attr}, "
-                                    "a private name of another module")
+            if (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id in aliases
+                and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+                and aliases[node.value.id] != mod
+            ):
+                private_uses.append(
+                    f"{mod}:{node.lineno}: uses {aliases[node.value.id]}.{node.attr}, a private name of another module"
+                )
     return mods, found, private_uses
 
 
@@ -140,11 +148,14 @@ def problems(repo: Path) -> list[str]:
             continue
         rank_from, rank_to = LAYERS.index(layer(imp.source)), LAYERS.index(layer(imp.target))
         if rank_to > rank_from:
-            out.append(f"{imp.source}:{imp.line}: imports {imp.target} ({layer(imp.source)} may not import "
-                       f"{layer(imp.target)}, a layer above it)")
+            out.append(
+                f"{imp.source}:{imp.line}: imports {imp.target} ({layer(imp.source)} may not import "
+                f"{layer(imp.target)}, a layer above it)"
+            )
         if imp.name.startswith("_") and imp.target != imp.source:
-            out.append(f"{imp.source}:{imp.line}: imports {imp.name} from {imp.target}, a private name of "
-                       "another module")
+            out.append(
+                f"{imp.source}:{imp.line}: imports {imp.name} from {imp.target}, a private name of another module"
+            )
         # a package's __init__ importing its own modules is how a package is assembled, not a cycle
         if not (imp.source == imp.target.rsplit(".", 1)[0] or imp.target == imp.source):
             edges.setdefault(imp.source, set()).add(imp.target)

@@ -5,14 +5,16 @@ package-dir - and runs mypy on it.  Settings are pyproject.toml's [tool.mypy].
 
     python tools/typecheck.py          # exit status is mypy's
 """
+
 from __future__ import annotations
 
 import os
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 REPO = Path(__file__).resolve().parent.parent
 TREE = REPO / "build" / "typecheck"
