@@ -8,7 +8,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 from tokenize import TokenError
-from typing import Any, BinaryIO, Callable, Iterator
+from typing import IO, Any, Callable, Iterator
 
 from animgan.core.motion import Take
 
@@ -154,7 +154,7 @@ def printable(text: str) -> str:
         return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
-def npy_header(f: BinaryIO) -> tuple[Any, tuple[int, ...]] | None:
+def npy_header(f: IO[bytes]) -> tuple[Any, tuple[int, ...]] | None:
     """(dtype, shape) an .npy stream's header declares, read without loading or unpickling its
     data; None when it is not a readable .npy header (numpy parses the header as a Python
     literal, so a damaged one raises any of these)."""

@@ -499,7 +499,8 @@ def rig_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float, rig: s
     offs = (offsets @ C.T) * s
     offs[0] = 0.0
     root = (np.asarray(root_position, dtype=np.float64) @ C.T) * s
-    cols, channels = [], []
+    cols: list[np.ndarray] = []
+    channels: list[list[str]] = []
     rot_names = [f"{a.lower()}rotation" for a in order]
     k = 0
     for i, (p, e) in enumerate(zip(parents, is_end)):

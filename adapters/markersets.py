@@ -497,6 +497,12 @@ def plugin_gait_markers(points: dict[str, np.ndarray], g: np.ndarray, meas: Meas
     def axis(joint: str, local) -> np.ndarray:
         return g[:, idx[joint]] @ np.asarray(local, dtype=float)
 
+    def known_width(widths: dict[str, float | None], side: str, what: str) -> float:
+        w = widths[side]
+        if w is None:  # the virtual markers need the subject's widths (sample_measurements)
+            raise ValueError(f"plugin_gait_markers needs every width: the {side} {what} width is None")
+        return w
+
     r = meas.marker_diameter / 2
     m: dict[str, np.ndarray] = {}
     # pelvis: invert Harrington for the canonical hip width
@@ -527,12 +533,12 @@ def plugin_gait_markers(points: dict[str, np.ndarray], g: np.ndarray, meas: Meas
         # leg: KNE/ANK on the lateral flexion axis, wands lateral in the hip-knee-KNE plane
         thigh = _unit(points[side + "Leg"] - points[side + "UpLeg"])
         lat_t = _unit(_perp(sgn * axis(side + "UpLeg", (1, 0, 0)), thigh))
-        dk = meas.knee_width[s] / 2 + r
+        dk = known_width(meas.knee_width, s, "knee") / 2 + r
         m[s + "KNE"] = points[side + "Leg"] + dk * lat_t
         m[s + "THI"] = 0.5 * (points[side + "UpLeg"] + points[side + "Leg"]) + (dk + 0.03) * lat_t
         shank = _unit(points[side + "Foot"] - points[side + "Leg"])
         lat_s = _unit(_perp(sgn * axis(side + "Leg", (1, 0, 0)), shank))
-        da = meas.ankle_width[s] / 2 + r
+        da = known_width(meas.ankle_width, s, "ankle") / 2 + r
         m[s + "ANK"] = points[side + "Foot"] + da * lat_s
         m[s + "TIB"] = 0.5 * (points[side + "Leg"] + points[side + "Foot"]) + (da + 0.03) * lat_s
         m[s + "TOE"] = points[side + "ToeBase"]
@@ -548,7 +554,7 @@ def plugin_gait_markers(points: dict[str, np.ndarray], g: np.ndarray, meas: Meas
         w = np.clip((np.degrees(np.arcsin(np.clip(sin_b, 0, 1))) - 4.0) / 4.0, 0.0, 1.0)
         hum = _unit(_perp(axis(side + "Arm", (0, 1, 0)), upper))
         lat_e = _unit(_perp(w * (-sgn) * np.nan_to_num(_unit(bend)) + (1 - w) * hum, upper))
-        de = meas.elbow_width[s] / 2 + r
+        de = known_width(meas.elbow_width, s, "elbow") / 2 + r
         m[s + "ELB"] = points[side + "ForeArm"] + de * lat_e
         m[s + "UPA"] = 0.5 * (points[side + "Arm"] + points[side + "ForeArm"]) + 0.05 * lat_e
         m[s + "FRM"] = 0.5 * (points[side + "ForeArm"] + points[side + "Hand"]) + axis(side + "ForeArm", (0, 0.04, 0))

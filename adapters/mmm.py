@@ -10,42 +10,20 @@ for `<!DOCTYPE` so the guard holds even where defusedxml is not installed).
 The body model is the MMM reference model (`mmm_model.json`, generated once from the Simox file
 `mmm_reference_model.xml` by `build_model`; the adapter never reads the model XML at run time).
 
-Conventions, checked on the real motion KIT-ML 00001 (`/work/shared/data/kit/00001_mmm.xml`,
-378 frames, Height 1.82 m); `tests/test_mmm.py` re-checks the main ones:
+Conventions, as one-line rules (the measurements on KIT-ML motion 00001 that fixed them:
+docs/research-log.md#mmm-conventions; the model's segment lengths: docs/formats.md#mmm-segment-lengths;
+`tests/test_mmm.py` re-checks the main ones):
 
-* Reference height.  The model's mm values are for a body of height 1 m (1000 mm): in the rest
-  pose the sole (`LeftFootHeight_joint`) is 1000.0 mm below the head top (`HeadSegment_joint`),
-  the hip joints sit 530 mm above the sole (Winter: 0.530 H), the neck base/shoulders at 818 mm
-  (0.818 H) and the upper neck (chin) at 870 mm (0.870 H).  Offsets are scaled by Height / 1 m.
-* Segment lengths.  Each `*segment_joint` is a prismatic node whose `<limits hi>` is the segment
-  length of FORMATS.md's table (BP 40, BT 60, CS 188, BLN 22, BUN 30, LSC+LS 87+23 = 110, H/1000).
-  For four of them the `<Transform>` translation disagrees (BP 80, BT 120, BLN 44, LS 110): taken
-  literally it puts the head top at 1.122 H (2.04 m for this 1.82 m subject) and the shoulder
-  joints 0.72 m apart; with the `hi` lengths the head top of the walking subject is 1.77 m above
-  the lower sole (median), the shoulders 0.40 m apart, the wrists hang 0.25 m from the midline
-  with the upper arms 6-7 degrees out from vertical (with the Transform shoulders they would
-  hang 0.41 m out), and the KIT
-  skeleton `kit2.asf` shipped beside the model has exactly the `hi` lengths (BP 18.0 / 0.45 = 40,
-  BT 60, BLN 22, BUN 30, LS 23).  So a prismatic segment's offset is `translationdirection x hi`;
-  the Transform's value is kept in the JSON (`transform_offset_mm`) for the record.
-* Root.  RootPosition is the pelvis centre between the hip joints, millimetres: standing, it is
-  at z = 970 mm = 0.533 H.  RootRotation (roll, pitch, yaw) radians composes as
-  R = Rz(yaw) Ry(pitch) Rx(roll) (Simox rpy): in the first 1.7 s the subject stands still, and with
-  this order the two soles are level (median |left - right| 0.6 mm, max 1.6 mm) with the body
-  5.1 degrees from vertical; the reverse order R = Rx Ry Rz gives soles 23.9 mm apart and a
-  10.2-degree lean (the large yaw, 1.64 rad, makes the orders differ).
-* Axes.  MMM is +z up, forward +y, the left side at -x (hip joints at x = -/+52 mm; the toes lie
-  at +y from the ankles).  In 00001 the pelvis' forward (R @ +y) points along the direction of
-  travel (median cosine 0.91); the subject starts standing, then walks: the ankles leave the
-  floor alternately (left at 1.91 s, right at 2.40 s, left at 3.18 s), the root covers 1.36 m
-  along -x, where the body faces, and the soles stay at z = 0.015-0.02 m (floor).  Canonical =
-  (-x, z, y) of MMM, a proper rotation, metres.  The 44 joint angles span -1.12..0.91: radians.
-* Joint angles are radians about the model's axes; the chain order inside a joint (e.g. LSx ->
-  LSz -> LSy) comes from the model's Child links.  Frame times are the Timestep values (0.01 s
-  apart in 00001: 100 Hz); source_fps = 1 / median(diff).
-* Hands.  The wrist markers put the thumb side forward (LWTS at +y, LWPS at -y) and the hand
-  markers on the lateral side: at the zero pose the palms face the thighs, so the back of the
-  hand is lateral (-x on the left); that is the `HandUp` direction handed to retargeting.
+* Reference height: the model's mm values are for a body 1 m tall; offsets are scaled by Height / 1 m.
+* Segment lengths: a prismatic `*segment_joint`'s offset is `translationdirection x limits hi`; where
+  its `<Transform>` disagrees (BP, BT, BLN, LS) that value is kept only as `transform_offset_mm`.
+* Root: RootPosition is the pelvis centre between the hip joints, in mm; RootRotation (roll, pitch,
+  yaw) in radians composes as R = Rz(yaw) Ry(pitch) Rx(roll) (Simox rpy).
+* Axes: MMM is +z up, forward +y, the left side at -x; canonical = (-x, z, y) of MMM, in metres.
+* Joint angles are radians about the model's axes, chained in the order of the model's Child links
+  (e.g. LSx -> LSz -> LSy); frame times are the Timestep values, source_fps = 1 / median(diff).
+* Hands: at the zero pose the palms face the thighs, so the back of the hand, the `HandUp`
+  direction handed to retargeting, is lateral (-x on the left).
 """
 
 from __future__ import annotations
@@ -59,7 +37,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, Sequence
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -182,15 +160,22 @@ def parse_xml_bytes(
 
 
 # ------------------------------------------------------------------------------ model facts
-def _floats(el: ET.Element, names: str) -> np.ndarray:
-    return np.array([float(el.get(k)) for k in names])
+def _model_value(model_xml: Path, el: ET.Element | None, key: str, what: str) -> float:
+    text = el.get(key) if el is not None else None
+    if text is None:
+        raise AdapterError(model_xml, f"{what}: no {key!r} value")
+    return float(text)
 
 
-def _read_model_nodes(model_xml: Path) -> tuple[str, dict[str, dict]]:
+def _floats(model_xml: Path, el: ET.Element | None, names: str, what: str) -> np.ndarray:
+    return np.array([_model_value(model_xml, el, k, what) for k in names])
+
+
+def _read_model_nodes(model_xml: Path) -> tuple[str | None, dict[str | None, dict]]:
     root = parse_xml(model_xml)
     if root.tag != "Robot":
         raise AdapterError(model_xml, "not a Simox robot file (no <Robot> root)")
-    nodes: dict[str, dict] = {}
+    nodes: dict[str | None, dict] = {}
     for n in root.iter("RobotNode"):
         name = n.get("name")
         m = n.find("Transform/Matrix4x4")
@@ -198,16 +183,26 @@ def _read_model_nodes(model_xml: Path) -> tuple[str, dict[str, dict]]:
         if m is not None:
             if (m.get("units") or "mm") != "mm":
                 raise AdapterError(model_xml, f"{name}: Transform units {m.get('units')!r}, expected mm")
-            T = np.array([[float(m.find(f"row{i}").get(f"c{j}")) for j in range(1, 5)] for i in range(1, 5)])
+            T = np.array(
+                [
+                    [
+                        _model_value(model_xml, m.find(f"row{i}"), f"c{j}", f"{name}: Transform row{i}")
+                        for j in range(1, 5)
+                    ]
+                    for i in range(1, 5)
+                ]
+            )
         j = n.find("Joint")
         info = {"T": T, "children": [c.get("name") for c in n.findall("Child")], "type": None}
         if j is not None:
             info["type"] = j.get("type")
             if info["type"] == "revolute":
-                info["axis"] = _floats(j.find("axis"), "xyz")
+                info["axis"] = _floats(model_xml, j.find("axis"), "xyz", f"{name}: axis")
             elif info["type"] == "prismatic":
-                info["direction"] = _floats(j.find("translationdirection"), "xyz")
-                info["hi"] = float(j.find("limits").get("hi"))
+                info["direction"] = _floats(
+                    model_xml, j.find("translationdirection"), "xyz", f"{name}: translationdirection"
+                )
+                info["hi"] = _model_value(model_xml, j.find("limits"), "hi", f"{name}: limits")
         nodes[name] = info
     return root.get("RootNode"), nodes
 
@@ -236,12 +231,13 @@ def build_model(model_xml: str | os.PathLike) -> dict:
     missing = sorted(w for w in wanted if w not in raw)
     if missing:
         raise AdapterError(model_xml, f"reference model lacks nodes {', '.join(missing)}")
-    keep = set()
-    for w in wanted:
+    keep: set[str] = set()
+    for node in wanted:
+        w: str | None = node
         while w is not None and w not in keep:
             keep.add(w)
             w = parent.get(w)
-    if root_name not in keep:
+    if root_name is None or root_name not in keep:
         raise AdapterError(model_xml, f"body nodes do not hang from the root node {root_name!r}")
     out_nodes: list[dict] = []
 
@@ -351,9 +347,10 @@ def forward_kinematics(
             off = model.offsets_m[i] * height_m
             pos[:, i] = pos[:, p] + rot[p] @ off if off.any() else pos[:, p]
             g = rot[p] if np.array_equal(local, eye) else rot[p] @ local
-        angle = q.get(model.names[i]) if ax is not None else None
-        if angle is not None:
-            g = g @ axis_rotation(ax, angle)
+        if ax is not None:
+            angle = q.get(model.names[i])
+            if angle is not None:
+                g = g @ axis_rotation(ax, angle)
         rot.append(g)
     return pos, rot
 
@@ -382,18 +379,19 @@ class MmmMotion:
     warnings: list[str] = field(default_factory=list)
 
 
-def _numbers(texts: list[str | None], width: int, what: str) -> np.ndarray:
+def _numbers(texts: Sequence[str | None], width: int, what: str) -> np.ndarray:
     """Texts of one element per frame -> (F, width) floats, parsed in one numpy call; the count
     of every frame is checked (by whitespace tokens) and every value must be finite."""
     if any(t is None for t in texts):
         k = next(i for i, t in enumerate(texts) if t is None)
         raise MmmFormatError(f"frame {k}: empty <{what}>")
-    counts = np.fromiter(map(len, map(str.split, texts)), dtype=np.int64, count=len(texts))
+    lines = [t for t in texts if t is not None]  # every text (none is None: checked above)
+    counts = np.fromiter(map(len, map(str.split, lines)), dtype=np.int64, count=len(lines))
     bad = np.flatnonzero(counts != width)
     if bad.size:
         k = int(bad[0])
         raise MmmFormatError(f"frame {k}: <{what}> has {counts[k]} values, expected {width}")
-    joined = " ".join(texts)
+    joined = " ".join(lines)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # older numpy: partial parse, caught below
@@ -401,13 +399,13 @@ def _numbers(texts: list[str | None], width: int, what: str) -> np.ndarray:
     except ValueError:  # numpy >= 2.3 raises on a token that is not a number
         values = np.zeros(0)
     if values.size != counts.sum():
-        for k, t in enumerate(texts):  # error path only: name the frame
+        for k, t in enumerate(lines):  # error path only: name the frame
             try:
                 np.array(t.split(), dtype=np.float64)
             except ValueError:
                 raise MmmFormatError(f"frame {k}: non-numeric value in <{what}>") from None
         raise MmmFormatError(f"non-numeric value in <{what}>")
-    out = values.reshape(len(texts), width)
+    out = values.reshape(len(lines), width)
     if not np.isfinite(out).all():
         k = int(np.argwhere(~np.isfinite(out))[0, 0])
         raise MmmFormatError(f"frame {k}: non-finite value (NaN or infinity) in <{what}>")
@@ -441,15 +439,16 @@ def _model_info(motion: ET.Element) -> tuple[str | None, float | None, float | N
     return model_file, height, mass
 
 
-def _unique_names(names: list[str | None], where: str) -> list[str]:
+def _unique_names(names: Sequence[str | None], where: str) -> list[str]:
     if not names:
         raise MmmFormatError(f"{where} lists no joints")
     if any(not n for n in names):
         raise MmmFormatError(f"{where} has a joint without a name")
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
+    named = [n for n in names if n]  # every name (none is empty: checked above)
+    if len(set(named)) != len(named):
+        dup = sorted({n for n in named if named.count(n) > 1})
         raise MmmFormatError(f"{where} repeats joints: {', '.join(dup)}")
-    return list(names)  # type: ignore[arg-type]
+    return named
 
 
 def _parse_v1(motion: ET.Element) -> dict:
@@ -491,6 +490,8 @@ def _measurements(sensor: ET.Element, what: str) -> tuple[list[ET.Element], np.n
 
 def _parse_v2(motion: ET.Element) -> dict:
     sensors = motion.find("Sensors")
+    if sensors is None:  # parse_motion reads the 2.x layout only where there is one
+        raise MmmFormatError("no <Sensors> in the Motion")
     pose = [s for s in sensors if s.get("type") == "ModelPose"]
     kin = [s for s in sensors if s.get("type") == "Kinematic"]
     if not pose:
@@ -762,7 +763,7 @@ def ik_plan(model_path: Path = MODEL_JSON) -> dict:
         letters = ""
         for n in chain:
             ax = model.axes[model.index[n]]
-            if np.count_nonzero(ax) != 1 or ax.max() != 1.0:
+            if ax is None or np.count_nonzero(ax) != 1 or ax.max() != 1.0:
                 raise ValueError(f"{n}: IK needs a +x/+y/+z axis, not {ax}")
             letters += "XYZ"[int(np.argmax(ax))]
         d_m = C @ (pos[0, model.index[end]] - pos[0, i])

@@ -110,7 +110,7 @@ SPREAD_NOISY_RATIO = 0.69754  # rule "spread": drop a bodyID with >= this fracti
 MAX_ACTORS = 2
 
 # Cross-subject training performers: NTU120's 53 (Liu et al., TPAMI 2020); its first 20 are
-# NTU60's X-Sub list (FORMATS.md 1.4), so one list serves both benchmarks.
+# NTU60's X-Sub list (docs/formats.md#ntu-cross-subject), so one list serves both benchmarks.
 XSUB_TRAIN = frozenset(
     (
         1,

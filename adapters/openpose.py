@@ -1,6 +1,6 @@
 """OpenPose 2D keypoint JSON and st-gcn Kinetics-skeleton JSON -> lifted 3D -> one take per person.
 
-Inputs (FORMATS.md section 5):
+Inputs (docs/formats.md#openpose):
 - OpenPose `--write_json` output: one JSON per frame, `{"people": [{"pose_keypoints_2d": [x, y, c,
   ...]}]}` in pixels, BODY_25 (75 values) or COCO-18 (54), told apart by length.  BODY_25B has the
   same length as BODY_25 and a different order; its files cannot be told apart by content, so
@@ -434,6 +434,7 @@ def read_takes(
     if kind is None:
         raise AdapterError(path, "neither an OpenPose keypoint file nor a Kinetics-skeleton JSON")
     model = find_lifter(path, lifter)
+    size: tuple[float, float] | None  # the video's (width, height) in pixels
     if kind == "kinetics":
         rate = fps or KINETICS_FPS
         idx, frames, labels = parse_kinetics(path, _load_json(path))
@@ -460,7 +461,8 @@ def read_takes(
         # without the video's size, its extent is bounded by the points seen (rough depth only)
         seen = [p[..., :2][p[..., 2] > 0] for p in frames if len(p)]
         allp = np.concatenate(seen) if seen else np.ones((1, 2))
-        size = tuple(float(v) for v in np.maximum(allp.max(axis=0), 1.0))
+        width, height = np.maximum(allp.max(axis=0), 1.0)
+        size = (float(width), float(height))
         meta["image_size"] = "unknown (bounded by the keypoints)"
     prov_common = dict(
         source="openpose" if kind == "openpose" else "kinetics",

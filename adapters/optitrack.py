@@ -1,8 +1,8 @@
 """OptiTrack Motive CSV export (Format Version 1.2x): skeleton bones, rigid bodies, markers.
 
-Layout (FORMATS.md 4.1): row 1 holds key,value pairs (Format Version, Export Frame Rate, Rotation
-Type, Length Units, Coordinate Space, ...); then header rows named by their second cell (Type,
-Name, ID, Parent - found by label, not by row number); an unlabelled row of Rotation / Position /
+Layout (docs/formats.md#optitrack-motive-csv): row 1 holds key,value pairs (Format Version, Export
+Frame Rate, Rotation Type, Length Units, Coordinate Space, ...); then header rows named by their
+second cell (Type, Name, ID, Parent - found by label, not by row number); an unlabelled row of Rotation / Position /
 Mean Marker Error / Marker Quality; the column-label row starting "Frame"; then data, empty cells
 for missing samples.
 

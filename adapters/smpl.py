@@ -27,7 +27,7 @@ import json
 import zipfile
 from pathlib import Path
 from tokenize import TokenError
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -428,7 +428,7 @@ def read_takes(
         kind = "video-smpl"
     else:
         raise AdapterError(path, "neither AMASS (poses, trans) nor SMPL parameters (global_orient, body_pose, transl)")
-    lab = (
+    lab: dict[str, Any] = (
         layout_labels(path)
         if kind == "amass"
         else {"dataset": path.parent.name or "smpl", "subject": None, "take": path.stem}
@@ -460,7 +460,7 @@ def read_takes(
             "gender": _text(d, "gender"),
             "body_shape": (
                 f"betas applied to the body model {Path(body_model).name}"
-                if model is not None
+                if model is not None and body_model is not None
                 else "mean shape (the SMPL neutral template; betas not applied)"
             ),
         }

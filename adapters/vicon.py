@@ -1,6 +1,6 @@
 """Vicon Nexus CSV (Trajectories section) and C3D marker files -> Plug-in Gait joint centres.
 
-Nexus CSV (FORMATS.md 4.2): sections separated by a blank line, each a title line (Trajectories,
+Nexus CSV (docs/formats.md#vicon-nexus-csv): sections separated by a blank line, each a title line (Trajectories,
 Devices, Model Outputs, Joints, ...), a rate line, a names line ("Subject:LASI" every third
 cell), the coordinate labels (Frame, Sub Frame, X, Y, Z, ...), a units line, then data; empty
 cells are gaps.  Only the Trajectories section is used (markers; devices sample faster).
@@ -170,7 +170,9 @@ def _check_c3d_parameters(path: Path, start: int, order: str) -> None:
     if len(sec) < 4 + 2:
         _c3d_fail(path, "the file ends inside it")
     i8 = lambda k: sec[k] - 256 if sec[k] > 127 else sec[k]  # noqa: E731
-    pos, groups, members, n = 4, {}, set(), len(sec)
+    groups: dict[int, str] = {}  # group id -> name
+    members: set[int] = set()  # group ids that parameters name
+    pos, n = 4, len(sec)
     params: list[tuple[int, str, int, tuple[int, ...], int]] = []
     while True:
         if pos + 2 > n:
@@ -493,9 +495,14 @@ def write_c3d(path: Path, labels: list[str], xyz: np.ndarray, rate: float, meas:
     c["data"]["points"] = pts
     if meas is not None:
         for s in "LR":
-            c.add_parameter("PROCESSING", f"{s}KneeWidth", [meas.knee_width[s] * 1000.0])
-            c.add_parameter("PROCESSING", f"{s}AnkleWidth", [meas.ankle_width[s] * 1000.0])
-            c.add_parameter("PROCESSING", f"{s}ElbowWidth", [meas.elbow_width[s] * 1000.0])
+            for key, widths in (
+                ("KneeWidth", meas.knee_width),
+                ("AnkleWidth", meas.ankle_width),
+                ("ElbowWidth", meas.elbow_width),
+            ):
+                w = widths[s]
+                if w is not None:  # an unknown width is left out (read_c3d reads it back as None)
+                    c.add_parameter("PROCESSING", f"{s}{key}", [w * 1000.0])
         c.add_parameter("PROCESSING", "MarkerDiameter", [meas.marker_diameter * 1000.0])
     with atomic_path(path, suffix=".c3d") as tmp:  # ezc3d wants the .c3d ending
         c.write(str(tmp))

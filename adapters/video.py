@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, cast
 
 import numpy as np
 
@@ -248,7 +248,8 @@ def complete_runs(
     (ops.clips.MAX_GAP_S), and drop from each piece the optional points that would keep a gap
     after bridging (missing at an end, or for too long): the retargeter falls back for those.
     Yields (start, stop, points, dropped names)."""
-    required = np.stack([np.isfinite(points[n][:, 0]) for n in retarget.REQUIRED], axis=1).all(axis=1)
+    # (T,) bools, one per frame: every required point is seen (.all(axis=1) of a 2-D array)
+    required = cast(np.ndarray, np.stack([np.isfinite(points[n][:, 0]) for n in retarget.REQUIRED], axis=1).all(axis=1))
     for c, d in split_runs(required, times, clipops.MAX_GAP_S):
         piece, dropped = {}, []
         for name, p in points.items():

@@ -30,7 +30,7 @@ from pathlib import Path
 DETECTOR = "blazepose_detector_224.onnx"
 LANDMARK = {"lite": "blazepose_landmark_lite_256.onnx", "full": "blazepose_landmark_full_256.onnx"}
 
-# sha256 of the reference conversion (shared/models/MODELS.md).  A local `fetch` writes its own
+# sha256 of the reference conversion (docs/formats.md#blazepose-origin).  A local `fetch` writes its own
 # SHA256SUMS beside the files: tf2onnx output differs byte-wise between runs/versions (names,
 # producer metadata) while the numbers are the same, so both lists are trusted.
 KNOWN_SHA256 = {

@@ -1,6 +1,6 @@
 """BlazePose (MediaPipe Pose) under onnxruntime: detector -> rotated crop -> landmarks -> tracking.
 
-Follows `shared/models/MODELS.md`: the detector sees the frame letterboxed to 224 x 224 and
+Follows docs/formats.md#blazepose: the detector sees the frame letterboxed to 224 x 224 and
 regresses, per SSD anchor, a face box and 4 keypoints (kp0 hip centre, kp1 a full-body scale and
 rotation point); a rotated square crop built from those two points goes to the 256 x 256
 landmark model, whose outputs 33/34 (the same two points) give the next frame's crop.  Geometry
@@ -327,12 +327,19 @@ class Track:
         return sum(r is not None for r in self.results)
 
 
+def _track_box(tr: Track) -> np.ndarray:
+    crop = tr.crop if tr.crop else tr.last_crop
+    if crop is None:  # never: a track starts with its detection's crop as its last crop
+        raise ValueError(f"track {tr.id} has no crop to match detections against")
+    return crop.box
+
+
 def associate(track_boxes: np.ndarray, det_boxes: np.ndarray, min_iou: float = 0.3) -> list[tuple[int, int]]:
     """Greedy one-to-one matching of tracks to detections by IoU (highest first)."""
     if len(track_boxes) == 0 or len(det_boxes) == 0:
         return []
     iou = box_iou(track_boxes, det_boxes)
-    pairs = []
+    pairs: list[tuple[int, int]] = []
     while True:
         t, d = np.unravel_index(np.argmax(iou), iou.shape)
         if iou[t, d] < min_iou:
@@ -368,7 +375,7 @@ def track_people(
         need = not live or any(tr.crop is None for tr in live) or (max_people > 1 and k % max(1, detect_every) == 0)
         if need:
             dets = models.detect(rgb)
-            boxes = np.array([tr.crop.box if tr.crop else tr.last_crop.box for tr in live]).reshape(-1, 4)
+            boxes = np.array([_track_box(tr) for tr in live]).reshape(-1, 4)
             pairs = associate(boxes, np.array([d[0].box for d in dets]).reshape(-1, 4))
             for ti, di in pairs:
                 if live[ti].crop is None:
@@ -376,7 +383,7 @@ def track_people(
             used = {di for _, di in pairs}
             for di, (crop, _) in enumerate(dets):
                 if di not in used and len(live) < max_people:
-                    tr = Track(id=len(tracks), start=k, results=[], crop=crop, last_seen=t)
+                    tr = Track(id=len(tracks), start=k, results=[], crop=crop, last_crop=crop, last_seen=t)
                     tracks.append(tr)
                     live.append(tr)
         for tr in live:
@@ -402,7 +409,8 @@ def _drop_duplicates(live: list[Track], min_iou: float) -> None:
     active = [tr for tr in live if tr.crop is not None]
     if len(active) < 2:
         return
-    iou = box_iou(np.array([tr.crop.box for tr in active]), np.array([tr.crop.box for tr in active]))
+    boxes = np.array([tr.crop.box for tr in active if tr.crop is not None])  # all of active
+    iou = box_iou(boxes, boxes)
     for i in range(len(active)):
         for j in range(i + 1, len(active)):
             if iou[i, j] > min_iou and not active[i].closed and not active[j].closed:

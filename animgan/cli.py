@@ -14,6 +14,7 @@ import json
 import sys
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 
 class UsageError(Exception):
@@ -53,6 +54,7 @@ def _build(a) -> int:
 
 def _build_and_stages(a, out: Path, settings) -> int:
     from animgan.pipeline.build import build
+    from animgan.pipeline.local_pool import BuildInterrupted
     from animgan.schemas import manifest as mf
 
     try:
@@ -72,7 +74,7 @@ def _build_and_stages(a, out: Path, settings) -> int:
             keep_duplicates=a.keep_duplicates,
         )
     except KeyboardInterrupt as e:
-        done = f"{e.done} of {e.total} inputs read and kept; " if hasattr(e, "done") else ""
+        done = f"{e.done} of {e.total} inputs read and kept; " if isinstance(e, BuildInterrupted) else ""
         raise Interrupted(f"build of {out} interrupted: {done}rerun the same command to resume") from None
     t = m["totals"]
     print(
@@ -447,7 +449,8 @@ EXIT_FAILED, EXIT_USAGE, EXIT_BUSY, EXIT_INTERRUPTED = 1, 2, 75, 130
 
 def _safe_streams() -> None:
     """Print any file name, whatever the terminal's encoding: undecodable bytes as escapes."""
-    for stream in (sys.stdout, sys.stderr):
+    streams: tuple[Any, ...] = (sys.stdout, sys.stderr)  # any stream: one without reconfigure is left alone
+    for stream in streams:
         try:
             stream.reconfigure(errors="backslashreplace")
         except (AttributeError, ValueError):
@@ -487,11 +490,12 @@ def _failure(e: BaseException) -> tuple[int, str] | None:
         import errno
 
         where = f"{e.filename}: " if e.filename else ""
-        hint = {
+        hints: dict[int | None, str] = {
             errno.ENOSPC: " (the disk is full: free space and rerun; finished work is kept)",
             errno.EDQUOT: " (over the disk quota)",
             errno.EROFS: " (a read-only file system)",
-        }.get(e.errno, "")
+        }
+        hint = hints.get(e.errno, "")
         return EXIT_FAILED, f"{where}{e.strerror or e}{hint}"
     return None
 

@@ -271,7 +271,7 @@ class _ClipData:
         self.labels = self._index(table.column(label_field))
         self.seq_ids = table.column("seq_id").to_pylist()
         self._frames: dict[str, np.ndarray] = {}
-        starts = None
+        starts: np.ndarray | None = None
         for name in self.features:
             flat, st = frames_flat(table.column(name), int(np.prod(FEATURES[name])))
             if starts is not None and not np.array_equal(st, starts):
@@ -279,6 +279,8 @@ class _ClipData:
             starts = st
             flat = flat.reshape(-1, *FEATURES[name])
             self._frames[name] = flat if flat.flags.writeable else flat.copy()
+        if starts is None:  # never: self.features is not empty (checked above)
+            raise ValueError(f"features: name at least one of {', '.join(FRAME_COLUMNS)}")
         self.starts = starts[:-1]
         lengths = np.diff(starts)
         if "n_frames" in table.column_names:

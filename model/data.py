@@ -175,9 +175,9 @@ def clip_arrays(
         np.stack(
             [
                 (
-                    weights.get(i)
+                    weights[i]
                     if weights and i in weights
-                    else weights.get(p[0])
+                    else weights[p[0]]
                     if weights and p and p[0] in weights
                     else uniform
                 )

@@ -1,6 +1,6 @@
 """Evaluation of STC-GAN against C-GAN, retrieval, real clips and a noisy baseline.
 
-Feature metrics follow Action2Motion / ACTOR (ALGORITHMS.md 8.2) on the penultimate features of
+Feature metrics follow Action2Motion / ACTOR (docs/algorithms.md#generation-metrics) on the penultimate features of
 `model.recogniser` (trained on the real train split):  FID (against the real train clips),
 Diversity, Multimodality, recogniser agreement.  Kinematic metrics work on world / hip-relative
 joint positions from `ops.kinematics.forward_kinematics` at the data set's rate (its manifest's
@@ -33,6 +33,7 @@ import logging
 import sys
 import warnings
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -218,6 +219,7 @@ class Sampler:
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
         from animgan.model.generate import finish_clip, root_track
         from animgan.model.networks import sample_noise
+        from animgan.model.train import settled
 
         t = ref.n_frames
         codes = (
@@ -234,7 +236,7 @@ class Sampler:
         lab = self.vocab.index(label)
         gen = torch.Generator().manual_seed(int(seed))
         with torch.no_grad():
-            z = sample_noise(n, t, gen, self.cfg.noise)
+            z = sample_noise(n, t, gen, settled(self.cfg.noise, "noise"))
             c = torch.from_numpy(codes)[None].expand(n, -1, -1)
             rot = self.g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
         root = root_track(self.cfg.model, ref, t)
@@ -245,6 +247,10 @@ class Sampler:
 def label_of(clip: Clip, field: str) -> str | None:
     """The clip's value of the label field ("label": content/action, "style")."""
     return getattr(clip.provenance, field)
+
+
+def _label(clip: Clip, field: str) -> str:
+    return cast(str, label_of(clip, field))  # an evaluation clip has one: _read_clips keeps only those
 
 
 def _read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
@@ -279,10 +285,10 @@ def get_recogniser(
             return rec.load(path, dataset=version)
         except ValueError as e:
             log.warning("retraining the recogniser: %s", e)
-    vocab = sorted({label_of(c, field) for c in clips})
+    vocab = sorted({_label(c, field) for c in clips})
     split = {s: [c for c in clips if c.split == s] for s in ("train", "val", "test")}
     seqs = {s: [rec.hip_relative(c.rotations, c.root_position) for c in cs] for s, cs in split.items()}
-    ys = {s: np.array([vocab.index(label_of(c, field)) for c in cs]) for s, cs in split.items()}
+    ys = {s: np.array([vocab.index(_label(c, field)) for c in cs]) for s, cs in split.items()}
     model, meta = rec.train_recogniser(
         seqs["train"], ys["train"], vocab, val=(seqs["val"], ys["val"]), epochs=epochs, seed=seed, dataset=version
     )
@@ -323,7 +329,7 @@ def score_candidates(
     ref_seqs = [rec.hip_relative(r.rotations, r.root_position) for r in refs]
     ref_feats, _ = rec.predict(model, ref_seqs)
     ref_pos = [kinematics.forward_kinematics(r.rotations, r.root_position) for r in refs]
-    ref_lab = np.array([vocab.index(label_of(r, field)) for r in refs])
+    ref_lab = np.array([vocab.index(_label(r, field)) for r in refs])
     boot = train_feats[rng.integers(0, len(train_feats), len(train_feats))]
     out = {}
     for name, per_ref in samples.items():
@@ -452,7 +458,8 @@ def evaluate(
     refs = [tests[i] for i in np.sort(rng0.choice(len(tests), min(n_refs, len(tests)), replace=False))]
     train_feats, _ = rec.predict(model, [rec.hip_relative(c.rotations, c.root_position) for c in train])
     by_label = {lab: [c for c in train if label_of(c, field) == lab] for lab in vocab}
-    per_repeat, keep = [], None
+    per_repeat: list[dict[str, dict[str, float]]] = []
+    keep: dict[str, list] | None = None
     for r in range(repeats):
         rng = np.random.default_rng((seed, r))
         samples: dict[str, list] = {
@@ -477,6 +484,8 @@ def evaluate(
         ]
         per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field, fps))
         keep = keep or samples
+    if keep is None:  # no repeat ran
+        raise ValueError(f"repeats must be at least 1, not {repeats}")
     names = [n for n in CANDIDATES if n in per_repeat[0]]
     keys = list(per_repeat[0]["real"])
     summary = {n: {k: interval([p[n][k] for p in per_repeat]) for k in keys} for n in names}

@@ -24,6 +24,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pyarrow.compute as pc
@@ -34,7 +35,7 @@ from animgan.core.files import atomic_path, sha256_file
 from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
 from animgan.model.networks import Generator, sample_noise
-from animgan.model.train import EMBEDDING_COPY, LAST, CheckpointError, TrainConfig, load_checkpoint
+from animgan.model.train import EMBEDDING_COPY, LAST, CheckpointError, TrainConfig, load_checkpoint, settled
 from animgan.ops import kinematics
 from animgan.ops.clips import normalise
 from animgan.ops.contacts import clean_foot_skating
@@ -56,7 +57,9 @@ def load_generator(run_dir: str | Path, checkpoint: str | Path | None = None) ->
     try:
         ck = load_checkpoint(path)
         cfg = TrainConfig.from_dict(ck["config"])
-        g = Generator(cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
+        g = Generator(
+            cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=settled(cfg.dropout, "dropout"), skip=cfg.g_skip
+        )
         g.load_state_dict(ck["G"])
     except CheckpointError as e:
         raise GenerationError(str(e)) from None
@@ -157,13 +160,14 @@ def generate(
         from animgan.pipeline.embedding import Embedder
 
         emb_path = run / EMBEDDING_COPY if (run / EMBEDDING_COPY).is_file() else Path(cfg.embedding or "")
-        codes = Embedder(mdata.find_embedding(run, emb_path))(ref.rotations).astype(np.float32)
+        stc_ref = cast(Clip, ref)  # STC-GAN always has a reference clip (checked above)
+        codes = Embedder(mdata.find_embedding(run, emb_path))(stc_ref.rotations).astype(np.float32)
     else:
         codes = np.zeros((n_frames, 20), np.float32)
     lab = vocab.index(label) if label in vocab else 0
     gen = torch.Generator().manual_seed(seed)
     with torch.no_grad():
-        z = sample_noise(n, n_frames, gen, cfg.noise)
+        z = sample_noise(n, n_frames, gen, settled(cfg.noise, "noise"))
         c = torch.from_numpy(codes)[None].expand(n, -1, -1)
         rot = g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
 
@@ -171,10 +175,14 @@ def generate(
     root = root_track(cfg.model, ref, n_frames)
     parents = [ref.seq_id] if ref is not None else []
     sha = sha256_file(ck_path)
-    clips, cleanup = [], []
+    clips: list[Clip] = []
+    cleanup: list[dict] = []
     for i in range(n):
         r, p = finish_clip(rot[i], root, foot_cleanup, cleanup, fps)
-        labels = {"label": ref.provenance.label if ref else None, "style": ref.provenance.style if ref else None}
+        labels: dict[str, Any] = {
+            "label": ref.provenance.label if ref else None,
+            "style": ref.provenance.style if ref else None,
+        }
         if cfg.model == "cgan":
             labels[field] = label
         prov = Provenance(
@@ -225,12 +233,12 @@ def generate(
         except (bvh.AdapterError, rigmap.RigError) as e:
             raise GenerationError(f"--rig {rig}: {e}") from None
         up = bvh.detect_up(bvh_kinematics.world(template)[0], rmap)
-    for i, c in enumerate(clips):
+    for i, clip in enumerate(clips):
         f = out / f"{stem}_{i:02d}.bvh"
-        if template is not None:
-            bvh_format.write(f, rig_export.to_bvh(c.rotations, c.root_position, template, up, fps=fps))
+        if template is not None and up is not None:  # both set together, from --rig
+            bvh_format.write(f, rig_export.to_bvh(clip.rotations, clip.root_position, template, up, fps=fps))
         else:
-            bvh_format.write(f, canonical_bvh.clip_to_bvh(c.rotations, c.root_position, fps=fps))
+            bvh_format.write(f, canonical_bvh.clip_to_bvh(clip.rotations, clip.root_position, fps=fps))
         files.append(str(f))
     gif = None
     if preview:
@@ -239,7 +247,7 @@ def generate(
         "model": cfg.model,
         "checkpoint": str(ck_path),
         "reference": None if ref is None else ref.seq_id,
-        "label": label if cfg.model == "cgan" else getattr(ref.provenance, field),
+        "label": label if cfg.model == "cgan" else getattr(cast(Clip, ref).provenance, field),  # STC: a reference
         "label_field": field,
         "seed": seed,
         "frames": n_frames,

@@ -52,8 +52,8 @@ def sample_noise(n: int, frames: int, gen: torch.Generator, mode: str = "smooth"
     "smooth" (the default) a slowly varying AR(1) path, neighbouring frames correlated SMOOTH_RHO;
     "clip" one draw repeated on every frame; "frame" a fresh draw per frame.  Per-frame draws can
     only add frame-to-frame variation, which D and L_ST both see as jitter, so G learns to ignore
-    them; one draw gives an LSTM fed a constant input nothing to move with (measured: README,
-    Training)."""
+    them; one draw gives an LSTM fed a constant input nothing to move with (measured:
+    docs/research-log.md#noise)."""
     if mode == "clip":
         return torch.randn(n, 1, dim, generator=gen).expand(-1, frames, -1).contiguous()
     if mode == "frame":
@@ -165,6 +165,8 @@ class STGCNBlock(nn.Module):
     """out = act(TCN(GCN(x)) + res(x)), TCN = norm -> act -> Conv(kt x 1, stride) -> norm -> dropout
     (yysijie/st-gcn `st_gcn` block, with GroupNorm and LeakyReLU; learnable edge importance)."""
 
+    A: torch.Tensor  # the adjacency buffer (register_buffer below)
+
     def __init__(self, cin: int, cout: int, A: torch.Tensor, kt: int = 5, stride: int = 1, dropout: float = 0.5):
         super().__init__()
         self.K = A.shape[0]
@@ -180,6 +182,7 @@ class STGCNBlock(nn.Module):
             nn.GroupNorm(groups, cout),
             nn.Dropout(dropout),
         )
+        self.res: nn.Module
         if cin == cout and stride == 1:
             self.res = nn.Identity()
         else:

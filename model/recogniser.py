@@ -1,4 +1,4 @@
-"""Action recogniser for evaluation (Action2Motion / ACTOR protocol, ALGORITHMS.md 8.2).
+"""Action recogniser for evaluation (Action2Motion / ACTOR protocol, docs/algorithms.md#generation-metrics).
 
 A small GRU classifier over hip-relative joint positions (T, 21, 3) of the canonical skeleton,
 trained on the real train split's labels.  Its penultimate activations (`features`, FEATURE_DIM)
@@ -102,6 +102,8 @@ def train_recogniser(
         history.append(acc)
         if acc >= best_acc:
             best_acc, best = acc, {k: v.detach().clone() for k, v in model.state_dict().items()}
+    if best is None:  # no epoch ran (every epoch's accuracy is >= 0 > the initial best_acc)
+        raise ValueError(f"epochs must be at least 1, not {epochs}")
     model.load_state_dict(best)
     model.eval()
     meta = {

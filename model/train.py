@@ -11,65 +11,45 @@ Losses
 * L_ST = lambda1 * phi(x, y~) + lambda2 * phi(y~_{t-1}, y~_t): phi = main-joint-weighted mean
   squared distance of hips-relative joint positions (FK, metres) plus that of their per-frame
   velocities, divided by the train split's pose spread (`data.pose_spread`, the mean squared
-  distance of a joint from the mean pose: 0.039 m^2 on Bandai-Namco set 2), so phi is unit-free
-  (about 1 for a generator that ignores its reference, 0 for a copy) and lambda in [0, 1] means
-  the same on any corpus.  The second term, between consecutive generated poses, is then
-  |dp|^2 + |dv|^2 (velocity and acceleration): it damps jitter; lambda2 < lambda1 keeps it from
-  freezing motion.  The paper's constant epsilon has no gradient and is left out.  For the C-GAN
-  there is no reference clip, so its lambda1 term is 0 (only smoothness).
-  Why the scale matters (measured on bandai_dataset-2, G-only vs GAN, val split): in metres the
-  conditioning term is ~0.17 against an adversarial term ~0.7-2 whose gradient grows 50-100x as
-  D sharpens, and G never learnt to follow its reference (val conditioning 0.25 after 30 epochs,
-  worse than the untrained 0.17, with clips at ~15% of the real joint speed); unit-free, with the
-  skip path below, val conditioning reaches 0.07 m^2 (1.8 in spread units) in 14 epochs with
-  as much motion as a G trained on L_ST alone (val smoothness 0.037 vs 0.038 m^2; real 0.097).
-  Defaults lambda1 = 1.0, lambda2 = 0.0, chosen on val by `choose_lambdas` on Bandai-Namco set 2
-  (README has the sweep; any lambda2 > 0 there damped the motion more than it helped).
-C-GAN baseline (`MODEL_DEFAULTS["cgan"]`): with STC-GAN's discriminator and optimisers it
-collapsed - near-static clips (0.08 m/s, real 0.29), label-blind (recogniser agreement 0.21), FID
-281 - because its only motion in training was G's dropout, gone when sampling, and D (SGD, label
-concatenated at the head) never separated its samples from real ones (0.42 vs 0.42).  Its own
-settings, each from 12-epoch pilots on Bandai-Namco set 2 (README has the table):
-* D takes the label by projection (networks.Discriminator) and trains with Adam 2e-4;
-  G has no dropout, so training and sampling draw the same clips.  This alone made it
-  label-aware (agreement 0.47, FID 97) but still static.
-* A diversity term: two noise draws for the same label should give clips as far apart as two
-  real clips with that label: ms_weight * relu(1 - |G(z1) - G(z2)| / ms_target), with
-  |.| the mean absolute difference of hips-relative joint positions and ms_target the train
-  split's same-label spread (`data.label_spread`, 0.061 m on Bandai-Namco set 2).  It is the
-  hinge form of mode seeking (Mao et al. 2019, "MSGAN"; DSGAN's clamp, Yang et al. 2019): it
-  stops pushing once samples are as diverse as the data, where MSGAN's unbounded ratio made
-  the clips move (FID 26) but drowned the label (agreement 0.18).
-STC-GAN keeps the paper's D settings: its reference conditioning already gives G motion to make.
+  distance of a joint from the mean pose), so phi is unit-free (about 1 for a generator that
+  ignores its reference, 0 for a copy) and lambda in [0, 1] means the same on any corpus
+  (why: docs/research-log.md#lst-scale).  The second term, between consecutive generated poses,
+  is then |dp|^2 + |dv|^2 (velocity and acceleration): it damps jitter.  The paper's constant
+  epsilon has no gradient and is left out.  For the C-GAN there is no reference clip, so its
+  lambda1 term is 0 (only smoothness).  Defaults lambda1 = 1.0, lambda2 = 0.0, chosen on val by
+  `choose_lambdas` (docs/research-log.md#lambda-sweep).
+* C-GAN only, a diversity term: ms_weight * relu(1 - |G(z1) - G(z2)| / ms_target) for two noise
+  draws with one label, |.| the mean absolute difference of hips-relative joint positions and
+  ms_target the train split's same-label spread (`data.label_spread`): the hinge form of mode
+  seeking (Mao et al. 2019, "MSGAN"; DSGAN's clamp, Yang et al. 2019); it stops pushing once the
+  samples are as diverse as the data.
 Main joints: per-clip weights from OUT/main_joints/main_joints.arrow (ST-NBNN; an augmented clip
 takes its first parent's), blended with `main_joint_mix` = 0.25 of equal weights so the rest of the
 body is not left to the adversarial term alone; without that file every joint weighs the same
 (logged).
 
-Optimisers (paper: D SGD lr 0.01 decayed 10% every 10 epochs; G Adam lr 0.1, momentum 0.9,
-decaying linearly).  D follows the paper's lr and decay; SGD momentum 0.9 as in ST-GCN's own
-training (yysijie/st-gcn, processor/recognition.py) since the paper names none, and plain SGD
-(momentum 0) left D unable to tell real from fake at all in the first epochs (d_real = d_fake =
-0.40 after 69 steps).  Dropout: 0.5 in G as in the paper; in D (16-32 channels, 9 blocks) 0.5
-after every block kept D from learning even the synthetic negatives (D alone, real vs negatives,
-40 steps of 32 clips on bandai_dataset-2: mean scores 0.495 vs 0.490 with 0.5, 0.559 vs 0.463
-with 0), so D's default is 0.1 (`d_dropout`).  G: Adam(lr 0.1, beta1 0.9) was tried and trains badly (`G_PAPER_NOTE`); the
-default is
-Adam(lr 1e-3, betas (0.5, 0.999)), decaying linearly to
-`g_lr_end` x lr over `lr_decay_epochs` epochs (a fixed horizon, not the run's length, so a run
-resumed with more epochs follows the same schedule as one run straight).  DCGAN's 2e-4 was the
-first default: with ~700 steps in a 30-epoch run G stayed on its initial plateau (L_ST alone:
-val conditioning 0.087 m^2 after 2,700 steps at 2e-4, 0.019 at 1e-3).
+Per-model settings (`MODEL_DEFAULTS`): STC-GAN keeps the paper's D (SGD, condition concatenated)
+and G dropout 0.5; the C-GAN's D takes the label by projection (networks.Discriminator) and trains
+with Adam 2e-4, its G has no dropout, and it adds the diversity term
+(docs/research-log.md#cgan-settings).
+Optimisers: D SGD lr 0.01 decayed 10% every 10 epochs (the paper's), momentum 0.9 (ST-GCN's; the
+paper names none), D dropout 0.1 (`d_dropout`) (docs/research-log.md#optimisers).  G Adam lr 1e-3,
+betas (0.5, 0.999), decaying linearly to `g_lr_end` x lr over `lr_decay_epochs` epochs (a fixed
+horizon, not the run's length, so a run resumed with more epochs follows the same schedule as one
+run straight); the paper's Adam lr 0.1 does not train (docs/research-log.md#optimisers; why 1e-3:
+docs/research-log.md#g-learning-rate).
 Generator skip path (`g_skip`, networks.Generator): the per-frame [condition | noise] also goes
-straight to the output layer beside the BiLSTM's features.  Through the LSTMs alone G sat ~250
-steps on a plateau before using its condition at all (G-only val conditioning 0.16 m^2 at step
-200 without the skip, 0.078 with it).
+straight to the output layer beside the BiLSTM's features (docs/research-log.md#generator-skip-path).
 
 Determinism: one seed fixes the initialisation, the window crops (seeded by epoch and clip), the
 sampler order (DistributedSampler seeded, also with one process) and the noise (a dedicated
 torch.Generator).  Checkpoints hold the RNG states as tensors, so a resumed run continues
-bit-identically on CPU.  Checkpoints are plain (tensors, numbers, strings, lists, dicts) and load
-with torch.load(weights_only=True).
+bit-identically on CPU.
+
+Checkpoints: RUN/checkpoints/epoch_NNNN.pt and RUN/last.pt, a dict with `format` =
+CHECKPOINT_FORMAT, epoch, step, config, vocab, main_joints, fps, G and D state dicts, optimiser
+and scheduler states, RNG states and seconds.  They are plain (tensors, numbers, strings, lists,
+dicts) and load with torch.load(weights_only=True).
 
 DDP: under torchrun (WORLD_SIZE > 1) the process group is initialised (gloo on CPU, nccl on CUDA),
 each rank reads its own part through DistributedSampler, G and D are DDP-wrapped (D is called once
@@ -90,6 +70,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import torch
@@ -110,14 +91,6 @@ METRICS = "metrics.csv"
 VAL_METRICS = "val.csv"
 CURVES = "loss_curves.png"
 EMBEDDING_COPY = "pose_embedding.onnx"
-G_PAPER_NOTE = (
-    "Measured on bandai_dataset-2 (751 train clips, batch 32, 69 steps, same seed, D then plain SGD "
-    "with dropout 0.5): Adam(lr=0.1, "
-    "beta1=0.9) for G makes the output layer's weights grow ~80x (max |w| 2.6 vs 0.032), the "
-    "smoothness term jumps 15x within 10 steps (jitter), and in eval mode the generated clips are "
-    "nearly frozen (val smoothness 2e-6 m^2 vs 2e-4, i.e. ~100x less motion) and further from the "
-    "reference (val conditioning 0.066 vs 0.056); lr 2e-4 with beta1 0.5 trains steadily."
-)
 METRIC_FIELDS = [
     "step",
     "epoch",
@@ -155,10 +128,10 @@ class TrainConfig:
     noise: str | None = None  # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
     d_channels: int = 16  # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
     dropout: float | None = None  # G (paper: 0.5 in G and D); None: MODEL_DEFAULTS
-    d_dropout: float = 0.1  # D: see the module docstring (0.5 kept D from learning)
+    d_dropout: float = 0.1  # D: docs/research-log.md#optimisers (0.5 kept D from learning)
     kt: int = 5
     lambda1: float = 1.0
-    lambda2: float = 0.0  # chosen on val (README: lambda sweep)
+    lambda2: float = 0.0  # chosen on val (docs/research-log.md#lambda-sweep)
     g_lr: float = 1e-3
     g_beta1: float = 0.5
     g_beta2: float = 0.999
@@ -193,11 +166,11 @@ class TrainConfig:
 
 
 # "smooth" (a slowly varying AR(1) path) for both models: the best of the three noise modes in
-# 12-epoch pilots on Bandai-Namco set 2 (README, Training).
+# 12-epoch pilots on Bandai-Namco set 2 (docs/research-log.md#noise).
 DEFAULT_NOISE = "smooth"
 
-# Settings that differ between the two models (a None in TrainConfig takes these; README,
-# Training: C-GAN baseline).  STC-GAN keeps the paper's discriminator (SGD 0.01) and G dropout.
+# Settings that differ between the two models (a None in TrainConfig takes these;
+# docs/research-log.md#cgan-settings).  STC-GAN keeps the paper's discriminator (SGD 0.01) and G dropout.
 MODEL_DEFAULTS = {
     "stc": {"dropout": 0.5, "d_lr": 0.01, "d_optim": "sgd", "d_cond": "concat", "ms_weight": 0.0},
     "cgan": {"dropout": 0.0, "d_lr": 2e-4, "d_optim": "adam", "d_cond": "projection", "ms_weight": 1.0},
@@ -324,7 +297,7 @@ def settle_config(cfg: TrainConfig, pose_spread: float, label_spread: float = 0.
     for k, v in MODEL_DEFAULTS[cfg.model].items():
         if getattr(cfg, k) is None:
             setattr(cfg, k, v)
-    if cfg.ms_weight > 0 and cfg.ms_target <= 0:
+    if settled(cfg.ms_weight, "ms_weight") > 0 and cfg.ms_target <= 0:
         if label_spread > 0:
             cfg.ms_target = float(label_spread)
         else:  # no label with two clips: nothing says how far apart two samples should be
@@ -333,9 +306,19 @@ def settle_config(cfg: TrainConfig, pose_spread: float, label_spread: float = 0.
     return cfg
 
 
+_T = TypeVar("_T")
+
+
+def settled(value: _T | None, name: str) -> _T:
+    # a setting that settle_config fills (None before), with _require_settled's error where it is unset
+    if value is None:
+        raise ValueError(f"config not settled ({name} unset): call settle_config(cfg, pose_spread, label_spread) first")
+    return value
+
+
 def _require_settled(cfg: TrainConfig) -> None:
     missing = [k for k in ("noise", *MODEL_DEFAULTS[cfg.model]) if getattr(cfg, k) is None]
-    if not missing and cfg.ms_weight > 0 and cfg.ms_target <= 0:
+    if not missing and settled(cfg.ms_weight, "ms_weight") > 0 and cfg.ms_target <= 0:
         missing = ["ms_target"]
     if missing or cfg.phi_scale <= 0:
         raise ValueError(
@@ -347,9 +330,14 @@ def _require_settled(cfg: TrainConfig) -> None:
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
     _require_settled(cfg)
     torch.manual_seed(cfg.seed)
-    g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=cfg.dropout, skip=cfg.g_skip)
+    g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=settled(cfg.dropout, "dropout"), skip=cfg.g_skip)
     d = Discriminator(
-        cfg.model, n_labels, channels=cfg.d_channels, dropout=cfg.d_dropout, kt=cfg.kt, cond_mode=cfg.d_cond
+        cfg.model,
+        n_labels,
+        channels=cfg.d_channels,
+        dropout=cfg.d_dropout,
+        kt=cfg.kt,
+        cond_mode=settled(cfg.d_cond, "d_cond"),
     )
     return g, d
 
@@ -357,10 +345,11 @@ def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discrimi
 def build_optimisers(cfg: TrainConfig, g: torch.nn.Module, d: torch.nn.Module):
     _require_settled(cfg)
     opt_g = torch.optim.Adam(g.parameters(), lr=cfg.g_lr, betas=(cfg.g_beta1, cfg.g_beta2))
+    opt_d: torch.optim.Optimizer
     if cfg.d_optim == "adam":
-        opt_d = torch.optim.Adam(d.parameters(), lr=cfg.d_lr, betas=(cfg.g_beta1, cfg.g_beta2))
+        opt_d = torch.optim.Adam(d.parameters(), lr=settled(cfg.d_lr, "d_lr"), betas=(cfg.g_beta1, cfg.g_beta2))
     else:
-        opt_d = torch.optim.SGD(d.parameters(), lr=cfg.d_lr, momentum=cfg.d_momentum)
+        opt_d = torch.optim.SGD(d.parameters(), lr=settled(cfg.d_lr, "d_lr"), momentum=cfg.d_momentum)
     sched_g = torch.optim.lr_scheduler.LinearLR(
         opt_g, start_factor=1.0, end_factor=cfg.g_lr_end, total_iters=max(1, cfg.lr_decay_epochs)
     )
@@ -463,7 +452,8 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     rot, codes, labels, mask, w = batch["rotations"], batch["codes"], batch["label"], batch["mask"], batch["weights"]
     B, T = rot.shape[:2]
     device = rot.device
-    z = sample_noise(B, T, gen, cfg.noise).to(device)
+    noise = settled(cfg.noise, "noise")
+    z = sample_noise(B, T, gen, noise).to(device)
     fake = hold_last(g(codes, labels, z), mask)
 
     # --- D: one call on [real | fake | negatives] (DDP needs one forward per backward)
@@ -493,12 +483,13 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     st, st_c, st_s = st_loss(forward_kinematics(rot), fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale)
     loss_g = adv + st
     ms = fake.new_zeros(())
-    if cfg.ms_weight > 0:  # diversity: two noises for one condition should give two clips
-        z2 = sample_noise(B, T, gen, cfg.noise).to(device)
+    ms_weight = settled(cfg.ms_weight, "ms_weight")
+    if ms_weight > 0:  # diversity: two noises for one condition should give two clips
+        z2 = sample_noise(B, T, gen, noise).to(device)
         fake2 = hold_last(g(codes, labels, z2), mask)
         dy = (fake_pos - forward_kinematics(fake2)).abs().mean()
         ms = F.relu(1.0 - dy / cfg.ms_target)
-        loss_g = loss_g + cfg.ms_weight * ms
+        loss_g = loss_g + ms_weight * ms
     opt_g.zero_grad(set_to_none=True)
     loss_g.backward()
     opt_g.step()
@@ -538,7 +529,7 @@ def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int 
     for batch in DataLoader(ds, batch_size=cfg.batch_size, shuffle=False):
         b = _batch_to(batch, device)
         B, T = b["rotations"].shape[:2]
-        z = sample_noise(B, T, gen, cfg.noise).to(device)
+        z = sample_noise(B, T, gen, settled(cfg.noise, "noise")).to(device)
         fake = hold_last(g_mod(b["codes"], b["label"], z), b["mask"])
         real_pos = forward_kinematics(b["rotations"])
         _, c, s = st_loss(real_pos, forward_kinematics(fake), b["weights"], b["mask"], 1.0, 1.0, cfg.phi_scale)
@@ -626,6 +617,8 @@ def train(
             time.time() - t_load,
         )
 
+    g: torch.nn.Module  # a Generator and a Discriminator, wrapped in DDP below when distributed
+    d: torch.nn.Module
     g, d = build_networks(cfg, len(td.vocab))
     g.to(dev), d.to(dev)
     opt_g, opt_d, sched_g, sched_d = build_optimisers(cfg, g, d)
@@ -649,7 +642,9 @@ def train(
         g, d = DDP(g, device_ids=ids), DDP(d, device_ids=ids)
     train_ds = mdata.WindowDataset(td.train, cfg.frames, seed=cfg.seed)
     neg_ds = mdata.WindowDataset(td.negatives, cfg.frames, seed=cfg.seed + 1)
-    sampler = DistributedSampler(train_ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg.seed)
+    sampler: DistributedSampler[int] = DistributedSampler(
+        train_ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg.seed
+    )
     per_rank = math.ceil(len(train_ds) / dist.world)
     loader = DataLoader(
         train_ds, batch_size=cfg.batch_size, sampler=sampler, drop_last=per_rank >= cfg.batch_size

@@ -19,8 +19,11 @@ CANONICAL_CHANNELS = ["zrotation", "xrotation", "yrotation"]
 
 def canonical_hierarchy() -> tuple[list[str], list[int], np.ndarray, list[bool]]:
     """The canonical skeleton as BVH nodes (joints and their End Sites), parents first."""
-    names, parents, offsets, is_end = [], [], [], []
-    index = {}
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[np.ndarray] = []
+    is_end: list[bool] = []
+    index: dict[int, int] = {}
 
     def add(j, parent_node):
         index[j] = len(names)

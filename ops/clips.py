@@ -102,13 +102,16 @@ def _resampled(
     and filtering every point at once peaked at 3.7x the take's points (330 MB on a 93 MB BVH).
     Each column is filtered and interpolated on its own, so the grouping changes no value."""
     per = max(1, RESAMPLE_VALUES // (3 * len(times)))
-    new_t, parts = None, []
+    new_t: np.ndarray | None = None
+    parts: list[np.ndarray] = []
     for k in range(0, len(names), per):
         stack = np.stack(
             [fill_gaps(np.asarray(take.points[n], dtype=np.float64), times) for n in names[k : k + per]], axis=1
         )
         new_t, pts = resample.resample(stack, times, take.source_fps, fps)
         parts.append(pts)
+    if new_t is None:  # no names: nothing to resample
+        raise ValueError("no points to resample")
     return new_t, parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 

@@ -41,7 +41,7 @@ COCO18: tuple[str, ...] = (
 )
 N_KP = len(COCO18)
 KP = {n: i for i, n in enumerate(COCO18)}
-# BODY_25 index of each COCO-18 point (FORMATS.md 5.1 / 5.2: same order except MidHip at 8).
+# BODY_25 index of each COCO-18 point (docs/formats.md#body25-to-coco18: same order except MidHip at 8).
 BODY25_TO_COCO18 = (0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
 
 # COCO-18 points that are canonical joints.

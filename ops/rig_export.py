@@ -119,7 +119,8 @@ def to_bvh(rotations: np.ndarray, root_position: np.ndarray, template, up_to_y: 
 
     local, root_pos = retarget_to_rig(rotations, root_position, template, up_to_y)
     T = len(rotations)
-    cols, channels = [], []
+    cols: list[np.ndarray] = []
+    channels: list[list[str]] = []
     for i, chs in enumerate(template.channels):
         if template.is_end[i]:
             channels.append([])

@@ -37,6 +37,7 @@ import re
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
+from typing import overload
 
 import numpy as np
 import pyarrow as pa
@@ -148,6 +149,10 @@ def balance(sizes: np.ndarray) -> dict:
 _SIDE = re.compile(r"(?<![a-z])(left|right)(?![a-z])", re.IGNORECASE)
 
 
+@overload
+def swap_sides(s: str) -> str: ...
+@overload
+def swap_sides(s: None) -> None: ...
 def swap_sides(s: str | None) -> str | None:
     """'raise left hand' -> 'raise right hand' (case kept), for mirrored clips."""
     if s is None:

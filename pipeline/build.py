@@ -206,12 +206,12 @@ def _plan_part(out: Path, part: str, clips: int) -> pa.Table:
 
 def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> pa.Table:
     """An input's cached clips, checked to be that input's (every row names its content hash)."""
-    with pq.ParquetFile(out / PARTS / f"{r.part}{PART_SUFFIX}") as pf:  # no dataset layer (pandas)
+    part = out / PARTS / f"{r.part}{PART_SUFFIX}"
+    with pq.ParquetFile(part) as pf:  # no dataset layer (pandas)
         t = pf.read(columns=columns)
     if t.num_rows != r.clips or set(t.column("source_sha256").to_pylist()) - {r.sha256}:
         raise RuntimeError(
-            f"{out / PARTS / r.part}{PART_SUFFIX}: does not hold the clips its record says "
-            f"({r.path}); remove {out / PARTS} and rebuild"
+            f"{part}: does not hold the clips its record says ({r.path}); remove {out / PARTS} and rebuild"
         )
     return t
 

@@ -7,6 +7,7 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 
 from animgan.core.files import atomic_write_text
 from animgan.schemas import manifest as mf
@@ -24,9 +25,9 @@ def _hours(frames: int, fps: float = 5.0) -> str:
     return f"{frames / fps / 3600:.3f}"
 
 
-def _stage_tables(out: Path) -> dict[str, object]:
+def _stage_tables(out: Path) -> dict[str, pa.Table | mf.ManifestError]:
     """Shard sets written by later stages (augmented, negatives), if present."""
-    found = {}
+    found: dict[str, pa.Table | mf.ManifestError] = {}
     for name in ("augmented", "negatives"):
         folder = out / name
         if (folder / mf.MANIFEST).is_file():

@@ -146,7 +146,9 @@ def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path], li
     reason; a folder's other files (READMEs, description tables beside the takes) are only
     listed as ignored.  Symlinked subfolders are followed (each real folder once).  Nothing that
     is not a regular file is ever opened: opening a FIFO would block the build."""
-    found, ignored, bad = [], [], []
+    found: list[Path] = []
+    ignored: list[Path] = []
+    bad: list[InputResult] = []
     for p in paths:
         p = Path(p)
         try:

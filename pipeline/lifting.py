@@ -222,7 +222,8 @@ def make_samples(
     cams = random_cameras(hips, rng)
     kp3 = data.coco[data.index]  # (F, W, 18, 3)
     uv = cams.project(kp3)
-    n, w = uv.shape[:2]
+    n: int = uv.shape[0]
+    w: int = uv.shape[1]
     conf = np.ones((n, w, N_KP))
     if noise:
         hip_uv = 0.5 * (uv[:, :, HIP_L] + uv[:, :, HIP_R])

@@ -1,6 +1,6 @@
 """Main-joint detection with ST-NBNN (Weng, Weng & Yuan, CVPR 2017), as the STC-GAN paper asks.
 
-Follows ALGORITHMS.md section 7.2 and the authors' demo (`calx-git/ST-NBNN-demo`: `NBNN/nbnn.cpp`,
+Follows docs/algorithms.md#st-nbnn and the authors' demo (`calx-git/ST-NBNN-demo`: `NBNN/nbnn.cpp`,
 `ST-NBNN/stm_train.m`, `learn_weight.m`, `learn_weightT.m`, `get_xv.m`, `get_ux.m`):
 
 1. Per frame, hips-relative joint positions (FK of the canonical clip minus joint 0).
@@ -15,9 +15,10 @@ Follows ALGORITHMS.md section 7.2 and the authors' demo (`calx-git/ST-NBNN-demo`
    (demo: one round): v = 1 -> linear SVM for u (liblinear `-s 2`, C = 1, positive weight 10;
    scikit-learn's LinearSVC(dual=False) is that same liblinear primal solver) -> v from the
    squared-hinge QP with v >= 0, sum v = N (scipy SLSQP instead of CVX).
-7. Joint weights of class c (ALGORITHMS.md marks the aggregation UNVERIFIED; see
-   `joint_importance`): how much each joint's distance-dependent share of the learned score
-   separates the class's training clips from the others', clipped at 0, normalised to sum 1.
+7. Joint weights of class c (the sources leave the aggregation open:
+   docs/algorithms.md#st-nbnn-unverified; see `joint_importance`): how much each joint's
+   distance-dependent share of the learned score separates the class's training clips from the
+   others', clipped at 0, normalised to sum 1.
 
 Choices where the sources are silent (each documented where made): clips shorter than L frames are
 padded by holding their last frame (nbnn.cpp's `virNumFrame` padding); the demo's liblinear runs
@@ -117,7 +118,7 @@ class Model:
 
 def hips_relative_positions(clip: Clip) -> np.ndarray:
     """(T, 21, 3) joint positions from forward kinematics, minus the hips of the same frame
-    (ALGORITHMS 7.2 step 1).  The clip is already facing +Z at frame 0."""
+    (docs/algorithms.md#st-nbnn-steps, step 1).  The clip is already facing +Z at frame 0."""
     p = forward_kinematics(clip.rotations, clip.root_position)
     return p - p[:, :1]
 
@@ -154,7 +155,7 @@ def snippets(p: np.ndarray, snippet_len: int, starts: np.ndarray | None = None) 
 
 
 def stage_starts(n_frames: int, snippet_len: int, n_stages: int) -> np.ndarray:
-    """First frames of the N temporal stages: floor(k (F - L) / (N - 1)) (ALGORITHMS 7.2 step 3)."""
+    """First frames of the N temporal stages: floor(k (F - L) / (N - 1)) (docs/algorithms.md#st-nbnn-steps, step 3)."""
     span = max(n_frames, snippet_len) - snippet_len
     k = np.arange(n_stages)
     return np.floor(k * span / max(n_stages - 1, 1)).astype(np.int64)
@@ -300,8 +301,8 @@ def joint_contributions(x: np.ndarray, u: np.ndarray, v: np.ndarray, snippet_len
 def joint_importance(contrib: np.ndarray, positive: np.ndarray) -> np.ndarray:
     """(21,) joint weights of one class from its training samples' joint contributions.
 
-    ALGORITHMS 7.2 step 7 leaves the aggregation open (UNVERIFIED).  Summing u over a joint's
-    dimensions does not work: X~ = m - X, and where X is ~0 (joints near the hips) X~ is ~m, a
+    The sources leave step 7's aggregation open (docs/algorithms.md#st-nbnn-unverified).  Summing
+    u over a joint's dimensions does not work: X~ = m - X, and where X is ~0 (joints near the hips) X~ is ~m, a
     per-sample constant that the bias-free SVM uses as an intercept, so those joints get large
     weights that say nothing about them.  Choice: weight of joint j = how much its distance-dependent
     part of the score separates the class from the rest, mean over the class's training samples
@@ -451,13 +452,13 @@ def training_set(
 ) -> tuple[list[Clip], list[str], list[str]]:
     """The labelled clips of `splits`, less classes whose clips come from fewer than two takes
     (leave-one-take-out needs another take of the class): (clips, labels, dropped classes)."""
-    train = [c for c in clips if c.split in splits and _label(c, label_field) is not None]
+    labelled = [(c, lb) for c in clips if c.split in splits and (lb := _label(c, label_field)) is not None]
     takes: dict[str, set[str]] = {}
-    for c in train:
-        takes.setdefault(_label(c, label_field), set()).add(take_key(c))
+    for c, lb in labelled:
+        takes.setdefault(lb, set()).add(take_key(c))
     keep = {lb for lb, t in takes.items() if len(t) >= 2}
-    train = [c for c in train if _label(c, label_field) in keep]
-    return train, [_label(c, label_field) for c in train], sorted(set(takes) - keep)
+    train = [(c, lb) for c, lb in labelled if lb in keep]
+    return [c for c, _ in train], [lb for _, lb in train], sorted(set(takes) - keep)
 
 
 def _compare(

@@ -69,7 +69,9 @@ def negatives(
         return []
     n = int(round(fraction * len(pool))) if count is None else int(count)
     rng = np.random.default_rng(seed)
-    picks = np.concatenate([rng.permutation(len(pool)) for _ in range(-(-n // len(pool)))])[:n] if n else []
+    picks: np.ndarray | list[int] = (
+        np.concatenate([rng.permutation(len(pool)) for _ in range(-(-n // len(pool)))])[:n] if n else []
+    )
     out = []
     for i, p in enumerate(picks):
         parent = pool[int(p)]

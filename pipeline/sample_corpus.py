@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -204,11 +205,11 @@ def motions(seed: int = 0, per_action: int = 3) -> list[SampleMotion]:
     return out
 
 
-def writers() -> dict[str, object]:
+def writers() -> dict[str, Callable[..., list[Path]]]:
     """format name -> write_sample function, from every adapter module that has one."""
     import animgan.adapters as pkg
 
-    found = {}
+    found: dict[str, Callable[..., list[Path]]] = {}
     for m in pkgutil.iter_modules(pkg.__path__):
         mod = importlib.import_module(f"animgan.adapters.{m.name}")
         fn = getattr(mod, "write_sample", None)

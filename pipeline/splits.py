@@ -23,6 +23,7 @@ import hashlib
 import json
 import re
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -114,23 +115,23 @@ class _Groups:
             self.parent[max(ra, rb)] = min(ra, rb)
 
 
-def assign(takes: list[Take], duplicate_pairs: list[tuple[int, int]] = ()) -> tuple[list[str], dict]:
+def assign(takes: list[Take], duplicate_pairs: Sequence[tuple[int, int]] = ()) -> tuple[list[str], dict]:
     """The split of every row, and a summary (groups, clips per split, official splits used)."""
-    g = _Groups(len(takes))
+    uf = _Groups(len(takes))
     first: dict[str, int] = {}
     for i, t in enumerate(takes):
         for key in (t.take, t.subject):
             if key is None:
                 continue
             if key in first:
-                g.union(first[key], i)
+                uf.union(first[key], i)
             else:
                 first[key] = i
     for a, b in duplicate_pairs:
-        g.union(a, b)
+        uf.union(a, b)
     members: dict[int, list[int]] = {}
     for i in range(len(takes)):
-        members.setdefault(g.find(i), []).append(i)
+        members.setdefault(uf.find(i), []).append(i)
     split = [""] * len(takes)
     u: dict[int, float] = {}
     group_split: dict[int, str] = {}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -220,7 +221,7 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
         {"stage": "negatives", "key": key, **_rate_of(out)},
         fps=mf.rate(mf.load(out))[0],
     )
-    ops: dict[str, int] = {}
+    ops: dict[str | None, int] = {}
     for c in new:
         ops[c.operator] = ops.get(c.operator, 0) + 1
     rec = {"key": key, "clips": m["totals"]["clips"], "report": {"operators": ops}}
@@ -272,7 +273,7 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     return rec
 
 
-STAGES: list[tuple[str, object]] = [
+STAGES: list[tuple[str, Callable[[Path, StageSettings, bool], dict]]] = [
     ("embedding", embedding_stage),
     ("augment", augment_stage),
     ("negatives", negatives_stage),

@@ -71,14 +71,15 @@ def _shape_problem(m: dict) -> str | None:
     return None
 
 
-def _positive(value, kind: type, default):
+def _positive(value, kind: type[float] | tuple[type[float], ...], default):
     return value if isinstance(value, kind) and not isinstance(value, bool) and value > 0 else default
 
 
 def rate(manifest: dict) -> tuple[float, int]:
     """(fps, max_frames) the data set was built with: its settings, as validator, trainer,
     evaluation and export read them (the method's 5 fps and 300 frames when not recorded)."""
-    settings = manifest.get("settings") if isinstance(manifest.get("settings"), dict) else {}
+    recorded = manifest.get("settings")
+    settings: dict = recorded if isinstance(recorded, dict) else {}
     fps = _positive(settings.get("fps"), (int, float), None)
     if fps is None and isinstance(manifest.get("skeleton"), dict):
         fps = _positive(manifest["skeleton"].get("fps"), (int, float), None)
