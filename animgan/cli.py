@@ -434,7 +434,7 @@ def parser() -> argparse.ArgumentParser:
 PASSTHROUGH = {
     "train": ("animgan.model.train", "train_main", "train STC-GAN or the C-GAN baseline on built shards"),
     "choose-lambdas": (
-        "animgan.model.train",
+        "animgan.model.sweep",
         "choose_lambdas_main",
         "choose STC-GAN's lambda1/lambda2 on the val split (short runs over a grid)",
     ),

@@ -139,7 +139,7 @@ def _loader(out: Path, seed: int = 0):
     from torch.utils.data import DataLoader
 
     from animgan.model import data as mdata
-    from animgan.model.train import TrainConfig
+    from animgan.model.config import TrainConfig
     from animgan.schemas import manifest as mf
 
     cfg = TrainConfig(model="cgan", seed=seed)

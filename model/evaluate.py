@@ -37,158 +37,37 @@ from typing import cast
 
 import numpy as np
 import torch
-from scipy import linalg
 
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip
 from animgan.model import recogniser as rec
 from animgan.model.data import LABEL_FIELDS
-from animgan.ops import contacts, kinematics
+from animgan.model.metrics import (
+    FPS,
+    add_rotation_noise,
+    bone_length_error,
+    diversity,
+    dtw,
+    fid,
+    foot_contact,
+    foot_skating,
+    interval,
+    jitter,
+    mean_speed,
+    multimodality,
+)
+from animgan.model.report import markdown_report, plot_clips, plot_metrics, verdict
+from animgan.ops import kinematics
 
 log = logging.getLogger(__name__)
 
-FPS = 5.0  # the default rate; evaluate() uses the data set's
-FOOT_JOINTS = (sk.INDEX["LeftFoot"], sk.INDEX["RightFoot"], sk.INDEX["LeftToeBase"], sk.INDEX["RightToeBase"])
-CONTACT_MARGIN_M = contacts.CONTACT_HEIGHT_M  # a foot joint within 5 cm of its rest height is "on the ground"
 CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
 
 
 # ------------------------------------------------------------------------------- feature metrics
-def fid(a: np.ndarray, b: np.ndarray, eps: float = 1e-6) -> float:
-    """Frechet distance of Gaussians fitted to feature sets a (N, D) and b (M, D):
-    ||mu_a - mu_b||^2 + Tr(S_a + S_b - 2 (S_a S_b)^(1/2)), S = np.cov(rowvar=False).
-    As pytorch-fid / the FID reference code do: when the product's square root is not finite, or
-    its diagonal has an imaginary part above 1e-3 (singular covariances: fewer samples than
-    feature dimensions), eps * I is added to both covariances; what imaginary part is left is
-    numerical and dropped.  A set smaller than D gives a rank-deficient covariance: the value is
-    defined but unreliable (the report says so)."""
-    mu_a, mu_b = a.mean(0), b.mean(0)
-    s_a, s_b = np.atleast_2d(np.cov(a, rowvar=False)), np.atleast_2d(np.cov(b, rowvar=False))
-
-    def root(off: float) -> np.ndarray:
-        eye = np.eye(len(s_a)) * off
-        return linalg.sqrtm((s_a + eye) @ (s_b + eye))
-
-    def bad(m: np.ndarray) -> bool:
-        return not np.isfinite(m).all() or (np.iscomplexobj(m) and np.abs(np.diagonal(m).imag).max() > 1e-3)
-
-    covmean = root(0.0)
-    if bad(covmean):
-        covmean = root(eps)
-    if bad(covmean):
-        raise ValueError(f"FID: no finite square root of the covariance product even with eps = {eps:g}")
-    covmean = covmean.real
-    d = mu_a - mu_b
-    return float(d @ d + np.trace(s_a) + np.trace(s_b) - 2.0 * np.trace(covmean))
-
-
-def diversity(feats: np.ndarray, rng: np.random.Generator, n_pairs: int = 200) -> float:
-    """Div = (1/S_d) sum_i ||v_{a_i} - v_{b_i}||_2, a, b drawn uniformly with replacement over all
-    motions, S_d = min(n_pairs, N) (fewer pairs for a small set)."""
-    n = len(feats)
-    if n < 2:
-        return float("nan")
-    s = min(n_pairs, n)
-    a, b = rng.integers(0, n, s), rng.integers(0, n, s)
-    return float(np.linalg.norm(feats[a] - feats[b], axis=1).mean())
-
-
-def multimodality(feats: np.ndarray, labels: np.ndarray, rng: np.random.Generator, n_pairs: int = 20) -> float:
-    """MM = (1/(C S_l)) sum_c sum_i ||v_{c,a_i} - v_{c,b_i}||_2 with S_l = n_pairs pairs drawn with
-    replacement within each class c (a = b possible); classes with fewer than 2 motions are left out."""
-    labels = np.asarray(labels)
-    dists = []
-    for c in np.unique(labels):
-        idx = np.flatnonzero(labels == c)
-        if len(idx) < 2:
-            continue
-        a, b = rng.choice(idx, n_pairs), rng.choice(idx, n_pairs)
-        dists.append(np.linalg.norm(feats[a] - feats[b], axis=1))
-    return float(np.concatenate(dists).mean()) if dists else float("nan")
-
-
-def interval(values) -> dict:
-    """Mean with a 95% normal interval over repeats: mean +- 1.96 std(ddof=1) / sqrt(n)."""
-    v = np.asarray([x for x in values if np.isfinite(x)], dtype=np.float64)
-    if len(v) == 0:
-        return {"mean": None, "lo": None, "hi": None, "n": 0}
-    half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-    return {"mean": float(v.mean()), "lo": float(v.mean() - half), "hi": float(v.mean() + half), "n": int(len(v))}
 
 
 # ----------------------------------------------------------------------------- kinematic metrics
-def dtw(a: np.ndarray, b: np.ndarray) -> float:
-    """Dynamic time warping between trajectories a (Ta, J, 3) and b (Tb, J, 3) (or (T, D)):
-    frame cost = mean over joints of the Euclidean distance; steps (1,0), (0,1), (1,1); the total
-    cost is divided by max(Ta, Tb), so it reads as metres per frame.  Vectorised over anti-diagonals."""
-    a = np.asarray(a, np.float64).reshape(len(a), -1, np.shape(a)[-1])
-    b = np.asarray(b, np.float64).reshape(len(b), -1, np.shape(b)[-1])
-    cost = np.linalg.norm(a[:, None] - b[None], axis=-1).mean(-1)  # (Ta, Tb)
-    ta, tb = cost.shape
-    acc = np.full((ta + 1, tb + 1), np.inf)
-    acc[0, 0] = 0.0
-    for d in range(2, ta + tb + 1):
-        i = np.arange(max(1, d - tb), min(ta, d - 1) + 1)
-        j = d - i
-        acc[i, j] = cost[i - 1, j - 1] + np.minimum(np.minimum(acc[i - 1, j - 1], acc[i - 1, j]), acc[i, j - 1])
-    return float(acc[ta, tb] / max(ta, tb))
-
-
-def mean_speed(hiprel: np.ndarray, fps: float = FPS) -> float:
-    """Mean joint speed (m/s) of hip-relative positions (T, J, 3): ||p_{t+1} - p_t|| * fps."""
-    if len(hiprel) < 2:
-        return float("nan")
-    return float(np.linalg.norm(np.diff(hiprel, axis=0), axis=-1).mean() * fps)
-
-
-def jitter(pos: np.ndarray, fps: float = FPS) -> float:
-    """Mean jerk magnitude (m/s^3): ||third difference of world positions|| * fps^3, averaged
-    over frames and joints (needs >= 4 frames)."""
-    if len(pos) < 4:
-        return float("nan")
-    return float(np.linalg.norm(np.diff(pos, n=3, axis=0), axis=-1).mean() * fps**3)
-
-
-_REST_HEIGHT = kinematics.forward_kinematics(
-    np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.N_JOINTS, 1)), np.array([[0.0, sk.OFFSETS[0, 1], 0.0]])
-)[0, :, 1]
-
-
-def foot_contact(pos: np.ndarray) -> float:
-    """Fraction of (frame, ankle/toe joint) samples within CONTACT_MARGIN_M of the joint's rest height."""
-    f = pos[:, FOOT_JOINTS]
-    return float((f[..., 1] < (_REST_HEIGHT[list(FOOT_JOINTS)] + CONTACT_MARGIN_M)).mean())
-
-
-def foot_skating(pos: np.ndarray, fps: float = FPS) -> float:
-    """Mean horizontal speed (m/s) of the ankle and toe joints over frame pairs where the joint is
-    within CONTACT_MARGIN_M (5 cm) of its rest height at both frames.  At 5 fps a pair spans 0.2 s,
-    so a planted foot should move well under 0.1 m (0.5 m/s) even with contact blur; NaN when no
-    foot is ever near the ground."""
-    f = pos[:, FOOT_JOINTS]  # (T, 4, 3)
-    near = f[..., 1] < (_REST_HEIGHT[list(FOOT_JOINTS)] + CONTACT_MARGIN_M)
-    both = near[1:] & near[:-1]
-    if len(f) < 2 or not both.any():
-        return float("nan")
-    v = np.linalg.norm(np.diff(f[..., [0, 2]], axis=0), axis=-1) * fps
-    return float(v[both].mean())
-
-
-_BONE_LEN = np.linalg.norm(sk.OFFSETS, axis=1)
-_CHILD = np.array([j for j, p in enumerate(sk.PARENTS) if p >= 0])
-_PARENT = np.array([sk.PARENTS[j] for j in _CHILD])
-
-
-def bone_length_error(pos: np.ndarray) -> float:
-    """max_t,j | ||p_j - p_parent(j)|| - ||OFFSETS[j]|| | in metres (0 by construction for FK)."""
-    lengths = np.linalg.norm(pos[:, _CHILD] - pos[:, _PARENT], axis=-1)
-    return float(np.abs(lengths - _BONE_LEN[_CHILD]).max())
-
-
-def add_rotation_noise(rotations: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """The trivial baseline: N(0, sigma) on every quaternion component, renormalised."""
-    q = rotations + rng.normal(0.0, sigma, rotations.shape)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 # ------------------------------------------------------------------------------------ generation
@@ -198,8 +77,9 @@ class Sampler:
 
     def __init__(self, run_dir: str | Path, foot_cleanup: bool = True):
         from animgan.model import data as mdata
+        from animgan.model.checkpoint import EMBEDDING_COPY
+        from animgan.model.config import TrainConfig
         from animgan.model.generate import load_generator
-        from animgan.model.train import EMBEDDING_COPY, TrainConfig
 
         self.run = Path(run_dir)
         self.foot_cleanup = foot_cleanup
@@ -217,9 +97,9 @@ class Sampler:
             self.embedder = Embedder(mdata.find_embedding(self.run, emb))
 
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        from animgan.model.config import settled
         from animgan.model.generate import finish_clip, root_track
         from animgan.model.networks import sample_noise
-        from animgan.model.train import settled
 
         t = ref.n_frames
         codes = (
@@ -519,196 +399,6 @@ def evaluate(
 
 
 # --------------------------------------------------------------------------------------- report
-METRIC_DOC = {
-    "fid": ("FID vs real train (lower better)", "recogniser features; real train bootstrapped per repeat"),
-    "diversity": ("Diversity (close to real)", "200 pairs or N if fewer"),
-    "multimodality": ("Multimodality (close to real)", "20 pairs per reference label"),
-    "agreement": ("Recogniser agreement (higher)", "predicted label == reference label"),
-    "feature_distance": ("Feature distance to ref (lower)", "||f(x) - f(ref)||"),
-    "speed": ("Mean joint speed m/s", "hip-relative, 5 fps"),
-    "speed_ratio": ("Speed ratio gen/ref (1 best)", "mean hip-relative joint speed"),
-    "dtw_main": ("DTW main joints m (lower)", "reference's main joints, hip-relative"),
-    "jitter": ("Jitter m/s^3 (close to real)", "mean |third difference| * fps^3"),
-    "skating": ("Foot skating m/s (lower)", "horizontal foot speed within 5 cm of rest height"),
-    "contact": ("Foot contact fraction (close to real)", "ankle/toe samples within 5 cm of rest height"),
-    "bone_error": ("Bone length error m (max)", "vs |skeleton.OFFSETS|"),
-    "sample_spread": ("Sample spread (noise use)", "feature distance of two samples of one reference"),
-}
-
-
-def _fmt(iv: dict) -> str:
-    if iv["mean"] is None:
-        return "n/a"
-    m, h = iv["mean"], iv["hi"] - iv["mean"]
-    return f"{m:.3g} ± {h:.2g}"
-
-
-def _ref_words(results: dict) -> str:
-    src = results.get("references_from") or {}
-    left = ", ".join(f"{n} {k.replace('_', ' ')}" for k, n in (src.get("left_out") or {}).items() if n)
-    where = (
-        "test references"
-        if src.get("split", "test") == "test"
-        else f"references from the separate build `{src.get('build')}`"
-    )
-    return where + (f" ({left} left out)" if left else "")
-
-
-def markdown_report(results: dict, figures: bool = True) -> str:
-    s, rg = results["summary"], results["recogniser"]
-    names = list(s)
-    lines = [
-        "# animgan evaluation",
-        "",
-        f"Data set `{results['shards']}` (version {results['dataset_version'][:12]}), "
-        f"{results['n_refs']} {_ref_words(results)}, {results['repeats']} repeats (mean ± 95% half-width, "
-        f"1.96 std/sqrt(n)), noise baseline sigma {results['noise_sigma']} per quaternion component; "
-        f"labels from the `{results.get('label_field', 'label')}` column; generated feet "
-        + (
-            "planted (`animgan generate`'s foot cleanup)."
-            if results.get("foot_cleanup", False)
-            else "as the generator made them (no foot cleanup)."
-        ),
-        "",
-        f"Recogniser (GRU on hip-relative positions, {rg['feature_dim']}-d features): train accuracy "
-        f"{rg.get('train_accuracy', float('nan')):.3f}, val {rg.get('val_accuracy') or float('nan'):.3f}, "
-        f"test {rg.get('test_accuracy') or float('nan'):.3f}.",
-        "",
-        "| metric | " + " | ".join(names) + " | definition |",
-        "|---|" + "---|" * len(names) + "---|",
-    ]
-    v = results.get("verdict") or verdict(s)
-    lines[-2:-2] = [v["text"], ""]
-    if results["n_refs"] <= rg["feature_dim"]:
-        lines[-2:-2] = [
-            f"Caution: {results['n_refs']} test references for {rg['feature_dim']}-d features: FID, "
-            "Diversity and Multimodality rest on a rank-deficient covariance / few pairs "
-            "and are unreliable here.",
-            "",
-        ]
-    for k, (title, doc) in METRIC_DOC.items():
-        if k in s[names[0]]:
-            lines.append(f"| {title} | " + " | ".join(_fmt(s[n][k]) for n in names) + f" | {doc} |")
-    lines += [
-        "",
-        "`real` is the reference itself, so its similarity columns (feature distance, DTW, "
-        "speed ratio) are trivially perfect; `retrieval` is the real-vs-real similarity level.",
-        "",
-    ]
-    if figures:
-        lines += ["![metrics](metrics.png)", "", "![clips](clips.png)", ""]
-    return "\n".join(lines)
-
-
-def _lower(a: dict, b: dict) -> str:
-    """'lower' / 'higher' / 'tie' for interval a against b (95% intervals that do not overlap)."""
-    if a["mean"] is None or b["mean"] is None:
-        return "n/a"
-    if a["hi"] < b["lo"]:
-        return "lower"
-    if a["lo"] > b["hi"]:
-        return "higher"
-    return "tie"
-
-
-def verdict(summary: dict) -> dict:
-    """The paper's claim, tested on the numbers: STC-GAN is closer to the reference than C-GAN
-    (lower feature distance and main-joint DTW, higher recogniser agreement) while staying as
-    realistic (FID not higher).  'Closer' and 'higher' need non-overlapping 95% intervals."""
-    if "stc" not in summary or "cgan" not in summary:
-        return {"decided": False, "text": "No C-GAN run was given: the paper's comparison is not made."}
-    st, cg = summary["stc"], summary["cgan"]
-    sim = {
-        "feature_distance": _lower(st["feature_distance"], cg["feature_distance"]) == "lower",
-        "dtw_main": _lower(st["dtw_main"], cg["dtw_main"]) == "lower",
-        "agreement": _lower(st["agreement"], cg["agreement"]) == "higher",
-    }
-    fid_cmp = _lower(st["fid"], cg["fid"])
-    realistic = fid_cmp in ("lower", "tie")
-    closer = all(sim.values())
-    yes = closer and realistic
-    f = lambda k, n: f"{summary[n][k]['mean']:.3g}"  # noqa: E731
-    text = (
-        f"**STC-GAN {'beats' if yes else 'does not beat'} C-GAN** on similarity to the reference "
-        f"while staying as realistic. Similarity: feature distance {f('feature_distance', 'stc')} vs "
-        f"{f('feature_distance', 'cgan')}, main-joint DTW {f('dtw_main', 'stc')} vs {f('dtw_main', 'cgan')} m, "
-        f"agreement {f('agreement', 'stc')} vs {f('agreement', 'cgan')} "
-        f"({'closer on all three' if closer else 'not closer on: ' + ', '.join(k for k, v in sim.items() if not v)}). "
-        f"Realism: FID {f('fid', 'stc')} vs {f('fid', 'cgan')} ({fid_cmp} for STC-GAN; real clips "
-        f"{f('fid', 'real')})."
-    )
-    return {"decided": True, "stc_beats_cgan": yes, "closer": sim, "fid": fid_cmp, "text": text}
-
-
-def plot_metrics(summary: dict, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = list(summary)
-    keys = [k for k in METRIC_DOC if k in summary[names[0]]]
-    cols = 4
-    rows = -(-len(keys) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
-    for ax, k in zip(axes.flat, keys):
-        m = np.array([summary[n][k]["mean"] if summary[n][k]["mean"] is not None else np.nan for n in names])
-        h = np.array(
-            [summary[n][k]["hi"] - summary[n][k]["mean"] if summary[n][k]["mean"] is not None else 0 for n in names]
-        )
-        ax.bar(
-            names, m, yerr=h, capsize=3, color=["0.5", "tab:green", "tab:orange", "tab:blue", "tab:red"][: len(names)]
-        )
-        ax.set_title(METRIC_DOC[k][0], fontsize=8)
-        ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[len(keys) :]:
-        ax.axis("off")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-def plot_clips(
-    refs: list[Clip], samples: dict[str, list], path: Path, n_poses: int = 4, view_deg: float = 30.0
-) -> Path:
-    """Rows: references; columns: candidates; each panel overlays `n_poses` evenly spaced poses
-    (lighter = earlier), oblique view about Y."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from animgan.model.generate import BONES
-
-    names = list(samples)
-    a = np.radians(view_deg)
-    fig, axes = plt.subplots(len(refs), len(names), figsize=(2.2 * len(names), 2.6 * len(refs)), squeeze=False)
-    for r, ref in enumerate(refs):
-        for c, n in enumerate(names):
-            rot, root = samples[n][r][0]
-            pos = kinematics.forward_kinematics(rot, root, with_end_sites=True)
-            pos = pos - pos[:1, :1] * np.array([1.0, 0.0, 1.0])
-            u, v = pos[..., 0] * np.cos(a) + pos[..., 2] * np.sin(a), pos[..., 1]
-            ax = axes[r, c]
-            for k, t in enumerate(np.linspace(0, len(pos) - 1, n_poses).round().astype(int)):
-                for j, q in BONES:
-                    ax.plot(
-                        [u[t, j], u[t, q]],
-                        [v[t, j], v[t, q]],
-                        "-",
-                        lw=1.5,
-                        color=plt.cm.viridis(k / max(n_poses - 1, 1)),
-                    )
-            ax.set_aspect("equal"), ax.set_xticks([]), ax.set_yticks([])
-            ax.set_title(
-                f"{n}\n{' / '.join(x for x in (ref.provenance.label, ref.provenance.style) if x)}" if c == 0 else n,
-                fontsize=7,
-            )
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
 
 
 # ------------------------------------------------------------------------------------------ CLI

@@ -34,8 +34,9 @@ from animgan.core import skeleton as sk
 from animgan.core.files import atomic_path, sha256_file
 from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
+from animgan.model.checkpoint import EMBEDDING_COPY, LAST, CheckpointError, load_checkpoint
+from animgan.model.config import TrainConfig, settled
 from animgan.model.networks import Generator, sample_noise
-from animgan.model.train import EMBEDDING_COPY, LAST, CheckpointError, TrainConfig, load_checkpoint, settled
 from animgan.ops import kinematics
 from animgan.ops.clips import normalise
 from animgan.ops.contacts import clean_foot_skating

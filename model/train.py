@@ -70,7 +70,6 @@ import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import TypeVar
 
 import numpy as np
 import torch
@@ -78,19 +77,25 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 from torch.utils.data.distributed import DistributedSampler
 
-from animgan.core.files import atomic_open
 from animgan.model import data as mdata
+from animgan.model.checkpoint import (
+    CHECKPOINT_FORMAT,
+    EMBEDDING_COPY,
+    LAST,
+    METRICS,
+    VAL_METRICS,
+    load_checkpoint,
+    plain,
+    save_checkpoint,
+)
+from animgan.model.config import TrainConfig, require_settled, settle_config, settled
+from animgan.model.curves import plot_curves
 from animgan.model.fk import forward_kinematics
+from animgan.model.losses import d_targets, hold_last, st_loss
 from animgan.model.networks import D_COND_MODES, NOISE_MODES, Discriminator, Generator, sample_noise
 
 log = logging.getLogger("animgan.train")
 
-CHECKPOINT_FORMAT = 1
-LAST = "last.pt"
-METRICS = "metrics.csv"
-VAL_METRICS = "val.csv"
-CURVES = "loss_curves.png"
-EMBEDDING_COPY = "pose_embedding.onnx"
 METRIC_FIELDS = [
     "step",
     "epoch",
@@ -113,135 +118,7 @@ METRIC_FIELDS = [
 ]
 
 
-@dataclass
-class TrainConfig:
-    model: str = "stc"  # "stc" (reference-conditioned) or "cgan" (label-conditioned)
-    label_field: str = "label"  # the C-GAN's condition: "label" (content/action) or "style"
-    epochs: int = 30
-    batch_size: int = 32
-    frames: int = 32  # training window T in frames of the data (6.4 s at 5 fps)
-    seed: int = 0
-    device: str = "cpu"
-    threads: int = 1  # small networks: one thread is fastest on a busy machine
-    g_hidden: int = 64
-    g_skip: bool = True  # condition + noise also go straight to G's output layer
-    noise: str | None = None  # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
-    d_channels: int = 16  # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
-    dropout: float | None = None  # G (paper: 0.5 in G and D); None: MODEL_DEFAULTS
-    d_dropout: float = 0.1  # D: docs/research-log.md#optimisers (0.5 kept D from learning)
-    kt: int = 5
-    lambda1: float = 1.0
-    lambda2: float = 0.0  # chosen on val (docs/research-log.md#lambda-sweep)
-    g_lr: float = 1e-3
-    g_beta1: float = 0.5
-    g_beta2: float = 0.999
-    g_lr_end: float = 0.1
-    lr_decay_epochs: int = 100
-    d_lr: float | None = None  # None: MODEL_DEFAULTS (STC-GAN: the paper's 0.01)
-    d_optim: str | None = None  # "sgd" (paper) or "adam" (betas g_beta1, g_beta2)
-    d_cond: str | None = None  # how D takes its condition: "concat" or "projection"
-    ms_weight: float | None = None  # weight of the diversity (mode-seeking) term
-    ms_target: float = 0.0  # m; 0 = the train split's same-label spread (set at start)
-    d_momentum: float = 0.9  # ST-GCN's SGD momentum (the paper names none)
-    d_decay_every: int = 10  # paper: 10% every ten epochs
-    d_decay: float = 0.9
-    real_low: float = 0.8
-    real_high: float = 1.0
-    flip_prob: float = 0.05
-    neg_weight: float = 0.5
-    main_joint_mix: float = 0.25  # share of equal weights blended into the ST-NBNN joint weights
-    phi_scale: float = 0.0  # m^2 dividing phi; 0 = the train split's pose spread (set at start)
-    neg_batch: int = 8
-    max_steps_per_epoch: int = 0  # 0 = the whole epoch (tests use a few steps)
-    embedding: str | None = None  # default OUT/embedding/pose_embedding.onnx
-    shards: str | None = None  # the data set trained on (set by train)
-    progress: bool = True
-    tensorboard: bool = True
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainConfig:
-        """A checkpoint's config; settings it predates take the values it was trained with."""
-        names = {f.name for f in fields(cls)}
-        return cls(**{**BEFORE_SETTING, **{k: v for k, v in d.items() if k in names}})
-
-
-# "smooth" (a slowly varying AR(1) path) for both models: the best of the three noise modes in
-# 12-epoch pilots on Bandai-Namco set 2 (docs/research-log.md#noise).
-DEFAULT_NOISE = "smooth"
-
-# Settings that differ between the two models (a None in TrainConfig takes these;
-# docs/research-log.md#cgan-settings).  STC-GAN keeps the paper's discriminator (SGD 0.01) and G dropout.
-MODEL_DEFAULTS = {
-    "stc": {"dropout": 0.5, "d_lr": 0.01, "d_optim": "sgd", "d_cond": "concat", "ms_weight": 0.0},
-    "cgan": {"dropout": 0.0, "d_lr": 2e-4, "d_optim": "adam", "d_cond": "projection", "ms_weight": 1.0},
-}
-
-# What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
-BEFORE_SETTING = {
-    "g_skip": False,
-    "phi_scale": 1.0,
-    "label_field": "label",
-    "noise": "frame",
-    "d_optim": "sgd",
-    "d_cond": "concat",
-    "ms_weight": 0.0,
-}
-
-
 # ------------------------------------------------------------------------------------------ losses
-def hold_last(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Frames past each clip's length repeat its last valid frame (as the real windows do)."""
-    length = mask.sum(1).long().clamp_min(1)
-    t = torch.arange(x.shape[1], device=x.device)
-    idx = torch.minimum(t[None, :], (length - 1)[:, None])
-    return torch.gather(x, 1, idx.view(*idx.shape, *([1] * (x.dim() - 2))).expand_as(x))
-
-
-def phi(a: torch.Tensor, b: torch.Tensor, w: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Weighted mean squared distance of positions a, b (B, T, 21, 3) and of their velocities,
-    over the valid frames; w (B, 21) joint weights with mean 1."""
-
-    def wmse(d: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-        per = (d**2).sum(-1) * w[:, None, :]  # (B, T', 21)
-        return (per.mean(-1) * m).sum() / m.sum().clamp_min(1.0)
-
-    pos = wmse(a - b, mask)
-    if a.shape[1] < 2:
-        return pos
-    vel = wmse((a[:, 1:] - a[:, :-1]) - (b[:, 1:] - b[:, :-1]), mask[:, 1:])
-    return pos + vel
-
-
-def st_loss(
-    real_pos: torch.Tensor,
-    fake_pos: torch.Tensor,
-    w: torch.Tensor,
-    mask: torch.Tensor,
-    lambda1: float,
-    lambda2: float,
-    scale: float = 1.0,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(L_ST, conditioning term, smoothness term) - see the module docstring; both terms are
-    divided by `scale` (the data's pose spread in m^2, so they are unit-free)."""
-    cond = phi(real_pos, fake_pos, w, mask) / scale if lambda1 > 0 else fake_pos.new_zeros(())
-    if fake_pos.shape[1] >= 2:
-        smooth = phi(fake_pos[:, 1:], fake_pos[:, :-1], w, mask[:, 1:]) / scale
-    else:
-        smooth = fake_pos.new_zeros(())
-    return lambda1 * cond + lambda2 * smooth, cond, smooth
-
-
-def d_targets(
-    n_real: int, n_fake: int, cfg: TrainConfig, gen: torch.Generator, device: torch.device
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Noisy labels: real ~ U(real_low, real_high), fake 0; each flipped with prob flip_prob."""
-    real = cfg.real_low + (cfg.real_high - cfg.real_low) * torch.rand(n_real, generator=gen)
-    fake = torch.zeros(n_fake)
-    flip_r = torch.rand(n_real, generator=gen) < cfg.flip_prob
-    flip_f = torch.rand(n_fake, generator=gen) < cfg.flip_prob
-    real = torch.where(flip_r, torch.zeros_like(real), real)
-    fake = torch.where(flip_f, torch.full_like(fake, 0.9), fake)
-    return real.to(device), fake.to(device)
 
 
 # ------------------------------------------------------------------------------------------- setup
@@ -286,49 +163,8 @@ def pick_device(name: str, d: Dist) -> torch.device:
     return torch.device("cpu")
 
 
-def settle_config(cfg: TrainConfig, pose_spread: float, label_spread: float = 0.0) -> TrainConfig:
-    """Fill the settings a fresh run takes from its data: phi's scale (the train split's
-    pose spread, `data.pose_spread`), the diversity target (`data.label_spread`), the noise
-    mode and the per-model defaults (MODEL_DEFAULTS).  They are then kept in the checkpoint,
-    so a resumed run uses the same."""
-    if cfg.phi_scale <= 0:
-        cfg.phi_scale = float(pose_spread)
-    cfg.noise = cfg.noise or DEFAULT_NOISE
-    for k, v in MODEL_DEFAULTS[cfg.model].items():
-        if getattr(cfg, k) is None:
-            setattr(cfg, k, v)
-    if settled(cfg.ms_weight, "ms_weight") > 0 and cfg.ms_target <= 0:
-        if label_spread > 0:
-            cfg.ms_target = float(label_spread)
-        else:  # no label with two clips: nothing says how far apart two samples should be
-            log.warning("no label has two train clips: training without the diversity term")
-            cfg.ms_weight = 0.0
-    return cfg
-
-
-_T = TypeVar("_T")
-
-
-def settled(value: _T | None, name: str) -> _T:
-    # a setting that settle_config fills (None before), with _require_settled's error where it is unset
-    if value is None:
-        raise ValueError(f"config not settled ({name} unset): call settle_config(cfg, pose_spread, label_spread) first")
-    return value
-
-
-def _require_settled(cfg: TrainConfig) -> None:
-    missing = [k for k in ("noise", *MODEL_DEFAULTS[cfg.model]) if getattr(cfg, k) is None]
-    if not missing and settled(cfg.ms_weight, "ms_weight") > 0 and cfg.ms_target <= 0:
-        missing = ["ms_target"]
-    if missing or cfg.phi_scale <= 0:
-        raise ValueError(
-            f"config not settled ({', '.join(missing) or 'phi_scale'} unset): "
-            "call settle_config(cfg, pose_spread, label_spread) first"
-        )
-
-
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
-    _require_settled(cfg)
+    require_settled(cfg)
     torch.manual_seed(cfg.seed)
     g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=settled(cfg.dropout, "dropout"), skip=cfg.g_skip)
     d = Discriminator(
@@ -343,7 +179,7 @@ def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discrimi
 
 
 def build_optimisers(cfg: TrainConfig, g: torch.nn.Module, d: torch.nn.Module):
-    _require_settled(cfg)
+    require_settled(cfg)
     opt_g = torch.optim.Adam(g.parameters(), lr=cfg.g_lr, betas=(cfg.g_beta1, cfg.g_beta2))
     opt_d: torch.optim.Optimizer
     if cfg.d_optim == "adam":
@@ -355,36 +191,6 @@ def build_optimisers(cfg: TrainConfig, g: torch.nn.Module, d: torch.nn.Module):
     )
     sched_d = torch.optim.lr_scheduler.StepLR(opt_d, step_size=cfg.d_decay_every, gamma=cfg.d_decay)
     return opt_g, opt_d, sched_g, sched_d
-
-
-def _plain(obj):
-    """Config values as plain JSON-able types (tuples -> lists)."""
-    return json.loads(json.dumps(obj))
-
-
-def save_checkpoint(path: Path, state: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_open(path) as f:
-        torch.save(state, f)
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file that cannot be used (missing, damaged, not animgan's)."""
-
-
-def load_checkpoint(path: str | Path) -> dict:
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no such checkpoint") from None
-    except Exception as e:  # torch raises many kinds on a damaged file (RuntimeError, UnpicklingError, EOFError)
-        raise CheckpointError(
-            f"{path}: damaged or not a checkpoint ({type(e).__name__}: "
-            f"{str(e).strip().splitlines()[0][:200] if str(e).strip() else 'unreadable'})"
-        ) from None
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not an animgan STC-GAN checkpoint (format {CHECKPOINT_FORMAT})")
-    return ck
 
 
 class MetricsLog:
@@ -762,7 +568,7 @@ def _checkpoint(
         "format": CHECKPOINT_FORMAT,
         "epoch": epoch,
         "step": step,
-        "config": _plain(asdict(cfg)),
+        "config": plain(asdict(cfg)),
         "vocab": list(td.vocab),
         "main_joints": bool(td.main_joints),
         "fps": float(td.fps),
@@ -780,162 +586,65 @@ def _checkpoint(
 
 
 # ------------------------------------------------------------------------------------------- plots
-def _smooth(x: np.ndarray, k: int) -> np.ndarray:
-    if len(x) < k or k <= 1:
-        return x
-    c = np.cumsum(np.insert(x, 0, 0.0))
-    head = c[1:k] / np.arange(1, k)
-    return np.concatenate([head, (c[k:] - c[:-k]) / k])
-
-
-def plot_curves(run: str | Path) -> Path:
-    """RUN/loss_curves.png: G's adversarial loss against L_ST (the paper's training figure), and
-    D's loss with its mean scores on real, fake and negative clips."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    run = Path(run)
-    with open(run / METRICS, newline="") as f:
-        rows = list(csv.DictReader(f))
-    col = lambda k: np.array([float(r[k]) for r in rows])  # noqa: E731
-    steps = col("step")
-    k = max(1, len(rows) // 50)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
-    a.plot(steps, _smooth(col("loss_g_adv"), k), label="generator (adversarial)")
-    if (col("loss_st") != 0).any():  # the C-GAN has no reference, so no L_ST
-        a.plot(steps, _smooth(col("loss_st"), k), label="spatiotemporal $L_{ST}$")
-    if rows and rows[0].get("loss_g_ms") not in (None, ""):  # runs from before the term lack it
-        ms = col("loss_g_ms")
-        if (ms > 0).any():
-            a.plot(steps, _smooth(ms, k), label="diversity (hinge)")
-    a.set_xlabel("step"), a.set_ylabel("loss"), a.set_title("Generator"), a.legend()
-    b.plot(steps, _smooth(col("loss_d"), k), label="discriminator loss")
-    for name in ("d_real", "d_fake", "d_neg"):
-        v = col(name)
-        if np.isfinite(v).any():
-            b.plot(steps, _smooth(np.nan_to_num(v), k), label=f"D({name[2:]})", alpha=0.8)
-    b.set_xlabel("step"), b.set_title("Discriminator"), b.legend()
-    fig.suptitle(f"{run.name}: smoothed over {k} steps")
-    fig.tight_layout()
-    out = run / CURVES
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
 
 
 # ----------------------------------------------------------------------------------- lambda sweep
-def choose_lambdas(
-    shards: str | Path, work_dir: str | Path, grid1=(0.25, 0.5, 1.0), grid2=(0.0, 0.25), epochs: int = 10, **options
-) -> dict:
-    """Small cross-validation of (lambda1, lambda2) for STC-GAN: train each pair briefly and score
-    it on the val split: score = val_st_cond - log val_d_fake + |log(val_st_smooth /
-    val_real_smooth)|, i.e. close to the reference, judged realistic by D, and moving as much as
-    real motion does (without the last term a large lambda2 wins by freezing the clips: the
-    smoothness term of a still pose is 0).  Runs resume, so
-    an interrupted sweep continues.  Returns the scores and the best pair (also written to
-    WORK/lambdas.json)."""
-    work = Path(work_dir)
-    scores = []
-    for l1 in grid1:
-        for l2 in grid2:
-            run = work / f"l1_{l1:g}_l2_{l2:g}"
-            train(shards, run, "stc", epochs=epochs, lambda1=l1, lambda2=l2, resume=True, **options)
-            with open(run / VAL_METRICS, newline="") as f:
-                last = list(csv.DictReader(f))[-1]
-            score = (
-                float(last["val_st_cond"])
-                - math.log(max(float(last["val_d_fake"]), 1e-6))
-                + abs(math.log(max(float(last["val_st_smooth"]), 1e-9) / max(float(last["val_real_smooth"]), 1e-9)))
-            )
-            scores.append({"lambda1": l1, "lambda2": l2, "score": score, **{k: float(v) for k, v in last.items()}})
-    best = min(scores, key=lambda s: s["score"])
-    result = {"scores": scores, "best": {"lambda1": best["lambda1"], "lambda2": best["lambda2"]}}
-    work.mkdir(parents=True, exist_ok=True)
-    (work / "lambdas.json").write_text(json.dumps(result, indent=2))
-    return result
-
-
-def choose_lambdas_main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="animgan choose-lambdas", description=choose_lambdas.__doc__)
-    p.add_argument("shards", help="built data set folder")
-    p.add_argument("-o", "--work", required=True, help="folder for the sweep's runs and lambdas.json")
-    p.add_argument("--lambda1", type=float, nargs="+", default=[0.25, 0.5, 1.0])
-    p.add_argument("--lambda2", type=float, nargs="+", default=[0.0, 0.25])
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    res = choose_lambdas(
-        a.shards, a.work, tuple(a.lambda1), tuple(a.lambda2), epochs=a.epochs, seed=a.seed, progress=False
-    )
-    for s in res["scores"]:
-        print(
-            f"lambda1 {s['lambda1']:<5g} lambda2 {s['lambda2']:<5g} score {s['score']:8.4f}  "
-            f"val_cond {s['val_st_cond']:.4f}  val_smooth {s['val_st_smooth']:.4f}  D(fake) {s['val_d_fake']:.3f}"
-        )
-    print(json.dumps(res["best"]))
-    return 0
 
 
 # --------------------------------------------------------------------------------------------- CLI
+# The TrainConfig fields `animgan train` takes as options (--field-name), with their help; type
+# and default come from the dataclass, so the two cannot drift apart.
+CLI_OPTIONS = {
+    "label_field": "column the C-GAN is conditioned on: label (content/action) or style",
+    "epochs": "",
+    "batch_size": "",
+    "frames": "training window length in frames of the data set's rate (32 = 6.4 s at 5 fps)",
+    "seed": "",
+    "device": "cpu (default) or cuda",
+    "threads": "",
+    "lambda1": "",
+    "lambda2": "",
+    "g_lr": "",
+    "g_beta1": "",
+    "d_lr": "discriminator learning rate (default: 0.01 for stc, 2e-4 for cgan)",
+    "d_momentum": "",
+    "d_optim": "discriminator optimiser (default: sgd for stc, adam for cgan)",
+    "d_cond": "how D takes its condition (default: concat for stc, projection for cgan)",
+    "ms_weight": "diversity term weight (default: 0 for stc, 1 for cgan)",
+    "g_hidden": "",
+    "d_channels": "",
+    "dropout": "generator dropout (default: 0.5 for stc, 0 for cgan)",
+    "d_dropout": "discriminator dropout",
+    "noise": "noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame",
+    "max_steps_per_epoch": "0: the whole epoch",
+    "embedding": "pose embedding ONNX (default OUT/embedding/...)",
+}
+CLI_CHOICES = {
+    "label_field": mdata.LABEL_FIELDS,
+    "d_optim": ("sgd", "adam"),
+    "d_cond": D_COND_MODES,
+    "noise": NOISE_MODES,
+}
+_TYPES = {"int": int, "float": float, "str": str}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="animgan train", description="Train STC-GAN or the C-GAN baseline.")
     p.add_argument("shards", help="built data set folder (animgan build -o OUT)")
     p.add_argument("-o", "--run", required=True, help="run folder for checkpoints and metrics")
     p.add_argument("--model", choices=("stc", "cgan"), default="stc")
-    d = TrainConfig()
-    p.add_argument(
-        "--label-field",
-        choices=mdata.LABEL_FIELDS,
-        default=d.label_field,
-        help="column the C-GAN is conditioned on: label (content/action) or style",
-    )
-    p.add_argument("--epochs", type=int, default=d.epochs)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument(
-        "--frames",
-        type=int,
-        default=d.frames,
-        help="training window length in frames of the data set's rate (32 = 6.4 s at 5 fps)",
-    )
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--device", default=d.device, help="cpu (default) or cuda")
-    p.add_argument("--threads", type=int, default=d.threads)
-    p.add_argument("--lambda1", type=float, default=d.lambda1)
-    p.add_argument("--lambda2", type=float, default=d.lambda2)
-    p.add_argument("--g-lr", type=float, default=d.g_lr)
-    p.add_argument("--g-beta1", type=float, default=d.g_beta1)
-    p.add_argument("--d-lr", type=float, default=d.d_lr)
-    p.add_argument("--d-momentum", type=float, default=d.d_momentum)
-    p.add_argument(
-        "--d-optim",
-        choices=("sgd", "adam"),
-        default=None,
-        help="discriminator optimiser (default: sgd for stc, adam for cgan)",
-    )
-    p.add_argument(
-        "--d-cond",
-        choices=D_COND_MODES,
-        default=None,
-        help="how D takes its condition (default: concat for stc, projection for cgan)",
-    )
-    p.add_argument(
-        "--ms-weight", type=float, default=None, help="diversity term weight (default: 0 for stc, 1 for cgan)"
-    )
-    p.add_argument("--g-hidden", type=int, default=d.g_hidden)
-    p.add_argument("--d-channels", type=int, default=d.d_channels)
-    p.add_argument("--dropout", type=float, default=d.dropout, help="generator dropout")
-    p.add_argument("--d-dropout", type=float, default=d.d_dropout, help="discriminator dropout")
-    p.add_argument(
-        "--noise",
-        choices=NOISE_MODES,
-        default=None,
-        help="noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame",
-    )
-    p.add_argument("--max-steps-per-epoch", type=int, default=0)
-    p.add_argument("--embedding", default=None, help="pose embedding ONNX (default OUT/embedding/...)")
+    defaults = TrainConfig()
+    for f in fields(TrainConfig):
+        if f.name not in CLI_OPTIONS:
+            continue
+        kind = _TYPES[str(f.type).split("|")[0].strip()]  # "float | None" -> float
+        p.add_argument(
+            f"--{f.name.replace('_', '-')}",
+            type=kind,
+            default=getattr(defaults, f.name),
+            choices=CLI_CHOICES.get(f.name),
+            help=CLI_OPTIONS[f.name] or None,
+        )
     p.add_argument("--resume", action="store_true", help="continue RUN/last.pt up to --epochs")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -944,36 +653,8 @@ def build_parser() -> argparse.ArgumentParser:
 def train_main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    summary = train(
-        a.shards,
-        a.run,
-        a.model,
-        epochs=a.epochs,
-        seed=a.seed,
-        device=a.device,
-        batch_size=a.batch_size,
-        resume=a.resume,
-        frames=a.frames,
-        threads=a.threads,
-        label_field=a.label_field,
-        noise=a.noise,
-        lambda1=a.lambda1,
-        lambda2=a.lambda2,
-        g_lr=a.g_lr,
-        g_beta1=a.g_beta1,
-        d_lr=a.d_lr,
-        d_momentum=a.d_momentum,
-        d_optim=a.d_optim,
-        d_cond=a.d_cond,
-        ms_weight=a.ms_weight,
-        g_hidden=a.g_hidden,
-        d_channels=a.d_channels,
-        dropout=a.dropout,
-        d_dropout=a.d_dropout,
-        max_steps_per_epoch=a.max_steps_per_epoch,
-        embedding=a.embedding,
-        progress=not a.no_progress,
-    )
+    options = {name: getattr(a, name) for name in CLI_OPTIONS}
+    summary = train(a.shards, a.run, a.model, resume=a.resume, progress=not a.no_progress, **options)
     close_distributed()
     if int(os.environ.get("RANK", "0")) == 0:
         print(json.dumps(summary, indent=2))

@@ -16,9 +16,12 @@ from animgan.core import skeleton as sk  # noqa: E402
 from animgan.formats import bvh as bvh_format  # noqa: E402
 from animgan.model import data as mdata  # noqa: E402
 from animgan.model import fk  # noqa: E402
+from animgan.model.checkpoint import load_checkpoint  # noqa: E402
+from animgan.model.config import TrainConfig  # noqa: E402
 from animgan.model.generate import generate, generate_main  # noqa: E402
+from animgan.model.losses import hold_last, st_loss  # noqa: E402
 from animgan.model.networks import Discriminator, Generator, spatial_adjacency  # noqa: E402
-from animgan.model.train import TrainConfig, build_networks, hold_last, load_checkpoint, st_loss, train  # noqa: E402
+from animgan.model.train import build_networks, train  # noqa: E402
 from animgan.ops import canonical_bvh, contacts  # noqa: E402
 from animgan.ops.kinematics import forward_kinematics  # noqa: E402
 from animgan.pipeline.rows import clips_to_table  # noqa: E402
@@ -388,7 +391,7 @@ def test_choose_lambdas_on_val(dataset, tmp_path):
     """The sweep trains one short run per pair, scores each on the val split and keeps the best."""
     import json
 
-    from animgan.model.train import choose_lambdas
+    from animgan.model.sweep import choose_lambdas
 
     res = choose_lambdas(dataset, tmp_path / "sweep", grid1=(0.25, 1.0), grid2=(0.0,), epochs=1, seed=0, **TINY)
     assert [(s["lambda1"], s["lambda2"]) for s in res["scores"]] == [(0.25, 0.0), (1.0, 0.0)]
@@ -452,7 +455,8 @@ def test_train_step_outside_train_needs_a_settled_config(dataset):
     with a wrong scale."""
     from torch.utils.data import DataLoader
 
-    from animgan.model.train import build_optimisers, settle_config, train_step
+    from animgan.model.config import settle_config
+    from animgan.model.train import build_optimisers, train_step
 
     td = mdata.load_training_data(dataset, "cgan")
     cfg = TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8)
@@ -487,7 +491,8 @@ def test_projection_discriminator_reads_the_label():
 def test_mode_seeking_term_trains(dataset):
     from torch.utils.data import DataLoader
 
-    from animgan.model.train import build_optimisers, settle_config, train_step
+    from animgan.model.config import settle_config
+    from animgan.model.train import build_optimisers, train_step
 
     td = mdata.load_training_data(dataset, "cgan")
     cfg = settle_config(
@@ -549,3 +554,18 @@ def test_cgan_resumes_identically(dataset, tmp_path):
     with open(b / "metrics.csv", newline="") as f:
         rb = list(csv.DictReader(f))
     assert [r["loss_g_ms"] for r in ra] == [r["loss_g_ms"] for r in rb] and len(ra) == 4
+
+
+def test_train_options_come_from_the_config():
+    """`animgan train`'s options are TrainConfig's fields: same names, types and defaults."""
+    from animgan.model.train import CLI_OPTIONS, build_parser
+
+    d = TrainConfig()
+    a = build_parser().parse_args(["data", "-o", "run"])
+    assert {n: getattr(a, n) for n in CLI_OPTIONS} == {n: getattr(d, n) for n in CLI_OPTIONS}
+    a = build_parser().parse_args(
+        ["data", "-o", "run", "--d-lr", "0.5", "--noise", "clip", "--max-steps-per-epoch", "3"]
+    )
+    assert (a.d_lr, a.noise, a.max_steps_per_epoch) == (0.5, "clip", 3)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["data", "-o", "run", "--noise", "loud"])

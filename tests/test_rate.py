@@ -20,8 +20,9 @@ torch = pytest.importorskip("torch")
 
 from animgan.formats import bvh as bvh_format  # noqa: E402
 from animgan.model import evaluate as ev  # noqa: E402
+from animgan.model.checkpoint import load_checkpoint  # noqa: E402
 from animgan.model.generate import generate  # noqa: E402
-from animgan.model.train import load_checkpoint, train  # noqa: E402
+from animgan.model.train import train  # noqa: E402
 
 TINY = dict(
     batch_size=8,

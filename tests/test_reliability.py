@@ -447,7 +447,7 @@ def test_damaged_checkpoint_is_one_line_in_generate(tmp_path):
         r = cli("generate", run, "--reference", "x.bvh", "-n", "1", "-o", tmp_path / "gen")
         assert r.returncode != 0 and one_line_failure(r.stderr) and "last.pt" in r.stderr, (name, r.stderr)
     # the right format tag over missing contents
-    from animgan.model.train import CHECKPOINT_FORMAT
+    from animgan.model.checkpoint import CHECKPOINT_FORMAT
 
     torch.save({"format": CHECKPOINT_FORMAT, "config": {}}, run / "last.pt")
     r = cli("generate", run, "--reference", "x.bvh", "-n", "1", "-o", tmp_path / "gen")

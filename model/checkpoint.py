@@ -1,0 +1,60 @@
+"""A training run's folder and its checkpoint format: the file names generation and evaluation
+read (`last.pt`, metrics, the copied pose embedding) and checkpoints that are plain data
+(tensors, numbers, strings, lists, dicts), written atomically and loaded with
+`torch.load(weights_only=True)`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from animgan.core.files import atomic_open
+
+CHECKPOINT_FORMAT = 1
+
+
+LAST = "last.pt"
+
+
+METRICS = "metrics.csv"
+
+
+VAL_METRICS = "val.csv"
+
+
+CURVES = "loss_curves.png"
+
+
+EMBEDDING_COPY = "pose_embedding.onnx"
+
+
+def plain(obj):
+    """Config values as plain JSON-able types (tuples -> lists)."""
+    return json.loads(json.dumps(obj))
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path) as f:
+        torch.save(state, f)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be used (missing, damaged, not animgan's)."""
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no such checkpoint") from None
+    except Exception as e:  # torch raises many kinds on a damaged file (RuntimeError, UnpicklingError, EOFError)
+        raise CheckpointError(
+            f"{path}: damaged or not a checkpoint ({type(e).__name__}: "
+            f"{str(e).strip().splitlines()[0][:200] if str(e).strip() else 'unreadable'})"
+        ) from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not an animgan STC-GAN checkpoint (format {CHECKPOINT_FORMAT})")
+    return ck
