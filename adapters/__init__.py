@@ -1,12 +1,14 @@
 """Source-format adapters (`animgan.adapters`): one module per format, file -> takes.
 
 To add a format, start from `humanml3d.py` (a short, complete adapter: sniff, read, companions,
-register, write_sample) in `adapters/<format>.py`: read the file, hand world positions (metres,
-Y up) of named body points (`animgan.core.motion.BODY_POINTS`) to the shared retargeting stage
-as a `Take`, raise `AdapterError(path, reason)` for anything unusable, `register(Adapter(...))`,
-give the module a `write_sample(motion, folder)` so the bundled sample corpus covers the format,
-and add the module's name to `ADAPTER_MODULES` below.  The other modules here are helpers the
-adapters share (marker sets, the lifter, video pose models), not formats.
+register) in `adapters/<format>.py`: read the file, hand world positions (metres, Y up) of named
+body points (`animgan.core.motion.BODY_POINTS`) to the shared retargeting stage as a `Take`,
+raise `AdapterError(path, reason)` for anything unusable, `register(Adapter(...))`, and add the
+module's name to `ADAPTER_MODULES` below.  So that the bundled sample corpus covers the format,
+write its `write_sample(motion, folder)` in `pipeline/samples/<format>.py` (start from
+`pipeline/samples/humanml3d.py`) and add that module to the tuple there
+(`animgan.pipeline.samples.WRITER_MODULES`).  The other modules here are helpers the adapters
+share (marker sets, the lifter, video pose models), not formats.
 """
 
 import importlib

@@ -1,7 +1,8 @@
 """The BVH adapter: a BVH file (`animgan.formats.bvh`) -> one take of body points for
 retargeting.  Units, up axis, the rig's mapping onto the body points (`animgan.ops.rigmap`),
 labels from sidecars, CMU description tables and the Bandai-Namco / Xia name rules, and the
-sample corpus's BVH rigs."""
+rig variants the sample corpus writes its BVH files on (`SAMPLE_RIGS`, `rig_bvh`, which tests
+also use as templates; the corpus writer itself is `animgan.pipeline.samples.bvh`)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_s
 from animgan.core import skeleton as sk
 from animgan.core.files import file_version
 from animgan.core.motion import Provenance, Take
-from animgan.formats.bvh import Bvh, BvhFormatError, parse, write
+from animgan.formats.bvh import Bvh, BvhFormatError, parse
 from animgan.ops import rigmap
 from animgan.ops.bvh_kinematics import FK_CHUNK_FRAMES, forward
 from animgan.ops.canonical_bvh import canonical_hierarchy
@@ -441,7 +442,7 @@ def read_takes(
 ADAPTER = register(Adapter(name="bvh", extensions=(".bvh",), read=read_takes, companions=label_files))
 
 
-# ------------------------------------------------------------------------------ sample corpus
+# ------------------------------------------------------------------------- sample rig variants
 # Rig variants the sample corpus writes, so the build meets names, orders, units and axes it must
 # detect: (name style, Euler order, unit, up axis, translation channels on every joint).
 SAMPLE_RIGS = {
@@ -523,25 +524,3 @@ def rig_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float, rig: s
         1.0 / fps,
         np.concatenate(cols, axis=1),
     )
-
-
-def write_sample(motion, folder: Path) -> list[Path]:
-    """Sample-corpus writer: each motion on one rig variant, cycling through SAMPLE_RIGS."""
-    rigs = list(SAMPLE_RIGS)
-    rig = rigs[sum(map(ord, motion.name)) % len(rigs)]
-    path = Path(folder) / f"{motion.name}.bvh"
-    write(path, rig_bvh(motion.rotations, motion.root_position, motion.fps, rig))
-    sidecar = path.with_suffix(".labels.json")
-    sidecar.write_text(
-        json.dumps(
-            {
-                "dataset": "animgan-sample",
-                "take": motion.name,
-                "label": motion.label,
-                "style": motion.style,
-                "subject": motion.subject,
-                "rig": rig,
-            }
-        )
-    )
-    return [path, sidecar]

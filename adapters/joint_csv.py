@@ -23,7 +23,6 @@ x/y/z triplets *and* a mapping file beside it; so other CSVs are never taken for
 
 from __future__ import annotations
 
-import io
 import itertools
 import json
 import re
@@ -35,7 +34,6 @@ import numpy as np
 from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_head, read_source, register
 from animgan.adapters.bvh import label_files, labels_for
-from animgan.core.files import atomic_write_text
 from animgan.core.motion import Provenance, Take
 from animgan.ops import retarget
 
@@ -263,86 +261,3 @@ def companions(path: Path) -> list[Path]:
 
 
 ADAPTER = register(Adapter(name="joint_csv", extensions=(".csv",), read=read_takes, sniff=sniff, companions=companions))
-
-
-# ------------------------------------------------------------------------------ sample corpus
-SAMPLE_TAKE = "_02"
-# A lab-style naming the mapping has to translate.
-SAMPLE_NAMES = {
-    "Hips": "pelvis",
-    "Spine": "spine_low",
-    "Chest": "spine_high",
-    "Neck": "neck_base",
-    "Head": "head",
-    "HeadTop": "head_top",
-    "LeftShoulder": "l_clavicle",
-    "LeftArm": "l_shoulder",
-    "LeftForeArm": "l_elbow",
-    "LeftHand": "l_wrist",
-    "LeftHandEnd": "l_fingertip",
-    "LeftUpLeg": "l_hip",
-    "LeftLeg": "l_knee",
-    "LeftFoot": "l_ankle",
-    "LeftToeBase": "l_ball",
-    "LeftToeEnd": "l_toetip",
-}
-for _k, _v in list(SAMPLE_NAMES.items()):
-    if _k.startswith("Left"):
-        SAMPLE_NAMES["Right" + _k[4:]] = "r_" + _v[2:]
-
-
-def format_joint_csv(
-    motion, names: dict[str, str], scale: float, up: str, marker: bool, time_column: bool, spelling: str = "{}_{}"
-) -> str:
-    """Joint positions of a SampleMotion as a joint CSV (file units and axes)."""
-    pts = motion.points()
-    to_file = ms.up_rotation(up).T  # Y up -> the file's up axis
-    order = [bp for bp in retarget.BODY_POINTS if bp in pts and bp in names]
-    cols = [np.asarray(pts[bp]) @ to_file.T * scale for bp in order]
-    T = len(motion.times)
-    first = [motion.times[:, None]] if time_column else [np.arange(T, dtype=float)[:, None]]
-    header = ["time" if time_column else "frame"] + [spelling.format(names[bp], a) for bp in order for a in "xyz"]
-    out = io.StringIO()
-    if marker:
-        out.write(MARKER + "\n")
-    out.write(",".join(header) + "\n")
-    table = np.concatenate(first + cols, axis=1)
-    np.savetxt(out, table, fmt=["%.6f" if time_column else "%d"] + ["%.5f"] * (table.shape[1] - 1), delimiter=",")
-    return out.getvalue()
-
-
-def write_sample(motion, folder: Path) -> list[Path]:
-    """Sample-corpus writer: the third motion of each action as a joint CSV with a mapping.
-
-    Variants alternate: mm / Z up / frame column + fps in the mapping + `_x` spelling and the
-    marker line, or cm / Y up / time column / `.X` spelling, found through the mapping alone."""
-    if not motion.name.endswith(SAMPLE_TAKE):
-        return []
-    v = sum(map(ord, motion.label)) % 2
-    units, up, marker, tcol, spell = (("mm", "z", True, False, "{}_{}"), ("cm", "y", False, True, "{}.{}"))[v]
-    scale = 1.0 / ms.UNITS[units]
-    path = Path(folder) / f"{motion.name}_joints.csv"
-    text = format_joint_csv(motion, SAMPLE_NAMES, scale, up, marker, tcol, spell)
-    if v == 1:  # upper-case axis letters, as many tools write them
-        first, _, rest = text.partition("\n")
-        text = re.sub(r"\.([xyz])(?=,|$)", lambda m: "." + m.group(1).upper(), first) + "\n" + rest
-    atomic_write_text(path, text)
-    mapping = {"units": units, "up": up, "joints": SAMPLE_NAMES}
-    if not tcol:
-        mapping["fps"] = motion.fps
-    mp = path.with_suffix(".mapping.json")
-    mp.write_text(json.dumps(mapping, indent=1))
-    side = path.with_suffix(".labels.json")
-    side.write_text(
-        json.dumps(
-            {
-                "dataset": "animgan-sample",
-                "take": motion.name,
-                "label": motion.label,
-                "style": motion.style,
-                "subject": motion.subject,
-                "rig": f"joint-csv-{units}-{up}up",
-            }
-        )
-    )
-    return [path, mp, side]

@@ -26,11 +26,9 @@ from typing import Iterator
 import numpy as np
 
 from animgan.adapters.base import Adapter, AdapterError, Source, read_source, register
-from animgan.core import skeleton as sk
-from animgan.core.files import atomic_write_text
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
-from animgan.ops import kinematics, resample, retarget
+from animgan.ops import resample, retarget
 from animgan.ops.retarget import (  # the canonical Spine/Chest along hips -> neck
     CHEST_FRACTION,
     SPINE_FRACTION,
@@ -928,56 +926,3 @@ def canonical_to_kinect(points: dict[str, np.ndarray], thumb_side: dict[str, np.
         out[:, K[f"HandTip{s}"]] = end
         out[:, K[f"Thumb{s}"]] = wrist + 0.35 * (end - wrist) + 0.04 * thumb_side[s]
     return out
-
-
-SAMPLE_CLASSES = {"wave": 23, "jump": 27, "squat": 80}  # hand waving, jump up, squat down
-SAMPLE_CAMERA = (1.0, 10.0, 3.2)  # camera height (m), pitch down (degrees), subject distance (m)
-
-
-def sample_name(motion) -> str | None:
-    """The SsssCcccPpppRrrrAaaa stem a sample motion is written under, None if no NTU class fits
-    (walking and running sources move through the room, turning has no class)."""
-    action = SAMPLE_CLASSES.get(motion.label)
-    if action is None:
-        return None
-    digits = re.findall(r"\d+", motion.subject or "0")
-    performer = 900 + (int(digits[-1]) if digits else 0) % 100
-    take = re.findall(r"\d+", motion.name)
-    replication = (int(take[-1]) if take else 0) % 999 + 1
-    camera = (sum(map(ord, motion.style)) % 3) + 1
-    return f"S{SAMPLE_SETUP:03d}C{camera:03d}P{performer:03d}R{replication:03d}A{action:03d}"
-
-
-def sample_camera_rotation() -> tuple[np.ndarray, np.ndarray]:
-    """World (Y up, subject facing +Z) -> camera: (3x3, offset).  The subject faces the camera."""
-    height, pitch, dist = SAMPLE_CAMERA
-    face = np.diag([-1.0, 1.0, -1.0])  # 180 degrees about Y
-    th = np.radians(pitch)
-    cam = np.array([[1, 0, 0], [0, np.cos(th), np.sin(th)], [0, -np.sin(th), np.cos(th)]])
-    return cam @ face, cam @ np.array([0.0, -height, dist])
-
-
-def write_sample(motion, folder: Path) -> list[Path]:
-    """Sample-corpus writer: motions with a fitting NTU class as 30 fps `.skeleton` files."""
-    stem = sample_name(motion)
-    if stem is None:
-        return []
-    t_src = motion.times
-    t = np.arange(0.0, t_src[-1] + 1e-9, 1.0 / FPS)
-    src = motion.points()
-    g = kinematics.global_rotations(motion.rotations)
-    # The thumb side of each hand: its rest-pose forward (+Z) carried by the hand's rotation.
-    side = {s: g[:, sk.INDEX[f"{s}Hand"]] @ np.array([0.0, 0.0, 1.0]) for s in ("Left", "Right")}
-
-    def at30(v: np.ndarray) -> np.ndarray:
-        return np.stack([np.interp(t, t_src, v[:, c]) for c in range(3)], axis=1)
-
-    pts = {n: at30(v) for n, v in src.items()}
-    thumb = {s: _unit(at30(v)) for s, v in side.items()}
-    world = canonical_to_kinect(pts, thumb)
-    rot, off = sample_camera_rotation()
-    cam = world @ rot.T + off
-    body = KinectBody(str(72057594037927936 + sum(map(ord, motion.name))), np.arange(len(t)), cam)
-    path = Path(folder) / f"{stem}.skeleton"
-    atomic_write_text(path, format_skeleton(len(t), [body]))
-    return [path]

@@ -5,15 +5,12 @@ with the project's own writers.  Each motion is a canonical clip at a source rat
 each format writer turns it into files of that format, on rigs that differ from the canonical
 one (names, channel orders, units, up axis, extra joints) so the build exercises the adapters.
 
-Format writers are found by convention: any adapter module with a
-`write_sample(motion: SampleMotion, folder: Path) -> list[Path]` function contributes files.
+The format writers live in `animgan.pipeline.samples`, one module per format, each with a
+`write_sample(motion: SampleMotion, folder: Path) -> list[Path]` function (`samples.writers()`).
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -205,21 +202,10 @@ def motions(seed: int = 0, per_action: int = 3) -> list[SampleMotion]:
     return out
 
 
-def writers() -> dict[str, Callable[..., list[Path]]]:
-    """format name -> write_sample function, from every adapter module that has one."""
-    import animgan.adapters as pkg
-
-    found: dict[str, Callable[..., list[Path]]] = {}
-    for m in pkgutil.iter_modules(pkg.__path__):
-        mod = importlib.import_module(f"animgan.adapters.{m.name}")
-        fn = getattr(mod, "write_sample", None)
-        if callable(fn):
-            found[m.name] = fn
-    return found
-
-
 def write_corpus(out: Path, seed: int = 0, formats: list[str] | None = None) -> list[Path]:
     """Write the sample corpus under `out/<format>/`; returns the files written."""
+    from animgan.pipeline.samples import writers  # they import every adapter: only when writing
+
     out = Path(out)
     files: list[Path] = []
     ms = motions(seed)

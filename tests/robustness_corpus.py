@@ -42,7 +42,7 @@ def write_small_corpus(folder: Path, seconds: float = 2.0, per_format: int = 2) 
     """Every sample writer's files for short motions, `per_format` data files of each adapter:
     adapter name -> data files (their sidecars beside them)."""
     from animgan.adapters.base import adapter_for
-    from animgan.pipeline.sample_corpus import writers
+    from animgan.pipeline.samples import writers
 
     folder = Path(folder)
     found: dict[str, list[Path]] = {}

@@ -14,6 +14,7 @@ from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
 from animgan.pipeline.build import build
 from animgan.pipeline.sample_corpus import motions
+from animgan.pipeline.samples import humanml3d as h_samples
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import check_positions, validate_table
 
@@ -102,9 +103,9 @@ def test_the_real_sample_keeps_its_bone_directions(shared_data, tmp_path):
 def written(tmp_path_factory):
     """Sample motions written in HumanML3D's layout by the project's own writer."""
     root = tmp_path_factory.mktemp("hml") / "HumanML3D"
-    chosen = [m for m in motions() if m.name.endswith(h.SAMPLE_TAKE)][:3]
+    chosen = [m for m in motions() if m.name.endswith(h_samples.SAMPLE_TAKE)][:3]
     for m in chosen:
-        h.write_sample(m, root)
+        h_samples.write_sample(m, root)
     return root, chosen
 
 
@@ -118,7 +119,7 @@ def test_round_trip_recovers_the_written_motion(written, tmp_path):
         assert (r["label"], r["style"], r["subject"]) == (m.label, m.style, m.subject)
         assert r["text"][0] == f"a person does a {m.style} {m.label}"
         jp = np.asarray(r["joint_positions"]).reshape(-1, 21, 3)
-        truth = h.sample_joints(m)
+        truth = h_samples.sample_joints(m)
         err = bone_errors(jp, _at(np.arange(len(truth)) / 20.0, truth, r["start_time"] + np.arange(len(jp)) / 5.0))
         assert np.median(err) < 3.0, (m.name, np.median(err, axis=1))
 

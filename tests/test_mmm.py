@@ -19,6 +19,7 @@ from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
 from animgan.ops import clips, fidelity, kinematics, retarget
 from animgan.pipeline.sample_corpus import motions
+from animgan.pipeline.samples import mmm as mmm_samples
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,7 @@ def test_model_is_a_1m_winter_body_with_chain_order_from_child_links():
     assert f["LeftUpLeg"] == pytest.approx(0.530, abs=1e-3)
     assert f["LeftArm"] == pytest.approx(0.818, abs=1e-3) and f["Neck"] == pytest.approx(0.818, abs=1e-3)
     assert f["Head"] == pytest.approx(0.870, abs=1e-3)
-    plan = mmm.ik_plan()
+    plan = mmm_samples.ik_plan()
     assert plan["LeftArm"]["dofs"] == ["LSx_joint", "LSz_joint", "LSy_joint"]  # not x, y, z
     assert plan["LeftFoot"]["dofs"] == ["LAx_joint", "LAz_joint", "LAy_joint"]
     assert plan["LeftForeArm"]["dofs"] == ["LEx_joint", "LEz_joint"]
@@ -309,7 +310,7 @@ def test_only_mmm_documents_are_claimed(kit, real, tmp_path):
 @pytest.mark.parametrize("name", ["walk_tired_02", "wave_tired_02", "jump_tired_02", "turn_neutral_00"])
 def test_write_sample_round_trip(tmp_path, name):
     m = next(x for x in motions(0) if x.name == name)
-    files = mmm.write_sample(m, tmp_path)
+    files = mmm_samples.write_sample(m, tmp_path)
     assert [f.name for f in files] == [f"{name}_mmm.xml", f"{name}_annotations.json", f"{name}_meta.json"]
     take = next(mmm.read_takes(files[0]))
     p = take.provenance

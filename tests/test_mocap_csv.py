@@ -13,6 +13,9 @@ from animgan.adapters import markersets as ms
 from animgan.ops import clips as clipops
 from animgan.ops import fidelity
 from animgan.pipeline.sample_corpus import SampleMotion, make_motion
+from animgan.pipeline.samples import joint_csv as joint_csv_samples
+from animgan.pipeline.samples import optitrack as optitrack_samples
+from animgan.pipeline.samples import vicon as vicon_samples
 
 ACTIONS = ("walk", "run", "wave", "jump", "squat", "turn")
 
@@ -59,7 +62,7 @@ def _one(path: Path):
 @pytest.mark.parametrize("action,fps", [("walk", 120.0), ("wave", 100.0), ("squat", 60.0)])
 def test_motive_round_trip(tmp_path, action, fps):
     m = _motion(action, fps)
-    files = optitrack.write_sample(m, tmp_path)
+    files = optitrack_samples.write_sample(m, tmp_path)
     name, take = _one(files[0])
     assert name == "optitrack"
     assert take.source_fps == fps and len(take.times) == len(m.times)
@@ -75,7 +78,7 @@ def test_motive_variants_units_layout_euler(tmp_path):
     m = _motion("run", 120.0)
     for units, parent, rtype in (("Meters", False, "Quaternion"), ("Centimeters", True, "XYZ")):
         p = tmp_path / f"run_{units}.csv"
-        p.write_text(optitrack.format_motive(m, units=units, with_parent=parent, rotation_type=rtype))
+        p.write_text(optitrack_samples.format_motive(m, units=units, with_parent=parent, rotation_type=rtype))
         (take,) = optitrack.read_takes(p)
         assert np.abs(take.points["LeftFoot"] - m.points()["LeftFoot"]).max() < 1e-4
         assert ("HeadFront" in take.points) == (rtype == "Quaternion")
@@ -85,7 +88,7 @@ def test_motive_variants_units_layout_euler(tmp_path):
 def test_motive_orientation_points_follow_the_head(tmp_path):
     m = _motion("turn", 60.0)
     p = tmp_path / "turn.csv"
-    p.write_text(optitrack.format_motive(m))
+    p.write_text(optitrack_samples.format_motive(m))
     (take,) = optitrack.read_takes(p)
     from animgan.ops import kinematics
 
@@ -100,12 +103,12 @@ def test_motive_orientation_points_follow_the_head(tmp_path):
 @pytest.mark.parametrize("action", ["walk", "jump", "turn"])
 def test_plug_in_gait_round_trip(tmp_path, fmt, action):
     m = _motion(action, 100.0, take="_01")
-    labels, xyz, rate = vicon.sample_markers(m)
+    labels, xyz, rate = vicon_samples.sample_markers(m)
     path = tmp_path / f"{action}.{fmt}"
     if fmt == "csv":
-        path.write_text(vicon.format_nexus_csv(labels, xyz, rate))
+        path.write_text(vicon_samples.format_nexus_csv(labels, xyz, rate))
     else:
-        vicon.write_c3d(path, labels, xyz, rate, ms.sample_measurements())
+        vicon_samples.write_c3d(path, labels, xyz, rate, ms.sample_measurements())
     name, take = _one(path)
     assert name == ("vicon" if fmt == "csv" else "c3d")
     assert take.provenance.meta["up_axis"] == "z"  # detected: the lab is Z up
@@ -124,12 +127,12 @@ def test_plug_in_gait_round_trip(tmp_path, fmt, action):
 
 def test_c3d_uses_processing_widths(tmp_path):
     m = _motion("walk", 100.0, take="_01")
-    labels, xyz, rate = vicon.sample_markers(m)
+    labels, xyz, rate = vicon_samples.sample_markers(m)
     wide = ms.sample_measurements()
     wide.knee_width = {"L": 0.16, "R": 0.16}  # a wrong width moves the knee centre
     a, b = tmp_path / "a.c3d", tmp_path / "b.c3d"
-    vicon.write_c3d(a, labels, xyz, rate, ms.sample_measurements())
-    vicon.write_c3d(b, labels, xyz, rate, wide)
+    vicon_samples.write_c3d(a, labels, xyz, rate, ms.sample_measurements())
+    vicon_samples.write_c3d(b, labels, xyz, rate, wide)
     (ta,), (tb,) = vicon.read_takes_c3d(a), vicon.read_takes_c3d(b)
     src = m.points()["LeftLeg"]
     ea = np.linalg.norm(ta.points["LeftLeg"] - src, axis=1).max()
@@ -139,9 +142,9 @@ def test_c3d_uses_processing_widths(tmp_path):
 
 def test_up_option_overrides_detection(tmp_path):
     m = _motion("walk", 100.0, take="_01")
-    labels, xyz, rate = vicon.sample_markers(m)
+    labels, xyz, rate = vicon_samples.sample_markers(m)
     p = tmp_path / "w.csv"
-    p.write_text(vicon.format_nexus_csv(labels, xyz, rate, gaps=False))
+    p.write_text(vicon_samples.format_nexus_csv(labels, xyz, rate, gaps=False))
     (auto,) = vicon.read_takes_csv(p)
     (z,) = vicon.read_takes_csv(p, up="z")
     (y,) = vicon.read_takes_csv(p, up="y")
@@ -153,7 +156,7 @@ def test_up_option_overrides_detection(tmp_path):
 @pytest.mark.parametrize("action", ["jump", "walk"])  # jump: mm, Z up, frame + fps, marker line;
 def test_joint_csv_round_trip(tmp_path, action):  # walk: cm, Y up, time column, ".X" spelling
     m = _motion(action, 30.0, take="_02")
-    files = joint_csv.write_sample(m, tmp_path)
+    files = joint_csv_samples.write_sample(m, tmp_path)
     name, take = _one(files[0])
     assert name == "joint_csv"
     assert np.abs(take.points["LeftForeArm"] - m.points()["LeftForeArm"]).max() < 1e-4
@@ -164,9 +167,11 @@ def test_joint_csv_round_trip(tmp_path, action):  # walk: cm, Y up, time column,
 
 def test_joint_csv_folder_mapping_and_shared_table(tmp_path):
     m = _motion("squat", 30.0, take="_02")
-    text = joint_csv.format_joint_csv(m, joint_csv.SAMPLE_NAMES, 1000.0, "z", marker=False, time_column=True)
+    text = joint_csv_samples.format_joint_csv(
+        m, joint_csv_samples.SAMPLE_NAMES, 1000.0, "z", marker=False, time_column=True
+    )
     (tmp_path / "take.csv").write_text(text)
-    (tmp_path / "names.json").write_text(json.dumps(joint_csv.SAMPLE_NAMES))
+    (tmp_path / "names.json").write_text(json.dumps(joint_csv_samples.SAMPLE_NAMES))
     assert adapter_for(tmp_path / "take.csv") is None  # no marker line, no mapping yet
     (tmp_path / "joints.json").write_text(json.dumps({"units": "mm", "up": "z", "joints": "names.json"}))
     name, take = _one(tmp_path / "take.csv")
@@ -176,9 +181,9 @@ def test_joint_csv_folder_mapping_and_shared_table(tmp_path):
 
 def test_joint_csv_unit_and_up_detection_without_mapping(tmp_path):
     m = _motion("walk", 30.0)
-    names = {bp: bp for bp in joint_csv.SAMPLE_NAMES}
+    names = {bp: bp for bp in joint_csv_samples.SAMPLE_NAMES}
     p = tmp_path / "plain.csv"
-    p.write_text(joint_csv.format_joint_csv(m, names, 100.0, "z", marker=True, time_column=True))
+    p.write_text(joint_csv_samples.format_joint_csv(m, names, 100.0, "z", marker=True, time_column=True))
     (take,) = joint_csv.read_takes(p)
     assert take.provenance.meta["unit"] == "cm" and take.provenance.meta["up_axis"] == "z"
     assert np.abs(take.points["LeftFoot"] - m.points()["LeftFoot"]).max() < 1e-4
@@ -186,7 +191,7 @@ def test_joint_csv_unit_and_up_detection_without_mapping(tmp_path):
 
 # --------------------------------------------------------------------------------- refusals
 def _motive_text(tmp_path) -> str:
-    return optitrack.format_motive(_motion("walk", 60.0, seconds=1.0))
+    return optitrack_samples.format_motive(_motion("walk", 60.0, seconds=1.0))
 
 
 def _refused(path: Path, *words: str, **options) -> str:
@@ -258,7 +263,7 @@ def test_motive_refusals(tmp_path):
 def test_motive_marker_exports(tmp_path):
     """Markers only: refused unless they are a full-body Plug-in Gait set (then converted)."""
     m = _motion("walk", 100.0)
-    labels, xyz, rate = vicon.sample_markers(m)
+    labels, xyz, rate = vicon_samples.sample_markers(m)
     xyz = xyz @ ms.up_rotation("z").T  # back to Motive's Y up
 
     def motive_markers(names):
@@ -291,9 +296,9 @@ def test_motive_marker_exports(tmp_path):
 
 def test_c3d_refusals(tmp_path):
     m = _motion("walk", 100.0, seconds=2.0, take="_01")
-    labels, xyz, rate = vicon.sample_markers(m)
+    labels, xyz, rate = vicon_samples.sample_markers(m)
     good = tmp_path / "good.c3d"
-    vicon.write_c3d(good, labels, xyz, rate, None)
+    vicon_samples.write_c3d(good, labels, xyz, rate, None)
     data = good.read_bytes()
     trunc = tmp_path / "trunc.c3d"
     trunc.write_bytes(data[: len(data) // 2])
@@ -314,7 +319,7 @@ def test_c3d_refusals(tmp_path):
 
 def test_joint_csv_refusals(tmp_path):
     m = _motion("walk", 30.0, seconds=1.0, take="_02")
-    joint_csv.write_sample(m, tmp_path)
+    joint_csv_samples.write_sample(m, tmp_path)
     csv_path = tmp_path / "walk_neutral_02_joints.csv"
     mapping = tmp_path / "walk_neutral_02_joints.mapping.json"
     base = json.loads(mapping.read_text())
@@ -389,7 +394,7 @@ def test_build_real_and_sample_files(tmp_path, shared_data):
 
     src = tmp_path / "src"
     src.mkdir()
-    for mod, take in ((optitrack, "_00"), (vicon, "_01"), (joint_csv, "_02")):
+    for mod, take in ((optitrack_samples, "_00"), (vicon_samples, "_01"), (joint_csv_samples, "_02")):
         for action in ("walk", "jump"):
             mod.write_sample(_motion(action, 60.0, seconds=2.0, take=take), src)
     out = tmp_path / "out"
@@ -409,7 +414,7 @@ def test_build_real_and_sample_files(tmp_path, shared_data):
 def test_sample_writers_stay_small(tmp_path):
     from animgan.pipeline.sample_corpus import motions
 
-    for mod in (optitrack, vicon, joint_csv):
+    for mod in (optitrack_samples, vicon_samples, joint_csv_samples):
         folder = tmp_path / mod.__name__.rsplit(".", 1)[-1]
         folder.mkdir()
         data = [f for m in motions(0) for f in mod.write_sample(m, folder) if f.suffix in (".csv", ".c3d")]
@@ -418,8 +423,8 @@ def test_sample_writers_stay_small(tmp_path):
 
 def test_motive_two_skeletons_give_two_tracks(tmp_path):
     a, b = _motion("walk", 60.0, seconds=1.5), _motion("wave", 60.0, seconds=1.5, seed=2)
-    ta = optitrack.format_motive(a, skeleton="Alice").splitlines()
-    tb = optitrack.format_motive(b, skeleton="Bob").splitlines()
+    ta = optitrack_samples.format_motive(a, skeleton="Alice").splitlines()
+    tb = optitrack_samples.format_motive(b, skeleton="Bob").splitlines()
     merged = ta[:2] + [x + "," + y.split(",", 2)[2] for x, y in zip(ta[2:], tb[2:])]
     p = tmp_path / "pair.csv"
     p.write_text("\n".join(merged) + "\n")

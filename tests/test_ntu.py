@@ -14,6 +14,7 @@ from animgan.cli import main as cli
 from animgan.core import skeleton as sk
 from animgan.ops import clips, fidelity, kinematics, resample
 from animgan.pipeline import sample_corpus as sc
+from animgan.pipeline.samples import ntu as ntu_samples
 
 REAL = "S001C001P001R001A001.skeleton"
 
@@ -175,7 +176,7 @@ def _kinect_track(motion: sc.SampleMotion, shift_x: float = 0.0, turn: bool = Fa
     world = ntu.canonical_to_kinect(pts, side)
     if turn:  # face the other person
         world = world * np.array([-1.0, 1.0, -1.0])
-    rot, off = ntu.sample_camera_rotation()
+    rot, off = ntu_samples.sample_camera_rotation()
     return world @ rot.T + off + np.array([shift_x, 0.0, 0.0])
 
 
@@ -295,15 +296,15 @@ def test_sample_round_trip(tmp_path):
     bones = [(sk.INDEX[b.parent], sk.INDEX[b.child]) for b in sk.LIMB_BONES] + [(0, 1), (2, 3)]
     medians = []
     for m in sc.motions(0):
-        files = ntu.write_sample(m, tmp_path)
-        if m.label not in ntu.SAMPLE_CLASSES:
+        files = ntu_samples.write_sample(m, tmp_path)
+        if m.label not in ntu_samples.SAMPLE_CLASSES:
             assert files == []
             continue
         written += 1
-        assert files[0].stem == ntu.sample_name(m)
+        assert files[0].stem == ntu_samples.sample_name(m)
         takes = list(ntu.read_takes(files[0]))
         assert len(takes) == 1 and takes[0].provenance.dataset == "animgan-sample"
-        assert takes[0].provenance.label == ntu.ACTIONS[ntu.SAMPLE_CLASSES[m.label] - 1]
+        assert takes[0].provenance.label == ntu.ACTIONS[ntu_samples.SAMPLE_CLASSES[m.label] - 1]
         cl = clips.take_to_clips(takes[0])
         jp = np.concatenate([kinematics.forward_kinematics(c.rotations, c.root_position) for c in cl])
         src = np.stack([m.points()[n] for n in sk.JOINTS], axis=1)
@@ -321,7 +322,9 @@ def test_sample_round_trip(tmp_path):
             {s: np.tile([0.0, 0.0, 1.0], (len(m.times), 1)) for s in ("Left", "Right")},
         )
         lean = _pitch(ntu.estimate_up([ntu.Body("0", np.arange(len(own)), own, np.full(own.shape[:2], 2), 0)])[0])
-        assert takes[0].provenance.meta["camera_pitch_deg"] == pytest.approx(ntu.SAMPLE_CAMERA[1] - lean, abs=0.5)
+        assert takes[0].provenance.meta["camera_pitch_deg"] == pytest.approx(
+            ntu_samples.SAMPLE_CAMERA[1] - lean, abs=0.5
+        )
         assert np.median(err) < 4.5 and np.percentile(err, 90) < 6
         medians.append(np.median(err))
     assert written == 9

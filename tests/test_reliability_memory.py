@@ -28,11 +28,15 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
 
-from animgan.adapters import bvh, joint_csv, optitrack, vicon  # noqa: E402
+from animgan.adapters import bvh  # noqa: E402
 from animgan.adapters import markersets as ms  # noqa: E402
 from animgan.adapters.base import AdapterError, adapter_for  # noqa: E402
 from animgan.core.files import sha256_file  # noqa: E402
 from animgan.formats import bvh as bvh_format
+from animgan.pipeline.samples import bvh as bvh_samples  # noqa: E402
+from animgan.pipeline.samples import joint_csv as joint_csv_samples  # noqa: E402
+from animgan.pipeline.samples import optitrack as optitrack_samples  # noqa: E402
+from animgan.pipeline.samples import vicon as vicon_samples  # noqa: E402
 from animgan.schemas import manifest as mf  # noqa: E402
 
 MB = 10**6
@@ -80,14 +84,14 @@ def motion():
 # ----------------------------------------------------------------------------- CSV files
 def motive_text(m) -> tuple[str, int, int]:
     """(text, 0-based first data line, columns the header names)."""
-    text = optitrack.format_motive(m)
+    text = optitrack_samples.format_motive(m)
     lines = text.split("\n")
     axis = next(i for i, ln in enumerate(lines) if ln.startswith("Frame,"))
     return text, axis + 1, lines[axis].count(",") + 1
 
 
 def vicon_text(m) -> tuple[str, int, int]:
-    text = vicon.format_nexus_csv(*vicon.sample_markers(m))
+    text = vicon_samples.format_nexus_csv(*vicon_samples.sample_markers(m))
     lines = text.split("\n")
     title = lines.index(next(ln for ln in lines if ln.startswith("Trajectories")))
     return text, title + 5, lines[title + 3].count(",") + 1
@@ -95,8 +99,10 @@ def vicon_text(m) -> tuple[str, int, int]:
 
 def joint_text(m, folder: Path, stem: str) -> tuple[str, int, int]:
     scale = 1.0 / ms.UNITS["mm"]
-    text = joint_csv.format_joint_csv(m, joint_csv.SAMPLE_NAMES, scale, "z", marker=True, time_column=False)
-    mapping = {"units": "mm", "up": "z", "fps": m.fps, "joints": joint_csv.SAMPLE_NAMES}
+    text = joint_csv_samples.format_joint_csv(
+        m, joint_csv_samples.SAMPLE_NAMES, scale, "z", marker=True, time_column=False
+    )
+    mapping = {"units": "mm", "up": "z", "fps": m.fps, "joints": joint_csv_samples.SAMPLE_NAMES}
     (folder / f"{stem}.mapping.json").write_text(json.dumps(mapping))
     lines = text.split("\n")
     return text, 2, lines[1].count(",") + 1
@@ -240,7 +246,7 @@ def built(tmp_path_factory) -> Path:
 
     src = tmp_path_factory.mktemp("memsrc")
     for m in rc.small_motions(2.0)[:10]:
-        bvh.write_sample(m, src)
+        bvh_samples.write_sample(m, src)
     out = tmp_path_factory.mktemp("memout") / "ds"
     build([src], out, workers=0, shard_rows=3, progress=False)
     # shards hold one split each: shard 0 is the train split's first, full with 10 takes

@@ -15,6 +15,7 @@ from animgan.adapters import smpl
 from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
 from animgan.pipeline.build import build
+from animgan.pipeline.samples import smpl as smpl_samples
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import check_positions, validate_table
 
@@ -274,8 +275,8 @@ def test_the_sample_writer_round_trips(tmp_path):
             "RightForeArm",
         )
     ]
-    for m in [m for m in motions() if m.name.endswith(smpl.SAMPLE_TAKE)][:3]:
-        path, shape, side = smpl.write_sample(m, tmp_path)
+    for m in [m for m in motions() if m.name.endswith(smpl_samples.SAMPLE_TAKE)][:3]:
+        path, shape, side = smpl_samples.write_sample(m, tmp_path)
         assert path.parent.parent.name == "SampleSet" and shape.name == "shape.npz"
         take = next(smpl.read_takes(path))
         assert (take.provenance.label, take.provenance.subject) == (m.label, m.subject)

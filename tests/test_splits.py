@@ -20,12 +20,12 @@ COLUMNS = ["seq_id", "source", "source_path", "subject", "split", "group_id", "c
 
 def _motion_of(source: str, source_path: str) -> str:
     """The sample motion a row was written from (each format names its files its own way)."""
-    from animgan.adapters import ntu
     from animgan.pipeline.sample_corpus import motions
+    from animgan.pipeline.samples import ntu as ntu_samples
 
     stem = Path(source_path).name.split(".")[0]
     if source == "ntu":
-        return {ntu.sample_name(m): m.name for m in motions(0) if ntu.sample_name(m)}[stem]
+        return {ntu_samples.sample_name(m): m.name for m in motions(0) if ntu_samples.sample_name(m)}[stem]
     return re.match(r"([a-z]+_[a-z]+_\d+)", stem).group(1)
 
 

@@ -40,12 +40,17 @@ class Import:
 
 
 def modules(repo: Path) -> dict[str, Path]:
-    """Dotted module name -> file, for every package in pyproject.toml's package-dir."""
+    """Dotted module name -> file, for every package in pyproject.toml's package-dir and the
+    subpackages in its folder (pipeline/samples/x.py -> animgan.pipeline.samples.x)."""
     cfg = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["setuptools"]
     out = {}
     for pkg, folder in cfg["package-dir"].items():
-        for f in sorted((repo / folder).glob("*.py")):
-            out[pkg if f.stem == "__init__" else f"{pkg}.{f.stem}"] = f
+        root = repo / folder
+        for f in sorted(root.rglob("*.py")):
+            parts = [pkg, *f.relative_to(root).with_suffix("").parts]
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join(parts)] = f
     return out
 
 

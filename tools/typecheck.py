@@ -21,13 +21,15 @@ TREE = REPO / "build" / "typecheck"
 
 
 def link_tree(repo: Path = REPO, tree: Path = TREE) -> Path:
-    """build/typecheck/animgan/... linking every module of every package to its source file."""
+    """build/typecheck/animgan/... linking every module of every package, subpackages in its
+    folder included, to its source file."""
     dirs = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
     shutil.rmtree(tree, ignore_errors=True)
     for pkg, folder in dirs.items():
-        dest = tree.joinpath(*pkg.split("."))
-        dest.mkdir(parents=True, exist_ok=True)
-        for f in sorted((repo / folder).glob("*.py")):
+        root = repo / folder
+        for f in sorted(root.rglob("*.py")):
+            dest = tree.joinpath(*pkg.split("."), *f.relative_to(root).parent.parts)
+            dest.mkdir(parents=True, exist_ok=True)
             os.symlink(f, dest / f.name)
     return tree
 
