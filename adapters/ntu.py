@@ -656,18 +656,6 @@ def body_points(xyz: np.ndarray) -> dict[str, np.ndarray]:
     return pts
 
 
-def _segments(usable: np.ndarray, times: np.ndarray) -> list[tuple[int, int]]:
-    """[a, b) frame ranges that start and end on usable frames, cut where a run of unusable
-    frames is too long for the shared gap filler to bridge (the same time test it applies)."""
-    idx = np.flatnonzero(usable)
-    if idx.size == 0:
-        return []
-    cut = np.flatnonzero(np.diff(times[idx]) > clipops.MAX_GAP_S)
-    starts = np.concatenate([[idx[0]], idx[cut + 1]])
-    stops = np.concatenate([idx[cut], [idx[-1]]]) + 1
-    return list(zip(starts.tolist(), stops.tolist()))
-
-
 # ------------------------------------------------------------------------------------- labels
 def labels_for(path: Path) -> dict:
     """Labels and ids from the SsssCcccPpppRrrrAaaa file name."""
@@ -748,7 +736,7 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
         req = [K[POINT_JOINTS[p]] for p in retarget.REQUIRED]
         usable = np.zeros(n, dtype=bool)
         usable[b.frames - f0] = (b.state[:, req] > 0).all(axis=1)
-        for a, z in _segments(usable, np.arange(f0, f1 + 1) / FPS):
+        for a, z in clipops.present_runs(usable, np.arange(f0, f1 + 1) / FPS):
             if z - a - 1 < min_span:
                 warnings.append(f"body {b.body_id}: frames {f0 + a}-{f0 + z - 1} too short for a clip, skipped")
                 continue

@@ -224,17 +224,6 @@ def body_points(world: np.ndarray, root: np.ndarray | None) -> dict[str, np.ndar
     return pts
 
 
-def split_runs(present: np.ndarray, times: np.ndarray, max_gap_s: float) -> list[tuple[int, int]]:
-    """[a, b) ranges of frames that hold a person, cut where they are missing for > max_gap_s."""
-    idx = np.flatnonzero(present)
-    if idx.size == 0:
-        return []
-    cut = np.flatnonzero(np.diff(times[idx]) > max_gap_s)
-    starts = np.concatenate([[idx[0]], idx[cut + 1]])
-    stops = np.concatenate([idx[cut], [idx[-1]]]) + 1
-    return [(int(a), int(b)) for a, b in zip(starts, stops)]
-
-
 def _labels(path: Path) -> dict:
     """`<video stem>.labels.json` beside the video: {"label", "style", "subject", "text"}."""
     return read_label_sidecar(path.with_name(path.stem + ".labels.json"))
@@ -250,7 +239,7 @@ def complete_runs(
     Yields (start, stop, points, dropped names)."""
     # (T,) bools, one per frame: every required point is seen (.all(axis=1) of a 2-D array)
     required = cast(np.ndarray, np.stack([np.isfinite(points[n][:, 0]) for n in retarget.REQUIRED], axis=1).all(axis=1))
-    for c, d in split_runs(required, times, clipops.MAX_GAP_S):
+    for c, d in clipops.present_runs(required, times, clipops.MAX_GAP_S):
         piece, dropped = {}, []
         for name, p in points.items():
             if name in retarget.REQUIRED or np.isfinite(clipops.fill_gaps(p[c:d], times[c:d])).all():
@@ -340,7 +329,7 @@ def read_takes(
     for tr in tracks:
         arr = vp.stack_track(tr)
         t = times_a[arr["frame"]]
-        for a, b in split_runs(arr["score"] > 0, t, max_gap_s):
+        for a, b in clipops.present_runs(arr["score"] > 0, t, max_gap_s):
             sl = slice(a, b)
             vis, pres = arr["visibility"][sl], arr["presence"][sl]
             usable = usable_mask(vis, pres, presence_threshold, visibility_threshold)

@@ -98,8 +98,7 @@ class Sampler:
 
     def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
         from animgan.model.config import settled
-        from animgan.model.generate import finish_clip, root_track
-        from animgan.model.networks import sample_noise
+        from animgan.model.generate import finish_clip, root_track, sample_rotations
 
         t = ref.n_frames
         codes = (
@@ -113,12 +112,7 @@ class Sampler:
                 f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
                 "which this run was not trained on"
             )
-        lab = self.vocab.index(label)
-        gen = torch.Generator().manual_seed(int(seed))
-        with torch.no_grad():
-            z = sample_noise(n, t, gen, settled(self.cfg.noise, "noise"))
-            c = torch.from_numpy(codes)[None].expand(n, -1, -1)
-            rot = self.g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
+        rot = sample_rotations(self.g, codes, self.vocab.index(label), n, settled(self.cfg.noise, "noise"), seed)
         root = root_track(self.cfg.model, ref, t)
         return [finish_clip(rot[i], root, self.foot_cleanup, fps=self.fps) for i in range(n)]
 

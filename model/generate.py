@@ -122,6 +122,16 @@ def finish_clip(
     return r, p
 
 
+def sample_rotations(g: Generator, codes: np.ndarray, label_index: int, n: int, noise: str, seed: int) -> np.ndarray:
+    """n clips of G's local rotations (n, T, 21, 4) for one condition: pose codes (T, 20) of a
+    reference (zeros for the C-GAN) and a label's index; the noise is drawn from `seed`."""
+    gen = torch.Generator().manual_seed(int(seed))
+    with torch.no_grad():
+        z = sample_noise(n, len(codes), gen, noise)
+        c = torch.from_numpy(codes)[None].expand(n, -1, -1)
+        return g(c, torch.full((n,), label_index, dtype=torch.long), z).numpy().astype(np.float64)
+
+
 def generate(
     run_dir: str | Path,
     reference: str | Path | None,
@@ -166,11 +176,7 @@ def generate(
     else:
         codes = np.zeros((n_frames, 20), np.float32)
     lab = vocab.index(label) if label in vocab else 0
-    gen = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        z = sample_noise(n, n_frames, gen, settled(cfg.noise, "noise"))
-        c = torch.from_numpy(codes)[None].expand(n, -1, -1)
-        rot = g(c, torch.full((n,), lab, dtype=torch.long), z).numpy().astype(np.float64)
+    rot = sample_rotations(g, codes, lab, n, settled(cfg.noise, "noise"), seed)
 
     op = OPERATORS[cfg.model]
     root = root_track(cfg.model, ref, n_frames)

@@ -40,6 +40,18 @@ def fill_gaps(track: np.ndarray, times: np.ndarray, max_gap_s: float = MAX_GAP_S
     return out
 
 
+def present_runs(present: np.ndarray, times: np.ndarray, max_gap_s: float = MAX_GAP_S) -> list[tuple[int, int]]:
+    """[a, b) frame ranges that start and end on present frames, cut where the frames are missing
+    for longer than `max_gap_s` (what fill_gaps cannot bridge, by the same time test)."""
+    idx = np.flatnonzero(present)
+    if idx.size == 0:
+        return []
+    cut = np.flatnonzero(np.diff(times[idx]) > max_gap_s)
+    starts = np.concatenate([[idx[0]], idx[cut + 1]])
+    stops = np.concatenate([idx[cut], [idx[-1]]]) + 1
+    return [(int(a), int(b)) for a, b in zip(starts, stops)]
+
+
 def split_of(key: str) -> str:
     """Deterministic train/val/test assignment from a take key (80/10/10)."""
     u = int(hashlib.sha256(key.encode()).hexdigest()[:8], 16) / 2**32

@@ -123,12 +123,12 @@ def test_smoothing_has_no_lag():
     assert np.abs(out[13:] - quad[13:]).mean() < np.abs(noisy[13:] - quad[13:]).mean()
 
 
-def test_split_runs_cuts_long_gaps():
+def test_present_runs_cut_long_gaps():
     t = np.arange(30) / 10.0
     seen = np.ones(30, bool)
     seen[5:8] = False  # 0.4 s gap: bridged
     seen[15:28] = False  # 1.4 s gap: cut
-    assert video.split_runs(seen, t, 1.0) == [(0, 15), (28, 30)]
+    assert clipops.present_runs(seen, t, 1.0) == [(0, 15), (28, 30)]
 
 
 def test_weak_perspective_root_recovers_position():
