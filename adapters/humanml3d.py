@@ -22,61 +22,20 @@ from typing import Iterator
 
 import numpy as np
 
+from animgan.adapters import smpl
 from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, npy_header, register
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
 FPS = 20.0
-JOINTS = (
-    "pelvis",
-    "left_hip",
-    "right_hip",
-    "spine1",
-    "left_knee",
-    "right_knee",
-    "spine2",
-    "left_ankle",
-    "right_ankle",
-    "spine3",
-    "left_foot",
-    "right_foot",
-    "neck",
-    "left_collar",
-    "right_collar",
-    "head",
-    "left_shoulder",
-    "right_shoulder",
-    "left_elbow",
-    "right_elbow",
-    "left_wrist",
-    "right_wrist",
-)
+# HumanML3D's 22 joints are SMPL's body joints, in SMPL's order, read onto the body points the
+# same way (SMPL's "foot" is the ball of the foot; its collar the sternal end of the clavicle;
+# Spine and Chest along pelvis-spine1-2-3-neck)
+JOINTS = smpl.JOINTS[: smpl.BODY_JOINTS]
 J = {n: i for i, n in enumerate(JOINTS)}
-# canonical body point <- SMPL joint (SMPL's "foot" is the ball of the foot; its collar the
-# sternal end of the clavicle); Spine and Chest are placed along pelvis-spine1-2-3-neck
-POINT_JOINTS = {
-    "Hips": "pelvis",
-    "Neck": "neck",
-    "Head": "head",
-    "LeftShoulder": "left_collar",
-    "LeftArm": "left_shoulder",
-    "LeftForeArm": "left_elbow",
-    "LeftHand": "left_wrist",
-    "RightShoulder": "right_collar",
-    "RightArm": "right_shoulder",
-    "RightForeArm": "right_elbow",
-    "RightHand": "right_wrist",
-    "LeftUpLeg": "left_hip",
-    "LeftLeg": "left_knee",
-    "LeftFoot": "left_ankle",
-    "LeftToeBase": "left_foot",
-    "RightUpLeg": "right_hip",
-    "RightLeg": "right_knee",
-    "RightFoot": "right_ankle",
-    "RightToeBase": "right_foot",
-}
-SPINE_CHAIN = ("pelvis", "spine1", "spine2", "spine3", "neck")
+POINT_JOINTS = {bp: j for bp, j in smpl.POINT_JOINTS.items() if j in J}
+SPINE_CHAIN = smpl.SPINE_CHAIN
 SPLIT_FILES = {"train": "train.txt", "val": "val.txt", "test": "test.txt"}
 MAX_FRAMES = 1_000_000  # 14 hours at 20 fps: a header beyond it is not a motion
 MAX_TEXT_BYTES = 1 << 20

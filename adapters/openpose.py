@@ -55,8 +55,10 @@ from typing import Iterator
 import numpy as np
 
 from animgan.adapters.base import Adapter, AdapterError, is_file, read_head, read_label_sidecar, read_text, register
+from animgan.core import skeleton as sk
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
+from animgan.ops.pose2d import BODY25_TO_COCO18, N_KP
 
 ENV_VAR = "ANIMGAN_LIFTER"
 DEFAULT_LIFTER = Path("~/.cache/animgan/models/lifter.onnx")
@@ -68,33 +70,10 @@ MIN_TRACK_S = 1.0
 MAX_GAP_S = 0.5
 DEFAULT_FOV_DEG = 60.0
 SNIFF_BYTES = 4096
-N_KP = 18
-BODY25_TO_COCO18 = (0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18)
 LAYOUTS = {75: "BODY_25", 54: "COCO-18"}
-# Lifted points handed to the retargeter: everything but the tips (no 2D evidence for them).
-HANDED_OVER = (
-    "Spine",
-    "Chest",
-    "Neck",
-    "Head",
-    "LeftShoulder",
-    "LeftArm",
-    "LeftForeArm",
-    "LeftHand",
-    "RightShoulder",
-    "RightArm",
-    "RightForeArm",
-    "RightHand",
-    "LeftUpLeg",
-    "LeftLeg",
-    "LeftFoot",
-    "LeftToeBase",
-    "RightUpLeg",
-    "RightLeg",
-    "RightFoot",
-    "RightToeBase",
-    "HeadTop",
-)
+# Lifted points handed to the retargeter: every joint below the root (placed from the image) and
+# the head top; the other tips have no 2D evidence.
+HANDED_OVER = sk.JOINTS[1:] + ("HeadTop",)
 FOOT_POINTS = ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase", "LeftToeEnd", "RightToeEnd")
 # COCO-18 index -> lifted point at the same place (for the image-scale fit).
 SCALE_PAIRS = {
