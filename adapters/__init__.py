@@ -8,7 +8,8 @@ module's name to `ADAPTER_MODULES` below.  So that the bundled sample corpus cov
 write its `write_sample(motion, folder)` in `pipeline/samples/<format>.py` (start from
 `pipeline/samples/humanml3d.py`) and add that module to the tuple there
 (`animgan.pipeline.samples.WRITER_MODULES`).  The other modules here are helpers the adapters
-share (marker sets, the lifter, video pose models), not formats.
+share (CSV text, marker sets, C3D files, the SMPL body and files, OpenPose files, the lifter, video
+frames, BlazePose geometry and pose models), not formats.
 """
 
 import importlib

@@ -243,3 +243,15 @@ def read_label_sidecar(*candidates: Path) -> dict:
                     out["text"] = [t for t in meta["text"] if isinstance(t, str)]
                 return out
     return {}
+
+
+def label_provenance(labels: dict) -> dict:
+    """The `Provenance` fields a label sidecar's dict (`read_label_sidecar`) gives: label, style,
+    subject, text and tags (missing ones None, or empty)."""
+    return dict(
+        label=labels.get("label"),
+        style=labels.get("style"),
+        subject=labels.get("subject"),
+        text=labels.get("text", []),
+        tags=list(labels.get("tags", [])),
+    )

@@ -1,15 +1,11 @@
 """The BVH adapter: a BVH file (`animgan.formats.bvh`) -> one take of body points for
-retargeting.  Units, up axis, the rig's mapping onto the body points (`animgan.ops.rigmap`),
-labels from sidecars, CMU description tables and the Bandai-Namco / Xia name rules, and the
-rig variants the sample corpus writes its BVH files on (`SAMPLE_RIGS`, `rig_bvh`, which tests
-also use as templates; the corpus writer itself is `animgan.pipeline.samples.bvh`)."""
+retargeting.  Units, up axis and the rig's mapping onto the body points (`animgan.ops.rigmap`);
+labels come from `animgan.adapters.labels` (sidecars, CMU tables, collection name rules)."""
 
 from __future__ import annotations
 
 import functools
 import json
-import re
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,14 +13,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_source, register
-from animgan.core import skeleton as sk
-from animgan.core.files import file_version
-from animgan.core.motion import Provenance, Take
+from animgan.adapters.base import Adapter, AdapterError, Source, read_source, register
+from animgan.adapters.labels import label_files, labels_for, provenance
+from animgan.core.motion import Take
 from animgan.formats.bvh import Bvh, BvhFormatError, parse
 from animgan.ops import rigmap
 from animgan.ops.bvh_kinematics import FK_CHUNK_FRAMES, forward
-from animgan.ops.canonical_bvh import canonical_hierarchy
 from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, FOOT_PITCH_RANGE, SPINE_FRACTION, pitch_below_level
 
 MAX_COORD_M = 1.0e4  # a joint 10 km from the origin is corrupt data (as markersets)
@@ -276,122 +270,6 @@ def _rest_forward(rest: np.ndarray, n: dict[str, int]) -> np.ndarray | None:
     return f / nf if nf > 1e-9 else None
 
 
-CMU_STEM = re.compile(r"(?:cmu_|npybvh_example_cmu|pybvh_cmu_)?(\d{1,3})_(\d{1,3})(?:_.*)?$")
-
-
-def label_files(path: Path) -> list[Path]:
-    """The files beside `path` that labels_for may read, present or not (the build hashes them
-    with the take, so an edited sidecar or description table relabels it)."""
-    files = [path.with_suffix(".json"), path.with_suffix(".labels.json")]
-    if CMU_STEM.match(path.stem):
-        files += sorted(path.parent.glob("*CMU*data*.csv"))
-    return files
-
-
-def labels_for(path: Path) -> dict:
-    """Labels and metadata from the file name and the files beside it."""
-    stem = path.stem
-    out: dict = {
-        "dataset": path.parent.name or "bvh",
-        "label": None,
-        "style": None,
-        "subject": None,
-        "text": [],
-        "tags": [],
-        "meta": {},
-    }
-    m = re.match(r"dataset-(\d+)_(.+?)_(.+)_(\d{3})$", stem)
-    if m:  # Bandai-Namco: dataset-<n>_<content>_<style>_<take>
-        out.update(dataset=f"bandai-namco-{m.group(1)}", label=m.group(2), style=m.group(3))
-        out["meta"]["take"] = m.group(4)
-        side = path.with_suffix(".json")
-        if is_file(side) and side.stat().st_size < 65536:
-            try:
-                ids = json.loads(side.read_text())
-                if isinstance(ids, dict):
-                    out["meta"]["label_ids"] = {k: v for k, v in ids.items() if isinstance(v, (int, str))}
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                out["tags"].append("bad-sidecar-json")
-        return out
-    styles = ("angry", "childlike", "depressed", "neutral", "old", "proud", "sexy", "strutting")
-    m = re.match(rf"(?:xia_)?({'|'.join(styles)})_(\d+)_(\d+)$", stem)
-    if m:  # Xia et al. 2015 style set: <style>_<motion>_<take>
-        out.update(dataset="xia", label=None, style=m.group(1))
-        out["meta"]["xia_motion"] = m.group(2)
-        return out
-    m = CMU_STEM.match(stem)
-    if m:  # CMU subject_trial
-        subject, trial = int(m.group(1)), int(m.group(2))
-        out.update(dataset="cmu", subject=str(subject))
-        desc = _cmu_descriptions(path.parent).get((subject, trial))
-        if desc:
-            out["label"] = desc
-            out["text"] = [desc]
-        return out
-    side = path.with_suffix(".labels.json")  # animgan's own sidecar: {"label", "style", "subject"}
-    if is_file(side) and side.stat().st_size < 65536:
-        try:
-            meta = json.loads(side.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            meta = None
-        if isinstance(meta, dict):
-            # a user's sidecar names its own data set (else the folder does); the sample writers name theirs
-            out.update(**{k: str(meta[k]) for k in ("dataset", "label", "style", "subject") if meta.get(k) is not None})
-            if meta.get("rig") is not None:
-                out["meta"]["sample_rig"] = str(meta["rig"])
-            if isinstance(meta.get("take"), str) and meta["take"]:
-                out["meta"]["take_id"] = meta["take"]  # the take across files and formats (splits)
-            return out
-    out["label"] = stem
-    return out
-
-
-def cmu_description(folders: list[Path], subject: int, trial: int) -> str | None:
-    """The CMU trial description from the first `*CMU*data*.csv` table in `folders` that has it."""
-    for folder in folders:
-        desc = _cmu_descriptions(folder).get((subject, trial))
-        if desc:
-            return desc
-    return None
-
-
-def cmu_tables(folders: list[Path]) -> list[Path]:
-    """The CMU description tables in `folders` (companions of a take they may label)."""
-    return [f for folder in folders for f in sorted(folder.glob("*CMU*data*.csv"))]
-
-
-def _cmu_descriptions(folder: Path) -> dict[tuple[int, int], str]:
-    """(subject, trial) -> description, from the CMU table(s) in `folder`."""
-    table: dict[tuple[int, int], str] = {}
-    for csv_path in sorted(folder.glob("*CMU*data*.csv")):
-        try:
-            st = csv_path.stat()
-        except OSError:
-            continue
-        if st.st_size <= 50_000_000:
-            table.update(_cmu_table(str(csv_path), file_version(st)))
-    return table
-
-
-@functools.lru_cache(maxsize=8)
-def _cmu_table(csv_path: str, version: tuple[int, ...]) -> dict[tuple[int, int], str]:
-    """One description table, read once per build (keyed by size and mtime, so an edited table
-    is read again): reading it for every take cost 13 ms a file on a CMU folder (profiled)."""
-    import csv
-
-    table = {}
-    try:
-        with open(csv_path, newline="", encoding="utf-8", errors="replace") as f:
-            for row in csv.DictReader(f):
-                try:
-                    table[(int(row["Subject"]), int(row["Trial #"]))] = row["Motion Description"].strip()
-                except (KeyError, ValueError, TypeError, AttributeError):
-                    continue
-    except (OSError, csv.Error):  # a damaged description table costs the labels, not the take
-        return {}
-    return table
-
-
 def read_takes(
     path: str | Path, unit: str | None = None, joint_map: str | Path | None = None, up: str | None = None, **_: object
 ) -> Iterator[Take]:
@@ -411,18 +289,7 @@ def read_takes(
     del bvh  # the source-rate motion is not needed past here: free it while the take is retargeted
     lab = labels_for(path)
     fps = 1.0 / frame_time
-    prov = Provenance(
-        source="bvh",
-        dataset=lab["dataset"],
-        source_path=str(path),
-        source_sha256=sha,
-        label=lab["label"],
-        style=lab["style"],
-        subject=lab["subject"],
-        text=lab["text"],
-        tags=lab["tags"],
-        meta={**lab["meta"], **info, "source_frames": n_frames},
-    )
+    prov = provenance("bvh", path, sha, lab, {**info, "source_frames": n_frames})
     warnings_ = []
     if fps < 5.0:
         warnings_.append(
@@ -440,87 +307,3 @@ def read_takes(
 
 
 ADAPTER = register(Adapter(name="bvh", extensions=(".bvh",), read=read_takes, companions=label_files))
-
-
-# ------------------------------------------------------------------------- sample rig variants
-# Rig variants the sample corpus writes, so the build meets names, orders, units and axes it must
-# detect: (name style, Euler order, unit, up axis, translation channels on every joint).
-SAMPLE_RIGS = {
-    "canonical": (None, "ZXY", "m", "y", False),
-    "cmu": ({"Chest": "Spine1", "Spine": "LowerBack", "LeftShoulder": "LeftShoulder"}, "ZYX", "cmu", "y", False),
-    "mixamo": ("mixamorig:", "XYZ", "cm", "y", False),
-    "bandai": (
-        {
-            "LeftShoulder": "Shoulder_L",
-            "LeftArm": "UpperArm_L",
-            "LeftForeArm": "LowerArm_L",
-            "LeftHand": "Hand_L",
-            "LeftUpLeg": "UpperLeg_L",
-            "LeftLeg": "LowerLeg_L",
-            "LeftFoot": "Foot_L",
-            "LeftToeBase": "Toes_L",
-        },
-        "YXZ",
-        "cm",
-        "z",
-        True,
-    ),
-}
-
-
-def _rename(name: str, style) -> str:
-    if style is None:
-        return name
-    if isinstance(style, str):
-        return style + name
-    if name in style:
-        return style[name]
-    if name.startswith("Right"):
-        left = "Left" + name[5:]
-        if left in style:
-            return style[left].replace("_L", "_R") if style[left].endswith("_L") else "Right" + style[left][4:]
-    return name
-
-
-def rig_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float, rig: str) -> Bvh:
-    """A canonical motion written on one of the SAMPLE_RIGS (same geometry, other conventions)."""
-    style, order, unit, up, all_pos = SAMPLE_RIGS[rig]
-    names, parents, offsets, is_end = canonical_hierarchy()
-    s = 1.0 / UNITS[unit]
-    C = np.eye(3) if up == "y" else Rotation.from_euler("x", 90, degrees=True).as_matrix()  # Y-up -> Z-up
-    joint_nodes = [i for i, e in enumerate(is_end) if not e]
-    order_j = [sk.INDEX[names[i]] for i in joint_nodes]
-    m = Rotation.from_quat(
-        np.asarray(rotations, dtype=np.float64)[:, order_j].reshape(-1, 4), scalar_first=True
-    ).as_matrix()
-    m = C @ m @ C.T  # the same pose seen in the rig's axes
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        eul = Rotation.from_matrix(m).as_euler(order, degrees=True).reshape(len(rotations), len(joint_nodes), 3)
-    offs = (offsets @ C.T) * s
-    offs[0] = 0.0
-    root = (np.asarray(root_position, dtype=np.float64) @ C.T) * s
-    cols: list[np.ndarray] = []
-    channels: list[list[str]] = []
-    rot_names = [f"{a.lower()}rotation" for a in order]
-    k = 0
-    for i, (p, e) in enumerate(zip(parents, is_end)):
-        if e:
-            channels.append([])
-            continue
-        if p < 0 or all_pos:
-            channels.append(["xposition", "yposition", "zposition"] + rot_names)
-            cols.append(root if p < 0 else np.broadcast_to(offs[i], root.shape))
-        else:
-            channels.append(rot_names)
-        cols.append(eul[:, k])
-        k += 1
-    return Bvh(
-        [_rename(n, style) if not e else n for n, e in zip(names, is_end)],
-        parents,
-        offs,
-        channels,
-        is_end,
-        1.0 / fps,
-        np.concatenate(cols, axis=1),
-    )

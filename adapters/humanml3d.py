@@ -22,7 +22,7 @@ from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters import smpl
+from animgan.adapters import smpl_body
 from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, npy_header, register
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
@@ -32,10 +32,10 @@ FPS = 20.0
 # HumanML3D's 22 joints are SMPL's body joints, in SMPL's order, read onto the body points the
 # same way (SMPL's "foot" is the ball of the foot; its collar the sternal end of the clavicle;
 # Spine and Chest along pelvis-spine1-2-3-neck)
-JOINTS = smpl.JOINTS[: smpl.BODY_JOINTS]
+JOINTS = smpl_body.JOINTS[: smpl_body.BODY_JOINTS]
 J = {n: i for i, n in enumerate(JOINTS)}
-POINT_JOINTS = {bp: j for bp, j in smpl.POINT_JOINTS.items() if j in J}
-SPINE_CHAIN = smpl.SPINE_CHAIN
+POINT_JOINTS = {bp: j for bp, j in smpl_body.POINT_JOINTS.items() if j in J}
+SPINE_CHAIN = smpl_body.SPINE_CHAIN
 SPLIT_FILES = {"train": "train.txt", "val": "val.txt", "test": "test.txt"}
 MAX_FRAMES = 1_000_000  # 14 hours at 20 fps: a header beyond it is not a motion
 MAX_TEXT_BYTES = 1 << 20

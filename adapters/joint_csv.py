@@ -31,10 +31,11 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from animgan.adapters import csv_text
 from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_head, read_source, register
-from animgan.adapters.bvh import label_files, labels_for
-from animgan.core.motion import Provenance, Take
+from animgan.adapters.labels import label_files, labels_for, provenance
+from animgan.core.motion import Take
 from animgan.ops import retarget
 
 MARKER = "# animgan joint-csv"
@@ -79,7 +80,7 @@ def _header_line(lines: Iterable[str], path: Path | None = None) -> tuple[int, l
             continue
         if s.startswith("#"):
             continue
-        return i, ms.csv_cells(s, path), marked
+        return i, csv_text.csv_cells(s, path), marked
     return -1, [], marked
 
 
@@ -145,7 +146,7 @@ def read_joint_csv(
     ends: list[int] = []
 
     def lines() -> Iterator[str]:
-        for line, nl in itertools.islice(ms.head_lines(path, text), 64):
+        for line, nl in itertools.islice(csv_text.head_lines(path, text), 64):
             ends.append(nl)
             yield line
 
@@ -175,8 +176,8 @@ def read_joint_csv(
         )
     start = min(ends[h] + 1, len(text))
     # cheap first: a line too long (or with too many cells) for the header is refused before numpy
-    ms.check_data_lines(path, text, start, len(text), len(header), h + 2)
-    data = ms.numeric_block(path, text, h + 2, n_cols=len(header), start=start)
+    csv_text.check_data_lines(path, text, start, len(text), len(header), h + 2)
+    data = csv_text.numeric_block(path, text, h + 2, n_cols=len(header), start=start)
     rate = fps or mapping.get("fps")
     try:
         rate = float(rate) if rate is not None else None
@@ -225,18 +226,7 @@ def read_takes(
     sha = src.sha256
     del src
     lab = labels_for(path)
-    prov = Provenance(
-        source="joint_csv",
-        dataset=lab["dataset"],
-        source_path=str(path),
-        source_sha256=sha,
-        label=lab["label"],
-        style=lab["style"],
-        subject=lab["subject"],
-        text=lab["text"],
-        tags=lab["tags"],
-        meta={**lab["meta"], **info, "source_frames": len(times)},
-    )
+    prov = provenance("joint_csv", path, sha, lab, {**info, "source_frames": len(times)})
     yield Take(points=pts, times=times, source_fps=rate, provenance=prov)
 
 

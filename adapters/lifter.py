@@ -17,10 +17,7 @@ class Lifter:
 
     def __init__(self, path: str | Path, threads: int = 1):
         self.path = str(Path(path).resolve())
-        try:
-            self.session = onnx.session(self.path, threads)
-        except Exception as e:  # onnxruntime raises its own types for a file that is not a model
-            raise ValueError(f"{path}: not a usable lifter model: {type(e).__name__}: {str(e)[:200]}") from None
+        self.session = onnx.session(path, threads, what="lifter")
         meta = self.session.get_modelmeta().custom_metadata_map
         if meta.get("animgan") != "lifter" or meta.get("output_points", "").split(",") != list(OUTPUT_POINTS):
             raise ValueError(f"{path}: not an animgan lifter (or one for another skeleton)")

@@ -11,16 +11,17 @@ Inputs (docs/formats.md#openpose):
 How the build sees an OpenPose clip: the build lists files, an OpenPose clip is a folder of
 frame files.  Frame files are grouped by folder and by name with the frame number (the last run
 of digits) taken out - `clip_000000000012_keypoints.json` and `012.json` both work, and several
-videos' frames can share a folder.  `sniff` claims only the first frame file (lowest number) of
-each group, and reading it (or any frame of the group) reads the whole group as one clip; the
-other frame files are its companions: counted as read, not listed as unreadable.  The build caches and
-de-duplicates a clip by `fingerprint`: the hash of every frame file of the group, which is also
-the take's `source_sha256`, so a changed later frame is picked up.
+videos' frames can share a folder (`animgan.adapters.openpose_files` groups and parses them).
+`sniff` claims only the first frame file (lowest number) of each group, and reading it (or any
+frame of the group) reads the whole group as one clip; the other frame files are its companions:
+counted as read, not listed as unreadable.  The build caches and de-duplicates a clip by
+`fingerprint`: the hash of every frame file of the group, which is also the take's
+`source_sha256`, so a changed later frame is picked up.
 
 People: OpenPose's person index is not stable across frames, so people are tracked by proximity
-(Hungarian assignment on the mean distance of the points two poses share, relative to the
-track's size); each track is one take.  Tracks shorter than `min_track_s` (1 s) are dropped:
-OpenPose's spurious partial detections come and go within a few frames.
+(`animgan.ops.tracks`: Hungarian assignment on the mean distance of the points two poses share,
+relative to the track's size); each track is one take.  Tracks shorter than `min_track_s` (1 s)
+are dropped: OpenPose's spurious partial detections come and go within a few frames.
 
 Lifting: the 2D track is sampled by time to the lifter's rate (5 fps, linear, over gaps of up
 to `max_gap_s`), lifted by `animgan.adapters.lifter.Lifter` (ONNX, onnxruntime), and the 25
@@ -43,34 +44,38 @@ sidecar `labels.json` inside it or `<folder>.labels.json` beside it (label, styl
 
 from __future__ import annotations
 
-import functools
 import hashlib
-import json
 import math
 import os
-import re
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
-from animgan.adapters.base import Adapter, AdapterError, is_file, read_head, read_label_sidecar, read_text, register
+from animgan.adapters.base import Adapter, AdapterError, label_provenance, read_label_sidecar, register
+from animgan.adapters.openpose_files import (
+    KINETICS_SIZE,
+    content_kind,
+    frame_group,
+    frame_key,
+    load_json,
+    parse_kinetics,
+    parse_openpose_frame,
+    sniff,
+)
 from animgan.core import skeleton as sk
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
-from animgan.ops.pose2d import BODY25_TO_COCO18, N_KP
+from animgan.ops.tracks import resample_track, runs, smooth, track_people
 
 ENV_VAR = "ANIMGAN_LIFTER"
 DEFAULT_LIFTER = Path("~/.cache/animgan/models/lifter.onnx")
-TRAIN_HINT = "train one with `python -m animgan.pipeline.lifting train SHARDS... -o {path}` (animgan train-lifter)"
-KINETICS_SIZE = (340, 256)
+TRAIN_HINT = "train one with `animgan train-lifter SHARDS... -o {path}`"
 KINETICS_FPS = 30.0
 DEFAULT_FPS = 30.0
 MIN_TRACK_S = 1.0
 MAX_GAP_S = 0.5
 DEFAULT_FOV_DEG = 60.0
-SNIFF_BYTES = 4096
-LAYOUTS = {75: "BODY_25", 54: "COCO-18"}
 # Lifted points handed to the retargeter: every joint below the root (placed from the image) and
 # the head top; the other tips have no 2D evidence.
 HANDED_OVER = sk.JOINTS[1:] + ("HeadTop",)
@@ -91,213 +96,6 @@ SCALE_PAIRS = {
     12: "LeftLeg",
     13: "LeftFoot",
 }
-_DIGITS = re.compile(r"(\d+)(?!.*\d)")
-
-
-# ------------------------------------------------------------------------------ files and sniffing
-def frame_key(path: Path) -> tuple[str, int | None]:
-    """(group name, frame number): the stem with its last run of digits taken out."""
-    m = _DIGITS.search(path.stem)
-    if m is None:
-        return path.stem, None
-    return path.stem[: m.start()] + "#" + path.stem[m.end() :], int(m.group(1))
-
-
-@functools.lru_cache(maxsize=64)
-def _groups(folder: str, stamp: int) -> dict[str, tuple[Path, ...]]:
-    """Frame-file groups of a folder, each sorted by frame number (cached per folder state:
-    the build sniffs every file, and listing a 10k-frame folder for each would be quadratic)."""
-    out: dict[str, list[tuple[int, str, Path]]] = {}
-    for entry in os.scandir(folder):
-        if entry.is_file() and entry.name.lower().endswith(".json") and not entry.name.startswith("."):
-            p = Path(entry.path)
-            key, num = frame_key(p)
-            out.setdefault(key, []).append((-1 if num is None else num, p.name, p))
-    return {k: tuple(p for _, _, p in sorted(v)) for k, v in out.items()}
-
-
-def frame_group(path: Path) -> tuple[Path, ...]:
-    folder = path.parent
-    return _groups(str(folder), folder.stat().st_mtime_ns)[frame_key(path)[0]]
-
-
-def _head(path: Path) -> str:
-    return read_head(path, SNIFF_BYTES).decode("utf-8", "replace")
-
-
-def content_kind(path: Path) -> str | None:
-    """'openpose', 'kinetics' or None, from the first few KB."""
-    head = _head(path).lstrip("\ufeff \t\r\n")
-    if not head.startswith("{"):
-        return None
-    if '"people"' in head:
-        return "openpose"
-    if '"data"' in head and ('"skeleton"' in head or '"frame_index"' in head):
-        return "kinetics"
-    return None
-
-
-def sniff(path: Path) -> bool:
-    kind = content_kind(path)
-    if kind == "kinetics":
-        return True
-    return kind == "openpose" and frame_group(path)[0] == path
-
-
-# ------------------------------------------------------------------------------ parsing
-def _load_json(path: Path) -> object:
-    try:
-        # parse_constant: NaN / Infinity literals are not JSON; refuse them rather than read them
-        return json.loads(read_text(path), parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
-    except json.JSONDecodeError as e:
-        raise AdapterError(path, f"malformed JSON: {e}") from None
-    except ValueError as e:
-        raise AdapterError(path, f"non-finite number {e} in the JSON") from None
-
-
-def _numbers(values: object, path: Path, what: str) -> np.ndarray:
-    if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-        raise AdapterError(path, f"{what} is not a list of numbers")
-    a = np.asarray(values, dtype=np.float64)
-    if not np.isfinite(a).all():
-        raise AdapterError(path, f"{what} holds non-finite values")
-    return a
-
-
-def parse_openpose_frame(path: Path) -> tuple[np.ndarray, str | None]:
-    """One OpenPose frame file -> (people (K, 18, 3) COCO-18 x, y, confidence; layout name)."""
-    doc = _load_json(path)
-    if not isinstance(doc, dict) or not isinstance(doc.get("people"), list):
-        raise AdapterError(path, 'not an OpenPose keypoint file (no "people" list)')
-    people, layout = [], None
-    for i, person in enumerate(doc["people"]):
-        if not isinstance(person, dict):
-            raise AdapterError(path, f"people[{i}] is not an object")
-        kp = _numbers(person.get("pose_keypoints_2d", []), path, f"people[{i}].pose_keypoints_2d")
-        if kp.size == 0:
-            continue
-        if kp.size not in LAYOUTS:
-            raise AdapterError(
-                path, f"people[{i}].pose_keypoints_2d has {kp.size} values: not BODY_25 (75) or COCO-18 (54)"
-            )
-        layout = LAYOUTS[kp.size]
-        kp = kp.reshape(-1, 3)
-        people.append(kp[list(BODY25_TO_COCO18)] if kp.shape[0] == 25 else kp)
-    return (np.stack(people) if people else np.zeros((0, N_KP, 3))), layout
-
-
-def parse_kinetics(path: Path, doc: object) -> tuple[np.ndarray, list[np.ndarray], dict]:
-    """st-gcn Kinetics JSON -> (frame indices, people per frame (K, 18, 3) in pixels, labels)."""
-    if not isinstance(doc, dict) or not isinstance(doc.get("data"), list):
-        raise AdapterError(path, 'not a Kinetics-skeleton file (no "data" list)')
-    w, h = KINETICS_SIZE
-    idx, frames = [], []
-    for i, fr in enumerate(doc["data"]):
-        if (
-            not isinstance(fr, dict)
-            or not isinstance(fr.get("frame_index"), int)
-            or not isinstance(fr.get("skeleton"), list)
-        ):
-            raise AdapterError(path, f"data[{i}] lacks an integer frame_index and a skeleton list")
-        people = []
-        for j, sk_ in enumerate(fr["skeleton"]):
-            what = f"data[{i}].skeleton[{j}]"
-            if not isinstance(sk_, dict):
-                raise AdapterError(path, f"{what} is not an object")
-            pose = _numbers(sk_.get("pose"), path, what + ".pose")
-            score = _numbers(sk_.get("score"), path, what + ".score")
-            if pose.size != 2 * N_KP or score.size != N_KP:
-                raise AdapterError(
-                    path,
-                    f"{what} has {pose.size} pose and {score.size} score values, COCO-18 needs {2 * N_KP} and {N_KP}",
-                )
-            xy = pose.reshape(N_KP, 2) * (w, h)
-            people.append(np.concatenate([xy, score[:, None]], axis=1))
-        idx.append(fr["frame_index"])
-        frames.append(np.stack(people) if people else np.zeros((0, N_KP, 3)))
-    if not idx:
-        raise AdapterError(path, 'no frames in "data"')
-    order = np.argsort(idx, kind="stable")
-    idx_a = np.asarray(idx)[order]
-    if np.any(np.diff(idx_a) == 0):
-        raise AdapterError(path, "repeated frame_index")
-    labels: dict = {}
-    if isinstance(doc.get("label"), str):
-        labels["label"] = doc["label"]
-    elif isinstance(doc.get("label_index"), int):
-        names = path.with_name("kinetics_skeleton_label_name.txt")
-        if is_file(names):
-            lines = names.read_text().splitlines()
-            if 0 <= doc["label_index"] < len(lines):
-                labels["label"] = lines[doc["label_index"]].strip()
-    if isinstance(doc.get("label_index"), int):
-        labels["label_index"] = doc["label_index"]
-    return idx_a, [frames[k] for k in order], labels
-
-
-# ------------------------------------------------------------------------------ tracking
-def pose_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean distance of the points two poses (18, 3) both see, over a's size; inf if none shared."""
-    both = (a[:, 2] > 0) & (b[:, 2] > 0)
-    if not both.any():
-        return math.inf
-    seen = a[a[:, 2] > 0, :2]
-    size = max(float(np.linalg.norm(seen.max(0) - seen.min(0))), 1e-6)
-    return float(np.linalg.norm(a[both, :2] - b[both, :2], axis=1).mean() / size)
-
-
-def track_people(
-    times: np.ndarray, frames: list[np.ndarray], max_gap_s: float, max_dist: float = 0.5
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """People per frame -> tracks [(frame numbers (n,), poses (n, 18, 3))].  Sequential by nature:
-    each frame's people join the nearest live track (Hungarian), or start one."""
-    from scipy.optimize import linear_sum_assignment
-
-    tracks: list[dict] = []
-    for f, (t, people) in enumerate(zip(times, frames)):
-        live = [k for k, tr in enumerate(tracks) if t - tr["t"] <= max_gap_s]
-        taken = set()
-        if len(people) and live:
-            cost = np.array([[pose_distance(tracks[k]["last"], p) for p in people] for k in live])
-            rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, 1e9))
-            for r, c in zip(rows, cols):
-                if cost[r, c] <= max_dist:
-                    tr = tracks[live[r]]
-                    tr["frames"].append(f)
-                    tr["poses"].append(people[c])
-                    tr["last"], tr["t"] = people[c], t
-                    taken.add(c)
-        for c, p in enumerate(people):
-            if c not in taken and (p[:, 2] > 0).any():
-                tracks.append({"frames": [f], "poses": [p], "last": p, "t": t})
-    return [(np.asarray(tr["frames"]), np.stack(tr["poses"])) for tr in tracks]
-
-
-def resample_track(times: np.ndarray, poses: np.ndarray, fps: float, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """A track (n, 18, 3) at `times` -> (new times, (m, 18, 3)) at `fps` by linear interpolation
-    of each point over its seen frames; a point is missing (confidence 0) where its nearest seen
-    frames are more than `max_gap_s` apart or it is outside them."""
-    new_t = times[0] + np.arange(int(math.floor((times[-1] - times[0]) * fps + 1e-6)) + 1) / fps
-    out = np.zeros((len(new_t), N_KP, 3))
-    for k in range(N_KP):  # 18 points, each vectorised over time
-        seen = poses[:, k, 2] > 0
-        ts = times[seen]
-        if len(ts) == 0:
-            continue
-        j = np.searchsorted(ts, new_t)
-        lo, hi = np.clip(j - 1, 0, len(ts) - 1), np.clip(j, 0, len(ts) - 1)
-        exact = np.isclose(ts[hi], new_t) | np.isclose(ts[lo], new_t)
-        inside = (new_t >= ts[0] - 1e-9) & (new_t <= ts[-1] + 1e-9) & ((ts[hi] - ts[lo] <= max_gap_s) | exact)
-        for c in range(2):
-            out[:, k, c] = np.interp(new_t, ts, poses[seen, k, c])
-        out[:, k, 2] = inside
-        out[~inside, k, :2] = 0.0
-    return new_t, out
-
-
-def runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.view(np.int8), [0]])))
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
 
 # ------------------------------------------------------------------------------ lifting
@@ -339,8 +137,6 @@ def root_track(
     hip_u = 0.5 * (kp[:, 8, 0] + kp[:, 11, 0])
     f = max(image_size) / (2.0 * math.tan(math.radians(fov_deg) / 2))
     root = np.stack([(hip_u - image_size[0] / 2) / s, -feet, -f / s], axis=1)
-    from animgan.adapters.video import smooth
-
     return smooth(root, window=5)
 
 
@@ -416,7 +212,7 @@ def read_takes(
     size: tuple[float, float] | None  # the video's (width, height) in pixels
     if kind == "kinetics":
         rate = fps or KINETICS_FPS
-        idx, frames, labels = parse_kinetics(path, _load_json(path))
+        idx, frames, labels = parse_kinetics(path, load_json(path))
         times = (idx - idx[0]) / rate
         size = image_size or KINETICS_SIZE
         dataset, sha = path.parent.name or "kinetics", sha256_file(path)
@@ -448,11 +244,7 @@ def read_takes(
         dataset=dataset,
         source_path=str(path),
         source_sha256=sha,
-        label=labels.get("label"),
-        style=labels.get("style"),
-        subject=labels.get("subject"),
-        text=labels.get("text", []),
-        tags=list(labels.get("tags", [])),
+        **label_provenance(labels),
     )
     n_takes = 0
     tracks = track_people(np.asarray(times, float), frames, max_gap_s)

@@ -25,10 +25,11 @@ from typing import Iterator
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from animgan.adapters import csv_text
 from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register
-from animgan.adapters.bvh import label_files, labels_for
-from animgan.core.motion import Provenance, Take
+from animgan.adapters.labels import label_files, labels_for, provenance
+from animgan.core.motion import Take
 from animgan.ops import retarget
 
 HEADER_LABELS = ("Type", "Name", "ID", "Parent")
@@ -92,14 +93,14 @@ def sniff(path: Path) -> bool:
 # ------------------------------------------------------------------------------------- parse
 def _split_header(path, text: str) -> tuple[dict[str, str], dict[str, list[str]], int, int]:
     """(row-1 key/values, labelled header rows incl. "kind" and "axis", 0-based first data line,
-    the data's first character).  Lines come from ms.head_lines: length-checked, not split off
+    the data's first character).  Lines come from csv_text.head_lines: length-checked, not split off
     the whole text."""
-    lines = itertools.islice(ms.head_lines(path, text), 63)
-    meta_row = ms.csv_cells(next(lines)[0].rstrip("\r"), path)
+    lines = itertools.islice(csv_text.head_lines(path, text), 63)
+    meta_row = csv_text.csv_cells(next(lines)[0].rstrip("\r"), path)
     meta = {meta_row[i].strip(): meta_row[i + 1].strip() for i in range(0, len(meta_row) - 1, 2) if meta_row[i].strip()}
     rows: dict[str, list[str]] = {}
     for k, (line, nl) in enumerate(lines, start=1):
-        cells = ms.csv_cells(line.rstrip("\r"), path)
+        cells = csv_text.csv_cells(line.rstrip("\r"), path)
         if not any(c.strip() for c in cells):
             continue
         first = cells[0].strip()
@@ -168,8 +169,8 @@ def read_motive(
     n_cols = len(rows["axis"])
     # cheap first: a line too long (or with too many cells) for the header's columns is refused
     # before numpy parses it (a 200 MB row took 3.7 GB to be refused by the column count)
-    ms.check_data_lines(path, text, data_at, len(text), n_cols, start + 1)
-    data = ms.numeric_block(path, text, start + 1, start=min(data_at, len(text)))
+    csv_text.check_data_lines(path, text, data_at, len(text), n_cols, start + 1)
+    data = csv_text.numeric_block(path, text, start + 1, start=min(data_at, len(text)))
     if data.shape[1] < n_cols:  # rows may stop at their last value: pad the missing cells
         data = np.pad(data, ((0, 0), (0, n_cols - data.shape[1])), constant_values=np.nan)
     elif data.shape[1] > n_cols:
@@ -339,20 +340,12 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
     lab = labels_for(path)
     group = sha[:16] if len(tracks) > 1 else None
     for k, tr in enumerate(tracks):
-        prov = Provenance(
-            source="optitrack",
-            dataset=lab["dataset"],
-            source_path=str(path),
-            source_sha256=sha,
-            label=lab["label"],
-            style=lab["style"],
-            subject=lab["subject"] or tr["name"],
-            text=lab["text"],
-            tags=lab["tags"],
-            track=k,
-            group_id=group,
-            meta={
-                **lab["meta"],
+        prov = provenance(
+            "optitrack",
+            path,
+            sha,
+            lab,
+            {
                 **info,
                 "asset": tr["name"],
                 "kind": tr["kind"],
@@ -361,6 +354,9 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
                 "source_frames": len(times),
                 **({"bones": tr["bones"]} if "bones" in tr else {}),
             },
+            subject=lab["subject"] or tr["name"],
+            track=k,
+            group_id=group,
         )
         warnings = []
         if tr["kind"] == "skeleton" and not tr.get("dirs"):

@@ -12,80 +12,31 @@ z forward) and `up` ("y" or "z")): a leading person axis (P x T x ...) gives one
 The same in a torch file (`*.pt`, GVHMR's `smpl_params_global` / `smpl_params_incam` nesting
 included), loaded with `torch.load(weights_only=True)` only: tensors and plain containers.
 
-Joint positions come from FK of the axis-angle rotations over a joint template: the mean-shape
-SMPL template shipped as `smpl_template.json` (origin cited there), or, with the read option
-`body_model=PATH` (`animgan build --body-model`), the user's own SMPL / SMPL-H / SMPL-X `.npz`
-(`v_template`, `shapedirs`, `J_regressor`, read without pickle) with the take's `betas`, so each
-subject keeps their own proportions.  As SMPL does, the pelvis is the template's pelvis plus
-`trans`, unrotated.  Every file is loaded with `allow_pickle=False`: one that needs pickle is
-refused with that reason.
+Joint positions come from FK of the axis-angle rotations over a joint template (the body is
+`animgan.adapters.smpl_body`): the mean-shape SMPL template shipped as `smpl_template.json` (origin
+cited there), or, with the read option `body_model=PATH` (`animgan build --body-model`), the user's
+own SMPL / SMPL-H / SMPL-X `.npz` (`v_template`, `shapedirs`, `J_regressor`, read without pickle)
+with the take's `betas`, so each subject keeps their own proportions.  As SMPL does, the pelvis is
+the template's pelvis plus `trans`, unrotated.  Every file is loaded with `allow_pickle=False`
+(`animgan.adapters.smpl_files`): one that needs pickle is refused with that reason.
 """
 
 from __future__ import annotations
 
-import json
-import zipfile
 from pathlib import Path
-from tokenize import TokenError
 from typing import Any, Iterator
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from animgan.adapters import bvh
-from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, npy_header, register
+from animgan.adapters import labels
+from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, register
+from animgan.adapters.smpl_body import BODY_JOINTS, PARENTS, forward_kinematics, load_body_model, rest_joints, to_points
+from animgan.adapters.smpl_files import TORCH_SUFFIXES, load_arrays, npz_members, torch_pickle
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
-from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
 
-_TEMPLATE = json.loads((Path(__file__).with_name("smpl_template.json")).read_text())
-JOINTS: tuple[str, ...] = tuple(_TEMPLATE["joints"])
-PARENTS: tuple[int, ...] = tuple(_TEMPLATE["parents"])
-MEAN_REST = np.asarray(_TEMPLATE["rest_m"], dtype=np.float64)  # (24, 3), Y up
-J = {n: i for i, n in enumerate(JOINTS)}
-BODY_JOINTS = 22  # pelvis .. right_wrist: what every SMPL family member shares
-MAX_FRAMES = 10_000_000
-# np.savez stores arrays as they are and savez_compressed packs motion ~2-4x: a file that unpacks
-# to over 100x its size (and 64 MB) is refused before anything is decompressed
-UNPACK_RATIO = 100
-MAX_UNPACKED_FLOOR = 64 << 20
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 CAMERA_TO_Y_UP = np.diag([1.0, -1.0, -1.0])  # x right, y down, z forward -> y up (a turn about X)
-# canonical body point <- SMPL joint (SMPL's "foot" is the ball of the foot; its "hand" the
-# middle of the palm), Spine/Chest along the spine chain; the rest from the joints' rotations
-POINT_JOINTS = {
-    "Hips": "pelvis",
-    "Neck": "neck",
-    "Head": "head",
-    "LeftShoulder": "left_collar",
-    "LeftArm": "left_shoulder",
-    "LeftForeArm": "left_elbow",
-    "LeftHand": "left_wrist",
-    "LeftHandEnd": "left_hand",
-    "RightShoulder": "right_collar",
-    "RightArm": "right_shoulder",
-    "RightForeArm": "right_elbow",
-    "RightHand": "right_wrist",
-    "RightHandEnd": "right_hand",
-    "LeftUpLeg": "left_hip",
-    "LeftLeg": "left_knee",
-    "LeftFoot": "left_ankle",
-    "LeftToeBase": "left_foot",
-    "RightUpLeg": "right_hip",
-    "RightLeg": "right_knee",
-    "RightFoot": "right_ankle",
-    "RightToeBase": "right_foot",
-}
-SPINE_CHAIN = ("pelvis", "spine1", "spine2", "spine3", "neck")
-# points off a joint along a rest-pose direction, carried by that joint's rotation (metres)
-MARKERS = {
-    "HeadTop": ("head", (0.0, 0.15, 0.0)),
-    "HeadFront": ("head", (0.0, 0.0, 0.10)),
-    "LeftHandUp": ("left_wrist", (0.0, 0.05, 0.0)),
-    "RightHandUp": ("right_wrist", (0.0, 0.05, 0.0)),
-    "LeftToeEnd": ("left_foot", (0.0, 0.0, 0.05)),
-    "RightToeEnd": ("right_foot", (0.0, 0.0, 0.05)),
-}
 POSE_LAYOUTS = {66: "smplh-body", 72: "smpl", 156: "smplh", 165: "smplx"}
 # AMASS's recommended split by sub-dataset (the `amass_splits` of the AMASS repository's data
 # preparation tutorial, as VPoser and later work use it); names match case-insensitively, by prefix
@@ -122,191 +73,15 @@ AMASS_KEYS = {"poses", "trans"}
 VIDEO_KEYS = {"global_orient", "body_pose", "transl"}
 
 
-# ------------------------------------------------------------------------------ the body model
-def forward_kinematics(rotvec: np.ndarray, trans: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """SMPL FK: (T, 24, 3) axis-angle local rotations, (T, 3) translation, (24, 3) rest joints ->
-    world joint positions (T, 24, 3) and world rotations (T, 24, 3, 3).  Vectorised over frames."""
-    T = len(rotvec)
-    local = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(T, len(PARENTS), 3, 3)
-    world = np.empty_like(local)
-    pos = np.empty((T, len(PARENTS), 3))
-    for j, p in enumerate(PARENTS):  # 24 joints, every frame at once
-        if p < 0:
-            world[:, j] = local[:, j]
-            pos[:, j] = rest[j] + trans  # the pelvis plus trans, unrotated (as SMPL does)
-        else:
-            world[:, j] = world[:, p] @ local[:, j]
-            pos[:, j] = pos[:, p] + world[:, p] @ (rest[j] - rest[p])
-    return pos, world
-
-
-def load_body_model(path: str | Path) -> dict[str, np.ndarray]:
-    """A user's SMPL / SMPL-H / SMPL-X model `.npz` (the official releases' keys), without pickle."""
-    path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            model = {k: np.asarray(z[k], dtype=np.float64) for k in ("v_template", "shapedirs", "J_regressor")}
-    except KeyError as e:
-        raise AdapterError(path, f"body model has no {e.args[0]!r} array (expected SMPL-family .npz)") from None
-    except ValueError as e:
-        why = (
-            "needs pickle (a .pkl model or a sparse regressor); convert it to plain arrays"
-            if "allow_pickle" in str(e) or "Object arrays" in str(e)
-            else str(e)
-        )
-        raise AdapterError(path, f"body model unreadable: {why}") from None
-    except (OSError, zipfile.BadZipFile) as e:
-        raise AdapterError(path, f"body model unreadable: {e}") from None
-    v, sd, jr = model["v_template"], model["shapedirs"], model["J_regressor"]
-    if (
-        v.ndim != 2
-        or v.shape[1] != 3
-        or sd.shape[:2] != v.shape
-        or jr.ndim != 2
-        or jr.shape[1] != len(v)
-        or jr.shape[0] < BODY_JOINTS
-    ):
-        raise AdapterError(
-            path, f"body model arrays do not fit: v_template {v.shape}, shapedirs {sd.shape}, J_regressor {jr.shape}"
-        )
-    return model
-
-
-def rest_joints(model: dict[str, np.ndarray] | None, betas: np.ndarray | None) -> np.ndarray:
-    """The (24, 3) rest joints: the model's regressed joints for `betas` (body joints; the hand
-    points placed as the template places them off the wrists), else the mean-shape template."""
-    if model is None:
-        return MEAN_REST.copy()
-    b = np.zeros(model["shapedirs"].shape[2]) if betas is None else np.asarray(betas, dtype=np.float64).ravel()
-    n = min(len(b), model["shapedirs"].shape[2])
-    verts = model["v_template"] + model["shapedirs"][:, :, :n] @ b[:n]
-    joints = model["J_regressor"] @ verts
-    rest = MEAN_REST.copy()
-    rest[:BODY_JOINTS] = joints[:BODY_JOINTS]
-    for hand, wrist in ((J["left_hand"], J["left_wrist"]), (J["right_hand"], J["right_wrist"])):
-        rest[hand] = rest[wrist] + MEAN_REST[hand] - MEAN_REST[wrist]
-    return rest
-
-
-def to_points(pos: np.ndarray, world: np.ndarray, up: np.ndarray) -> dict[str, np.ndarray]:
-    """World joints and rotations (the file's frame) -> canonical body points, Y up."""
-    pts = {bp: pos[:, J[j]] @ up.T for bp, j in POINT_JOINTS.items()}
-    chain = [pos[:, J[j]] @ up.T for j in SPINE_CHAIN]
-    pts["Spine"] = along_chain(chain, SPINE_FRACTION)
-    pts["Chest"] = along_chain(chain, CHEST_FRACTION)
-    for name, (joint, offset) in MARKERS.items():
-        pts[name] = (pos[:, J[joint]] + world[:, J[joint]] @ np.asarray(offset)) @ up.T
-    return pts
-
-
-# ---------------------------------------------------------------------------------- the files
-def _members(path: Path) -> set[str]:
-    try:
-        with zipfile.ZipFile(path) as z:
-            return {n[:-4] for n in z.namelist() if n.endswith(".npy")}
-    except (OSError, zipfile.BadZipFile):
-        return set()
-
-
-TORCH_SUFFIXES = (".pt", ".pth")
-
-
-def _torch_pickle(path: Path) -> bytes | None:
-    """The raw pickle stream of a torch.save zip (`<name>/data.pkl`), read as bytes, never run."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            name = next((n for n in z.namelist() if n.endswith("/data.pkl") or n == "data.pkl"), None)
-            if name is None or z.getinfo(name).file_size > 1 << 20:
-                return None
-            return z.read(name)
-    except (OSError, zipfile.BadZipFile, KeyError):
-        return None
-
-
 def sniff(path: Path) -> bool:
     """An .npz with AMASS's or the video-mocap layout's arrays (read from the zip directory), or
     a torch file whose pickle names the SMPL parameters (GVHMR's `smpl_params_global`, ...):
     another model's checkpoint is not claimed."""
     if path.suffix.lower() in TORCH_SUFFIXES:
-        raw = _torch_pickle(path)
+        raw = torch_pickle(path)
         return raw is not None and all(k.encode() in raw for k in VIDEO_KEYS)
-    keys = _members(path)
+    keys = npz_members(path)
     return AMASS_KEYS <= keys or VIDEO_KEYS <= keys
-
-
-def _frames_in(z: zipfile.ZipFile, member: str) -> int:
-    """The first dimension an .npz member's header declares, without reading its data."""
-    with z.open(member + ".npy") as f:
-        header = npy_header(f)
-    if header is None:
-        raise ValueError(f"{member} has no readable array header")
-    dtype, shape = header
-    if dtype.hasobject:
-        raise ValueError(f"{member} holds Python objects")
-    return shape[0] if shape else 1
-
-
-def _load_torch(path: Path) -> dict[str, np.ndarray]:
-    """A torch file of SMPL parameters, with `torch.load(weights_only=True)` (tensors and plain
-    containers only: anything else in it is refused, never built).  GVHMR's layout nests them:
-    `smpl_params_global` (world, Y up) is used, else `smpl_params_incam` (the camera's frame)."""
-    try:
-        import torch
-    except ImportError:
-        raise AdapterError(path, "reading a torch file needs torch (pip install 'animgan[train]')") from None
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises UnpicklingError, RuntimeError, EOFError, zip errors, ...
-        raise AdapterError(
-            path, f"not loadable as plain tensors (weights_only): {str(e).splitlines()[0][:200]}"
-        ) from None
-    if not isinstance(obj, dict):
-        raise AdapterError(path, f"holds a {type(obj).__name__}, not a dict of SMPL parameters")
-    params, frame = obj, None
-    for key, where in (("smpl_params_global", "world"), ("smpl_params_incam", "camera")):
-        if isinstance(obj.get(key), dict):
-            params, frame = obj[key], where
-            break
-    out = {
-        k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else np.asarray(v))
-        for k, v in params.items()
-        if isinstance(v, (torch.Tensor, int, float, str))
-    }
-    for k in ("fps", "frame", "up"):
-        if k in obj and k not in out and isinstance(obj[k], (int, float, str)):
-            out[k] = np.asarray(obj[k])
-    if frame is not None:
-        out["frame"] = np.asarray(frame)
-    return out
-
-
-def _load(path: Path) -> dict[str, np.ndarray]:
-    if path.suffix.lower() in TORCH_SUFFIXES:
-        return _load_torch(path)
-    try:
-        with zipfile.ZipFile(path) as z:
-            unpacked = sum(i.file_size for i in z.infolist())
-            if unpacked > max(MAX_UNPACKED_FLOOR, UNPACK_RATIO * path.stat().st_size):
-                raise AdapterError(
-                    path,
-                    f"its arrays unpack to {unpacked} bytes from {path.stat().st_size} "
-                    f"(over {UNPACK_RATIO}x: a zip bomb, or not a motion file)",
-                )
-            for m in ("poses", "trans", "global_orient", "body_pose", "transl"):
-                if m + ".npy" in z.namelist() and _frames_in(z, m) > MAX_FRAMES:
-                    raise AdapterError(path, f"{m} declares over {MAX_FRAMES} frames")
-        with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (SyntaxError, TypeError, TokenError) as e:  # a header numpy cannot parse
-        raise AdapterError(path, f"unreadable .npz: an array header is malformed ({e})") from None
-    except ValueError as e:
-        if "allow_pickle" in str(e) or "Object arrays" in str(e) or "Python objects" in str(e):
-            raise AdapterError(
-                path, "an array holds Python objects (needs pickle, which animgan never loads)"
-            ) from None
-        raise AdapterError(path, f"unreadable .npz: {e}") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as e:
-        raise AdapterError(path, f"unreadable .npz: {e}") from None
 
 
 def _scalar(d: dict, *keys: str) -> float | None:
@@ -412,7 +187,7 @@ def read_takes(
 ) -> Iterator[Take]:
     """Adapter entry point: one AMASS take, or one track per person of a video-mocap file."""
     path = Path(path)
-    d = _load(path)
+    d = load_arrays(path)
     model = load_body_model(body_model) if body_model else None
     betas = None
     if "betas" in d:  # per take, or per frame (video mocap): their mean
@@ -438,7 +213,7 @@ def read_takes(
     text: list[str] = []
     cmu = _cmu_trial(path)
     if cmu and not side.get("label"):  # AMASS's CMU takes keep CMU's trial descriptions
-        desc = bvh.cmu_description(_cmu_folders(path), *cmu)
+        desc = labels.cmu_description(_cmu_folders(path), *cmu)
         if desc:
             side = {**side, "label": desc}
             text = [desc]
@@ -488,7 +263,7 @@ def _cmu_trial(path: Path) -> tuple[int, int] | None:
     """(subject, trial) of an AMASS CMU take (`CMU/<subject>/<subject>_<trial>_poses.npz`)."""
     if path.parent.parent.name.upper() != "CMU":
         return None
-    m = bvh.CMU_STEM.match(path.stem[: -len("_poses")] if path.stem.endswith("_poses") else path.stem)
+    m = labels.CMU_STEM.match(path.stem[: -len("_poses")] if path.stem.endswith("_poses") else path.stem)
     return (int(m.group(1)), int(m.group(2))) if m else None
 
 
@@ -501,7 +276,7 @@ def companions(path: Path) -> list[Path]:
     """AMASS's per-subject `shape.npz` (betas) beside the takes, animgan's labels sidecar and,
     for a CMU take, the CMU description tables that may label it."""
     files = [path.parent / "shape.npz", path.with_suffix(".labels.json")]
-    return files + (bvh.cmu_tables(_cmu_folders(path)) if _cmu_trial(path) else [])
+    return files + (labels.cmu_tables(_cmu_folders(path)) if _cmu_trial(path) else [])
 
 
 def dependencies(options: dict) -> list[Path]:

@@ -7,10 +7,10 @@ for most of the take (the multi-person demo: one person's wrist at visibility 0.
 throughout), so gating on it at 0.5 discards most real footage.  `visibility_threshold=0.5`
 turns that gate on; meta["occluded_fraction"] tells how much of a take was occluded.
 
-Frames are decoded with OpenCV and sampled by time (default 10 fps: the clips are 5 fps, and
-tracking holds better at a few more); frames in between are only grabbed (cap.grab: the codec
-still decodes them, inter-frame compression needs that, but the conversion to BGR and the copy
-are skipped) and never retrieved.  The
+Frames are decoded with OpenCV and sampled by time (`video_frames`; default 10 fps: the clips
+are 5 fps, and tracking holds better at a few more); frames in between are only grabbed (cap.grab:
+the codec still decodes them, inter-frame compression needs that, but the conversion to BGR and
+the copy are skipped) and never retrieved.  The
 pose pipeline (`video_pose`) gives per person per frame 33 body landmarks in metres
 ("world landmarks", hip-centred, camera-aligned) with visibility and presence.  Those become the
 named body points of `ops.retarget`; points the model calls invisible are NaN for that frame and
@@ -45,11 +45,13 @@ import numpy as np
 
 from animgan.adapters import video_models as vm
 from animgan.adapters import video_pose as vp
-from animgan.adapters.base import Adapter, AdapterError, read_label_sidecar, register
+from animgan.adapters.base import Adapter, AdapterError, label_provenance, read_label_sidecar, register
+from animgan.adapters.video_frames import open_video, sample_frames
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops import clips as clipops
 from animgan.ops import retarget
+from animgan.ops.tracks import smooth
 
 EXTENSIONS = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v")
 DEFAULT_SAMPLE_FPS = 10.0
@@ -96,59 +98,6 @@ POINT_LANDMARKS: dict[str, tuple[int, ...]] = {
 # between people to extrapolate one; the retargeter then aims the head along neck -> mid-ears.
 
 
-# ------------------------------------------------------------------------------ decoding
-def open_video(path: Path):
-    """An opened cv2.VideoCapture and (fps, width, height, frame count); AdapterError if the
-    file is not a video OpenCV can decode."""
-    import cv2
-
-    if not path.is_file():
-        raise AdapterError(path, "no such file")
-    if path.stat().st_size == 0:
-        raise AdapterError(path, "empty file")
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise AdapterError(path, "not a video OpenCV can open (unknown container or codec, or a damaged file)")
-    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
-    w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
-    if not (math.isfinite(fps) and 0.5 <= fps <= 1000.0) or w <= 0 or h <= 0:
-        cap.release()
-        raise AdapterError(path, f"video reports fps={fps:g}, size {w}x{h}: not usable")
-    return cap, fps, w, h, n
-
-
-def sample_frames(
-    cap, fps: float, sample_fps: float, max_seconds: float | None, info: dict
-) -> Iterator[tuple[float, np.ndarray]]:
-    """(time, RGB frame) at about `sample_fps`, chosen by frame time; skipped frames are
-    grabbed but not retrieved.  Fills `info` with the frame range used and the frames read."""
-    import cv2
-
-    step = max(1.0, fps / sample_fps) if sample_fps > 0 else 1.0
-    next_pick, i, first, last = 0.0, -1, None, None
-    while True:
-        if max_seconds is not None and (i + 1) / fps >= max_seconds:
-            break
-        if not cap.grab():
-            break
-        i += 1
-        if i + 1e-9 < next_pick:
-            continue
-        ok, bgr = cap.retrieve()
-        if not ok or bgr is None:
-            break
-        next_pick += step
-        while next_pick <= i:
-            next_pick += step
-        first = i if first is None else first
-        last = i
-        info["sampled"] = info.get("sampled", 0) + 1
-        yield i / fps, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-    info["grabbed"] = i + 1
-    info["frame_range"] = [first, last]
-
-
 # ------------------------------------------------------------------------------ landmarks -> points
 def usable_mask(
     visibility: np.ndarray, presence: np.ndarray, presence_threshold: float, visibility_threshold: float | None
@@ -183,21 +132,6 @@ def weak_perspective_root(
     s = np.where(s > 1e-6, s, np.nan)
     f = max(width, height) / (2.0 * math.tan(math.radians(fov_deg) / 2))
     return np.stack([(hips_px[:, 0] - width / 2) / s, (hips_px[:, 1] - height / 2) / s, f / s], axis=1)
-
-
-def smooth(track: np.ndarray, window: int, order: int = 2) -> np.ndarray:
-    """Savitzky-Golay over time on each finite run of a (T, ...) track; runs shorter than the
-    window get the longest odd window that fits (or stay as they are)."""
-    from scipy.signal import savgol_filter
-
-    out = track.copy()
-    good = np.isfinite(track.reshape(len(track), -1)).all(axis=1)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], good.view(np.int8), [0]])))
-    for a, b in zip(edges[::2], edges[1::2]):
-        w = min(window, (b - a) if (b - a) % 2 else (b - a) - 1)
-        if w > order:
-            out[a:b] = savgol_filter(track[a:b], w, order, axis=0)
-    return out
 
 
 FOOT_LANDMARKS = (27, 28, 29, 30, 31, 32)  # ankles, heels, foot indices
@@ -364,11 +298,7 @@ def read_takes(
                     dataset=path.parent.name or "video",
                     source_path=str(path),
                     source_sha256=sha,
-                    label=labels.get("label"),
-                    style=labels.get("style"),
-                    subject=labels.get("subject"),
-                    text=labels.get("text", []),
-                    tags=list(labels.get("tags", [])),
+                    **label_provenance(labels),
                     track=n_takes,
                     meta=meta,
                 )

@@ -6,8 +6,8 @@ inside two registry packages (PyPI `mediapipe==0.10.14`, npm `@mediapipe/pose@0.
 with tf2onnx in a throwaway virtual environment (TensorFlow is ~600 MB and is not a dependency of
 animgan).  Nothing here runs at build or test time.
 
-    python -m animgan.adapters.video_models fetch --dest ~/.cache/animgan/models
-    python -m animgan.adapters.video_models where
+    animgan models fetch --dest ~/.cache/animgan/models
+    animgan models where
 
 This file imports only the standard library at module level, because `convert` runs under the
 throwaway environment's Python, which has tf2onnx and TensorFlow but not animgan.
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import os
 import shutil
 import subprocess
@@ -57,7 +56,7 @@ TFLITE_TO_ONNX = {
 }
 
 REPO = Path(__file__).resolve().parents[1]
-FETCH_COMMAND = f"python -m animgan.adapters.video_models fetch --dest {Path('~/.cache/animgan/models')}"
+FETCH_COMMAND = f"animgan models fetch --dest {Path('~/.cache/animgan/models')}"
 
 
 def search_dirs(models_dir: str | os.PathLike | None = None) -> list[Path]:
@@ -266,7 +265,10 @@ def convert_all(src: Path, dest: Path) -> None:
             raise RuntimeError(f"{out}: differs from {name} by {err:.2g} of the output range")
         print(f"{onnx_name}: matches {name} (max relative difference {err:.1e})", flush=True)
         lines.append(f"{sha256_of(out)}  {onnx_name}")
-    (dest / SUMS_FILE).write_text("\n".join(lines) + "\n")
+    # temporary + rename by hand: this runs under the throwaway venv, without animgan.core.files
+    tmp = dest / f".{SUMS_FILE}.tmp"
+    tmp.write_text("\n".join(lines) + "\n")
+    os.replace(tmp, dest / SUMS_FILE)
 
 
 def fetch(dest: Path, keep: bool = False) -> None:
@@ -295,42 +297,25 @@ Manual steps (any machine with pip and npm):
      mediapipe/modules/pose_detection/pose_detection.tflite
   2. npm pack {NPM_POSE} ; untar, take package/pose_landmark_lite.tflite and package/pose_landmark_full.tflite
   3. in a scratch venv: pip install {" ".join(CONVERTER_PINS)}
-     then: python {Path(__file__).name} convert --src DIR_WITH_TFLITE --dest DEST
+     then: python {Path(__file__).resolve()} convert --src DIR_WITH_TFLITE --dest DEST
      (plain `python -m tf2onnx.convert --tflite X --opset 13` works for the landmark models; the detector
      needs this script's DENSIFY handling)
   4. point {ENV_VAR} at DEST, or use ~/.cache/animgan/models
 """
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m animgan.adapters.video_models", description=__doc__.split("\n")[0])
+def convert_main(argv: list[str] | None = None) -> int:
+    """`python video_models.py convert --src DIR --dest DEST`: the one job this file does as a script,
+    under the throwaway environment's Python (`fetch`); users run `animgan models`."""
+    ap = argparse.ArgumentParser(prog=Path(__file__).name, description="convert extracted .tflite files to ONNX")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    f = sub.add_parser("fetch", help="download the TFLite originals via pip/npm and convert them to ONNX")
-    f.add_argument("--dest", type=Path, default=Path("~/.cache/animgan/models"))
-    f.add_argument("--keep", action="store_true", help="keep the temporary folder")
     c = sub.add_parser("convert", help="convert extracted .tflite files (needs tf2onnx + tensorflow)")
     c.add_argument("--src", type=Path, required=True)
     c.add_argument("--dest", type=Path, required=True)
-    sub.add_parser("where", help="show where the models are looked for and which are found")
-    sub.add_parser("manual", help="print the manual steps")
     a = ap.parse_args(argv)
-    if a.cmd == "fetch":
-        try:
-            fetch(a.dest, keep=a.keep)
-        except (subprocess.CalledProcessError, RuntimeError, OSError, StopIteration) as e:
-            print(f"fetch failed: {e}\n\n{MANUAL_STEPS}", file=sys.stderr)
-            return 1
-    elif a.cmd == "convert":
-        convert_all(a.src, a.dest.expanduser())
-    elif a.cmd == "where":
-        for name in (DETECTOR, *LANDMARK.values()):
-            p = find_model(name)
-            print(f"{name}: {p or 'missing'}")
-        print("searched:", json.dumps([str(d) for d in search_dirs()]))
-    else:
-        print(MANUAL_STEPS)
+    convert_all(a.src, a.dest.expanduser())
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(convert_main())

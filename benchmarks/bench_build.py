@@ -105,7 +105,7 @@ def write_base(folder: Path, quick: bool) -> Path:
 def make_copies(base: Path, folder: Path, copies: int) -> list[Path]:
     """`copies` copies of `base` (sidecars included) under folder/copyNN/; copy j's inputs get j
     trailing newlines, so each copy's files hash differently.  Returns the copy folders."""
-    from animgan.pipeline.ingest import list_inputs
+    from animgan.pipeline.inputs import list_inputs
 
     out = []
     for j in range(copies):
@@ -121,7 +121,7 @@ def make_copies(base: Path, folder: Path, copies: int) -> list[Path]:
 
 
 def input_mb(paths: list[Path]) -> float:
-    from animgan.pipeline.ingest import list_inputs
+    from animgan.pipeline.inputs import list_inputs
 
     files, _, _ = list_inputs(paths)
     return sum(f.stat().st_size for f in files) / 1e6

@@ -11,6 +11,17 @@ from pathlib import Path
 COLUMNS = ["case", "seconds", "per_item_ms", "items"]
 
 
+def timed(case: str, t0: float, items: int, digits: int = 1) -> dict:
+    """A row: the seconds since `t0` for `items` items, and per item."""
+    dt = time.perf_counter() - t0
+    return {
+        "case": case,
+        "seconds": round(dt, max(2, digits + 1)),
+        "per_item_ms": round(dt / items * 1e3, digits),
+        "items": items,
+    }
+
+
 def run(quick: bool) -> list[dict]:
     try:
         import torch  # noqa: F401
@@ -50,41 +61,17 @@ def run(quick: bool) -> list[dict]:
                 threads=1,
                 tensorboard=False,
             )
-            dt = time.perf_counter() - t0
-            rows.append(
-                {
-                    "case": f"{model}: train ({steps} steps, incl. setup)",
-                    "seconds": round(dt, 2),
-                    "per_item_ms": round(dt / steps * 1e3, 1),
-                    "items": steps,
-                }
-            )
+            rows.append(timed(f"{model}: train ({steps} steps, incl. setup)", t0, steps))
             t0 = time.perf_counter()
             generate(tmp / model, ref, n, tmp / f"gen_{model}", preview=False)
-            dt = time.perf_counter() - t0
-            rows.append(
-                {
-                    "case": f"{model}: generate {n} clips to BVH",
-                    "seconds": round(dt, 2),
-                    "per_item_ms": round(dt / n * 1e3, 1),
-                    "items": n,
-                }
-            )
+            rows.append(timed(f"{model}: generate {n} clips to BVH", t0, n))
         t = mf.read_table(tmp / "ds", columns=["rotations", "root_position"])
         rot = frames_array(t.column("rotations"), 0, 84).reshape(-1, 21, 4)
         root = frames_array(t.column("root_position"), 0, 3)
         t0 = time.perf_counter()
         for i in range(n):
             bvh_format.write(tmp / f"ref_{i}.bvh", canonical_bvh.clip_to_bvh(rot, root))
-        dt = time.perf_counter() - t0
-        rows.append(
-            {
-                "case": "reference: write one BVH file",
-                "seconds": round(dt, 3),
-                "per_item_ms": round(dt / n * 1e3, 2),
-                "items": n,
-            }
-        )
+        rows.append(timed("reference: write one BVH file", t0, n, digits=2))
     return rows
 
 

@@ -14,7 +14,7 @@ each best of N by wall clock (time.perf_counter), CPU time beside it:
   rows_to_clips     pipeline.rows.table_to_clips: the Clip records the stages after ingest use
   dataloader        torch DataLoader over model.data.WindowDataset (T = TrainConfig.frames,
                     batch TrainConfig.batch_size, shuffled): windows served per second
-  train_step        model.train.train_step on those batches (C-GAN model: no pose embedding
+  train_step        model.steps.train_step on those batches (C-GAN model: no pose embedding
                     needed; CPU, TrainConfig's default thread count): clips the trainer consumes
                     per second, so the reader's rate can be read against it
 
@@ -165,13 +165,14 @@ def train_rate(out: Path, steps: int) -> tuple[float, float, int, int]:
     import torch
 
     from animgan.model import data as mdata
-    from animgan.model import train as mtrain
+    from animgan.model import steps as msteps
+    from animgan.model.config import settle_config
 
     cfg, ca, loader = _loader(out)
-    mtrain.settle_config(cfg, mdata.pose_spread(ca), mdata.label_spread(ca))
+    settle_config(cfg, mdata.pose_spread(ca), mdata.label_spread(ca))
     torch.set_num_threads(max(1, cfg.threads))
-    g, d = mtrain.build_networks(cfg, len(mdata.label_vocabulary(mdata.read_all(out))))
-    opt_g, opt_d, _, _ = mtrain.build_optimisers(cfg, g, d)
+    g, d = msteps.build_networks(cfg, len(mdata.label_vocabulary(mdata.read_all(out))))
+    opt_g, opt_d, _, _ = msteps.build_optimisers(cfg, g, d)
     gen = torch.Generator().manual_seed(cfg.seed)
     batches = []
     for b in loader:  # batches made beforehand: only the steps are timed
@@ -181,11 +182,11 @@ def train_rate(out: Path, steps: int) -> tuple[float, float, int, int]:
     if len(batches) < 2:
         raise ValueError(f"only {len(batches)} batch(es) of {cfg.batch_size}: too few clips")
     g.train(), d.train()
-    mtrain.train_step(batches[0], None, g, d, opt_g, opt_d, cfg, gen)  # warm-up (allocations)
+    msteps.train_step(batches[0], None, g, d, opt_g, opt_d, cfg, gen)  # warm-up (allocations)
     timed = batches[1:]
     c0, t0 = time.process_time(), time.perf_counter()
     for b in timed:
-        mtrain.train_step(b, None, g, d, opt_g, opt_d, cfg, gen)
+        msteps.train_step(b, None, g, d, opt_g, opt_d, cfg, gen)
     n = sum(len(b["rotations"]) for b in timed)
     return time.perf_counter() - t0, time.process_time() - c0, n, n * cfg.frames
 

@@ -12,6 +12,10 @@ names no file is raised again naming the target, so "No space left on device" sa
 - `atomic_path`: a temporary *path* for writers that only take a file name (ezc3d, ONNX export,
   a matplotlib animation), which the caller writes and this then fsyncs and renames.
 
+`sync=False` (atomic_open, atomic_write_bytes) renames without either fsync: still all or nothing
+for every reader while the system runs, but after a power cut the file may be empty or short.
+Only for a cache whose every read checks the content (a build's parts, pipeline.parts).
+
 `sha256_file` hashes a file in 1 MB blocks; `file_version` names one version of a file for a
 cache key.  Standard library only."""
 
@@ -87,10 +91,13 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_open(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None) -> Iterator[IO[Any]]:
+def atomic_open(
+    path: str | os.PathLike, mode: str = "wb", encoding: str | None = None, sync: bool = True
+) -> Iterator[IO[Any]]:
     """A file object on a temporary beside `path` ("wb", or "w" for text with `encoding`,
-    default UTF-8); on leaving the block it is flushed, fsynced and renamed over `path`.
-    Whatever stops the block or the rename removes the temporary and leaves `path` as it was."""
+    default UTF-8); on leaving the block it is flushed, fsynced (unless `sync` is False, see the
+    module docstring) and renamed over `path`.  Whatever stops the block or the rename removes
+    the temporary and leaves `path` as it was."""
     if mode not in ("wb", "w"):
         raise ValueError(f"atomic_open: mode {mode!r} (only 'wb' or 'w')")
     path = Path(path)
@@ -98,19 +105,22 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb", encoding: str | None 
     try:
         with open(tmp, mode, encoding=None if "b" in mode else (encoding or "utf-8")) as f:
             yield f
-            f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException as e:
         _fail(tmp, path, e)
         raise
-    _fsync_dir(path.parent)
+    if sync:
+        _fsync_dir(path.parent)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write to a temporary, fsync, rename: a reader sees the old file or the new one, never part
-    of one; whatever stops the write (a full disk, Ctrl-C) removes the temporary."""
-    with atomic_open(path, "wb") as f:
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, sync: bool = True) -> None:
+    """Write to a temporary, fsync (unless `sync` is False), rename: a reader sees the old file
+    or the new one, never part of one; whatever stops the write (a full disk, Ctrl-C) removes the
+    temporary."""
+    with atomic_open(path, "wb", sync=sync) as f:
         f.write(data)
 
 

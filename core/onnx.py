@@ -22,8 +22,12 @@ def _session(path: str, threads: int, stamp: tuple[int, ...]):
     return ort.InferenceSession(path, sess_options=opts, providers=["CPUExecutionProvider"])
 
 
-def session(path: str | Path, threads: int = 1):
-    """The cached onnxruntime session of `path` (raises onnxruntime's errors for a non-model)."""
+def session(path: str | Path, threads: int = 1, what: str = "ONNX"):
+    """The cached onnxruntime session of `path`; a file that is not a model raises ValueError
+    naming the file and `what` model it was meant to be."""
     p = str(Path(path).resolve())
     st = Path(p).stat()
-    return _session(p, threads, file_version(st))
+    try:
+        return _session(p, threads, file_version(st))
+    except Exception as e:  # onnxruntime raises its own types for a file that is not a model
+        raise ValueError(f"{path}: not a usable {what} model: {type(e).__name__}: {str(e)[:200]}") from None

@@ -101,6 +101,14 @@ END_SITES: dict[int, np.ndarray] = {
     INDEX["LeftToeBase"]: np.array([0.0, 0.0, 0.30 * _W["foot"] * _H]),
     INDEX["RightToeBase"]: np.array([0.0, 0.0, 0.30 * _W["foot"] * _H]),
 }
+# The body point (animgan.core.motion) at each end site, by the joint that carries it.
+END_SITE_NAMES: dict[str, str] = {
+    "Head": "HeadTop",
+    "LeftHand": "LeftHandEnd",
+    "RightHand": "RightHandEnd",
+    "LeftToeBase": "LeftToeEnd",
+    "RightToeBase": "RightToeEnd",
+}
 
 # Left/right pairs (for mirroring) and the body halves (for crossover).
 MIRROR: tuple[int, ...] = tuple(

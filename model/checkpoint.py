@@ -7,10 +7,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
 from animgan.core.files import atomic_open
+
+if TYPE_CHECKING:
+    from animgan.model.config import TrainConfig
+    from animgan.pipeline.embedding import Embedder
 
 CHECKPOINT_FORMAT = 1
 
@@ -58,3 +63,16 @@ def load_checkpoint(path: str | Path) -> dict:
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not an animgan STC-GAN checkpoint (format {CHECKPOINT_FORMAT})")
     return ck
+
+
+def run_embedder(run_dir: str | Path, cfg: TrainConfig) -> Embedder | None:
+    """The pose embedder an STC-GAN run's references are coded with: the run folder's copy
+    (EMBEDDING_COPY), else the model its config names; None for a C-GAN run (no reference)."""
+    if cfg.model != "stc":
+        return None
+    from animgan.model.data import find_embedding
+    from animgan.pipeline.embedding import Embedder
+
+    run = Path(run_dir)
+    emb = run / EMBEDDING_COPY if (run / EMBEDDING_COPY).is_file() else Path(cfg.embedding or "")
+    return Embedder(find_embedding(run, emb))

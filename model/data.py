@@ -255,7 +255,7 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     """How far apart two real clips with the same label are: the mean absolute difference (m)
     of hips-relative joint positions between a random frame of one clip and a random frame of
     another with the same label, over `pairs` draws (the target of the C-GAN's diversity term:
-    model/train.py).  0 when no label has two clips."""
+    model/steps.py).  0 when no label has two clips."""
     from animgan.ops.kinematics import forward_kinematics
 
     rng = np.random.default_rng(seed)

@@ -18,19 +18,18 @@ Candidates, per reference clip of the test split:
 * cgan       - C-GAN sample for the reference's label, same length (root over the origin);
 * stc        - STC-GAN sample from the reference (root copied from the reference);
 * noisy      - the reference with Gaussian noise added to every quaternion component.
-Generation repeats `generate.generate`'s steps (generator, embedding codes, root track,
+Generation (`model.sampler`) repeats `generate.generate`'s steps (generator, embedding codes, root track,
 `generate.finish_clip`: normalised, feet planted unless `--no-foot-cleanup`) in memory instead of
 writing BVH files.  Every number is computed for
 `repeats` seeds (new samples, retrieval draws, noise, pair draws and a bootstrap of the real
 train features for FID) and reported as mean with a 95% interval, mean +- 1.96 std / sqrt(n).
+`animgan evaluate`'s options: `animgan.commands.evaluate`.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
-import sys
 import warnings
 from pathlib import Path
 from typing import cast
@@ -39,9 +38,9 @@ import numpy as np
 import torch
 
 from animgan.core import skeleton as sk
+from animgan.core.files import atomic_write_text
 from animgan.core.motion import Clip
 from animgan.model import recogniser as rec
-from animgan.model.data import LABEL_FIELDS
 from animgan.model.metrics import (
     FPS,
     add_rotation_noise,
@@ -57,6 +56,7 @@ from animgan.model.metrics import (
     multimodality,
 )
 from animgan.model.report import markdown_report, plot_clips, plot_metrics, verdict
+from animgan.model.sampler import Sampler
 from animgan.ops import kinematics
 
 log = logging.getLogger(__name__)
@@ -64,60 +64,6 @@ log = logging.getLogger(__name__)
 CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
 
 
-# ------------------------------------------------------------------------------- feature metrics
-
-
-# ----------------------------------------------------------------------------- kinematic metrics
-
-
-# ------------------------------------------------------------------------------------ generation
-class Sampler:
-    """A trained run in memory: `sample(ref, n, seed)` -> n (rotations, root) pairs, the steps of
-    `generate.generate` without writing files."""
-
-    def __init__(self, run_dir: str | Path, foot_cleanup: bool = True):
-        from animgan.model import data as mdata
-        from animgan.model.checkpoint import EMBEDDING_COPY
-        from animgan.model.config import TrainConfig
-        from animgan.model.generate import load_generator
-
-        self.run = Path(run_dir)
-        self.foot_cleanup = foot_cleanup
-        from animgan.model.generate import run_fps
-
-        self.g, ck, _ = load_generator(self.run)
-        self.cfg = TrainConfig.from_dict(ck["config"])
-        self.fps = run_fps(ck)
-        self.vocab = list(ck["vocab"])
-        self.embedder = None
-        if self.cfg.model == "stc":
-            from animgan.pipeline.embedding import Embedder
-
-            emb = self.run / EMBEDDING_COPY if (self.run / EMBEDDING_COPY).is_file() else Path(self.cfg.embedding or "")
-            self.embedder = Embedder(mdata.find_embedding(self.run, emb))
-
-    def sample(self, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
-        from animgan.model.config import settled
-        from animgan.model.generate import finish_clip, root_track, sample_rotations
-
-        t = ref.n_frames
-        codes = (
-            self.embedder(ref.rotations).astype(np.float32)
-            if self.embedder is not None
-            else np.zeros((t, 20), np.float32)
-        )
-        label = getattr(ref.provenance, self.cfg.label_field)
-        if label not in self.vocab:  # never another label's class
-            raise ValueError(
-                f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
-                "which this run was not trained on"
-            )
-        rot = sample_rotations(self.g, codes, self.vocab.index(label), n, settled(self.cfg.noise, "noise"), seed)
-        root = root_track(self.cfg.model, ref, t)
-        return [finish_clip(rot[i], root, self.foot_cleanup, fps=self.fps) for i in range(n)]
-
-
-# ------------------------------------------------------------------------------------ evaluation
 def label_of(clip: Clip, field: str) -> str | None:
     """The clip's value of the label field ("label": content/action, "style")."""
     return getattr(clip.provenance, field)
@@ -382,73 +328,11 @@ def evaluate(
         "verdict": verdict(summary),
         "per_repeat": per_repeat,
     }
-    (out / "results.json").write_text(json.dumps(results, indent=2, allow_nan=True))
+    atomic_write_text(out / "results.json", json.dumps(results, indent=2, allow_nan=True))
     if figures:
         plot_metrics(summary, out / "metrics.png")
         labels = [label_of(c, field) for c in refs]
         show = [labels.index(lab) for lab in dict.fromkeys(labels)][:4]  # different labels
         plot_clips([refs[i] for i in show], {n: [keep[n][i] for i in show] for n in names}, out / "clips.png")
-    (out / "report.md").write_text(markdown_report(results, figures))
+    atomic_write_text(out / "report.md", markdown_report(results, figures))
     return results
-
-
-# --------------------------------------------------------------------------------------- report
-
-
-# ------------------------------------------------------------------------------------------ CLI
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="animgan evaluate", description="Evaluate an STC-GAN run (and a C-GAN run).")
-    p.add_argument("run", help="STC-GAN run folder")
-    p.add_argument("--shards", required=True, help="built data set folder the runs were trained on")
-    p.add_argument(
-        "--references",
-        default=None,
-        metavar="OTHER_BUILD",
-        help="take the references from this separate build (takes the runs never saw; labels "
-        "matched by name) instead of the test split of --shards",
-    )
-    p.add_argument("--cgan-run", help="C-GAN run folder to compare against")
-    p.add_argument("-o", "--out", required=True, help="report folder")
-    p.add_argument("--n-refs", type=int, default=50)
-    p.add_argument("--repeats", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise-sigma", type=float, default=0.1)
-    p.add_argument(
-        "--label-field",
-        choices=LABEL_FIELDS,
-        default=None,
-        help="labels to score against (default: the C-GAN run's, else label)",
-    )
-    p.add_argument(
-        "--no-foot-cleanup",
-        action="store_true",
-        help="score the generators' raw feet (default: planted, as animgan generate writes them)",
-    )
-    return p
-
-
-def evaluate_main(argv: list[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
-    try:
-        res = evaluate(
-            a.run,
-            a.cgan_run,
-            a.shards,
-            a.out,
-            n_refs=a.n_refs,
-            seed=a.seed,
-            repeats=a.repeats,
-            noise_sigma=a.noise_sigma,
-            label_field=a.label_field,
-            foot_cleanup=not a.no_foot_cleanup,
-            references=a.references,
-        )
-    except (ValueError, FileNotFoundError) as e:
-        print(f"animgan evaluate: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps({n: {k: v["mean"] for k, v in m.items()} for n, m in res["summary"].items()}, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(evaluate_main())

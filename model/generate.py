@@ -20,9 +20,7 @@ it) and checked against the shard contract (`schemas.shards.validate_table` and
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any, cast
 
@@ -31,10 +29,10 @@ import pyarrow.compute as pc
 import torch
 
 from animgan.core import skeleton as sk
-from animgan.core.files import atomic_path, sha256_file
+from animgan.core.files import atomic_path, atomic_write_text, sha256_file
 from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
-from animgan.model.checkpoint import EMBEDDING_COPY, LAST, CheckpointError, load_checkpoint
+from animgan.model.checkpoint import LAST, CheckpointError, load_checkpoint, run_embedder
 from animgan.model.config import TrainConfig, settled
 from animgan.model.networks import Generator, sample_noise
 from animgan.ops import kinematics
@@ -167,12 +165,10 @@ def generate(
         if label not in vocab:
             raise GenerationError(f"label {label!r} is not one the C-GAN was trained on: {', '.join(vocab)}")
     n_frames = ref.n_frames if ref is not None else int(frames or cfg.frames)
-    if cfg.model == "stc":
-        from animgan.pipeline.embedding import Embedder
-
-        emb_path = run / EMBEDDING_COPY if (run / EMBEDDING_COPY).is_file() else Path(cfg.embedding or "")
+    embedder = run_embedder(run, cfg)  # None for the C-GAN
+    if embedder is not None:
         stc_ref = cast(Clip, ref)  # STC-GAN always has a reference clip (checked above)
-        codes = Embedder(mdata.find_embedding(run, emb_path))(stc_ref.rotations).astype(np.float32)
+        codes = embedder(stc_ref.rotations).astype(np.float32)
     else:
         codes = np.zeros((n_frames, 20), np.float32)
     lab = vocab.index(label) if label in vocab else 0
@@ -265,7 +261,7 @@ def generate(
         "valid": True,
         "foot_cleanup": cleanup if foot_cleanup else None,
     }
-    (out / f"{stem}_generation.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / f"{stem}_generation.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -327,57 +323,3 @@ def write_preview(
     finally:
         plt.close(fig)
     return path
-
-
-# --------------------------------------------------------------------------------------------- CLI
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="animgan generate", description="Generate clips with a trained run.")
-    p.add_argument("run", help="run folder written by animgan train")
-    p.add_argument("--reference", help="seq_id in the run's data set, or a BVH file")
-    p.add_argument("-n", type=int, default=5, help="clips to generate")
-    p.add_argument("-o", "--out", required=True, help="output folder for BVH files and the preview")
-    p.add_argument(
-        "--label", help="C-GAN condition (a value of the label field it was trained on); default: the reference's"
-    )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--frames", type=int, help="length without a reference (C-GAN)")
-    p.add_argument("--checkpoint", help="a checkpoint other than RUN/last.pt")
-    p.add_argument("--no-preview", action="store_true")
-    p.add_argument(
-        "--no-foot-cleanup",
-        action="store_true",
-        help="leave the generator's feet as they are (default: plant them where they touch the ground)",
-    )
-    p.add_argument(
-        "--rig",
-        help="write onto this humanoid BVH's rig (Mixamo, CMU, ...): hierarchy, rest pose, "
-        "channel orders; default: the canonical skeleton",
-    )
-    return p
-
-
-def generate_main(argv: list[str] | None = None) -> int:
-    a = build_parser().parse_args(argv)
-    try:
-        s = generate(
-            a.run,
-            a.reference,
-            a.n,
-            a.out,
-            label=a.label,
-            seed=a.seed,
-            preview=not a.no_preview,
-            frames=a.frames,
-            checkpoint=a.checkpoint,
-            rig=a.rig,
-            foot_cleanup=not a.no_foot_cleanup,
-        )
-    except GenerationError as e:
-        print(f"animgan generate: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(s, indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(generate_main())

@@ -3,13 +3,12 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
-import logging
 import math
 from pathlib import Path
 
+from animgan.core.files import atomic_write_text
 from animgan.model.checkpoint import VAL_METRICS
 from animgan.model.train import train
 
@@ -41,27 +40,5 @@ def choose_lambdas(
     best = min(scores, key=lambda s: s["score"])
     result = {"scores": scores, "best": {"lambda1": best["lambda1"], "lambda2": best["lambda2"]}}
     work.mkdir(parents=True, exist_ok=True)
-    (work / "lambdas.json").write_text(json.dumps(result, indent=2))
+    atomic_write_text(work / "lambdas.json", json.dumps(result, indent=2))
     return result
-
-
-def choose_lambdas_main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="animgan choose-lambdas", description=choose_lambdas.__doc__)
-    p.add_argument("shards", help="built data set folder")
-    p.add_argument("-o", "--work", required=True, help="folder for the sweep's runs and lambdas.json")
-    p.add_argument("--lambda1", type=float, nargs="+", default=[0.25, 0.5, 1.0])
-    p.add_argument("--lambda2", type=float, nargs="+", default=[0.0, 0.25])
-    p.add_argument("--epochs", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    res = choose_lambdas(
-        a.shards, a.work, tuple(a.lambda1), tuple(a.lambda2), epochs=a.epochs, seed=a.seed, progress=False
-    )
-    for s in res["scores"]:
-        print(
-            f"lambda1 {s['lambda1']:<5g} lambda2 {s['lambda2']:<5g} score {s['score']:8.4f}  "
-            f"val_cond {s['val_st_cond']:.4f}  val_smooth {s['val_st_smooth']:.4f}  D(fake) {s['val_d_fake']:.3f}"
-        )
-    print(json.dumps(res["best"]))
-    return 0

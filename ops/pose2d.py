@@ -70,15 +70,8 @@ FACE_OFFSETS = {
     "REar": (-0.075, 0.10, -0.005),
     "LEar": (0.075, 0.10, -0.005),
 }
-END_SITE_NAMES = {
-    "Head": "HeadTop",
-    "LeftHand": "LeftHandEnd",
-    "RightHand": "RightHandEnd",
-    "LeftToeBase": "LeftToeEnd",
-    "RightToeBase": "RightToeEnd",
-}
 # The 26 points forward kinematics gives (joints, then end sites), and the 25 the lifter predicts.
-POINT_NAMES: tuple[str, ...] = sk.JOINTS + tuple(END_SITE_NAMES[sk.JOINTS[j]] for j in sk.END_SITES)
+POINT_NAMES: tuple[str, ...] = sk.JOINTS + tuple(sk.END_SITE_NAMES[sk.JOINTS[j]] for j in sk.END_SITES)
 OUTPUT_POINTS: tuple[str, ...] = POINT_NAMES[1:]
 N_OUT = len(OUTPUT_POINTS)
 HIP_L, HIP_R, NECK = KP["LHip"], KP["RHip"], KP["Neck"]

@@ -29,14 +29,7 @@ def _canonical_for(rmap: rigmap.RigMap, rig: rigmap.Rig) -> dict[int, tuple[int,
         a, b = sk.JOINTS[cj], sk.JOINTS[child]
         if a in n and b in n and n[a] != n[b]:
             pairs[n[a]] = (cj, n[b])
-    ends = {
-        "Head": "HeadTop",
-        "LeftHand": "LeftHandEnd",
-        "RightHand": "RightHandEnd",
-        "LeftToeBase": "LeftToeEnd",
-        "RightToeBase": "RightToeEnd",
-    }
-    for a, b in ends.items():
+    for a, b in sk.END_SITE_NAMES.items():
         if a in n and b in n and n[a] not in pairs:
             pairs[n[a]] = (sk.INDEX[a], n[b])
     # spine joints between the hips and the neck: Spine below 60% of the chain, Chest above

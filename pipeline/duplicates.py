@@ -14,15 +14,17 @@ half a frame of it (the other clip interpolated, Catmull-Rom: a trimmed copy's 5
 between the original's), after the turn about the vertical and the horizontal shift that best
 fit one clip onto the other over the frames they share (each clip is normalised at its own first
 frame, so a copy that starts later is turned and shifted): mean hips-relative joint distance
-under POSE_TOL_M and mean root distance under ROOT_TOL_M.  A clip pairs with at most one clip of
-each other input, its closest (ties kept), so a long take's pieces are not linked crosswise.
+under POSE_TOL_M and mean root distance under ROOT_TOL_M (a pair whose lower bounds of these,
+from the features, are already over them is not fitted: see _verify).  A clip pairs with at most
+one clip of each other input, its closest (ties kept), so a long take's pieces are not linked
+crosswise.
 
 Tolerances.  Within one collection (same adapter and data set) POSE_TOL_M = 3 cm: two
 performances of one actor can come close (Xia's proud and neutral takes of content clip 22:
 4.8 cm; Bandai-Namco's bow_giant and bow_chimpira 4.1 cm, bye_sad and byebye_sad 5.0 cm), and
 repeated takes of one simple gesture are as close as a re-export (Bandai-Namco set 2,
 raise-up-left-hand_normal_004 and _005: 0.5 cm), so such pairs are linked for the splits but both
-kept (pipeline.build.plan_rows).  Across collections CROSS_POSE_TOL_M = 5 cm: the same take read
+kept (pipeline.row_plan.plan_rows).  Across collections CROSS_POSE_TOL_M = 5 cm: the same take read
 through another format's point set (Kinect joints, MMM markers) retargets a few cm apart.
 
 Measured at 5 fps after the fit: the same motion in the sample corpus's formats and rigs differs
@@ -35,8 +37,10 @@ frame or a whole one at the start, or by a 5 fps frame at the end, by 0.0-2.0 cm
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -59,6 +63,12 @@ TIE_M = 1e-6
 # no-op rebuild of Bandai-Namco set 2 (630 clips, all one collection) took 15 s instead of 29 s,
 # with the same 373 pairs found.
 BOUND_MARGIN = 2.0
+PRUNE_EPS_M = 1e-9  # slack on the lower bounds find() gives pairs up with (see _verify): far over rounding
+# find() keeps each clip's prepared arrays (_Clip: about 4.2 kB a frame) and the frames each start
+# offset pairs (_Versions: decided by the two lengths) while these many bytes allow, least recently
+# used out first.  The 867 clips of the 877 shared BVH files take 109 MB; with 64 MB, 4% are reread.
+CLIP_CACHE_BYTES = 128 << 20
+VERSION_CACHE_BYTES = 32 << 20
 
 
 @dataclass
@@ -140,6 +150,127 @@ def _between(frames: np.ndarray, t: np.ndarray) -> np.ndarray:
     return p1 + 0.5 * u * ((p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0)))
 
 
+@dataclass
+class _Clip:
+    """What the frame-by-frame check reads of one clip, worked out once per clip (find() keeps
+    them while CLIP_CACHE_BYTES allow): the clip in float64, its features, and the clip and its
+    features at every quarter frame (Catmull-Rom: a version of it at a start offset and its
+    quarter frames is a subset of these rows)."""
+
+    jp: np.ndarray  # (n, J, 3)
+    root: np.ndarray  # (n, 3)
+    feat: np.ndarray  # (n, 2 (J - 1) + 1): _features
+    table: np.ndarray  # (4 (n - 1) + 1, 3 J + 3): joint positions and root at frame g / 4
+    quarter: np.ndarray  # (4 (n - 1) + 1, 2 (J - 1) + 1): _features of table
+
+    @classmethod
+    def of(cls, joint_positions: np.ndarray, root: np.ndarray) -> _Clip:
+        jp = np.asarray(joint_positions, np.float64).reshape(len(joint_positions), -1, 3)
+        r = np.asarray(root, np.float64)
+        n = len(jp)
+        # _between works element by element: its rows at these times are, to the bit, what it
+        # gives for any times on the quarter grid
+        table = _between(np.concatenate([jp.reshape(n, -1), r], axis=1), np.arange(4 * max(n - 1, 0) + 1) / 4)
+        return cls(jp, r, _features(jp, r), table, _features(table[:, :-3], table[:, -3:]))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(x.nbytes for x in (self.jp, self.root, self.feat, self.table, self.quarter))
+
+
+@dataclass(frozen=True)
+class _Versions:
+    """The versions of b, at some start offsets, that share enough frames with a.  The two
+    lengths and the offsets alone decide them, so find() works each set out once (read-only)."""
+
+    ok: np.ndarray  # (K, na) bool: the frames of a that b has
+    okf: np.ndarray  # (K, na, 1) float64 ok
+    offsets: np.ndarray  # (K,)
+    frames: np.ndarray  # (K,) frames each version has
+    at: np.ndarray  # (K, na) int: b's frames, in whole frames (rounded) for whole offsets, else in quarters
+
+    @property
+    def nbytes(self) -> int:
+        return sum(x.nbytes for x in (self.ok, self.okf, self.offsets, self.frames, self.at))
+
+
+def _versions(na: int, nb: int, offsets: tuple[float, ...]) -> _Versions:
+    shift = max_shift(max(na, nb))
+    need = max(2, max(na, nb) - shift - 1)
+    t = np.arange(na)[None, :] + np.array(offsets)[:, None]
+    ok = (t >= -1e-9) & (t <= nb - 1 + 1e-9)
+    use = ok.sum(axis=1) >= need
+    t, ok = np.clip(t[use], 0, nb - 1), ok[use]
+    at = t.round() if all(o == round(o) for o in offsets) else np.rint(4 * t)  # t: on the quarter grid
+    v = _Versions(ok, ok.astype(np.float64)[..., None], np.array(offsets)[use], ok.sum(axis=1), at.astype(int))
+    for x in (v.ok, v.okf, v.offsets, v.frames, v.at):
+        x.flags.writeable = False
+    return v
+
+
+class _Lru:
+    """Values (with an nbytes) by key, at most `limit` bytes of them (and the last one), least
+    recently used out first."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit, self.held, self.items = limit, 0, OrderedDict[Hashable, Any]()
+
+    def get(self, key: Hashable, make: Callable[[], Any]) -> Any:
+        if key in self.items:
+            self.items.move_to_end(key)
+            return self.items[key]
+        value = self.items[key] = make()
+        self.held += value.nbytes
+        while self.held > self.limit and len(self.items) > 1:
+            self.held -= self.items.popitem(last=False)[1].nbytes
+        return value
+
+
+def _verify(
+    a: _Clip,
+    b: _Clip,
+    pose_tol: float,
+    prune: bool = False,
+    versions: Callable[[int, int, tuple[float, ...]], _Versions] = _versions,
+) -> tuple[float, float, float]:
+    """errors() on prepared clips, `versions` giving _versions (or a cache of them).  With prune,
+    a pair that cannot pass (pose under pose_tol and root under ROOT_TOL_M) may be given up
+    before the fit, with an infinite root error."""
+    na, nb, joints = len(a.jp), len(b.jp), a.jp.shape[1]
+    shift = max_shift(max(na, nb))
+    # whole frames, on the features: per joint max(|height diff|, |reach diff|) <= its distance
+    w = versions(na, nb, tuple(float(o) for o in range(-shift, shift + 1)))
+    if not len(w.offsets):
+        return math.inf, math.inf, 0.0
+    fa, fb = a.feat[:, :-1], b.feat[:, :-1]
+    half = fa.shape[1] // 2
+    d = np.abs(fa[None] - fb[w.at])
+    bound = (w.okf * np.maximum(d[..., :half], d[..., half:])).sum(axis=(1, 2)) / (w.frames * joints)
+    k = int(np.argmin(bound))
+    if bound[k] > BOUND_MARGIN * pose_tol:  # sub-frame offsets can lower it, not by this much
+        return float(bound[k]), math.inf, float(w.offsets[k])
+    w = versions(na, nb, tuple(float(w.offsets[k]) + np.array((0.0,) + SUBFRAME)))
+    if prune:
+        # The same bound at each version's own (quarter) frames, and the root's height difference,
+        # are lower bounds of what _fit gives that version: its turn about the vertical keeps
+        # heights and horizontal distances, so |height diff| and |reach diff| are each at most a
+        # joint's distance (the triangle inequality), and the hips (relative 0) add 0 to the mean
+        # over the J joints; the root's shift has no vertical part, so its distance is at least
+        # |height diff|.  find() keeps a pair only if the version chosen has pose < pose_tol and
+        # root < ROOT_TOL_M, so one with every version's bound over a tolerance is never kept.
+        # PRUNE_EPS_M covers the rounding (of order 1e-15 m here) between these sums and _fit's.
+        d = np.abs(a.feat[None] - b.quarter[w.at])
+        d[~w.ok] = 0.0
+        pose_lb = np.maximum(d[..., :half], d[..., half:-1]).sum(axis=(1, 2)) / (w.frames * joints)
+        root_lb = d[..., -1].sum(axis=1) / w.frames
+        if np.all((pose_lb > pose_tol + PRUNE_EPS_M) | (root_lb > ROOT_TOL_M + PRUNE_EPS_M)):
+            return float(pose_lb.min()), math.inf, float(w.offsets[0])
+    v = b.table[w.at]
+    pose, root = _fit(a.jp, a.root, v[..., :-3].reshape(v.shape[:2] + (-1, 3)), v[..., -3:], w.ok)
+    k = int(np.argmin(np.maximum(pose / POSE_TOL_M, root / ROOT_TOL_M)))
+    return float(pose[k]), float(root[k]), float(w.offsets[k])
+
+
 def errors(
     a_jp: np.ndarray, a_root: np.ndarray, b_jp: np.ndarray, b_root: np.ndarray, pose_tol: float = POSE_TOL_M
 ) -> tuple[float, float, float]:
@@ -147,35 +278,7 @@ def errors(
     frames against a's, frame i of a being b at i + offset: at the whole-frame offset (up to
     max_shift) where the heading-free features differ least (a lower bound of the pose error),
     and the quarter frames within half a frame of it: the one best against the tolerances."""
-    a = np.asarray(a_jp, np.float64).reshape(len(a_jp), -1, 3)
-    b = np.asarray(b_jp, np.float64).reshape(len(b_jp), -1, 3)
-    ar, br = np.asarray(a_root, np.float64), np.asarray(b_root, np.float64)
-    na, nb = len(a), len(b)
-    shift = max_shift(max(na, nb))
-    need = max(2, max(na, nb) - shift - 1)
-
-    def frames_at(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        t = np.arange(na)[None, :] + offsets[:, None]
-        ok = (t >= -1e-9) & (t <= nb - 1 + 1e-9)
-        use = ok.sum(axis=1) >= need
-        return np.clip(t[use], 0, nb - 1), ok[use], offsets[use]
-
-    # whole frames, on the features: per joint max(|height diff|, |reach diff|) <= its distance
-    t, ok, offsets = frames_at(np.arange(-shift, shift + 1, dtype=np.float64))
-    if not len(offsets):
-        return math.inf, math.inf, 0.0
-    fa, fb = _features(a, ar)[:, :-1], _features(b, br)[:, :-1]
-    half = fa.shape[1] // 2
-    d = np.abs(fa[None] - fb[t.round().astype(int)])
-    bound = (ok[..., None] * np.maximum(d[..., :half], d[..., half:])).sum(axis=(1, 2)) / (ok.sum(axis=1) * a.shape[1])
-    k = int(np.argmin(bound))
-    if bound[k] > BOUND_MARGIN * pose_tol:  # sub-frame offsets can lower it, not by this much
-        return float(bound[k]), math.inf, float(offsets[k])
-    t, ok, offsets = frames_at(offsets[k] + np.array((0.0,) + SUBFRAME))
-    v = _between(np.concatenate([b.reshape(nb, -1), br], axis=1), t)
-    pose, root = _fit(a, ar, v[..., :-3].reshape(v.shape[:2] + (-1, 3)), v[..., -3:], ok)
-    k = int(np.argmin(np.maximum(pose / POSE_TOL_M, root / ROOT_TOL_M)))
-    return float(pose[k]), float(root[k]), float(offsets[k])
+    return _verify(_Clip.of(a_jp, a_root), _Clip.of(b_jp, b_root), pose_tol)
 
 
 def _candidates(prints: list[Print]) -> np.ndarray:
@@ -200,14 +303,13 @@ def _candidates(prints: list[Print]) -> np.ndarray:
 def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[dict]:
     """Verified near-duplicate pairs {"a", "b", "pose_m", "root_m", "offset"} (a < b in row order),
     from the fingerprints and `load(row) -> (joint_positions, root)` for the frame-by-frame check."""
-    cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    clips, sets = _Lru(CLIP_CACHE_BYTES), _Lru(VERSION_CACHE_BYTES)
 
-    def clip(row: int) -> tuple[np.ndarray, np.ndarray]:
-        if row not in cache:
-            if len(cache) > 4096:
-                cache.clear()
-            cache[row] = load(row)
-        return cache[row]
+    def clip(row: int) -> _Clip:
+        return clips.get(row, lambda: _Clip.of(*load(row)))
+
+    def versions(na: int, nb: int, offsets: tuple[float, ...]) -> _Versions:
+        return sets.get((na, nb, offsets), lambda: _versions(na, nb, offsets))
 
     found = []
     for i, j in _candidates(prints):
@@ -215,7 +317,7 @@ def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray
         if a.row > b.row:
             a, b = b, a
         tol = POSE_TOL_M if a.collection == b.collection else CROSS_POSE_TOL_M
-        pose, root, offset = errors(*clip(a.row), *clip(b.row), pose_tol=tol)
+        pose, root, offset = _verify(clip(a.row), clip(b.row), tol, prune=True, versions=versions)
         if pose < tol and root < ROOT_TOL_M:
             found.append((a, b, pose, root, offset))
     # a clip pairs with its closest clip of each other input (ties kept)

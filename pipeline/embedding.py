@@ -11,7 +11,6 @@ entries are exactly zero, and the L1 penalty drives most of them there.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 
 from animgan.core import onnx
 from animgan.core import skeleton as sk
-from animgan.core.files import atomic_path, sha256_file
+from animgan.core.files import atomic_path, atomic_write_json, sha256_file
 
 CODE_DIM = 20
 POSE_DIM = sk.N_JOINTS * 4
@@ -175,7 +174,7 @@ def train(
         seconds=round(time.time() - t0, 2),
         config=asdict(cfg),
     )
-    (out_dir / "pose_embedding.json").write_text(json.dumps({**asdict(report), "sha256": sha256_file(path)}, indent=2))
+    atomic_write_json(out_dir / "pose_embedding.json", {**asdict(report), "sha256": sha256_file(path)})
     return report
 
 
@@ -184,10 +183,7 @@ class Embedder:
 
     def __init__(self, path: str | Path, threads: int = 1):
         self.path = str(Path(path).resolve())
-        try:
-            self.session = onnx.session(self.path, threads)
-        except Exception as e:  # onnxruntime raises its own types for a file that is not a model
-            raise ValueError(f"{path}: not a usable pose-embedding model: {e}") from None
+        self.session = onnx.session(path, threads, what="pose-embedding")
         names = [o.name for o in self.session.get_outputs()]
         if names[:2] != [CODE_NAME, RECON_NAME]:
             raise ValueError(f"{path}: not an animgan pose embedding (outputs {names})")

@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from animgan.adapters.base import Adapter, adapter_for
-from animgan.pipeline.ingest import PART_SUFFIX, InputResult, Settings, process_input
+from animgan.pipeline.ingest import InputResult, Settings, process_input
+from animgan.pipeline.parts import PART_SUFFIX
 
 INSTALL_HINT = "the Ray executor needs Ray: pip install 'animgan[ray]'"
 TASK_RETRIES = 1  # a worker that died (OOM kill, segfault) is retried once, then reported

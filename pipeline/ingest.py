@@ -1,11 +1,15 @@
-"""One input of a build, read into its part: which files a build reads (`list_inputs`), how an
+"""One input of a build, read into its part (which files a build reads is `pipeline.inputs`): how an
 input is named (`identify`: its content, its path and the companion files beside it, with the
 build settings and the content of any model its adapter uses) and read (`process_input`, run in
-a worker) into a per-input part in OUT/.parts/, written atomically.
+a worker) into a per-input part in OUT/.parts/ (`pipeline.parts`: clips and record in one file).
 
-An unchanged input is never read twice: its part is reused when its record is whole and the
-part's bytes hash to what the record says.  An input is hashed before and after it is read, and
-its inode, size and times are compared: a file rewritten during a build is refused, never cached.
+An unchanged input is never read twice: its part is reused when it is intact (its seal checks)
+and its record names the input's content and identity.  A part's file name is its slot, from the
+input's path and the settings (`part_stem`), so the build finds the inputs that have no part
+without hashing them.  An input is hashed before it is read and the read's own hash compared with
+it, and its inode, size and times are compared before and after: a file rewritten during a build
+is refused, never cached.  One whose times are too recent to tell a rewrite in the same clock
+tick (RACY_S) is hashed again after the read too.
 """
 
 from __future__ import annotations
@@ -16,28 +20,27 @@ import functools
 import hashlib
 import json
 import os
-import stat
+import time
 import traceback
-from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from animgan.adapters.base import Adapter, AdapterError, adapter_for, companions_of, is_file, printable, why_unread
-from animgan.core.files import atomic_write_bytes, atomic_write_json, file_version, sha256_file
+from animgan.core.files import file_version, sha256_file
 from animgan.core.motion import Clip
 from animgan.ops import clips as clipops
 from animgan.ops import resample
 from animgan.ops.retarget import RetargetError
+from animgan.pipeline.parts import PART_SUFFIX, PartError, plan_info, read_part, write_part
 from animgan.pipeline.rows import clips_to_table
 from animgan.schemas.shards import validate_table
 
-PARTS = ".parts"
-# A part is Parquet, but not named *.parquet: a recursive glob over OUT finds every clip once
-# (in the shards), never again in the build's private cache.
-PART_SUFFIX = ".part"
+# A file whose mtime or ctime is this close to the time it was stamped may be rewritten within
+# the same timestamp tick (coarse on many file systems, 2 s on FAT) without its stamps moving: it
+# is hashed again after its read.
+RACY_S = 3.0
 
 # bump when the output of the same input changes (3: foot pitch; 4: schema 2, `derived_from`)
 PIPELINE_VERSION = "4"
@@ -61,10 +64,9 @@ class Settings:
     def key(self) -> str:
         """The settings every input shares (not the per-adapter dependencies, nor the roots: an
         input's own path is in its identity)."""
-        blob = json.dumps(
-            {**{k: v for k, v in asdict(self).items() if k not in ("deps", "roots")}, "v": PIPELINE_VERSION},
-            sort_keys=True,
-        )
+        # the fields other than those two are scalars: no deep copy (asdict) needed
+        shared = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("deps", "roots")}
+        blob = json.dumps({**shared, "v": PIPELINE_VERSION}, sort_keys=True)
         for f in (self.joint_map, self.lifter):
             if f:
                 blob += _sha256_of_version(f)
@@ -136,86 +138,7 @@ class InputResult:
     error: str | None = None
     warnings: list[str] = field(default_factory=list)
     part: str | None = None  # the cached part's file stem under OUT/.parts/
-
-
-def list_inputs(paths: Iterable[str | Path]) -> tuple[list[Path], list[Path], list[InputResult]]:
-    """The inputs (unique, in order), the files found in folders that no adapter reads, and the
-    paths named on the command line that cannot be inputs (missing, a FIFO...), as failures.
-
-    A file named on its own is always an input, so one no adapter reads is a failure with its
-    reason; a folder's other files (READMEs, description tables beside the takes) are only
-    listed as ignored.  Symlinked subfolders are followed (each real folder once).  Nothing that
-    is not a regular file is ever opened: opening a FIFO would block the build."""
-    found: list[Path] = []
-    ignored: list[Path] = []
-    bad: list[InputResult] = []
-    for p in paths:
-        p = Path(p)
-        try:
-            st = os.stat(p)
-        except OSError as e:
-            bad.append(
-                _refused(p, "no such file or folder" if e.errno == errno.ENOENT else f"cannot open: {e.strerror}")
-            )
-            continue
-        if stat.S_ISDIR(st.st_mode):
-            for f in _walk(p):
-                (found if adapter_for(f) else ignored).append(f)
-        elif stat.S_ISREG(st.st_mode):
-            found.append(p)
-        else:
-            bad.append(_refused(p, f"not a regular file ({_file_kind(st.st_mode)}): only files and folders are read"))
-    seen, unique = set(), []
-    for f in found:
-        key = os.path.realpath(f)
-        if key not in seen:
-            seen.add(key)
-            unique.append(f)
-    return unique, ignored, bad
-
-
-def _walk(root: Path) -> Iterator[Path]:
-    """The regular files under `root` in sorted order, hidden names skipped, symlinked folders
-    followed once each (a link cycle ends where a real folder repeats)."""
-    seen: set[tuple[int, int]] = set()
-    out: list[Path] = []
-    for folder, dirs, names in os.walk(root, followlinks=True):
-        try:
-            st = os.stat(folder)
-        except OSError:
-            dirs[:] = []
-            continue
-        if (st.st_dev, st.st_ino) in seen:
-            dirs[:] = []
-            continue
-        seen.add((st.st_dev, st.st_ino))
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
-        for n in names:
-            if n.startswith("."):
-                continue
-            f = Path(folder) / n
-            try:
-                if stat.S_ISREG(os.stat(f).st_mode):
-                    out.append(f)
-            except OSError:
-                continue  # a dangling link
-    return iter(sorted(out))
-
-
-def _file_kind(mode: int) -> str:
-    for test, name in (
-        (stat.S_ISFIFO, "a FIFO"),
-        (stat.S_ISSOCK, "a socket"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-    ):
-        if test(mode):
-            return name
-    return "not a file"
-
-
-def _refused(path: Path, why: str) -> InputResult:
-    return InputResult(printable(str(path)), "", "?", "failed", error=f"{printable(str(path))}: {why}")
+    plan: dict | None = None  # what row planning needs of its clips (parts.plan_info)
 
 
 def portable_path(path: str | Path, roots: list[str]) -> str:
@@ -243,28 +166,18 @@ def identify(path: Path, adapter: Adapter | None, portable: str = "") -> tuple[s
     return content, hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
-def _cached(stem: str, parts_dir: Path, content: str, path: str) -> InputResult | None:
-    """The recorded result of an earlier read of the same input, trusted only when its record is
-    whole and its part's bytes hash to what the record says they were written as."""
-    try:
-        rec = json.loads((parts_dir / f"{stem}.json").read_text())
-        res = InputResult(**{**{k: v for k, v in rec.items() if k != "part_sha256"}, "path": path})
-    except (OSError, ValueError, TypeError):
-        return None
-    if res.sha256 != content or res.part != stem:
-        return None
-    if res.status == "ok" and res.clips:
-        try:
-            if sha256_file(parts_dir / f"{stem}{PART_SUFFIX}") != rec.get("part_sha256"):
-                return None
-        except OSError:
-            return None
-    return res
+def part_stem(path: Path, portable: str, key: str) -> str:
+    """The file stem of an input's part: its slot, from the path as given and the path rows
+    carry (exactly, not their printable forms), and the part key (Settings.key_for).  The content
+    is not in the name but in the record, so whether an input has a part at all is one name
+    looked up, with nothing hashed."""
+    blob = os.fsencode(str(path)) + b"\0" + portable.encode("utf-8", "surrogateescape")
+    return f"{hashlib.sha256(blob).hexdigest()[:32]}-{key}"
 
 
 @dataclass(frozen=True)
 class Located:
-    """Where an input's cached part is: its content hash, the path its rows carry, the part's stem."""
+    """An input, hashed: its content hash, its identity, the path its rows carry, its part's stem."""
 
     content: str
     ident: str
@@ -276,29 +189,82 @@ def locate(path: Path, adapter: Adapter | None, settings: Settings) -> Located:
     """Hash the input (and its companions) and name its part; OSError when it cannot be read."""
     portable = portable_path(path, settings.roots)
     content, ident = identify(path, adapter, portable)
-    return Located(content, ident, portable, f"{ident}-{settings.key_for(adapter)}")
+    return Located(content, ident, portable, part_stem(path, portable, settings.key_for(adapter)))
 
 
-def cached_result(path: Path, settings: Settings, parts_dir: Path) -> InputResult | None:
-    """The intact cached result of `path` with these settings, or None (read it)."""
+_FIELDS = {f.name for f in dataclasses.fields(InputResult)} - {"path"}
+
+
+def _cached(at: Located, parts_dir: Path, path: str) -> InputResult | None:
+    """The recorded result of an earlier read of the same input: only from an intact part (its
+    seal checks) whose record names this input's content and identity and this part."""
     try:
-        at = locate(path, adapter_for(path), settings)
-    except (OSError, ValueError):
+        rec, _ = read_part(parts_dir / f"{at.stem}{PART_SUFFIX}", table=False)
+        res = InputResult(**{k: v for k, v in rec.items() if k in _FIELDS}, path=path)
+    except (OSError, PartError, TypeError):
         return None
-    return _cached(at.stem, parts_dir, at.content, printable(str(path)))
+    if res.sha256 != at.content or rec.get("ident") != at.ident or res.part != at.stem:
+        return None
+    if rec.get("clips_in_part") != (res.clips if res.status == "ok" else 0):
+        return None
+    return res
+
+
+def cached_results(files: list[Path], settings: Settings, parts_dir: Path) -> list[InputResult | None]:
+    """The intact cached result of each input with these settings, or None (read it).  An input
+    whose slot has no part is not hashed: a first build hashes nothing here."""
+    try:
+        present = set(os.listdir(parts_dir))
+    except OSError:
+        present = set()
+    keys: dict[str, str] = {}
+    out: list[InputResult | None] = []
+    for f in files:
+        adapter = adapter_for(f)
+        name = adapter.name if adapter is not None else ""
+        if name not in keys:
+            keys[name] = settings.key_for(adapter)
+        portable = portable_path(f, settings.roots)
+        if f"{part_stem(f, portable, keys[name])}{PART_SUFFIX}" not in present:
+            out.append(None)
+            continue
+        try:
+            at = locate(f, adapter, settings)
+        except (OSError, ValueError):
+            out.append(None)
+            continue
+        out.append(_cached(at, parts_dir, printable(str(f))))
+    return out
+
+
+def _write_part(parts: Path, at: Located, result: InputResult, table: pa.Table | None = None) -> None:
+    """The part of `result`: its clips (`table`) and its record, naming the input's identity."""
+    rec = {k: v for k, v in asdict(result).items() if k != "path"}
+    rec["ident"] = at.ident
+    rec["clips_in_part"] = table.num_rows if table is not None else 0
+    write_part(parts / f"{at.stem}{PART_SUFFIX}", table, rec)
+
+
+def _racy(stamps: list[tuple[int, ...] | None], stamped_ns: int) -> bool:
+    """Whether a stamp is too recent to show a rewrite within its file system's timestamp tick."""
+    since = stamped_ns - int(RACY_S * 1e9)
+    return any(s is not None and max(s[3], s[4]) >= since for s in stamps)
 
 
 def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     """Read one input into its part file (or an error record).  Runs in a worker process.
 
-    The input and its companions are hashed before and after the read, and their inode, size and
-    times are compared: a file rewritten while it was read is refused (and nothing is cached for
-    it), so a part never holds another version's motion under this version's name - also when it
-    was rewritten and set back during the read, which the hashes alone cannot see."""
+    The input and its companions are hashed before the read, and the read's own hash of the
+    bytes it parsed must be that one; their inode, size and times are compared before and after
+    (and, when those are too recent to tell, the hashes too): a file rewritten while it was read
+    is refused (and nothing is cached for it), so a part never holds another version's motion
+    under this version's name - also when it was rewritten and set back during the read, which
+    the hashes alone cannot see."""
     path_p = Path(path)
     shown = printable(path)
     adapter = adapter_for(path_p)
     name = adapter.name if adapter else "?"
+    stamped_ns = time.time_ns()
     before = file_stamps(path_p, adapter)
     try:
         at = locate(path_p, adapter, settings)
@@ -306,12 +272,12 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         return InputResult(shown, "", name, "failed", error=f"{shown}: cannot read: {e.strerror or e}")
     content, ident, portable, stem = at.content, at.ident, at.portable, at.stem
     parts = Path(parts_dir)
-    cached = _cached(stem, parts, content, shown)
+    cached = _cached(at, parts, shown)
     if cached is not None:
         return cached
     result = InputResult(shown, content, name, "ok", part=stem)
     keep_record = True
-    data = b""
+    written = False
     try:
         if adapter is None:
             raise AdapterError(shown, why_unread(path_p))
@@ -330,10 +296,12 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
                 clips += clipops.take_to_clips(take, max_frames=settings.max_frames, fps=settings.fps)
             except (clipops.ClipError, RetargetError) as e:
                 raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
+        # the stamps (device, inode, size, mtime, ctime) move with any rewrite, also one set back;
+        # the hashes again only where the times are too recent for that
         if (
-            identify(path_p, adapter, portable) != (content, ident)
-            or file_stamps(path_p, adapter) != before
+            file_stamps(path_p, adapter) != before
             or _deps_moved(settings, adapter)
+            or (_racy(before, stamped_ns) and identify(path_p, adapter, portable) != (content, ident))
         ):
             raise AdapterError(
                 shown,
@@ -347,10 +315,10 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
             raise AdapterError(shown, f"output fails validation: {problems[0]}")
         result.clips = table.num_rows
         result.frames = int(sum(c.n_frames for c in clips))
-        buf = pa.BufferOutputStream()
-        pq.write_table(table, buf, compression="zstd")
-        data = buf.getvalue().to_pybytes()
-        atomic_write_bytes(parts / f"{stem}{PART_SUFFIX}", data)
+        result.plan = plan_info(table) if table.num_rows else None
+        result.warnings = [printable(w) for w in result.warnings]
+        _write_part(parts, at, result, table)
+        written = True
     except AdapterError as e:
         result.status, result.error = "failed", printable(str(e))
         keep_record = "changed while it was being read" not in result.error
@@ -372,10 +340,11 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         result.error = printable(f"{shown}: internal error {type(e).__name__}: {e}")
         result.warnings.append(printable(traceback.format_exc(limit=3)))
     result.warnings = [printable(w) for w in result.warnings]
-    if keep_record:
-        rec = {k: v for k, v in asdict(result).items() if k != "path"}
-        rec["part_sha256"] = hashlib.sha256(data).hexdigest() if data else None
-        atomic_write_json(parts / f"{stem}.json", rec)
+    if result.status != "ok":
+        result.clips = result.frames = 0
+        result.plan = None
+    if keep_record and not written:
+        _write_part(parts, at, result)
     return result
 
 

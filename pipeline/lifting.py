@@ -36,8 +36,6 @@ through onnxruntime (`Lifter`), so the adapter needs no torch.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -46,15 +44,13 @@ import numpy as np
 
 from animgan.adapters.lifter import Lifter
 from animgan.core import skeleton as sk
-from animgan.core.files import atomic_path
+from animgan.core.files import atomic_path, atomic_write_json
+from animgan.ops.cameras import clip_points, coco18_from_points, random_cameras
 from animgan.ops.pose2d import (
-    FACE_OFFSETS,
     FPS,
     HIP_L,
     HIP_R,
     INPUT_NAME,
-    JOINT_OF,
-    KP,
     MIRROR_KP,
     MIRROR_POINTS,
     N_KP,
@@ -63,7 +59,6 @@ from animgan.ops.pose2d import (
     NEVER_DROPPED,
     OUTPUT_NAME,
     OUTPUT_POINTS,
-    UP,
     normalise_2d,
     windows,
 )
@@ -98,91 +93,6 @@ class LifterReport:
     seconds: float
     config: dict = field(default_factory=dict)
     eval_split: str = "val+test"
-
-
-# ------------------------------------------------------------------------------ geometry
-def clip_points(rotations: np.ndarray, root_position: np.ndarray) -> np.ndarray:
-    """A clip's 26 canonical points (T, 26, 3): joints then end sites."""
-    from animgan.ops import kinematics
-
-    return kinematics.forward_kinematics(rotations, root_position, with_end_sites=True)
-
-
-def coco18_from_points(points: np.ndarray, rotations: np.ndarray) -> np.ndarray:
-    """(..., 26, 3) canonical points and (..., 21, 4) local rotations -> (..., 18, 3) COCO-18 in 3D."""
-    from animgan.ops import kinematics
-
-    lead = points.shape[:-2]
-    g_head = kinematics.global_rotations(rotations.reshape(-1, sk.N_JOINTS, 4))[:, sk.INDEX["Head"]]
-    g_head = g_head.reshape(lead + (3, 3))
-    head = points[..., sk.INDEX["Head"], :]
-    out = np.empty(lead + (N_KP, 3))
-    for kp, joint in JOINT_OF.items():
-        out[..., KP[kp], :] = points[..., sk.INDEX[joint], :]
-    for kp, off in FACE_OFFSETS.items():
-        out[..., KP[kp], :] = head + np.einsum("...ij,j->...i", g_head, np.asarray(off))
-    return out
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def _axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotations by `angle` about coordinate axis `axis`."""
-    c, s = np.cos(angle), np.sin(angle)
-    m = np.zeros(angle.shape + (3, 3))
-    i, j = [k for k in range(3) if k != axis]
-    m[:, axis, axis] = 1.0
-    m[:, i, i], m[:, i, j], m[:, j, i], m[:, j, j] = c, -s, s, c
-    return m
-
-
-@dataclass
-class Cameras:
-    """N pinhole cameras: world -> camera rotation (rows: x right, y down, z forward), centre, focal."""
-
-    rotation: np.ndarray  # (N, 3, 3)
-    centre: np.ndarray  # (N, 3)
-    focal: np.ndarray  # (N,) pixels, for an image 1000 px wide
-
-    def project(self, p: np.ndarray) -> np.ndarray:
-        """World points (N, ..., 3) -> pixels (N, ..., 2), perspective."""
-        shape = (len(p),) + (1,) * (p.ndim - 2) + (3,)
-        cam = np.einsum("nij,n...j->n...i", self.rotation, p - self.centre.reshape(shape))
-        z = np.maximum(cam[..., 2:], 1e-3)
-        return self.focal.reshape(shape[:-1] + (1,)) * cam[..., :2] / z
-
-    def upright(self) -> np.ndarray:
-        """(N, 3, 3) world -> upright camera frame (X horizontal right, Y up, Z toward the camera)."""
-        fwd = self.rotation[:, 2].copy()
-        fwd[:, 1] = 0.0
-        h = _unit(fwd)
-        x = _unit(np.cross(h, UP))
-        return np.stack([x, np.broadcast_to(UP, x.shape), -h], axis=1)
-
-
-def random_cameras(target: np.ndarray, rng: np.random.Generator) -> Cameras:
-    """Cameras looking at `target` (N, 3) from all round: yaw 0-360, pitch -10..+30 deg (above
-    the hips, looking down), 2.5-8 m away, 40-80 deg field of view, +-5 deg roll, +-10 deg aim
-    jitter (the person off the image centre)."""
-    n = len(target)
-    yaw = rng.uniform(0, 2 * np.pi, n)
-    pitch = np.radians(rng.uniform(-10, 30, n))
-    dist = rng.uniform(2.5, 8.0, n)
-    fov = np.radians(rng.uniform(40, 80, n))
-    direction = np.stack([np.cos(pitch) * np.sin(yaw), np.sin(pitch), np.cos(pitch) * np.cos(yaw)], axis=1)
-    centre = target + dist[:, None] * direction
-    fwd = _unit(target - centre)
-    right = _unit(np.cross(fwd, UP))
-    down = np.cross(fwd, right)
-    base = np.stack([right, down, fwd], axis=1)
-    jitter = (
-        _axis_rotation(2, np.radians(rng.uniform(-5, 5, n)))
-        @ _axis_rotation(0, np.radians(rng.uniform(-10, 10, n)))
-        @ _axis_rotation(1, np.radians(rng.uniform(-10, 10, n)))
-    )
-    return Cameras(rotation=jitter @ base, centre=centre, focal=500.0 / np.tan(fov / 2))
 
 
 # ------------------------------------------------------------------------------ data
@@ -253,7 +163,7 @@ def load_clips(shards_dirs: list[str | Path]) -> list:
 
 
 # ------------------------------------------------------------------------------ model
-def _torch_model(cfg: LifterConfig):
+def torch_model(cfg: LifterConfig):
     import torch
     from torch import nn
 
@@ -332,7 +242,7 @@ def train_lifter(
         raise ValueError("no training clips in " + ", ".join(map(str, shards_dirs)))
     train = lifting_data(train_clips, cfg.window, mirror=cfg.mirror)
     held = lifting_data(eval_clips, cfg.window)
-    model = _torch_model(cfg)
+    model = torch_model(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, cfg.epochs))
     rng = np.random.default_rng(seed)
@@ -379,7 +289,7 @@ def train_lifter(
         seconds=round(time.time() - t0, 2),
         config=asdict(cfg),
     )
-    out_path.with_suffix(".json").write_text(json.dumps(asdict(report), indent=2))
+    atomic_write_json(out_path.with_suffix(".json"), asdict(report))
     return report
 
 
@@ -413,24 +323,3 @@ def export_onnx(model, cfg: LifterConfig, path: Path) -> None:
         for k, v in meta.items():
             m.metadata_props.add(key=k, value=v)
         onnx.save(m, str(tmp))
-
-
-# ------------------------------------------------------------------------------ CLI
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m animgan.pipeline.lifting", description="Train the 2D -> 3D keypoint lifter on built shards."
-    )
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    t = sub.add_parser("train", help="train on the clips of one or more built data sets")
-    t.add_argument("shards", nargs="+", help="output folders of `animgan build`")
-    t.add_argument("-o", "--out", required=True, help="the ONNX file to write (a .json report goes beside it)")
-    t.add_argument("--epochs", type=int, default=LifterConfig.epochs)
-    t.add_argument("--seed", type=int, default=0)
-    a = ap.parse_args(argv)
-    report = train_lifter(a.shards, a.out, epochs=a.epochs, seed=a.seed, progress=True)
-    print(json.dumps(asdict(report), indent=2))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

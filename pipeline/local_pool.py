@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import queue
 import signal
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures import Future, wait
 from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 
@@ -27,6 +28,10 @@ from animgan.pipeline.ingest import InputResult, Settings, process_input
 TIMEOUT_BASE_S = 600.0
 TIMEOUT_PER_MB_S = 20.0
 CRASH_RETRIES = 1
+# Inputs handed to the pool at a time, per worker: enough that a worker never waits for its next
+# input, few enough that the pool's queue (and each completion's bookkeeping) stays small
+# however many inputs a build has.
+IN_FLIGHT_PER_WORKER = 2
 
 
 def _worker_init(environ: dict[str, str]) -> None:
@@ -185,14 +190,27 @@ def run_inputs(
     )
     results: list[InputResult | None] = [None] * len(args)
     bar = _progress(None, len(args), "ingest", progress) if progress else None
-    pool = ProcessPool(
-        max_workers=min(workers, len(args)), context=ctx, initializer=_worker_init, initargs=(dict(os.environ),)
-    )
+    n_workers = min(workers, len(args))
+    pool = ProcessPool(max_workers=n_workers, context=ctx, initializer=_worker_init, initargs=(dict(os.environ),))
+    # the futures in flight, and those done (each pushed once by its callback, in a pool thread):
+    # a completion costs O(1), not a wait over every pending future
+    pending: dict[Future, tuple[int, int]] = {}
+    done_q: queue.SimpleQueue[Future] = queue.SimpleQueue()
+    upcoming = iter(range(len(args)))
 
-    def submit(k: int, attempt: int) -> tuple[Future, tuple[int, int]]:
+    def submit(k: int, attempt: int) -> None:
         limit = input_timeout(args[k], timeout_s)
         job = (work, memory_limit(args[k], max_memory_mb), args[k], settings, str(parts_dir))
-        return pool.schedule(bounded, args=job, timeout=limit), (k, attempt)
+        fut = pool.schedule(bounded, args=job, timeout=limit)
+        pending[fut] = (k, attempt)
+        fut.add_done_callback(done_q.put)
+
+    def top_up() -> None:
+        while len(pending) < IN_FLIGHT_PER_WORKER * n_workers:
+            k = next(upcoming, None)
+            if k is None:
+                return
+            submit(k, 0)
 
     def settle(fut: Future, k: int, attempt: int) -> None:
         try:
@@ -205,21 +223,19 @@ def run_inputs(
             )
         except ProcessExpired as e:
             if attempt < CRASH_RETRIES:
-                nf, key = submit(k, attempt + 1)
-                pending[nf] = key
+                submit(k, attempt + 1)
                 return
             results[k] = _lost(args[k], _death(e))
         if bar is not None:
             bar.update(1)
 
-    pending: dict[Future, tuple[int, int]] = {}
     finished = False
     try:
-        pending.update(submit(k, 0) for k in range(len(args)))
+        top_up()
         while pending:
-            done_now, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done_now:
-                settle(fut, *pending.pop(fut))
+            fut = done_q.get()
+            settle(fut, *pending.pop(fut))
+            top_up()
         finished = True
     except KeyboardInterrupt:
         _wind_down(pool, pending, results)
@@ -236,7 +252,8 @@ def run_inputs(
 
 
 def _wind_down(pool: ProcessPool, pending: dict[Future, tuple[int, int]], results: list) -> None:
-    """After Ctrl-C: cancel queued inputs, let running ones finish within the grace time."""
+    """After Ctrl-C: cancel queued inputs, let running ones finish within the grace time (inputs
+    not yet handed to the pool never start)."""
     for fut in pending:
         fut.cancel()  # a queued input never starts; a running one is not cancelled
     running = [f for f in pending if not f.cancelled()]

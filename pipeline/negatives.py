@@ -18,7 +18,7 @@ import pyarrow.compute as pc
 
 from animgan.core.motion import Clip
 from animgan.ops import augment as aug
-from animgan.pipeline.augment import child_clip
+from animgan.pipeline.derived import child_clip
 from animgan.pipeline.rows import clips_to_table, table_to_clips
 
 OPERATORS: tuple[str, ...] = ("reverse_rotation", "large_noise", "bounce")

@@ -45,15 +45,8 @@ class SampleMotion:
         """World positions of the canonical joints and end sites, by body-point name."""
         p = self.joint_positions(with_end_sites=True)
         out = {n: p[:, i] for i, n in enumerate(sk.JOINTS)}
-        ends = {
-            "Head": "HeadTop",
-            "LeftHand": "LeftHandEnd",
-            "RightHand": "RightHandEnd",
-            "LeftToeBase": "LeftToeEnd",
-            "RightToeBase": "RightToeEnd",
-        }
         for k, j in enumerate(sk.END_SITES):
-            out[ends[sk.JOINTS[j]]] = p[:, sk.N_JOINTS + k]
+            out[sk.END_SITE_NAMES[sk.JOINTS[j]]] = p[:, sk.N_JOINTS + k]
         return out
 
 

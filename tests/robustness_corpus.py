@@ -5,6 +5,9 @@ project's own sample-corpus writers (small takes, so hundreds of variants stay c
 shared real files.  `check_files` runs the adapters in a child process under a memory cap and a
 per-file alarm, so a hang, a native crash or unbounded allocation is observed as such instead of
 taking the test run down.  Used by tests/test_robustness_*.py and benchmarks/robustness_report.py.
+
+Long on purpose: it is a catalogue (one small generator per kind of damage, per format) with one
+checker; a generator is easiest to review next to the others of its format.
 """
 
 from __future__ import annotations

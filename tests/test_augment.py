@@ -18,8 +18,8 @@ from animgan.pipeline.augment import (
     augment_table,
     clip_features,
     normalised_entropy,
-    swap_sides,
 )
+from animgan.pipeline.derived import swap_sides
 from animgan.schemas.shards import check_positions, validate_table
 
 _W = np.random.default_rng(1234).standard_normal((sk.N_JOINTS * 4, 20))

@@ -13,7 +13,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/ is not in the package
 from animgan.core.files import sha256_file  # noqa: E402
 from animgan.pipeline.build import build  # noqa: E402
-from animgan.pipeline.ingest import list_inputs  # noqa: E402
+from animgan.pipeline.inputs import list_inputs  # noqa: E402
 from benchmarks import bench_build, bench_shards  # noqa: E402
 
 

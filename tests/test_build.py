@@ -248,3 +248,121 @@ def test_hung_and_crashing_inputs_fail_alone(sample_corpus, tmp_path):
     assert by["hang.bvh"].status == "failed" and "no result after 3 s" in by["hang.bvh"].error
     assert by["crash.bvh"].status == "failed" and "died (killed by SIGKILL" in by["crash.bvh"].error
     assert all(str(src / n) in by[n].error for n in ("hang.bvh", "crash.bvh"))
+
+
+# ------------------------------------------------------------------ parts: a cache checked by content
+def _parts_by_input(out: Path, src: Path) -> dict[str, Path]:
+    """Input file name -> its part (the record names the input's content hash)."""
+    from animgan.core.files import sha256_file
+    from animgan.pipeline.parts import read_part
+
+    by_hash = {sha256_file(f): f.name for f in src.glob("*.bvh")}
+    return {by_hash[read_part(p, table=False)[0]["sha256"]]: p for p in (out / ".parts").glob("*.part")}
+
+
+def test_torn_corrupt_foreign_and_old_parts_are_read_again(sample_corpus, tmp_path, monkeypatch):
+    """Parts are written without fsync, so whatever a power cut or a hand leaves in OUT/.parts is
+    found by content before use: a truncated part, a record edited in place (still valid JSON),
+    another input's part under this one's name and a part of the older layout (Parquet beside a
+    .json record) each make exactly that input be read again, and the shards equal a clean
+    build's."""
+    import struct
+
+    from animgan.pipeline import build as build_mod
+    from animgan.pipeline.parts import MAGIC, PartError, read_part
+
+    src = _bvh_subset(sample_corpus, tmp_path, 6)
+    out = tmp_path / "out"
+    clean = build([src], tmp_path / "clean", progress=False, workers=1)
+    build([src], out, progress=False, workers=1)
+    parts = _parts_by_input(out, src)
+    names = sorted(parts)
+    truncated, edited, foreign, old = names[:4]
+
+    data = parts[truncated].read_bytes()
+    parts[truncated].write_bytes(data[: len(data) // 2])
+    data = bytearray(parts[edited].read_bytes())
+    n_ipc, n_rec = struct.unpack("<QQ", data[-56:-40])
+    assert data[-8:] == MAGIC
+    record = data[n_ipc : n_ipc + n_rec]
+    at = record.index(b'"clips":') + len(b'"clips":')
+    record[at : at + 1] = b"7" if record[at : at + 1] != b"7" else b"8"  # same length, still JSON
+    json.loads(bytes(record))
+    data[n_ipc : n_ipc + n_rec] = record
+    parts[edited].write_bytes(bytes(data))
+    shutil.copyfile(parts[names[4]], parts[foreign])
+    table = read_part(parts[old])[1]
+    pq.write_table(table, parts[old])  # the layout before: a Parquet part ...
+    parts[old].with_suffix(".json").write_text(json.dumps({"sha256": "?", "part": parts[old].stem}))  # ... + record
+    for damaged in (truncated, edited):
+        with pytest.raises(PartError):
+            read_part(parts[damaged])
+
+    reread: list[str] = []
+    real = build_mod.run_inputs
+
+    def spy(files, *args, **kwargs):
+        reread.extend(Path(f).name for f in files)
+        return real(files, *args, **kwargs)
+
+    monkeypatch.setattr(build_mod, "run_inputs", spy)
+    m = build([src], out, progress=False, workers=1)
+    assert sorted(reread) == sorted([truncated, edited, foreign, old])
+    assert [s["sha256"] for s in m["shards"]] == [s["sha256"] for s in clean["shards"]]
+    assert sorted(p.name for p in (out / ".parts").iterdir()) == sorted(p.name for p in parts.values())
+    for name, p in _parts_by_input(out, src).items():
+        assert read_part(p)[1].num_rows >= 1, name  # all intact again
+    reread.clear()
+    build([src], out, progress=False, workers=1)
+    assert reread == []  # and reused from then on
+
+
+def test_a_part_refuses_every_cut_and_every_flipped_byte(sample_corpus, tmp_path):
+    from animgan.pipeline.parts import PartError, read_part
+
+    src = _bvh_subset(sample_corpus, tmp_path, 1)
+    build([src], tmp_path / "out", progress=False, workers=0)
+    (part,) = (tmp_path / "out" / ".parts").glob("*.part")
+    data = part.read_bytes()
+    record, table = read_part(part)
+    assert record["status"] == "ok" and table.num_rows == record["clips"] >= 1
+    bad = tmp_path / "bad.part"
+    for cut in [0, 1, 55, 56, *range(57, len(data), max(1, len(data) // 50)), len(data) - 1]:
+        bad.write_bytes(data[:cut])
+        with pytest.raises(PartError):
+            read_part(bad)
+    for at in range(0, len(data), max(1, len(data) // 300)):
+        flipped = bytearray(data)
+        flipped[at] ^= 0x01
+        bad.write_bytes(bytes(flipped))
+        with pytest.raises(PartError):
+            read_part(bad)
+
+
+def quick_result(path: str, settings, parts_dir: str):
+    """A stand-in reader that returns at once (module level, for worker processes)."""
+    from animgan.pipeline.ingest import InputResult
+
+    return InputResult(path, "", "?", "ok")
+
+
+def test_the_pool_holds_a_few_inputs_per_worker_in_flight(tmp_path, monkeypatch):
+    """Inputs are handed to the pool a few per worker at a time (not all up front), in order."""
+    from animgan.pipeline import local_pool
+    from animgan.pipeline.ingest import Settings
+
+    outstanding, peak = set(), [0]
+
+    class Counting(local_pool.ProcessPool):
+        def schedule(self, *args, **kwargs):
+            fut = super().schedule(*args, **kwargs)
+            outstanding.add(fut)
+            peak[0] = max(peak[0], len(outstanding))
+            fut.add_done_callback(outstanding.discard)
+            return fut
+
+    monkeypatch.setattr(local_pool, "ProcessPool", Counting)
+    files = [tmp_path / f"in_{i:03d}.bvh" for i in range(40)]
+    res = local_pool.run_inputs(files, Settings(), tmp_path, workers=2, progress=False, work=quick_result)
+    assert [r.path for r in res] == [str(f) for f in files]
+    assert 1 <= peak[0] <= local_pool.IN_FLIGHT_PER_WORKER * 2

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from animgan.adapters import bvh
+from animgan.adapters import bvh, labels
 from animgan.adapters.base import AdapterError
 from animgan.formats import bvh as bvh_format
 from animgan.ops import bvh_kinematics
@@ -243,6 +243,6 @@ def test_euler_matrices_two_axes_and_stacked_shapes():
 def test_cmu_descriptions_follow_an_edited_table(tmp_path):
     table = tmp_path / "cmu-mocap-index-CMU_data.csv"
     table.write_text("Subject,Trial #,Motion Description\n2,3,walk forward\n")
-    assert bvh.labels_for(tmp_path / "02_03.bvh")["label"] == "walk forward"
+    assert labels.labels_for(tmp_path / "02_03.bvh")["label"] == "walk forward"
     table.write_text('Subject,Trial #,Motion Description\n2,3,"run in a circle, then stop"\n')
-    assert bvh.labels_for(tmp_path / "02_03.bvh")["label"] == "run in a circle, then stop"
+    assert labels.labels_for(tmp_path / "02_03.bvh")["label"] == "run in a circle, then stop"

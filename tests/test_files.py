@@ -97,6 +97,23 @@ def test_a_rename_is_made_durable_and_a_folder_fsync_failure_is_ignored(tmp_path
         assert synced == [False, True]  # the file, then its folder
 
 
+def test_an_unsynced_write_is_still_all_or_nothing(tmp_path, monkeypatch):
+    """sync=False (a cache checked by content: a build's parts) skips both fsyncs, not the rename."""
+    synced = []
+    monkeypatch.setattr(files.os, "fsync", synced.append)
+    p = tmp_path / "x.part"
+    p.write_bytes(b"old")
+    files.atomic_write_bytes(p, b"new", sync=False)
+    with files.atomic_open(tmp_path / "y.part", sync=False) as f:
+        f.write(b"streamed")
+    assert synced == [] and p.read_bytes() == b"new" and (tmp_path / "y.part").read_bytes() == b"streamed"
+    with pytest.raises(KeyboardInterrupt):
+        with files.atomic_open(p, sync=False) as f:
+            f.write(b"half")
+            raise KeyboardInterrupt()
+    assert p.read_bytes() == b"new" and leftovers(tmp_path) == []
+
+
 def test_tmp_name_and_hash(tmp_path):
     long = tmp_path / ("n" * 250)
     assert len(files.tmp_name(long).name) < 40 and files.tmp_name(long).parent == tmp_path

@@ -1,4 +1,4 @@
-"""ST-NBNN main-joint detection (pipeline/main_joints.py)."""
+"""ST-NBNN main-joint detection (pipeline/main_joints/)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 from scipy.spatial.transform import Rotation
 
+from animgan.cli import main
 from animgan.core import skeleton as sk
 from animgan.core.motion import Clip, Provenance
 from animgan.ops import quaternion as quat
@@ -204,8 +205,9 @@ def test_evaluate_and_cli(sample_clips, sample_shards, tmp_path, capsys):
     assert r["n_eval"] > 0 and all(0 <= r[k] <= 1 for k in ("acc_stnbnn", "acc_nbnn", "acc_1nn"))
     assert set(r["main_joints_per_class"]) == set(r["classes"])
     model, out = tmp_path / "m.npz", tmp_path / "mj.parquet"
-    rc = mj.main(
+    rc = main(
         [
+            "main-joints",
             "--shards",
             str(sample_shards),
             "--label-field",
@@ -232,11 +234,13 @@ def test_temporal_qp_reaches_the_constrained_optimum():
     """The v-step (learn_weightT.m's CVX problem, solved with SLSQP) against an independent solver."""
     from scipy.optimize import minimize
 
+    from animgan.pipeline.main_joints.model import _qp_v
+
     rng = np.random.default_rng(4)
     x = rng.normal(size=(60, 6))
     y = np.where(x[:, 0] + 0.5 * x[:, 3] + rng.normal(0, 0.3, 60) > 0, 1, -1)
     cfg = mj.Config()
-    v, b = mj._qp_v(x, y, cfg)
+    v, b = _qp_v(x, y, cfg)
     assert (v >= 0).all() and np.isclose(v.sum(), 6)
     ci = np.where(y > 0, cfg.pos_weight, 1.0)
 

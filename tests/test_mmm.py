@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from animgan.adapters import mmm
 from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
-from animgan.ops import clips, fidelity, kinematics, retarget
+from animgan.ops import clips, fidelity, kinematics, mmm_kinematics, retarget
 from animgan.pipeline.sample_corpus import motions
 from animgan.pipeline.samples import mmm as mmm_samples
 
@@ -115,7 +115,8 @@ def test_root_rotation_is_rz_ry_rx(real, monkeypatch):
         return np.median(np.abs(z[:, 0] - z[:, 1]))
 
     assert sole_gap() < 0.003
-    monkeypatch.setattr(mmm, "root_matrix", lambda rpy: Rotation.from_euler("XYZ", rpy).as_matrix())
+    # forward_kinematics looks root_matrix up in its own module (ops), so patch it there
+    monkeypatch.setattr(mmm_kinematics, "root_matrix", lambda rpy: Rotation.from_euler("XYZ", rpy).as_matrix())
     assert sole_gap() > 0.015  # Rx(roll) Ry(pitch) Rz(yaw)
 
 

@@ -1,4 +1,7 @@
-"""Mocap CSV / C3D adapters: OptiTrack Motive, Vicon Nexus CSV, C3D, generic joint CSV."""
+"""Mocap CSV / C3D adapters: OptiTrack Motive, Vicon Nexus CSV, C3D, generic joint CSV.
+
+Over 400 lines: the four dialects' tests share the helpers at the top (sample motions, bone
+direction errors, the refusal check) and compare the dialects on the same trial."""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animgan.adapters import AdapterError, adapter_for, joint_csv, optitrack, vicon
+from animgan.adapters import AdapterError, adapter_for, c3d_file, joint_csv, optitrack, vicon
 from animgan.adapters import markersets as ms
 from animgan.ops import clips as clipops
 from animgan.ops import fidelity
@@ -108,7 +111,7 @@ def test_plug_in_gait_round_trip(tmp_path, fmt, action):
     if fmt == "csv":
         path.write_text(vicon_samples.format_nexus_csv(labels, xyz, rate))
     else:
-        vicon_samples.write_c3d(path, labels, xyz, rate, ms.sample_measurements())
+        vicon_samples.write_c3d(path, labels, xyz, rate, vicon_samples.sample_measurements())
     name, take = _one(path)
     assert name == ("vicon" if fmt == "csv" else "c3d")
     assert take.provenance.meta["up_axis"] == "z"  # detected: the lab is Z up
@@ -128,10 +131,10 @@ def test_plug_in_gait_round_trip(tmp_path, fmt, action):
 def test_c3d_uses_processing_widths(tmp_path):
     m = _motion("walk", 100.0, take="_01")
     labels, xyz, rate = vicon_samples.sample_markers(m)
-    wide = ms.sample_measurements()
+    wide = vicon_samples.sample_measurements()
     wide.knee_width = {"L": 0.16, "R": 0.16}  # a wrong width moves the knee centre
     a, b = tmp_path / "a.c3d", tmp_path / "b.c3d"
-    vicon_samples.write_c3d(a, labels, xyz, rate, ms.sample_measurements())
+    vicon_samples.write_c3d(a, labels, xyz, rate, vicon_samples.sample_measurements())
     vicon_samples.write_c3d(b, labels, xyz, rate, wide)
     (ta,), (tb,) = vicon.read_takes_c3d(a), vicon.read_takes_c3d(b)
     src = m.points()["LeftLeg"]
@@ -376,7 +379,7 @@ def test_real_marker_files_are_refused_with_reason(shared_data, fname):
 
 
 def test_real_c3d_and_csv_hold_the_same_trial(shared_data):
-    labels_c, xyz_c, rate_c, unit_c, _ = vicon.read_c3d(shared_data / "csv" / "pyomeca_markers_analogs.c3d")
+    labels_c, xyz_c, rate_c, unit_c, _ = c3d_file.read_c3d(shared_data / "csv" / "pyomeca_markers_analogs.c3d")
     labels_v, xyz_v, rate_v, unit_v, frames = vicon.read_nexus_csv(
         shared_data / "csv" / "pyomeca_vicon_nexus_markers.csv"
     )

@@ -1,4 +1,7 @@
-"""STC-GAN / C-GAN: differentiable FK, network shapes, training, resume, checkpoints, generation."""
+"""STC-GAN / C-GAN: differentiable FK, network shapes, training, resume, checkpoints, generation.
+
+Over 400 lines: the tests share one built data set and a trained run (module-scoped fixtures,
+the expensive part), which pytest can only share within one file."""
 
 from __future__ import annotations
 
@@ -11,33 +14,26 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from train_settings import TINY  # noqa: E402
+
 from animgan.adapters import bvh  # noqa: E402
+from animgan.cli import main  # noqa: E402
 from animgan.core import skeleton as sk  # noqa: E402
 from animgan.formats import bvh as bvh_format  # noqa: E402
 from animgan.model import data as mdata  # noqa: E402
 from animgan.model import fk  # noqa: E402
 from animgan.model.checkpoint import load_checkpoint  # noqa: E402
 from animgan.model.config import TrainConfig  # noqa: E402
-from animgan.model.generate import generate, generate_main  # noqa: E402
+from animgan.model.generate import generate  # noqa: E402
 from animgan.model.losses import hold_last, st_loss  # noqa: E402
 from animgan.model.networks import Discriminator, Generator, spatial_adjacency  # noqa: E402
-from animgan.model.train import build_networks, train  # noqa: E402
+from animgan.model.steps import build_networks  # noqa: E402
+from animgan.model.train import train  # noqa: E402
 from animgan.ops import canonical_bvh, contacts  # noqa: E402
 from animgan.ops.kinematics import forward_kinematics  # noqa: E402
 from animgan.pipeline.rows import clips_to_table  # noqa: E402
+from animgan.pipeline.samples import bvh as bvh_samples  # noqa: E402
 from animgan.schemas.shards import validate_table  # noqa: E402
-
-TINY = dict(
-    batch_size=8,
-    frames=8,
-    g_hidden=16,
-    d_channels=8,
-    max_steps_per_epoch=2,
-    neg_batch=2,
-    progress=False,
-    threads=1,
-    tensorboard=False,
-)
 
 
 def _random_quats(rng, shape):
@@ -280,8 +276,9 @@ def test_cgan_with_label(dataset, tmp_path, capsys):
     assert ck["config"]["model"] == "cgan" and any("embedding" in k for k in ck["G"])
     label = next(v for v in ck["vocab"] if v != mdata.NO_LABEL)
     td = mdata.load_training_data(dataset, "cgan")
-    rc = generate_main(
+    rc = main(
         [
+            "generate",
             str(run),
             "--reference",
             td.train.seq_ids[0],
@@ -298,7 +295,7 @@ def test_cgan_with_label(dataset, tmp_path, capsys):
     files = sorted((tmp_path / "out").glob("*.bvh"))
     assert len(files) == 2
     _check_bvh_files(files)
-    assert generate_main([str(run), "-n", "1", "-o", str(tmp_path / "o2"), "--label", "no-such-label"]) == 2
+    assert main(["generate", str(run), "-n", "1", "-o", str(tmp_path / "o2"), "--label", "no-such-label"]) == 2
     assert "not one the C-GAN was trained on" in capsys.readouterr().err
     s = generate(run, None, 1, tmp_path / "o3", label=label, frames=6, preview=False)  # no reference at all
     assert bvh_format.parse(open(s["files"][0]).read()).n_frames == 6
@@ -378,7 +375,7 @@ def test_generate_onto_a_user_rig(dataset, stc_run, tmp_path):
     td = mdata.load_training_data(dataset, "stc")
     rot, root = np.tile([1.0, 0, 0, 0], (2, 21, 1)), np.zeros((2, 3))
     template = tmp_path / "mixamo_like.bvh"
-    bvh_format.write(template, bvh.rig_bvh(rot, root, 30.0, "mixamo"))
+    bvh_format.write(template, bvh_samples.rig_bvh(rot, root, 30.0, "mixamo"))
     s = generate(stc_run, td.train.seq_ids[0], 1, tmp_path / "g", seed=0, preview=False, rig=template)
     out = bvh_format.parse(open(s["files"][0]).read())
     assert [n for n, e in zip(out.names, out.is_end) if not e] == [
@@ -456,7 +453,7 @@ def test_train_step_outside_train_needs_a_settled_config(dataset):
     from torch.utils.data import DataLoader
 
     from animgan.model.config import settle_config
-    from animgan.model.train import build_optimisers, train_step
+    from animgan.model.steps import build_optimisers, train_step
 
     td = mdata.load_training_data(dataset, "cgan")
     cfg = TrainConfig(model="cgan", batch_size=4, frames=8, g_hidden=16, d_channels=8)
@@ -492,7 +489,7 @@ def test_mode_seeking_term_trains(dataset):
     from torch.utils.data import DataLoader
 
     from animgan.model.config import settle_config
-    from animgan.model.train import build_optimisers, train_step
+    from animgan.model.steps import build_optimisers, train_step
 
     td = mdata.load_training_data(dataset, "cgan")
     cfg = settle_config(
@@ -558,14 +555,14 @@ def test_cgan_resumes_identically(dataset, tmp_path):
 
 def test_train_options_come_from_the_config():
     """`animgan train`'s options are TrainConfig's fields: same names, types and defaults."""
-    from animgan.model.train import CLI_OPTIONS, build_parser
+    from animgan.cli import parser
+    from animgan.commands.train import CLI_OPTIONS
 
+    p = parser("train")
     d = TrainConfig()
-    a = build_parser().parse_args(["data", "-o", "run"])
+    a = p.parse_args(["train", "data", "-o", "run"])
     assert {n: getattr(a, n) for n in CLI_OPTIONS} == {n: getattr(d, n) for n in CLI_OPTIONS}
-    a = build_parser().parse_args(
-        ["data", "-o", "run", "--d-lr", "0.5", "--noise", "clip", "--max-steps-per-epoch", "3"]
-    )
+    a = p.parse_args(["train", "data", "-o", "run", "--d-lr", "0.5", "--noise", "clip", "--max-steps-per-epoch", "3"])
     assert (a.d_lr, a.noise, a.max_steps_per_epoch) == (0.5, "clip", 3)
     with pytest.raises(SystemExit):
-        build_parser().parse_args(["data", "-o", "run", "--noise", "loud"])
+        p.parse_args(["train", "data", "-o", "run", "--noise", "loud"])

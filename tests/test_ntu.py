@@ -173,7 +173,7 @@ def _kinect_track(motion: sc.SampleMotion, shift_x: float = 0.0, turn: bool = Fa
     t = np.arange(0.0, motion.times[-1] + 1e-9, 1 / 30)
     pts = {n: np.stack([np.interp(t, motion.times, v[:, c]) for c in range(3)], 1) for n, v in motion.points().items()}
     side = {s: np.tile([0.0, 0.0, 1.0], (len(t), 1)) for s in ("Left", "Right")}
-    world = ntu.canonical_to_kinect(pts, side)
+    world = ntu_samples.canonical_to_kinect(pts, side)
     if turn:  # face the other person
         world = world * np.array([-1.0, 1.0, -1.0])
     rot, off = ntu_samples.sample_camera_rotation()
@@ -317,7 +317,7 @@ def test_sample_round_trip(tmp_path):
         # The camera pitch is recovered up to the sample's own forward lean in its standing
         # frames (its per-joint jitter tilts it by a few degrees), which no body-based estimate
         # can tell from a pitch: compare the estimate with 10 degrees plus that lean.
-        own = ntu.canonical_to_kinect(
+        own = ntu_samples.canonical_to_kinect(
             {k: v for k, v in m.points().items()},
             {s: np.tile([0.0, 0.0, 1.0], (len(m.times), 1)) for s in ("Left", "Right")},
         )

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from animgan.adapters import openpose as op
+from animgan.adapters import openpose_files
 from animgan.adapters.base import AdapterError, adapter_for
 from animgan.adapters.lifter import Lifter
 from animgan.core import skeleton as sk
+from animgan.ops import cameras, kinematics
 from animgan.ops import clips as clipops
-from animgan.ops import kinematics
 from animgan.ops import pose2d as P
 from animgan.pipeline import lifting as L
 from animgan.pipeline import rows
@@ -37,14 +38,16 @@ def tiny_lifter(sample_corpus, tmp_path_factory) -> tuple[Path, L.LifterReport]:
 
 
 # ------------------------------------------------------------------------------ helpers
-def _camera(yaw_deg: float = 35.0, pitch_deg: float = 12.0, dist: float = 6.0, target=(0.0, 0.9, 0.0)) -> L.Cameras:
+def _camera(
+    yaw_deg: float = 35.0, pitch_deg: float = 12.0, dist: float = 6.0, target=(0.0, 0.9, 0.0)
+) -> cameras.Cameras:
     """One fixed camera (as random_cameras builds them, without jitter)."""
     t = np.asarray(target, float)[None]
     y, p = np.radians(yaw_deg), np.radians(pitch_deg)
     c = t + dist * np.array([[np.cos(p) * np.sin(y), np.sin(p), np.cos(p) * np.cos(y)]])
-    fwd = L._unit(t - c)
-    right = L._unit(np.cross(fwd, P.UP))
-    return L.Cameras(np.stack([right, np.cross(fwd, right), fwd], axis=1), c, np.array([800.0]))
+    fwd = cameras.unit(t - c)
+    right = cameras.unit(np.cross(fwd, P.UP))
+    return cameras.Cameras(np.stack([right, np.cross(fwd, right), fwd], axis=1), c, np.array([800.0]))
 
 
 def _motion(name: str = "walk_energetic_01"):
@@ -53,11 +56,11 @@ def _motion(name: str = "walk_energetic_01"):
     return next(m for m in motions(0) if m.name == name)
 
 
-def _project(motion, cam: L.Cameras, seconds: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+def _project(motion, cam: cameras.Cameras, seconds: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
     """COCO-18 pixels (T, 18, 2) of a sample motion, and its 26 canonical points (T, 26, 3)."""
     n = int(seconds * motion.fps)
     pts = kinematics.forward_kinematics(motion.rotations[:n], motion.root_position[:n], with_end_sites=True)
-    coco = L.coco18_from_points(pts, motion.rotations[:n])
+    coco = cameras.coco18_from_points(pts, motion.rotations[:n])
     uv = cam.project(coco[None])[0] + np.array([640.0, 360.0])
     return uv, pts
 
@@ -88,7 +91,7 @@ def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1, 1)))
 
 
-def _limb_errors(take, pts: np.ndarray, fps: float, cam: L.Cameras) -> np.ndarray:
+def _limb_errors(take, pts: np.ndarray, fps: float, cam: cameras.Cameras) -> np.ndarray:
     """Angle (deg) between the take's limb bones and the original's, seen in the upright camera frame."""
     up = cam.upright()[0]
     idx = np.clip(np.round(np.asarray(take.times) * fps).astype(int), 0, len(pts) - 1)
@@ -121,7 +124,7 @@ def test_projection_and_targets_are_consistent():
     assert rel[sk.INDEX["LeftUpLeg"], 0] > rel[sk.INDEX["RightUpLeg"], 0]  # left at +X
     toe = rel[sk.INDEX["LeftToeBase"]] - rel[sk.INDEX["LeftFoot"]]
     assert toe[2] > 0  # facing +Z, the camera
-    uv = cam.project(L.coco18_from_points(pts, m.rotations[:1])[None])[0, 0]
+    uv = cam.project(cameras.coco18_from_points(pts, m.rotations[:1])[None])[0, 0]
     assert uv[P.KP["Nose"], 1] < uv[P.KP["RHip"], 1]  # image y is down
     assert uv[P.KP["LShoulder"], 0] > uv[P.KP["RShoulder"], 0]  # facing us: their left on our right
 
@@ -142,7 +145,7 @@ def test_lifter_onnx_matches_torch(tmp_path):
     import torch
 
     cfg = L.LifterConfig(hidden=64, blocks=1, window=5)
-    model = L._torch_model(cfg)
+    model = L.torch_model(cfg)
     model.eval()
     L.export_onnx(model, cfg, tmp_path / "l.onnx")
     lifter = Lifter(tmp_path / "l.onnx")
@@ -166,7 +169,7 @@ def test_not_a_lifter_is_an_adapter_error(tmp_path):
     files = _write_openpose(tmp_path / "clip", [[np.full((18, 2), 100.0)]] * 3)
     with pytest.raises(AdapterError, match="not a usable lifter"):
         list(op.read_takes(files[0], lifter=bad))
-    with pytest.raises(AdapterError, match="lifting train"):
+    with pytest.raises(AdapterError, match="animgan train-lifter"):
         list(op.read_takes(files[0], lifter=tmp_path / "missing.onnx"))
 
 
@@ -253,7 +256,7 @@ def test_two_people_are_tracked_apart(tiny_lifter, tmp_path):
 def test_kinetics_skeleton_json(tiny_lifter, tmp_path):
     motion, cam = _motion(), _camera(dist=8.0)
     uv, _ = _project(motion, cam)
-    w, h = op.KINETICS_SIZE
+    w, h = openpose_files.KINETICS_SIZE
     uv = (uv - np.array([640.0, 360.0])) * 0.25 + np.array([w / 2, h / 2])
     data = [
         {

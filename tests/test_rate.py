@@ -18,23 +18,14 @@ from animgan.schemas import shards
 
 torch = pytest.importorskip("torch")
 
+from train_settings import TINY  # noqa: E402
+
 from animgan.formats import bvh as bvh_format  # noqa: E402
 from animgan.model import evaluate as ev  # noqa: E402
 from animgan.model.checkpoint import load_checkpoint  # noqa: E402
 from animgan.model.generate import generate  # noqa: E402
 from animgan.model.train import train  # noqa: E402
 
-TINY = dict(
-    batch_size=8,
-    frames=8,
-    g_hidden=16,
-    d_channels=8,
-    max_steps_per_epoch=2,
-    neg_batch=2,
-    progress=False,
-    threads=1,
-    tensorboard=False,
-)
 STAGES = ["--stages", "embedding,augment,negatives", "--embedding-epochs", "3", "-q"]
 
 

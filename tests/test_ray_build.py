@@ -11,7 +11,8 @@ import pytest
 from animgan.adapters.base import adapter_for
 from animgan.pipeline import executors
 from animgan.pipeline.build import build
-from animgan.pipeline.ingest import InputResult, Settings, list_inputs
+from animgan.pipeline.ingest import InputResult, Settings
+from animgan.pipeline.inputs import list_inputs
 from animgan.pipeline.local_pool import run_inputs
 from animgan.schemas import manifest as mf
 

@@ -1,6 +1,10 @@
 """Reliability, second round: inputs that change during a build, builds that race on one OUT, stage
 outputs that go stale, Ctrl-C, memory bounds, awkward file names, one-line reasons instead of
-tracebacks, symlinked and renamed folders.  Concurrency and signals use real processes."""
+tracebacks, symlinked and renamed folders.  Concurrency and signals use real processes.
+
+Over 400 lines on purpose: each way the world can change around a build is its own short test,
+and they share one set of helpers (`reliability_helpers.py`); split by theme they would not read
+better."""
 
 from __future__ import annotations
 
@@ -154,6 +158,49 @@ def test_file_swapped_during_a_read_by_path_is_refused(sample_corpus, tmp_path, 
     assert done and res.status == "failed" and "changed while it was being read" in res.error, res
 
 
+@pytest.mark.parametrize("stamped", ["just now", "long ago"])
+def test_a_rewrite_the_stamps_miss_is_caught_by_a_hash_when_they_are_recent(
+    sample_corpus, tmp_path, monkeypatch, stamped
+):
+    """A rewrite in place within the file system's timestamp tick leaves the stamps as they were
+    (made certain here: they are replaced by constants).  The build then trusts them only for a
+    file last changed well before it was stamped (ingest.RACY_S), and hashes a recent one again
+    after the read, refusing it; and what an old one's part holds is the version its name says,
+    so the next build, seeing other content, reads the file again."""
+    from animgan.core.files import sha256_file
+    from animgan.ops import clips as clipops
+    from animgan.pipeline import ingest as b
+
+    a, other = sample_bvhs(sample_corpus)[:2]
+    target = tmp_path / "take.bvh"
+    shutil.copyfile(a, target)
+    t = time.time_ns() if stamped == "just now" else 10**9
+    monkeypatch.setattr(b, "file_stamps", lambda path, adapter: [(0, 0, 0, t, t)])
+    real, done = clipops.take_to_clips, []
+
+    def rewrite_then_cut(*args, **kwargs):  # the adapter has parsed and hashed the file by now
+        if not done:
+            done.append(True)
+            with open(target, "r+b") as f:  # in place: same inode
+                f.write(other.read_bytes())
+                f.truncate()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(clipops, "take_to_clips", rewrite_then_cut)
+    parts = tmp_path / "parts"
+    parts.mkdir()
+    res = b.process_input(str(target), b.Settings(), str(parts))
+    assert done
+    if stamped == "just now":
+        assert res.status == "failed" and "changed while it was being read" in res.error, res
+        assert list(parts.iterdir()) == []
+    else:
+        assert res.status == "ok" and res.sha256 == sha256_file(a) != sha256_file(target)
+        monkeypatch.undo()
+        again = b.process_input(str(target), b.Settings(), str(parts))
+        assert again.status == "ok" and again.sha256 == sha256_file(target) and again.part == res.part
+
+
 def _built(src: Path, out: Path) -> Path:
     build([src], out, progress=False, workers=1)
     return out
@@ -273,7 +320,7 @@ def test_ctrl_c_stops_the_build_keeps_its_parts_and_resumes(sample_corpus, tmp_p
     out = tmp_path / "out"
     p = cli_popen("build", src, "-o", out, "--workers", "1", "--stages", "none", "-q")
     try:
-        _wait_for(lambda: (out / ".parts").is_dir() and any((out / ".parts").glob("*.json")), timeout=120)
+        _wait_for(lambda: (out / ".parts").is_dir() and any((out / ".parts").glob("*.part")), timeout=120)
         t0 = time.time()
         os.killpg(p.pid, signal.SIGINT)  # what a terminal sends its foreground job
         rc = p.wait(timeout=60)
@@ -285,7 +332,7 @@ def test_ctrl_c_stops_the_build_keeps_its_parts_and_resumes(sample_corpus, tmp_p
     assert rc == 130, err
     assert one_line_failure(err) and "rerun the same command to resume" in err, err
     assert stopped_in < 15, f"took {stopped_in:.1f} s to stop"
-    kept = len(list((out / ".parts").glob("*.json")))
+    kept = len(list((out / ".parts").glob("*.part")))  # one file per finished input
     assert 1 <= kept < 10
     assert not list(out.rglob("*.tmp")) and not (out / mf.MANIFEST).exists()
     r = cli("build", src, "-o", out, "--workers", "1", "--stages", "none", "-q")

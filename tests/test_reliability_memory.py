@@ -28,7 +28,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
 
-from animgan.adapters import bvh  # noqa: E402
+from animgan.adapters import csv_text as ct  # noqa: E402
 from animgan.adapters import markersets as ms  # noqa: E402
 from animgan.adapters.base import AdapterError, adapter_for  # noqa: E402
 from animgan.core.files import sha256_file  # noqa: E402
@@ -178,28 +178,28 @@ def test_huge_header_row_refused_unsplit(fmt, motion, tmp_path):
     text, first, _ = csv_text(fmt, motion, tmp_path, "header")
     lines = text.split("\n")
     k = {"optitrack": 3, "vicon": first - 3, "joint_csv": 1}[fmt]  # Name row / marker names / header
-    lines[k] += ",x" * ms.MAX_HEADER_LINE_CHARS
+    lines[k] += ",x" * ct.MAX_HEADER_LINE_CHARS
     p = tmp_path / "header.csv"
     p.write_text("\n".join(lines))
     with pytest.raises(AdapterError) as e:
         list(adapter_for(p).read(p))
     assert str(p) in str(e.value)
-    assert f"header line {k + 1} is over {ms.MAX_HEADER_LINE_CHARS} characters" in str(e.value)
+    assert f"header line {k + 1} is over {ct.MAX_HEADER_LINE_CHARS} characters" in str(e.value)
 
 
 def test_line_check_finds_the_long_line_by_window():
     """check_data_lines itself: lines at the limit pass, one character more is refused, by line."""
-    ok = "\n".join(["1,2"] * 5 + ["a" * (2 * ms.MAX_CELL_CHARS + 1)] + ["1,2"] * 5)
-    ms.check_data_lines("f.csv", ok, 0, len(ok), 2, 10)
-    bad = ok.replace("a" * (2 * ms.MAX_CELL_CHARS + 1), "a" * (2 * ms.MAX_CELL_CHARS + 2))
+    ok = "\n".join(["1,2"] * 5 + ["a" * (2 * ct.MAX_CELL_CHARS + 1)] + ["1,2"] * 5)
+    ct.check_data_lines("f.csv", ok, 0, len(ok), 2, 10)
+    bad = ok.replace("a" * (2 * ct.MAX_CELL_CHARS + 1), "a" * (2 * ct.MAX_CELL_CHARS + 2))
     with pytest.raises(AdapterError, match=r"f.csv: data line 15 is 130 characters: too long for the 2 columns"):
-        ms.check_data_lines("f.csv", bad, 0, len(bad), 2, 10)
+        ct.check_data_lines("f.csv", bad, 0, len(bad), 2, 10)
 
 
 # ------------------------------------------------------------------------ valid long inputs
 def long_bvh(m, path: Path, target: int) -> Path:
     """A valid BVH of about `target` bytes: the sample motion's frames repeated."""
-    text = bvh_format.format_bvh(bvh.rig_bvh(m.rotations, m.root_position, m.fps, "cmu"))
+    text = bvh_format.format_bvh(bvh_samples.rig_bvh(m.rotations, m.root_position, m.fps, "cmu"))
     head, _, rest = text.partition("MOTION\n")
     frames = rest.split("\n", 2)[2]
     reps = max(1, target // len(frames))

@@ -14,6 +14,7 @@ from animgan.formats import bvh as bvh_format
 from animgan.ops import bvh_kinematics, kinematics, rig_export, rigmap
 from animgan.ops.retarget import CANONICAL_LEG
 from animgan.pipeline.sample_corpus import make_motion
+from animgan.pipeline.samples import bvh as bvh_samples
 
 BONES = [
     ("LeftArm", "LeftForeArm"),
@@ -50,10 +51,10 @@ def _bone_error(pos, m, rot, root):
     return worst
 
 
-@pytest.mark.parametrize("rig", sorted(bvh.SAMPLE_RIGS))
+@pytest.mark.parametrize("rig", sorted(bvh_samples.SAMPLE_RIGS))
 def test_sample_rigs(motion, rig):
     rot, root = motion
-    template = bvh.rig_bvh(rot[:2], root[:2], 30.0, rig)
+    template = bvh_samples.rig_bvh(rot[:2], root[:2], 30.0, rig)
     pos, m, out = _export(template, rot, root)
     joints = lambda b: [nm for nm, e in zip(b.names, b.is_end) if not e]  # noqa: E731
     assert joints(out) == joints(template) and out.n_frames == len(rot)

@@ -93,10 +93,10 @@ def test_arbitrary_bytes_never_crash(adapter, seeds):
 # Text-level parsers: many more examples are cheap here, and a crash shows the exact input.
 @pytest.mark.parametrize(
     "fmt,module,error",
-    [("bvh", "animgan.formats.bvh", "BvhFormatError"), ("ntu", "animgan.adapters.ntu", "NtuFormatError")],
+    [("bvh", "animgan.formats.bvh", "BvhFormatError"), ("ntu", "animgan.formats.ntu_skeleton", "NtuFormatError")],
 )
 def test_text_parser_fuzz(seeds, fmt, module, error):
-    """formats.bvh.parse / ntu.parse on mutated text raise only their own format error."""
+    """formats.bvh.parse / formats.ntu_skeleton.parse on mutated text raise only their own format error."""
     import importlib
 
     mod = importlib.import_module(module)

@@ -267,7 +267,7 @@ DANGEROUS = {
 ALLOWED = {
     # (file, pattern): why it is safe
     (
-        "adapters/mmm.py",
+        "formats/mmm_xml.py",
         r"\bET\.(parse|fromstring|iterparse|XMLParser)\(",
     ): "the plain-ElementTree branch only runs after the DTD/entity byte scan and when defusedxml is absent",
 }
@@ -276,7 +276,7 @@ ALLOWED = {
 def test_no_code_executes_data():
     files = [
         p
-        for d in ("adapters", "core", "ops", "pipeline", "schemas", "animgan", "model", "benchmarks")
+        for d in ("adapters", "core", "formats", "ops", "pipeline", "schemas", "animgan", "model", "benchmarks")
         for p in (REPO / d).rglob("*.py")
         if (REPO / d).is_dir()
     ]

@@ -10,18 +10,19 @@ from animgan.formats import bvh as bvh_format
 from animgan.ops import clips, kinematics
 from animgan.ops.fidelity import bone_direction_errors
 from animgan.pipeline.sample_corpus import make_motion
+from animgan.pipeline.samples import bvh as bvh_samples
 
 
-@pytest.mark.parametrize("rig", sorted(bvh.SAMPLE_RIGS))
+@pytest.mark.parametrize("rig", sorted(bvh_samples.SAMPLE_RIGS))
 @pytest.mark.parametrize("action", ["squat", "walk", "turn"])
 def test_rig_round_trip(rig, action, tmp_path):
     rot, root = make_motion(action, "neutral", 60.0, 8.0, np.random.default_rng(5))
     f = tmp_path / f"{action}_{rig}.bvh"
-    bvh_format.write(f, bvh.rig_bvh(rot, root, 60.0, rig))
+    bvh_format.write(f, bvh_samples.rig_bvh(rot, root, 60.0, rig))
     take = next(bvh.read_takes(f))
     meta = take.provenance.meta
-    assert meta["up_axis"] == bvh.SAMPLE_RIGS[rig][3]
-    assert meta["unit"] == bvh.SAMPLE_RIGS[rig][2]
+    assert meta["up_axis"] == bvh_samples.SAMPLE_RIGS[rig][3]
+    assert meta["unit"] == bvh_samples.SAMPLE_RIGS[rig][2]
     err = np.concatenate(list(bone_direction_errors(take).values()))
     assert np.median(err) < 2.0 and np.percentile(err, 90) < 8.0
     # recovered world pose (hips-relative) equals the generated one at the 5 fps instants

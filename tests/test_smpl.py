@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from animgan.adapters import smpl
+from animgan.adapters import smpl, smpl_body
 from animgan.adapters.base import AdapterError, adapter_for
 from animgan.core import skeleton as sk
 from animgan.pipeline.build import build
@@ -163,7 +163,7 @@ def test_video_mocap_parameters_one_track_a_person(shared_data, tmp_path):
     to_y = Rotation.from_matrix(smpl.Z_UP_TO_Y_UP)
     go = (to_y * Rotation.from_rotvec(poses[:, :3])).as_rotvec()  # the body turned into Y up
     body = poses[:, 3:66]
-    rest = smpl.MEAN_REST
+    rest = smpl_body.MEAN_REST
     transl = (trans + rest[0]) @ smpl.Z_UP_TO_Y_UP.T - rest[0]  # pelvis where it was
     shifted = transl + np.array([1.0, 0.0, 0.0])
     np.savez(
@@ -207,15 +207,15 @@ def test_a_users_body_model_gives_the_subjects_joints(shared_data, tmp_path):
     # each joint the mean of two vertices placed around the template joint: the regressor
     # gives back the mean-shape template at betas = 0
     for j in range(24):
-        v_template[2 * j] = smpl.MEAN_REST[j] + 0.01
-        v_template[2 * j + 1] = smpl.MEAN_REST[j] - 0.01
+        v_template[2 * j] = smpl_body.MEAN_REST[j] + 0.01
+        v_template[2 * j + 1] = smpl_body.MEAN_REST[j] - 0.01
         J_regressor[j, [2 * j, 2 * j + 1]] = 0.5
     np.savez(tmp_path / "model.npz", v_template=v_template, shapedirs=shapedirs, J_regressor=J_regressor)
-    model = smpl.load_body_model(tmp_path / "model.npz")
-    np.testing.assert_allclose(smpl.rest_joints(model, np.zeros(B))[:22], smpl.MEAN_REST[:22], atol=1e-12)
+    model = smpl_body.load_body_model(tmp_path / "model.npz")
+    np.testing.assert_allclose(smpl_body.rest_joints(model, np.zeros(B))[:22], smpl_body.MEAN_REST[:22], atol=1e-12)
     betas = np.load(shared_data / "amass" / "amass_sample.npz")["betas"]
     expect = J_regressor @ (v_template + shapedirs @ betas[:B])
-    np.testing.assert_allclose(smpl.rest_joints(model, betas)[:22], expect[:22], atol=1e-12)
+    np.testing.assert_allclose(smpl_body.rest_joints(model, betas)[:22], expect[:22], atol=1e-12)
     take = next(smpl.read_takes(shared_data / "amass" / "amass_sample.npz", body_model=tmp_path / "model.npz"))
     assert take.provenance.meta["body_shape"] == "betas applied to the body model model.npz"
     np.savez(
@@ -225,7 +225,7 @@ def test_a_users_body_model_gives_the_subjects_joints(shared_data, tmp_path):
         J_regressor=J_regressor,
     )
     with pytest.raises(AdapterError, match="pickle"):
-        smpl.load_body_model(tmp_path / "pickled.npz")
+        smpl_body.load_body_model(tmp_path / "pickled.npz")
 
 
 def test_bad_files_are_refused_by_name(shared_data, tmp_path):
@@ -373,7 +373,7 @@ def test_torch_files_of_smpl_parameters_load_as_tensors_only(shared_data, tmp_pa
     d = np.load(shared_data / "amass" / "amass_sample.npz", allow_pickle=False)
     poses, trans = d["poses"][:240:4], d["trans"][:240:4]
     go = (Rotation.from_matrix(smpl.Z_UP_TO_Y_UP) * Rotation.from_rotvec(poses[:, :3])).as_rotvec()
-    transl = (trans + smpl.MEAN_REST[0]) @ smpl.Z_UP_TO_Y_UP.T - smpl.MEAN_REST[0]
+    transl = (trans + smpl_body.MEAN_REST[0]) @ smpl.Z_UP_TO_Y_UP.T - smpl_body.MEAN_REST[0]
     params = {
         "global_orient": torch.tensor(go),
         "body_pose": torch.tensor(poses[:, 3:66]),

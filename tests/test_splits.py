@@ -97,7 +97,7 @@ def test_split_survives_resaving_and_rule_is_recorded(sample_corpus, tmp_path):
 
 
 def test_ntu_cross_subject_follows_the_published_list(shared_data, tmp_path):
-    from animgan.adapters.ntu import XSUB_TRAIN
+    from animgan.adapters.ntu.labels import XSUB_TRAIN
 
     files = sorted((shared_data / "ntu").glob("*.skeleton"))
     if not files:

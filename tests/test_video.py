@@ -1,4 +1,7 @@
-"""Video adapter: BlazePose geometry (pure functions), model checks, and real videos end to end."""
+"""Video adapter: BlazePose geometry (pure functions), model checks, and real videos end to end.
+
+Over 400 lines: the real-video tests share module-scoped fixtures (each decodes and runs the
+pose models once, tens of seconds), which pytest can only share within one file."""
 
 from __future__ import annotations
 
@@ -8,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animgan.adapters import video
+from animgan.adapters import blazepose_geometry as bg
+from animgan.adapters import video, video_frames
 from animgan.adapters import video_models as vm
 from animgan.adapters import video_pose as vp
 from animgan.adapters.base import AdapterError, adapter_for
@@ -16,6 +20,7 @@ from animgan.core import skeleton as sk
 from animgan.core.motion import Take
 from animgan.ops import clips as clipops
 from animgan.ops import fidelity
+from animgan.ops import tracks as trackops
 
 cv2 = pytest.importorskip("cv2")
 
@@ -47,7 +52,7 @@ def taiji(models_dir, videos) -> tuple[list[Take], dict]:
 
 # ------------------------------------------------------------------------------ pure geometry
 def test_anchors_layout():
-    a = vp.ssd_anchors()
+    a = bg.ssd_anchors()
     assert a.shape == (2254, 2)
     np.testing.assert_allclose(a[0], a[1])  # 2 anchors per stride-8 cell
     np.testing.assert_allclose(a[0], [0.5 / 28, 0.5 / 28])
@@ -64,43 +69,43 @@ def test_decode_and_weighted_nms():
         logits[i] = 3.0
         raw[i, :4] = (dx, 0.0, 40.0, 40.0)
         raw[i, 4:8] = (0.0, 30.0, 0.0, -60.0)
-    boxes, kps, scores = vp.decode_detections(raw, logits)
+    boxes, kps, scores = bg.decode_detections(raw, logits)
     assert len(scores) == 3
     np.testing.assert_allclose(boxes[:, 2:], 40 / 224)
-    np.testing.assert_allclose(kps[:, 0] - vp.ANCHORS[[100, 700, 702]], [[0, 30 / 224]] * 3, atol=1e-9)
-    np.testing.assert_allclose(kps[:, 1] - vp.ANCHORS[[100, 700, 702]], [[0, -60 / 224]] * 3, atol=1e-9)
-    b, k, s = vp.weighted_nms(boxes, kps, scores)
+    np.testing.assert_allclose(kps[:, 0] - bg.ANCHORS[[100, 700, 702]], [[0, 30 / 224]] * 3, atol=1e-9)
+    np.testing.assert_allclose(kps[:, 1] - bg.ANCHORS[[100, 700, 702]], [[0, -60 / 224]] * 3, atol=1e-9)
+    b, k, s = bg.weighted_nms(boxes, kps, scores)
     assert len(s) == 2
-    expected = (vp.ANCHORS[700, 0] + vp.ANCHORS[702, 0] + 2 / 224) / 2  # equal scores: the plain mean
+    expected = (bg.ANCHORS[700, 0] + bg.ANCHORS[702, 0] + 2 / 224) / 2  # equal scores: the plain mean
     assert np.min(np.abs(b[:, 0] - expected)) < 1e-9
-    assert np.min(np.abs(b[:, 0] - vp.ANCHORS[100, 0])) < 1e-9
+    assert np.min(np.abs(b[:, 0] - bg.ANCHORS[100, 0])) < 1e-9
 
 
 def test_crop_geometry_round_trip():
-    up = vp.crop_from_points([600, 400], [600, 100])
+    up = bg.crop_from_points([600, 400], [600, 100])
     assert up.angle == pytest.approx(0.0) and up.side == pytest.approx(2 * 300 * 1.25)
-    lying = vp.crop_from_points([600, 400], [900, 400])  # head to the frame's right
+    lying = bg.crop_from_points([600, 400], [900, 400])  # head to the frame's right
     assert lying.angle == pytest.approx(np.pi / 2)
     pts = np.random.default_rng(0).uniform(0, 256, (39, 2))
-    for crop in (up, lying, vp.Crop(10.0, 20.0, 77.0, -2.5)):
-        m = vp.crop_matrix(crop)
-        frame = vp.crop_to_frame(pts, crop)
+    for crop in (up, lying, bg.Crop(10.0, 20.0, 77.0, -2.5)):
+        m = bg.crop_matrix(crop)
+        frame = bg.crop_to_frame(pts, crop)
         back = frame @ m[:, :2].T + m[:, 2]
         np.testing.assert_allclose(back, pts, atol=1e-9)
     # the crop's top centre lands on the scale point side: up in the crop is towards the head
-    np.testing.assert_allclose(vp.crop_to_frame([[128, 0]], lying)[0], [600 + 375, 400], atol=1e-9)
+    np.testing.assert_allclose(bg.crop_to_frame([[128, 0]], lying)[0], [600 + 375, 400], atol=1e-9)
 
 
 def test_warp_crop_samples_the_frame():
     rgb = np.zeros((300, 400, 3), np.uint8)
     rgb[100:200, 150:250] = 255
-    x = vp.warp_crop(rgb, vp.Crop(200.0, 150.0, 100.0, 0.0))
+    x = bg.warp_crop(rgb, bg.Crop(200.0, 150.0, 100.0, 0.0))
     assert x.shape == (1, 256, 256, 3) and x.dtype == np.float32
     assert x[0, 20:236, 20:236].min() > 0.99  # the white square fills the crop
 
 
 def test_letterbox_maps_back():
-    x, lb = vp.letterbox(np.zeros((720, 1280, 3), np.uint8))
+    x, lb = bg.letterbox(np.zeros((720, 1280, 3), np.uint8))
     assert x.shape == (1, 224, 224, 3) and x.min() == -1.0
     np.testing.assert_allclose(lb.to_pixels([[0.5, 0.5], [0.0, 0.0]]), [[640, 360], [0, -280]], atol=1.0)
 
@@ -115,10 +120,10 @@ def test_associate_one_to_one():
 def test_smoothing_has_no_lag():
     t = np.linspace(0, 3, 31)
     quad = np.stack([t**2, -t, 0.5 * t], axis=1)
-    np.testing.assert_allclose(video.smooth(quad, 5), quad, atol=1e-9)  # order 2 keeps a parabola exactly
+    np.testing.assert_allclose(trackops.smooth(quad, 5), quad, atol=1e-9)  # order 2 keeps a parabola exactly
     noisy = quad + np.random.default_rng(1).normal(0, 0.02, quad.shape)
     noisy[10:12] = np.nan
-    out = video.smooth(noisy, 5)
+    out = trackops.smooth(noisy, 5)
     assert np.isnan(out[10:12]).all() and np.isfinite(out[:10]).all()
     assert np.abs(out[13:] - quad[13:]).mean() < np.abs(noisy[13:] - quad[13:]).mean()
 
@@ -181,17 +186,17 @@ def _write_video(path: Path, n: int, fps: float) -> None:
 def test_sample_frames_by_time(tmp_path):
     p = tmp_path / "ramp.avi"
     _write_video(p, 60, 24.0)
-    cap, fps, w, h, n = video.open_video(p)
+    cap, fps, w, h, n = video_frames.open_video(p)
     info: dict = {}
-    got = list(video.sample_frames(cap, fps, 10.0, None, info))
+    got = list(video_frames.sample_frames(cap, fps, 10.0, None, info))
     times = np.array([t for t, _ in got])
     assert (fps, w, h) == (24.0, 64, 48)
     assert len(got) == 25 and info["grabbed"] == 60  # 2.5 s at 10 fps; every frame grabbed
     assert np.diff(times).max() <= 3 / 24 + 1e-9 and np.diff(times).mean() == pytest.approx(0.1, abs=0.01)
     assert got[0][1].shape == (48, 64, 3)
     cap.release()
-    cap, fps, *_ = video.open_video(p)
-    assert len(list(video.sample_frames(cap, fps, 10.0, 1.0, {}))) == 10  # max_seconds
+    cap, fps, *_ = video_frames.open_video(p)
+    assert len(list(video_frames.sample_frames(cap, fps, 10.0, 1.0, {}))) == 10  # max_seconds
     cap.release()
 
 
@@ -227,7 +232,7 @@ def test_vouched_model_with_wrong_tensors_is_refused(tmp_path, models_dir, video
 def test_missing_models_say_what_to_run(tmp_path, monkeypatch):
     monkeypatch.delenv(vm.ENV_VAR, raising=False)
     monkeypatch.setattr(vm, "search_dirs", lambda models_dir=None: [tmp_path])
-    with pytest.raises(AdapterError, match="video_models fetch"):
+    with pytest.raises(AdapterError, match="animgan models fetch"):
         vp.PoseModels(tmp_path)
 
 
@@ -255,7 +260,9 @@ def test_registered_for_video_files():
 
 
 def test_manual_steps_name_the_packages(capsys):
-    assert vm.main(["manual"]) == 0
+    from animgan.cli import main
+
+    assert main(["models", "manual"]) == 0
     out = capsys.readouterr().out
     assert vm.MEDIAPIPE_WHEEL in out and vm.NPM_POSE in out
 
@@ -371,7 +378,7 @@ class _Scene:
         self.calls = {"detector": 0, "landmark": 0}
 
     def _crop(self, c):
-        return vp.crop_from_points(c, (c[0], c[1] - 100.0))
+        return bg.crop_from_points(c, (c[0], c[1] - 100.0))
 
     def detect(self, frame):
         self.calls["detector"] += 1
@@ -431,7 +438,7 @@ def test_rotated_frame_gives_the_same_pose(models_dir, videos):
     def pose(img):
         crop, _ = m.detect(img)[0]
         first = m.landmarks(img, crop)
-        return crop, m.landmarks(img, vp.crop_from_points(first.xy[33], first.xy[34]))  # one tracking step
+        return crop, m.landmarks(img, bg.crop_from_points(first.xy[33], first.xy[34]))  # one tracking step
 
     _, a = pose(rgb)
     crop, b = pose(cv2.rotate(rgb, cv2.ROTATE_90_CLOCKWISE))  # frame (x, y) -> (h-1-y, x)

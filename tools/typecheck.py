@@ -4,6 +4,9 @@ package out as installed - a tree of links under build/typecheck/ made from pypr
 package-dir - and runs mypy on it.  Settings are pyproject.toml's [tool.mypy].
 
     python tools/typecheck.py          # exit status is mypy's
+
+$ANIMGAN_TYPECHECK_TREE puts the tree (and mypy's cache beside it) elsewhere, so that two checks
+can run at once.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from pathlib import Path
 import tomllib
 
 REPO = Path(__file__).resolve().parent.parent
-TREE = REPO / "build" / "typecheck"
+TREE = Path(os.environ.get("ANIMGAN_TYPECHECK_TREE") or REPO / "build" / "typecheck")
 
 
 def link_tree(repo: Path = REPO, tree: Path = TREE) -> Path:
@@ -37,7 +40,9 @@ def link_tree(repo: Path = REPO, tree: Path = TREE) -> Path:
 def main() -> int:
     tree = link_tree()
     env = {**os.environ, "MYPYPATH": str(tree)}
-    cmd = [sys.executable, "-m", "mypy", "--config-file", str(REPO / "pyproject.toml"), "-p", "animgan"]
+    cache = tree.parent / f"{tree.name}-mypy-cache"
+    cmd = [sys.executable, "-m", "mypy", "--config-file", str(REPO / "pyproject.toml"), "--cache-dir", str(cache)]
+    cmd += ["-p", "animgan"]
     return subprocess.run(cmd, cwd=tree, env=env).returncode
 
 

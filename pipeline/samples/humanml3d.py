@@ -8,33 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from animgan.adapters.humanml3d import FPS, JOINTS
+from animgan.adapters.humanml3d import FPS, JOINTS, POINT_JOINTS
 from animgan.core.files import atomic_open, atomic_write_text
 from animgan.ops.retarget import along_chain
 from animgan.pipeline.samples.labels import write_labels
 
 SAMPLE_TAKE = "_01"
-_CANONICAL = {
-    "pelvis": "Hips",
-    "neck": "Neck",
-    "head": "Head",
-    "left_collar": "LeftShoulder",
-    "right_collar": "RightShoulder",
-    "left_shoulder": "LeftArm",
-    "right_shoulder": "RightArm",
-    "left_elbow": "LeftForeArm",
-    "right_elbow": "RightForeArm",
-    "left_wrist": "LeftHand",
-    "right_wrist": "RightHand",
-    "left_hip": "LeftUpLeg",
-    "right_hip": "RightUpLeg",
-    "left_knee": "LeftLeg",
-    "right_knee": "RightLeg",
-    "left_ankle": "LeftFoot",
-    "right_ankle": "RightFoot",
-    "left_foot": "LeftToeBase",
-    "right_foot": "RightToeBase",
-}
+# each HumanML3D joint at the canonical point the adapter reads it as (the spine is blended below)
+_CANONICAL = {j: bp for bp, j in POINT_JOINTS.items()}
 
 
 def sample_joints(motion) -> np.ndarray:

@@ -1,5 +1,5 @@
 """The sample corpus's NTU RGB+D files: motions with a fitting NTU action class as 30 fps
-Kinect v2 `.skeleton` files seen by a pitched camera, written with `animgan.adapters.ntu`'s
+Kinect v2 `.skeleton` files seen by a pitched camera, written with `animgan.formats.ntu_skeleton`'s
 `.skeleton` writer under animgan's own setup number (`SAMPLE_SETUP`)."""
 
 from __future__ import annotations
@@ -9,10 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from animgan.adapters.ntu import FPS, SAMPLE_SETUP, KinectBody, canonical_to_kinect, format_skeleton
+from animgan.adapters.ntu.geometry import POINT_JOINTS
+from animgan.adapters.ntu.labels import SAMPLE_SETUP
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_text
+from animgan.formats.ntu_skeleton import FPS, N_JOINTS, K, KinectBody, format_skeleton
 from animgan.ops import kinematics
+from animgan.ops.retarget import along_chain
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -45,6 +48,27 @@ def sample_camera_rotation() -> tuple[np.ndarray, np.ndarray]:
     th = np.radians(pitch)
     cam = np.array([[1, 0, 0], [0, np.cos(th), np.sin(th)], [0, -np.sin(th), np.cos(th)]])
     return cam @ face, cam @ np.array([0.0, -height, dist])
+
+
+def canonical_to_kinect(points: dict[str, np.ndarray], thumb_side: dict[str, np.ndarray]) -> np.ndarray:
+    """Kinect joints (T, 25, 3) from canonical body points (world, Y up): the inverse of the
+    adapter's `POINT_JOINTS` mapping, with the joints canonical skeletons lack synthesised along
+    their bones."""
+    T = len(points["Hips"])
+    out = np.zeros((T, N_JOINTS, 3))
+    for name, joint in POINT_JOINTS.items():
+        if name in ("HeadTop", "LeftHandEnd", "RightHandEnd"):
+            continue
+        out[:, K[joint]] = points[name]
+    chain = [points[n] for n in ("Hips", "Spine", "Chest", "Neck")]
+    out[:, K["SpineMid"]] = along_chain(chain, 0.5)
+    out[:, K["Head"]] = points["Head"] + 0.5 * (points["HeadTop"] - points["Head"])  # head centre
+    for s in ("Left", "Right"):
+        wrist, end = points[f"{s}Hand"], points[f"{s}HandEnd"]
+        out[:, K[f"Hand{s}"]] = wrist + 0.5 * (end - wrist)  # palm centre
+        out[:, K[f"HandTip{s}"]] = end
+        out[:, K[f"Thumb{s}"]] = wrist + 0.35 * (end - wrist) + 0.04 * thumb_side[s]
+    return out
 
 
 def write_sample(motion, folder: Path) -> list[Path]:

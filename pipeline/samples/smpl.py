@@ -1,5 +1,5 @@
 """The sample corpus's SMPL files: the first motion of each action as an AMASS take (SMPL-H
-layout, Z up) on the mean template of `animgan.adapters.smpl`, with its subject's `shape.npz`."""
+layout, Z up) on the mean template of `animgan.adapters.smpl_body`, with its subject's `shape.npz`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animgan.adapters.smpl import BODY_JOINTS, JOINTS, MEAN_REST, PARENTS, POINT_JOINTS, Z_UP_TO_Y_UP, J
+from animgan.adapters.smpl import Z_UP_TO_Y_UP
+from animgan.adapters.smpl_body import BODY_JOINTS, JOINTS, MEAN_REST, PARENTS, POINT_JOINTS, J
 from animgan.core.files import atomic_open
 from animgan.pipeline.samples.labels import write_labels
 

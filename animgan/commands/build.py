@@ -1,0 +1,235 @@
+"""`animgan build`: read motion files into validated Parquet shards, then run the stages."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+from animgan.commands import Interrupted, UsageError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from animgan.pipeline.splits import RULES as SPLIT_RULES
+
+    p.add_argument("paths", nargs="+", help="files or folders (formats detected)")
+    p.add_argument("-o", "--out", required=True, help="output folder")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default: cores; 0: read in this process, for debugging)",
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="seconds an input may take before it is reported as hung (default: 10 min + 20 s per MB; 0: no limit)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default="local",
+        help="local process pool (default) or Ray (pip install 'animgan[ray]')",
+    )
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument(
+        "--unit",
+        choices=["m", "dm", "cm", "mm", "in", "ft", "cmu"],
+        default=None,
+        help="length unit of the sources (default: detected from leg length)",
+    )
+    p.add_argument("--up", choices=["y", "z"], default=None, help="up axis (default: detected)")
+    p.add_argument("--joint-map", default=None, help="JSON: canonical body point -> rig joint name")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=5.0,
+        help="frame rate of the data set (default 5, the method's; the anti-alias cutoff is 0.4 x it)",
+    )
+    p.add_argument(
+        "--max-frames",
+        type=int,
+        default=300,
+        help="frames per clip at most (default 300; longer takes are cut into equal pieces)",
+    )
+    p.add_argument(
+        "--lifter",
+        default=None,
+        help="2D -> 3D lifting model (ONNX) for OpenPose/Kinetics JSON "
+        "(default: $ANIMGAN_LIFTER or ~/.cache/animgan/models/lifter.onnx)",
+    )
+    p.add_argument(
+        "--body-model",
+        default=None,
+        metavar="NPZ",
+        help="your SMPL / SMPL-H / SMPL-X model (.npz with v_template, shapedirs, J_regressor): SMPL "
+        "parameters get each subject's own joints from its betas (default: a mean-shape template)",
+    )
+    p.add_argument("--shard-rows", type=int, default=256, help="clips per shard")
+    p.add_argument(
+        "--max-memory",
+        type=float,
+        default=None,
+        metavar="MB",
+        help="memory one input may take (default: 512 MB + 16 x its size; 0: no limit)",
+    )
+    p.add_argument(
+        "--wait", action="store_true", help="if another build holds OUT, wait for it instead of exiting (code 75)"
+    )
+    p.add_argument(
+        "--split-by",
+        choices=list(SPLIT_RULES),
+        default=SPLIT_RULES[0],
+        help="what a split is assigned to: official (the source's benchmark split, else subject, "
+        "else take; default), subject (else take), take",
+    )
+    p.add_argument(
+        "--keep-duplicates",
+        action="store_true",
+        help="keep near-identical clips of different inputs (linked by group_id; default: the first)",
+    )
+    p.add_argument("--strict", action="store_true", help="exit 1 if any input was refused")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--stages",
+        default="all",
+        help="stages after ingest: all, none, or a comma list (embedding,augment,negatives,main_joints)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of every stage (deterministic)")
+    p.add_argument("--embedding", default=None, help="use this pose-embedding ONNX instead of training one")
+    p.add_argument("--embedding-poses", type=int, default=1_000_000, help="poses sampled to train the embedding")
+    p.add_argument("--embedding-epochs", type=int, default=30)
+
+
+def run(a) -> int:
+    from animgan.pipeline import outlock
+    from animgan.pipeline.ingest import Settings
+
+    if not a.fps > 0 or a.fps > 240:
+        raise UsageError(f"--fps {a.fps:g}: give a rate above 0 and at most 240")
+    if a.max_frames < 2:
+        raise UsageError(f"--max-frames {a.max_frames}: a clip needs at least 2 frames")
+    settings = Settings(
+        unit=a.unit,
+        up=a.up,
+        joint_map=a.joint_map,
+        max_frames=a.max_frames,
+        fps=a.fps,
+        lifter=a.lifter,
+        body_model=a.body_model,
+    )
+    for opt, f in (("--joint-map", a.joint_map), ("--lifter", a.lifter), ("--body-model", a.body_model)):
+        if f and not Path(f).is_file():
+            raise UsageError(f"{opt} {f}: no such file")
+    out = Path(a.out)
+    outlock.prepare(out)
+    # one lock across ingest and stages: no other build can change the ingest set in between
+    with outlock.hold(out, wait=a.wait):
+        return build_and_stages(a, out, settings)
+
+
+def build_and_stages(a, out: Path, settings) -> int:
+    from animgan.pipeline.build import build
+    from animgan.pipeline.local_pool import BuildInterrupted
+    from animgan.schemas import manifest as mf
+
+    try:
+        m = build(
+            a.paths,
+            out,
+            settings=settings,
+            workers=a.workers,
+            shard_rows=a.shard_rows,
+            progress=not a.quiet,
+            executor=a.executor,
+            address=a.address,
+            timeout_s=a.timeout,
+            max_memory_mb=a.max_memory,
+            lock=False,
+            split_by=a.split_by,
+            keep_duplicates=a.keep_duplicates,
+        )
+    except KeyboardInterrupt as e:
+        done = f"{e.done} of {e.total} inputs read and kept; " if isinstance(e, BuildInterrupted) else ""
+        raise Interrupted(f"build of {out} interrupted: {done}rerun the same command to resume") from None
+    t = m["totals"]
+    print(
+        f"built {a.out}: {t['clips']} clips, {t['frames']} frames from {t['ok']}/{t['inputs']} "
+        f"inputs in {len(m['shards'])} shard(s)"
+    )
+    failed = [i for i in m["inputs"] if i["status"] == "failed"]
+    dups = [i for i in m["inputs"] if i["status"] == "duplicate"]
+    for i in dups:
+        print(f"  duplicate: {i['error']}")
+    near, left_out = t.get("near_duplicates", 0), t.get("near_duplicates_dropped", 0)
+    if near:
+        how = (
+            f"{left_out} left out as copies from another collection, {near - left_out} kept" if left_out else "all kept"
+        )
+        print(
+            f"  {near} clip(s) repeat a clip of another input ({how}; each set in one split; listed in "
+            f"{out / mf.REPORT})"
+        )
+    sp = m.get("split", {})
+    print(f"  splits by {sp.get('rule')}: {sp.get('groups')} group(s) of takes, clips {sp.get('clips')}")
+    if failed:
+        print(f"{len(failed)} input(s) refused (also in {Path(a.out) / mf.REPORT}):")
+        for i in failed:
+            print(f"  {i['error']}")
+    report = json.loads((Path(a.out) / mf.REPORT).read_text())
+    print_ignored(report.get("ignored", []), [i["path"] for i in m["inputs"]])
+    for opt, names in (report.get("options_not_used") or {}).items():
+        print(
+            f"note: --{opt.replace('_', '-')} does not apply to the {', '.join(names)} input(s): "
+            "those formats carry that themselves"
+        )
+    if a.stages != "none":
+        from animgan.pipeline.card import write_card
+        from animgan.pipeline.stages import StageSettings, run_stages
+
+        st = StageSettings(
+            seed=a.seed,
+            embedding_poses=a.embedding_poses,
+            embedding_epochs=a.embedding_epochs,
+            embedding_model=a.embedding,
+        )
+        only = None if a.stages == "all" else a.stages.split(",")
+        try:
+            for name, r in run_stages(out, st, progress=not a.quiet, only=only).items():
+                print(
+                    f"stage {name}: {r['status']}"
+                    + (f" ({r['reason']})" if r.get("reason") else f" in {r['seconds']} s")
+                )
+            print(f"card: {write_card(out)}")
+        except KeyboardInterrupt:
+            raise Interrupted(
+                f"stages of {a.out} interrupted: the ingest shards are complete; rerun the same "
+                "command to finish the stages"
+            ) from None
+    if a.strict and failed:
+        return 1
+    return 0
+
+
+def print_ignored(ignored: list[str], inputs: list[str], show: int = 20) -> None:
+    """Files the folder walk passed over: a count by extension, and by name those with an extension
+    some adapter reads (a damaged export looks like that, and would otherwise go unnoticed), except
+    an input's sidecars (`take.json`, `take.labels.json` beside `take.bvh`)."""
+    if not ignored:
+        return
+    from animgan.adapters.base import claimants, why_unread
+
+    exts = Counter(Path(p).suffix.lower() or "(none)" for p in ignored)
+    print(
+        f"{len(ignored)} file(s) in the folders no adapter reads, left out: "
+        + ", ".join(f"{n} {e}" for e, n in exts.most_common())
+    )
+    stems = {(Path(p).parent, Path(p).name.split(".")[0]) for p in inputs}
+    suspect = [p for p in ignored if claimants(Path(p)) and (Path(p).parent, Path(p).name.split(".")[0]) not in stems]
+    for p in suspect[:show]:
+        print(f"  {p}: {why_unread(Path(p))}")
+    if len(suspect) > show:
+        print(f"  ... and {len(suspect) - show} more (report.json lists them all)")

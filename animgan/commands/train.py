@@ -1,0 +1,83 @@
+"""`animgan train`: its options, built from `TrainConfig`'s fields (`CLI_OPTIONS`), and the run:
+train, close the process group, print the summary (rank 0).  Under torchrun:
+`torchrun --nproc_per_node N -m animgan train ...`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+from dataclasses import fields
+
+from animgan.model import data as mdata
+from animgan.model.config import TrainConfig
+from animgan.model.networks import D_COND_MODES, NOISE_MODES
+
+# The TrainConfig fields `animgan train` takes as options (--field-name), with their help; type
+# and default come from the dataclass, so the two cannot drift apart.
+CLI_OPTIONS = {
+    "label_field": "column the C-GAN is conditioned on: label (content/action) or style",
+    "epochs": "",
+    "batch_size": "",
+    "frames": "training window length in frames of the data set's rate (32 = 6.4 s at 5 fps)",
+    "seed": "",
+    "device": "cpu (default) or cuda",
+    "threads": "",
+    "lambda1": "",
+    "lambda2": "",
+    "g_lr": "",
+    "g_beta1": "",
+    "d_lr": "discriminator learning rate (default: 0.01 for stc, 2e-4 for cgan)",
+    "d_momentum": "",
+    "d_optim": "discriminator optimiser (default: sgd for stc, adam for cgan)",
+    "d_cond": "how D takes its condition (default: concat for stc, projection for cgan)",
+    "ms_weight": "diversity term weight (default: 0 for stc, 1 for cgan)",
+    "g_hidden": "",
+    "d_channels": "",
+    "dropout": "generator dropout (default: 0.5 for stc, 0 for cgan)",
+    "d_dropout": "discriminator dropout",
+    "noise": "noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame",
+    "max_steps_per_epoch": "0: the whole epoch",
+    "embedding": "pose embedding ONNX (default OUT/embedding/...)",
+}
+CLI_CHOICES = {
+    "label_field": mdata.LABEL_FIELDS,
+    "d_optim": ("sgd", "adam"),
+    "d_cond": D_COND_MODES,
+    "noise": NOISE_MODES,
+}
+_TYPES = {"int": int, "float": float, "str": str}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("shards", help="built data set folder (animgan build -o OUT)")
+    p.add_argument("-o", "--run", required=True, help="run folder for checkpoints and metrics")
+    p.add_argument("--model", choices=("stc", "cgan"), default="stc")
+    defaults = TrainConfig()
+    for f in fields(TrainConfig):
+        if f.name not in CLI_OPTIONS:
+            continue
+        kind = _TYPES[str(f.type).split("|")[0].strip()]  # "float | None" -> float
+        p.add_argument(
+            f"--{f.name.replace('_', '-')}",
+            type=kind,
+            default=getattr(defaults, f.name),
+            choices=CLI_CHOICES.get(f.name),
+            help=CLI_OPTIONS[f.name] or None,
+        )
+    p.add_argument("--resume", action="store_true", help="continue RUN/last.pt up to --epochs")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(a: argparse.Namespace) -> int:
+    from animgan.model.distributed import close_distributed
+    from animgan.model.train import train
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    options = {name: getattr(a, name) for name in CLI_OPTIONS}
+    summary = train(a.shards, a.run, a.model, resume=a.resume, progress=not a.no_progress, **options)
+    close_distributed()
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(json.dumps(summary, indent=2))
+    return 0

@@ -1,0 +1,164 @@
+"""Where every clip of a build goes, decided over the whole build before any shard is written:
+byte-identical inputs (one take), near-duplicate clips across inputs (left out, or linked by
+group_id), and each take group's split (`pipeline.splits`)."""
+
+from __future__ import annotations
+
+import functools
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from animgan.pipeline import duplicates, splits
+from animgan.pipeline.ingest import InputResult
+from animgan.pipeline.parts import PART_SUFFIX, PARTS, PLAN_FIELDS, PartError, plan_info, plan_prints, read_part
+from animgan.pipeline.rows import frames_flat
+
+
+def mark_duplicates(results: list[InputResult]) -> None:
+    """Byte-identical inputs are one take: the first (in path order) is used, the rest reported."""
+    first: dict[str, str] = {}
+    for r in results:
+        if r.status != "ok":
+            continue
+        if r.sha256 in first:
+            r.status = "duplicate"
+            r.error = f"{r.path}: same content as {first[r.sha256]}; its clips come from that file"
+            r.clips = r.frames = 0
+        else:
+            first[r.sha256] = r.path
+
+
+@dataclass
+class RowPlan:
+    """What the whole build decides about the rows of the parts, before any shard is written:
+    each row's split (pipeline.splits: group-disjoint), and the near-duplicates left out."""
+
+    split: list[str]
+    dropped: set[int]
+    near_duplicates: list[dict]
+    linked: dict[int, str]  # kept near-duplicates (--keep-duplicates): row -> group_id
+    summary: dict
+    dropped_frames: int = 0
+
+
+PLAN_COLUMNS = [*PLAN_FIELDS, "source_sha256", "joint_positions", "root_position"]
+
+
+def plan_rows(
+    out: Path, results: list[InputResult], rule: str = splits.DEFAULT_RULE, keep_duplicates: bool = False
+) -> RowPlan:
+    """Take the parts' grouping columns and fingerprints (in input order: from each result's
+    `plan`, which a worker or a cached part's record gives, else from its part), find
+    near-duplicates across inputs, and assign each group one split."""
+    takes: list[splits.Take] = []
+    prints: list[duplicates.Print] = []
+    where: list[tuple[int, int]] = []  # global row -> (result index, row in its part)
+    ids: list[str] = []
+    for k, r in enumerate(results):
+        if r.status != "ok" or not r.clips:
+            continue
+        d = r.plan if r.plan is not None else plan_info(part_table(out, r, columns=PLAN_COLUMNS))
+        keys = plan_prints(d)
+        if len(keys) != r.clips:
+            raise RuntimeError(f"{r.path}: its result plans {len(keys)} clip(s), not {r.clips}")
+        for i in range(r.clips):
+            meta = splits.meta_of(d["meta_json"][i])
+            takes.append(
+                splits.take_of(d["source"][i], d["dataset"][i], d["source_path"][i], d["subject"][i], meta, rule)
+            )
+            prints.append(
+                duplicates.Print(
+                    len(where),
+                    r.sha256,
+                    d["n_frames"][i],
+                    keys[i],
+                    f"{d['source'][i]}\0{d['dataset'][i]}",
+                )
+            )
+            where.append((k, i))
+            ids.append(d["seq_id"][i])
+
+    @functools.lru_cache(maxsize=8)
+    def clips_of(k: int) -> pa.Table:
+        return part_table(out, results[k], columns=["joint_positions", "root_position"])
+
+    def load(row: int) -> tuple[np.ndarray, np.ndarray]:  # a candidate pair's frames, to verify it
+        k, i = where[row]
+        t = clips_of(k)
+        jp, jps = frames_flat(t.column("joint_positions"), 63)
+        root, rs = frames_flat(t.column("root_position"), 3)
+        return jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]
+
+    pairs = duplicates.find(prints, load)
+    clips_of.cache_clear()
+    split, summary = splits.assign(takes, [(p["a"], p["b"]) for p in pairs])
+    first = duplicates.first_of_sets(pairs)
+    # Within one collection (same adapter and data set) a near-identical pair is as likely two
+    # takes of one gesture by one performer (Bandai-Namco set 2's repeats: 0.5 cm apart) as one
+    # take twice: both are kept, in one split group.  Across collections it is the same take
+    # arriving twice, and the first is kept unless keep_duplicates.
+    same = {row: prints[row].collection == prints[rep].collection for row, rep in first.items()}
+    dropped = set() if keep_duplicates else {row for row in first if not same[row]}
+    error = {(p["a"], p["b"]): p for p in pairs}
+    found = []
+    for row, rep in sorted(first.items()):
+        p = error.get((rep, row)) or next(q for q in pairs if row in (q["a"], q["b"]))
+        found.append(
+            {
+                "seq_id": ids[row],
+                "path": results[where[row][0]].path,
+                "same_as_seq_id": ids[rep],
+                "same_as_path": results[where[rep][0]].path,
+                "pose_error_cm": round(100 * p["pose_m"], 2),
+                "root_error_cm": round(100 * p["root_m"], 2),
+                "same_collection": same[row],
+                "kept": row not in dropped,
+                "split": split[row],
+            }
+        )
+    summary["clips"] = dict(Counter(s for i, s in enumerate(split) if i not in dropped))  # as written
+    summary = {
+        "rule": rule,
+        **summary,
+        "near_duplicate_clips": len(first),
+        "near_duplicates_kept": keep_duplicates,
+        "near_duplicates_within_a_collection": sum(same.values()),
+    }
+    linked = {}
+    if keep_duplicates:  # cross-collection copies kept: linked by group_id
+        linked = {row: f"dup:{ids[rep]}" for row, rep in first.items() if not same[row]}
+        linked.update({first[row]: f"dup:{ids[first[row]]}" for row in linked.copy()})
+    return RowPlan(split, dropped, found, linked, summary, sum(prints[i].n_frames for i in dropped))
+
+
+def link_duplicates(t: pa.Table, rows: range, plan: RowPlan) -> pa.Table:
+    """group_id "dup:<first seq_id of the set>" on kept near-duplicates, where the clip is not
+    already in an interaction group (the people of one recording)."""
+    at = t.schema.get_field_index("group_id")
+    old = t.column("group_id").to_pylist()
+    new = [plan.linked.get(i) if g is None else g for g, i in zip(old, rows)]
+    return t.set_column(at, t.schema.field(at), pa.array(new, pa.string()))
+
+
+def part_table(out: Path, r: InputResult, columns: list[str] | None = None) -> pa.Table:
+    """An input's cached clips, checked to be that input's: an intact part (pipeline.parts) whose
+    record names this input's content, each row naming it too."""
+    part = out / PARTS / f"{r.part}{PART_SUFFIX}"
+    try:
+        rec, t = read_part(part)
+    except (OSError, PartError) as e:
+        raise RuntimeError(f"{part}: cannot be used ({r.path}: {e}); rebuild") from None
+    if (
+        t is None
+        or rec.get("sha256") != r.sha256
+        or t.num_rows != r.clips
+        or set(t.column("source_sha256").to_pylist()) - {r.sha256}
+    ):
+        raise RuntimeError(
+            f"{part}: does not hold the clips its record says ({r.path}); remove {out / PARTS} and rebuild"
+        )
+    return t if columns is None else t.select(columns)
