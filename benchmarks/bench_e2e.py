@@ -144,6 +144,7 @@ def one_build(paths: list[Path], out: Path, workers: int, tmp: Path) -> dict:
         "shards": len(m["shards"]),
         "frames": sum(int(i.get("source_frames") or 0) for i in read),
         "bvh_read": [i["path"] for i in read if i["adapter"] == "bvh"],
+        "timings": report.get("timings") or {},
         "load_before": load_before,
         "stdout_tail": stdout.decode(errors="replace").strip().splitlines()[-1:],
     }
@@ -255,6 +256,7 @@ def _build_row(workers: int, r: dict) -> dict:
         "cpu_fps": r["frames"] / r["cpu_s"] if r["cpu_s"] else None,
         "all_seconds": r["all_seconds"],
         "orphans_reaped": r["orphans_reaped"],
+        "timings": r.get("timings") or {},
         "load1": r["load_before"],
         "load": [round(x, 2) for x in os.getloadavg()],
     }
@@ -385,6 +387,22 @@ def summarize(rows: list[dict]) -> dict:
             f"{one['fps'] if one else float('nan'):,.0f} frames/s"
         )
         out["over_pybvh_w1"], out["cpu_over_pybvh_w1"] = same["over_pybvh"], same["cpu_over_pybvh"]
+    t = (one or {}).get("timings") or {}
+    per = t.get("per_input") or {}
+    if per.get("outside_inner_ms"):
+        cpu, o = per["cpu_s"], per["outside_inner_ms"]
+        lines.append(
+            "where the time goes, 1 worker (report.json timings, CPU s over "
+            f"{per['inputs_read']} reads): "
+            + ", ".join(f"{k} {v:.2f}" for k, v in cpu.items())
+            + "; build phases (wall s): "
+            + ", ".join(f"{k} {v:.2f}" for k, v in t.get("build", {}).items())
+        )
+        lines.append(
+            f"target per-input overhead outside the inner path < 5 ms: median {o['median']:.2f} ms "
+            f"(p90 {o['p90']:.2f}) {'MET' if o['median'] < 5 else 'NOT MET'}"
+        )
+        out["outside_inner_median_ms"] = o["median"]
     if two and two.get("scaling"):
         lines.append(
             f"target 2 workers >= 1.8x 1 worker: t1/t2 = {two['scaling']:.2f} "

@@ -40,6 +40,7 @@ from animgan.pipeline.parts import PART_SUFFIX, PARTS
 from animgan.pipeline.row_plan import RowPlan, link_duplicates, mark_duplicates, part_table, plan_rows
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
 from animgan.pipeline.statistics import FeatureStats
+from animgan.pipeline.timings import read_timings
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import SCHEMA_VERSION, SPLITS
 
@@ -179,6 +180,7 @@ def _build_locked(
         raise BuildInterrupted(e.done + len(files) - len(todo), len(files)) from None
     except KeyboardInterrupt:  # Ray's: its tasks are gone with it; finished parts are kept
         raise BuildInterrupted(len(files) - len(todo), len(files)) from None
+    t_read = time.time()
     fresh = iter(read)
     results = refused + [r if r is not None else next(fresh) for r in known]
     ignored, companions = _split_companions(ignored, results)
@@ -186,8 +188,10 @@ def _build_locked(
     plan = plan_rows(out, results, split_by, keep_duplicates)
     for r in results:
         r.plan = None  # planned: not held through assembly
+    t_plan = time.time()
     stats = FeatureStats(settings.fps)
     shards = assemble(out, results, settings, shard_rows, plan, stats)
+    t_assemble = time.time()
     failures = [{"path": r.path, "reason": r.error} for r in results if r.status == "failed"]
     byte_duplicates = [{"path": r.path, "reason": r.error} for r in results if r.status == "duplicate"]
     manifest = {
@@ -232,6 +236,15 @@ def _build_locked(
         "ignored": [printable(str(p)) for p in ignored],
         "warnings": {r.path: r.warnings for r in results if r.warnings},
         "seconds": round(time.time() - t0, 3),
+        "timings": {
+            # wall seconds of the build's phases, in this process
+            "build": {
+                "inputs (listing, cache lookup, reading)": round(t_read - t0, 3),
+                "row planning (near-duplicates, splits)": round(t_plan - t_read, 3),
+                "assembly (shards, statistics)": round(t_assemble - t_plan, 3),
+            },
+            "per_input": read_timings(results),
+        },
     }
     atomic_write_json(out / mf.REPORT, report)
     atomic_write_json(out / mf.MANIFEST, manifest)

@@ -139,6 +139,13 @@ class InputResult:
     warnings: list[str] = field(default_factory=list)
     part: str | None = None  # the cached part's file stem under OUT/.parts/
     plan: dict | None = None  # what row planning needs of its clips (parts.plan_info)
+    # CPU seconds of this read by step (INNER_STEPS, then "total"); empty when it came from a part
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+# The steps of the inner path (adapter read -> retargeting -> rows -> validation); the rest of a
+# read's CPU time (hashing, stamps, the cache lookup, the part write) is its overhead.
+INNER_STEPS = ("read", "retarget", "rows", "validate")
 
 
 def portable_path(path: str | Path, roots: list[str]) -> str:
@@ -239,7 +246,7 @@ def cached_results(files: list[Path], settings: Settings, parts_dir: Path) -> li
 
 def _write_part(parts: Path, at: Located, result: InputResult, table: pa.Table | None = None) -> None:
     """The part of `result`: its clips (`table`) and its record, naming the input's identity."""
-    rec = {k: v for k, v in asdict(result).items() if k != "path"}
+    rec = {k: v for k, v in asdict(result).items() if k not in ("path", "seconds")}
     rec["ident"] = at.ident
     rec["clips_in_part"] = table.num_rows if table is not None else 0
     write_part(parts / f"{at.stem}{PART_SUFFIX}", table, rec)
@@ -260,6 +267,7 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
     is refused (and nothing is cached for it), so a part never holds another version's motion
     under this version's name - also when it was rewritten and set back during the read, which
     the hashes alone cannot see."""
+    cpu0 = time.process_time()
     path_p = Path(path)
     shown = printable(path)
     adapter = adapter_for(path_p)
@@ -282,7 +290,14 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         if adapter is None:
             raise AdapterError(shown, why_unread(path_p))
         clips: list[Clip] = []
-        for take in adapter.read(path_p, **settings.options()):
+        spent = dict.fromkeys(INNER_STEPS, 0.0)
+        takes = iter(adapter.read(path_p, **settings.options()))
+        while True:
+            t = time.process_time()
+            take = next(takes, None)
+            spent["read"] += time.process_time() - t
+            if take is None:
+                break
             result.source_frames += len(take.times)
             result.warnings += take.warnings
             if take.provenance.source_sha256 != content:
@@ -292,10 +307,12 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
                     "read); it is not used this time: rerun the build",
                 )
             take.provenance.source_path = portable
+            t = time.process_time()
             try:
                 clips += clipops.take_to_clips(take, max_frames=settings.max_frames, fps=settings.fps)
             except (clipops.ClipError, RetargetError) as e:
                 raise AdapterError(shown, f"track {take.provenance.track}: {e}") from None
+            spent["retarget"] += time.process_time() - t
         # the stamps (device, inode, size, mtime, ctime) move with any rewrite, also one set back;
         # the hashes again only where the times are too recent for that
         if (
@@ -309,8 +326,11 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
                 "it uses was rewritten during the build); it is not used this time: "
                 "rerun the build",
             )
+        t = time.process_time()
         table = clips_to_table(clips)
+        spent["rows"] = time.process_time() - t
         problems = validate_table(table, settings.fps, settings.max_frames)
+        spent["validate"] = time.process_time() - t - spent["rows"]
         if problems:
             raise AdapterError(shown, f"output fails validation: {problems[0]}")
         result.clips = table.num_rows
@@ -319,6 +339,7 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         result.warnings = [printable(w) for w in result.warnings]
         _write_part(parts, at, result, table)
         written = True
+        result.seconds = {**spent, "total": time.process_time() - cpu0}
     except AdapterError as e:
         result.status, result.error = "failed", printable(str(e))
         keep_record = "changed while it was being read" not in result.error

@@ -116,6 +116,23 @@ def test_same_output_with_any_worker_count_and_resume(sample_corpus, tmp_path):
     assert [s["sha256"] for s in c["shards"]] == [s["sha256"] for s in a["shards"]]
 
 
+def test_report_says_where_the_reads_spent_their_time(sample_corpus, tmp_path):
+    """report.json's timings: CPU by inner step over the inputs read in this build (none on a
+    rerun that reuses every part), and each read's overhead outside the inner path."""
+    src = _bvh_subset(sample_corpus, tmp_path, 4)
+    m = build([src], tmp_path / "a", progress=False, workers=1)
+    t = json.loads((tmp_path / "a" / "report.json").read_text())["timings"]
+    per = t["per_input"]
+    assert per["inputs_read"] == m["totals"]["ok"] == 4
+    inner = sum(per["cpu_s"][k] for k in ("read", "retarget", "rows", "validate"))
+    assert 0 < inner <= per["cpu_s"]["total"]
+    assert 0 <= per["outside_inner_ms"]["median"] <= per["outside_inner_ms"]["p90"]
+    assert set(t["build"]) and all(v >= 0 for v in t["build"].values())
+    build([src], tmp_path / "a", progress=False, workers=1)
+    again = json.loads((tmp_path / "a" / "report.json").read_text())["timings"]["per_input"]
+    assert again == {"inputs_read": 0}
+
+
 def test_incremental_change_and_removal(sample_corpus, tmp_path):
     src = _bvh_subset(sample_corpus, tmp_path, 4)
     out = tmp_path / "out"

@@ -344,7 +344,7 @@ def test_ctrl_c_stops_the_build_keeps_its_parts_and_resumes(sample_corpus, tmp_p
 def test_an_input_over_its_memory_bound_fails_alone(sample_corpus, tmp_path):
     src = tmp_path / "in"
     src.mkdir()
-    lengthen(sample_bvhs(sample_corpus)[0], src / "big.bvh", 40)
+    lengthen(sample_bvhs(sample_corpus)[0], src / "big.bvh", 80)  # 40x fits since the take is freed before its rows
     small = sample_bvhs(sample_corpus)[1]
     shutil.copy(small, src / small.name)
     m = build([src], tmp_path / "out", progress=False, workers=1, max_memory_mb=40)
