@@ -1,4 +1,6 @@
 """`animgan build` end to end, as the user runs it, beside pybvh's parse + world positions.
+(Over 400 lines: most of it is this description of each figure and the child-process CPU
+accounting, which only make sense side by side.)
 
 Each build is `python -m animgan build PATHS -o OUT --stages none -q --workers N` in a fresh
 process, into a fresh OUT: interpreter and CLI start, listing and hashing the inputs, the
