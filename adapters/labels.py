@@ -9,7 +9,7 @@ import json
 import re
 from pathlib import Path
 
-from animgan.adapters.base import is_file
+from animgan.adapters.base import is_file, label_provenance
 from animgan.core.files import file_version
 from animgan.core.motion import Provenance
 
@@ -133,7 +133,7 @@ def provenance(source: str, path: Path, sha256: str, labels: dict, meta: dict, *
     """A take's provenance: the adapter `source`, the file and its content hash, the data set and
     labels `labels_for(path)` found, and `meta` (the adapter's own facts) after the labels' meta;
     `fields` set the rest (track, group_id) or override one (a subject the file itself names)."""
-    found = {k: labels[k] for k in ("dataset", "label", "style", "subject", "text", "tags")}
+    found = {"dataset": labels["dataset"], **label_provenance(labels)}
     return Provenance(
         source=source,
         source_path=str(path),
