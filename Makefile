@@ -3,14 +3,15 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | sha1sum | cut -c1-10)
+STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml web/package-lock.json | sha1sum | cut -c1-10)
 
 .PHONY: venv dataset test bench bench-quick evaluate eval-stc eval-cgan robustness clean lint
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml web/package-lock.json
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,bench,train,video,ray,lint]'
+	$(BIN)/python -m pip install -q -e '.[test,bench,train,video,ray,lint,web]'
+	npm ci --prefix web --no-audit --no-fund --silent  # three.js for the pages (pinned by web/package-lock.json)
 	rm -f $(VENV)/.installed-*
 	touch $@
 

@@ -33,6 +33,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "choose-lambdas": ("choose_lambdas", "choose STC-GAN's lambda1/lambda2 on the val split (short runs over a grid)"),
     "generate": ("generate", "generate clips (BVH + preview) from a trained run"),
     "evaluate": ("evaluate", "evaluate STC-GAN against C-GAN, retrieval and baselines"),
+    "view": ("view", "look at a build and runs in the browser: clip table, 3D player, retargeting review"),
+    "study": ("study", "the paper's human rating study: create, serve (raters rate in the browser), report"),
+    "export-gltf": ("export_gltf", "write one clip (or a generated BVH) as a binary glTF 2.0 skeleton animation"),
 }
 
 

@@ -12,6 +12,7 @@ Layers, lowest first (a module may import its own layer and those below it, neve
     adapters  one per format: file -> takes
     pipeline  the build, stages, ONNX runtimes
     model     training, generation, evaluation
+    web       the viewer and study pages (Flask), the 3D player's clip payload
     cli       the `animgan` program and the top-level package (cli, data, __main__)
 
 Every import counts, also one inside a function: a lazy import still ties the rooms together.
@@ -27,7 +28,7 @@ from pathlib import Path
 
 import tomllib
 
-LAYERS = ("core", "formats", "ops", "schemas", "adapters", "pipeline", "model", "cli")
+LAYERS = ("core", "formats", "ops", "schemas", "adapters", "pipeline", "model", "web", "cli")
 TOP = "animgan"
 
 

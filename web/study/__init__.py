@@ -1,0 +1,1 @@
+"""`animgan study`: the paper's human rating study - create (frozen candidates, counterbalanced orders), serve (raters rate in the browser, answers in SQLite), report (MOS with confidence intervals)."""
