@@ -6,7 +6,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy import signal
 from scipy.interpolate import interp1d
 
 TARGET_FPS = 5.0
@@ -29,6 +28,8 @@ def lowpass(data: np.ndarray, fps: float, cutoff_hz: float = CUTOFF_HZ) -> np.nd
         flat = _bridge_nans(flat)
     sos = _butter(ORDER, float(cutoff_hz), float(fps)).copy()
     padlen = min(len(flat) - 1, 3 * int(np.ceil(fps / cutoff_hz)))
+    from scipy import signal  # here: scipy.signal costs 0.6 s to import, and a build's parent never filters
+
     out = signal.sosfiltfilt(sos, flat, axis=0, padtype="odd", padlen=padlen)
     out[mask] = np.nan
     return out.reshape(x.shape)
@@ -36,6 +37,8 @@ def lowpass(data: np.ndarray, fps: float, cutoff_hz: float = CUTOFF_HZ) -> np.nd
 
 @lru_cache(maxsize=64)
 def _butter(order: int, cutoff_hz: float, fps: float) -> np.ndarray:
+    from scipy import signal
+
     return signal.butter(order, cutoff_hz, btype="low", fs=fps, output="sos")
 
 

@@ -45,7 +45,7 @@ def _worker_init(environ: dict[str, str]) -> None:
     os.environ.update(environ)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import numpy as np
-    import scipy.signal  # noqa: F401  (ops.clips imports it lazily)
+    import scipy.signal  # noqa: F401  (ops.resample imports it lazily)
 
     from animgan.adapters.base import adapters
 
