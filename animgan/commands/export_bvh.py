@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -14,20 +13,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(a: argparse.Namespace) -> int:
-    import pyarrow.compute as pc
-
     from animgan.formats import bvh as bvh_format
     from animgan.ops import canonical_bvh
-    from animgan.schemas import manifest as mf
-    from animgan.schemas.shards import frames_array
+    from animgan.schemas.lookup import clip_motion
 
-    t = mf.read_table(Path(a.out), columns=["seq_id", "rotations", "root_position", "fps"])
-    hit = t.filter(pc.equal(t.column("seq_id"), a.id))
-    if hit.num_rows == 0:
+    clip = clip_motion(a.out, a.id)
+    if clip is None:
         print(f"no clip with seq_id {a.id!r} in {a.out}", file=sys.stderr)
         return 1
-    rot = frames_array(hit.column("rotations"), 0, 84).reshape(-1, 21, 4)
-    root = frames_array(hit.column("root_position"), 0, 3)
-    bvh_format.write(a.output, canonical_bvh.clip_to_bvh(rot, root, fps=hit.column("fps")[0].as_py()))
-    print(f"wrote {a.output} ({len(rot)} frames)")
+    bvh_format.write(a.output, canonical_bvh.clip_to_bvh(clip.rotations, clip.root_position, fps=clip.fps))
+    print(f"wrote {a.output} ({clip.n_frames} frames)")
     return 0
