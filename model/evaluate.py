@@ -70,10 +70,11 @@ def label_of(clip: Clip, field: str) -> str | None:
 
 
 def _label(clip: Clip, field: str) -> str:
-    return cast(str, label_of(clip, field))  # an evaluation clip has one: _read_clips keeps only those
+    return cast(str, label_of(clip, field))  # an evaluation clip has one: read_clips keeps only those
 
 
-def _read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
+def read_clips(shards: Path, field: str) -> tuple[list[Clip], dict]:
+    """The real clips of a build that have a `field` value, and its manifest."""
     from animgan.pipeline.rows import table_to_clips
     from animgan.schemas import manifest as mf
 
@@ -180,6 +181,31 @@ def score_candidates(
     return out
 
 
+def choose_references(tests: list[Clip], n_refs: int, seed: int) -> list[Clip]:
+    """Up to `n_refs` of `tests` drawn without replacement by `seed`, in their order (also the
+    human study's references: `animgan study create`)."""
+    rng = np.random.default_rng(seed)
+    return [tests[i] for i in np.sort(rng.choice(len(tests), min(n_refs, len(tests)), replace=False))]
+
+
+def retrieve(refs: list[Clip], train: list[Clip], field: str, rng: np.random.Generator) -> list[Clip]:
+    """Per reference, a random clip of `train` with its `field` value (any train clip for a value
+    no train clip has), never the reference itself: one `rng` draw per reference, in order."""
+    by_label: dict[str | None, list[Clip]] = {}
+    for c in train:
+        by_label.setdefault(label_of(c, field), []).append(c)
+    out = []
+    for c in refs:
+        pool = [d for d in by_label.get(label_of(c, field), []) if d.seq_id != c.seq_id] or train
+        out.append(pool[int(rng.integers(len(pool)))])
+    return out
+
+
+def sample_seed(seed: int, repeat: int, index: int) -> int:
+    """The generator's noise seed for reference `index` in repeat `repeat` of an evaluation."""
+    return seed * 100_003 + repeat * 1009 + index
+
+
 def outside_references(
     references: str | Path, field: str, manifest: dict, known: set[str], fps: float
 ) -> tuple[list[Clip], dict, dict]:
@@ -187,7 +213,7 @@ def outside_references(
     of the training build (`manifest`, by content hash), with a `field` value in `known` (the
     labels the runs and the recogniser share, matched by name).  -> (clips, that build's
     manifest, counts left out)."""
-    other, other_m = _read_clips(Path(references), field)
+    other, other_m = read_clips(Path(references), field)
     from animgan.schemas import manifest as mf
 
     if mf.rate(other_m)[0] != fps:
@@ -238,7 +264,7 @@ def evaluate(
         raise ValueError(
             f"{run_cgan}: the C-GAN was trained on {samplers['cgan'].cfg.label_field!r}, not on --label-field {field!r}"
         )
-    clips, manifest = _read_clips(shards, field)
+    clips, manifest = read_clips(shards, field)
     if not clips:
         raise ValueError(f"{shards}: no real clip has a {field!r} value to evaluate against")
     fps = mf.rate(manifest)[0]
@@ -274,10 +300,8 @@ def evaluate(
             raise ValueError(
                 f"{references}: no real clip outside the training build with a {field!r} the runs know ({left_out})"
             )
-    rng0 = np.random.default_rng(seed)
-    refs = [tests[i] for i in np.sort(rng0.choice(len(tests), min(n_refs, len(tests)), replace=False))]
+    refs = choose_references(tests, n_refs, seed)
     train_feats, _ = rec.predict(model, [rec.hip_relative(c.rotations, c.root_position) for c in train])
-    by_label = {lab: [c for c in train if label_of(c, field) == lab] for lab in vocab}
     per_repeat: list[dict[str, dict[str, float]]] = []
     keep: dict[str, list] | None = None
     for r in range(repeats):
@@ -285,13 +309,12 @@ def evaluate(
         samples: dict[str, list] = {
             "real": [[(c.rotations.astype(np.float64), c.root_position.astype(np.float64))] for c in refs]
         }
-        samples["retrieval"] = []
-        for c in refs:
-            pool = by_label[label_of(c, field)] or train  # a label with no train clip: any clip
-            d = pool[int(rng.integers(len(pool)))]
-            samples["retrieval"].append([(d.rotations.astype(np.float64), d.root_position.astype(np.float64))])
+        samples["retrieval"] = [
+            [(d.rotations.astype(np.float64), d.root_position.astype(np.float64))]
+            for d in retrieve(refs, train, field, rng)
+        ]
         for name, s in samplers.items():
-            samples[name] = [s.sample(c, 2, seed * 100_003 + r * 1009 + i) for i, c in enumerate(refs)]
+            samples[name] = [s.sample(c, 2, sample_seed(seed, r, i)) for i, c in enumerate(refs)]
         samples["noisy"] = [
             [
                 (

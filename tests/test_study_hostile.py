@@ -1,0 +1,160 @@
+"""Hostile and careless requests to the rating server (path traversal in clip ids and file names,
+unknown ids, oversized and malformed bodies, bad scores, duplicate and out-of-turn answers) get a
+4xx JSON answer and change nothing; and no response a rater can get names the method of a clip."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("flask")
+
+from test_study_setup import N_REFS, answer_all, base_study, fresh_copy, request, rows  # noqa: E402
+
+from animgan.web.study import design  # noqa: E402
+from animgan.web.study.app import create_app  # noqa: E402
+from animgan.web.study.store import Store  # noqa: E402
+from tests.browser import serving  # noqa: E402
+
+LEAKS = re.compile(rb"stc|cgan|c-gan|retriev", re.I)
+
+
+@pytest.fixture(scope="module")
+def study_base(sample_corpus, tmp_path_factory):
+    return base_study(sample_corpus, tmp_path_factory)
+
+
+def snapshot(study_dir):
+    files = {
+        str(p.relative_to(study_dir)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(study_dir.rglob("*"))
+        if p.is_file() and not p.name.startswith("answers.sqlite")
+    }
+    return (
+        rows(study_dir),
+        Store(study_dir / "answers.sqlite").raters(),
+        files,
+        sorted(p.name for p in study_dir.parent.iterdir()),
+    )
+
+
+def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
+    study_dir = fresh_copy(study_base, tmp_path / "study")
+    study = design.load(study_dir)
+    with serving(create_app(study_dir)) as base:
+        done = answer_all(base, "ann", limit=2)
+        trials = study.trials(0)
+        answered, current, later = done[-1]["clip"], trials[2].candidate.clip, trials[5].candidate.clip
+        ref_clip = trials[0].reference.clip
+        before = snapshot(study_dir)
+        good = {"rater": "ann", "clip": current, "score": 3}
+        get_404 = [
+            "/api/clips/../study.json",
+            "/api/clips/..%2Fstudy.json",
+            "/api/clips/%2e%2e%2fstudy.json",
+            "/api/clips/..%2F..%2F..%2F..%2Fetc%2Fpasswd",
+            "/api/clips/" + "..%2F" * 8 + "etc/passwd",
+            f"/api/clips/{current}.json",
+            f"/api/clips/{current.upper()}",
+            "/api/clips/0123456789abcdef",  # well-formed, not in the study
+            "/api/clips/" + "a" * 5000,
+            "/study.json",
+            "/answers.sqlite",
+            f"/clips/{current}.json",
+            "/static/../study/study.json",
+            "/static/..%2fserver.py",
+            "/static/%2e%2e/server.py",
+            "/static/..%2F..%2Fpyproject.toml",
+            "/vendor/three/../../package.json",
+            "/vendor/three/..%2F..%2Fpackage.json",
+            "/api/next/../../study.json",
+        ]
+        for path in get_404:
+            status, body, _ = request(base, "GET", path)
+            assert status == 404, (path, status, body)
+        posts = [
+            (415, "/api/answers", None, b"rater=ann&score=3", {"Content-Type": "application/x-www-form-urlencoded"}),
+            (400, "/api/answers", None, b"{not json", None),
+            (400, "/api/answers", None, b"[" * 60_000, None),  # nested past Python's recursion limit
+            (400, "/api/answers", [1, 2, 3], None, None),
+            (400, "/api/answers", {"rater": "ann", "clip": current}, None, None),
+            (400, "/api/answers", {**good, "method": "x"}, None, None),
+            (400, "/api/answers", {**good, "clip": "../study"}, None, None),
+            (400, "/api/answers", {**good, "clip": "../../" + current}, None, None),
+            (400, "/api/answers", {**good, "clip": 7}, None, None),
+            (404, "/api/answers", {**good, "clip": "0123456789abcdef"}, None, None),
+            (404, "/api/answers", {**good, "clip": ref_clip}, None, None),  # a reference is not rated
+            (404, "/api/answers", {**good, "rater": "nobody"}, None, None),
+            (409, "/api/answers", {**good, "clip": answered}, None, None),  # duplicate
+            (409, "/api/answers", {**good, "clip": later}, None, None),  # not this clip's turn
+            (413, "/api/answers", {**good, "pad": "x" * 70_000}, None, None),
+            (400, "/api/raters", {"name": ""}, None, None),
+            (400, "/api/raters", {"name": "   "}, None, None),
+            (400, "/api/raters", {"name": "x" * 65}, None, None),
+            (400, "/api/raters", {"name": "ann\x00"}, None, None),
+            (400, "/api/raters", {"name": 5}, None, None),
+            (400, "/api/raters", {"name": "eve", "admin": True}, None, None),
+        ]
+        for score in ("5", 5.0, 0, 6, -1, 3.5, True, None, [3], float("nan")):
+            posts.append((400, "/api/answers", {**good, "score": score}, None, None))
+        for want, path, body, raw, headers in posts:
+            status, got, _ = request(base, "POST", path, body, raw=raw, headers=headers)
+            assert status == want, (path, body if raw is None else raw[:40], status, got)
+            assert isinstance(got, dict) and got.get("detail"), got  # a reason, in JSON
+        big = json.dumps({**good, "pad": "x" * 100_000}).encode()
+        chunked = request(base, "POST", "/api/answers", raw=big, headers={"Transfer-Encoding": "chunked"}, chunked=True)
+        assert chunked[0] == 413, chunked[:2]  # no length said: still refused past 64 KiB
+        for method, path, want in [
+            ("GET", "/api/next", 400),
+            ("GET", "/api/next?rater=nobody", 404),
+            ("GET", "/api/answers", 405),
+            ("DELETE", "/api/answers", 405),
+            ("PUT", "/", 405),
+            ("GET", "/api/raters", 405),
+        ]:
+            assert request(base, method, path)[0] == want, (method, path)
+        assert snapshot(study_dir) == before  # no answer, no rater, no file written or changed
+        # and the rater goes on as if nothing happened
+        assert request(base, "POST", "/api/answers", good)[0] == 200
+    assert [r[3] for r in rows(study_dir)] == [t.candidate.clip for t in trials[:3]]
+
+
+def test_no_response_to_a_rater_names_a_method(study_base, tmp_path):
+    study_dir = fresh_copy(study_base, tmp_path / "study")
+    assert LEAKS.search((study_dir / "study.json").read_bytes())  # the key is on the server: the search works
+    seen: list[tuple[str, bytes, bytes]] = []  # (path, body, headers)
+
+    def get(base, method, path, body=None):
+        status, got, headers = request(base, method, path, body)
+        raw = got if isinstance(got, bytes) else json.dumps(got).encode()
+        seen.append((path, raw, json.dumps(headers).encode()))
+        return status, got
+
+    with serving(create_app(study_dir)) as base:
+        for path in ("/", "/static/study.js", "/static/study.css", "/static/player.js"):
+            assert get(base, "GET", path)[0] == 200
+        for name in ("ann", "bob"):
+            assert get(base, "POST", "/api/raters", {"name": name})[0] == 200
+            while True:
+                status, nxt = get(base, "GET", f"/api/next?rater={name}")
+                t = nxt["trial"]
+                if t is None:
+                    break
+                assert set(t) == {"position", "reference", "clip"}
+                for cid in (t["reference"], t["clip"]):
+                    assert get(base, "GET", f"/api/clips/{cid}")[0] == 200
+                assert get(base, "POST", "/api/answers", {"rater": name, "clip": t["clip"], "score": 2})[0] == 200
+                assert get(base, "POST", "/api/answers", {"rater": name, "clip": t["clip"], "score": 2})[0] == 409
+            assert get(base, "POST", "/api/raters", {"name": name})[1]["done"] == 3 * N_REFS
+        get(base, "GET", "/api/clips/0123456789abcdef")
+        get(base, "POST", "/api/answers", {"rater": "ann", "clip": "0123456789abcdef", "score": 2})
+    clip_ids = {c for _, b, _ in seen for c in re.findall(rb'"clip": "([0-9a-f]{16})"', b)}
+    assert len(clip_ids) == 3 * N_REFS  # every candidate was served
+    leaked = [(path, m.group(0)) for path, b, h in seen for m in [LEAKS.search(b + h)] if m]
+    assert not leaked, leaked
+    titles = {json.loads(b).get("title") for p, b, _ in seen if p.startswith("/api/clips/")}
+    assert titles == {"reference", "motion to rate", None}  # None: the unknown id's error

@@ -1,0 +1,140 @@
+"""The study's answers in SQLite (STUDY/answers.sqlite): the raters (their index decides their
+order) and one row per answer - rater, reference, method, clip, position, score, time.
+
+Safe with several raters at once and with a killed server: WAL journal, one connection per call,
+every write in a BEGIN IMMEDIATE transaction (writers queue on the busy timeout instead of failing
+on a stale snapshot), synchronous=FULL, and a call returns only after its COMMIT, so an answer the
+rater was told is stored is on disk.  UNIQUE (rater, clip) and a CHECK on the score hold even
+against a caller that skipped the checks here."""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import astuple, dataclass
+from pathlib import Path
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS raters (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    registered TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS answers (
+    id INTEGER PRIMARY KEY,
+    rater TEXT NOT NULL REFERENCES raters(name),
+    reference TEXT NOT NULL,
+    method TEXT NOT NULL,
+    clip TEXT NOT NULL,
+    position INTEGER NOT NULL,
+    score INTEGER NOT NULL CHECK (score BETWEEN 1 AND 5),
+    answered_at TEXT NOT NULL,
+    UNIQUE (rater, clip),
+    UNIQUE (rater, reference, method)
+);
+"""
+COLUMNS = "rater, reference, method, clip, position, score, answered_at"
+
+
+@dataclass(frozen=True)
+class Answer:
+    rater: str
+    reference: str  # the reference's seq_id
+    method: str
+    clip: str
+    position: int
+    score: int
+    answered_at: str  # ISO 8601, UTC
+
+
+class Refused(Exception):
+    """An answer that is not stored, with the HTTP status that says why."""
+
+    status = 409
+
+
+class Duplicate(Refused):
+    pass
+
+
+class OutOfTurn(Refused):
+    pass
+
+
+class Store:
+    def __init__(self, path: str | Path, timeout_s: float = 30.0):
+        self.path = Path(path)
+        self.timeout_s = timeout_s
+
+    def init(self) -> None:
+        """Create the tables (and switch the file to WAL, which it keeps)."""
+        with self._connect() as db:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.executescript(SCHEMA)
+
+    @contextmanager
+    def _connect(self) -> Iterator[sqlite3.Connection]:
+        db = sqlite3.connect(self.path, timeout=self.timeout_s, isolation_level=None)
+        try:
+            db.execute("PRAGMA synchronous=FULL")
+            db.execute("PRAGMA foreign_keys=ON")
+            yield db
+        finally:
+            db.close()
+
+    @contextmanager
+    def _write(self) -> Iterator[sqlite3.Connection]:
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                yield db
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+            db.execute("COMMIT")
+
+    def register(self, name: str, now: str) -> int:
+        """The rater's index (0, 1, ... in order of arrival), registering a new name."""
+        with self._write() as db:
+            db.execute("INSERT OR IGNORE INTO raters (name, registered) VALUES (?, ?)", (name, now))
+            return int(db.execute("SELECT id FROM raters WHERE name = ?", (name,)).fetchone()[0]) - 1
+
+    def rater_index(self, name: str) -> int | None:
+        with self._connect() as db:
+            row = db.execute("SELECT id FROM raters WHERE name = ?", (name,)).fetchone()
+        return None if row is None else int(row[0]) - 1
+
+    def answered(self, name: str) -> set[str]:
+        """The clips `name` has answered."""
+        with self._connect() as db:
+            return {r[0] for r in db.execute("SELECT clip FROM answers WHERE rater = ?", (name,))}
+
+    def add(self, answer: Answer, order: Sequence[str]) -> int:
+        """Store `answer` if its clip is the first of the rater's `order` not yet answered
+        (else Duplicate / OutOfTurn, nothing stored); committed on return.  -> answers now."""
+        with self._write() as db:
+            done = {r[0] for r in db.execute("SELECT clip FROM answers WHERE rater = ?", (answer.rater,))}
+            if answer.clip in done:
+                raise Duplicate("this clip is already answered: an answer cannot be changed")
+            expected = next((c for c in order if c not in done), None)
+            if answer.clip != expected:
+                raise OutOfTurn("this is not the clip to rate now: reload the page")
+            try:
+                db.execute(f"INSERT INTO answers ({COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?)", astuple(answer))
+            except sqlite3.IntegrityError:
+                raise Duplicate("this clip is already answered: an answer cannot be changed") from None
+            return len(done) + 1
+
+    def answers(self) -> list[Answer]:
+        """Every stored answer, in the order stored."""
+        if not self.path.is_file():
+            return []
+        with self._connect() as db:
+            return [Answer(*r) for r in db.execute(f"SELECT {COLUMNS} FROM answers ORDER BY id")]
+
+    def raters(self) -> list[str]:
+        if not self.path.is_file():
+            return []
+        with self._connect() as db:
+            return [r[0] for r in db.execute("SELECT name FROM raters ORDER BY id")]
