@@ -60,7 +60,9 @@ def serving(app):
     """`app` served by waitress on 127.0.0.1 at a free port: yields the base URL."""
     from waitress import create_server
 
-    server = create_server(app, host="127.0.0.1", port=0, threads=8)
+    # idle keep-alive connections (a browser still open) are dropped within ~2 s, so closing
+    # the server does not wait on them
+    server = create_server(app, host="127.0.0.1", port=0, threads=8, channel_timeout=2, cleanup_interval=1)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     try:

@@ -202,3 +202,17 @@ def test_the_review_of_another_format_draws_its_body_points(tmp_path, sample_cor
     assert "ntu body points" in src["title"] and src["fps"] == pytest.approx(30.0)
     assert len(err["mean"]) == clip["n_frames"] and err["all"]["median"] < 5
     assert r.json["source_info"]["mapping"] is None and len(src["bones"]) >= 14
+
+
+def test_downloads_are_the_files_the_exports_write(client, viewer_build, rows, tmp_path):
+    from animgan import cli
+
+    real = next(r for r in rows if r["kind"] == "real")
+    for kind, command in (("glb", "export-gltf"), ("bvh", "export-bvh")):
+        r = client.get(f"/api/clip/{real['seq_id']}/download.{kind}")
+        assert r.status_code == 200 and f"{real['seq_id']}.{kind}" in r.headers["Content-Disposition"]
+        exported = tmp_path / f"clip.{kind}"
+        assert cli.main([command, str(viewer_build), "--id", real["seq_id"], "-o", str(exported)]) == 0
+        assert r.data == exported.read_bytes(), kind
+    assert client.get(f"/api/clip/{real['seq_id']}/download.fbx").status_code == 404
+    assert client.get("/api/clip/not-a-clip/download.glb").status_code == 404

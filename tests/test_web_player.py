@@ -47,7 +47,7 @@ def test_payload_holds_every_joint_and_end_site_per_frame():
 
 
 def test_player_draws_a_skeleton_that_moves(tmp_path):
-    with chrome(tmp_path) as d, serving(app_with([walking_clip()])) as url:
+    with serving(app_with([walking_clip()])) as url, chrome(tmp_path) as d:
         d.get(url + "/")
         wait_for(d, "window.ready === true")
         d.execute_script("window.player.seek(0)")

@@ -393,6 +393,13 @@ export class Player {
         this.pause();
       }
     }
+    // Between frames nothing moves: a 5 fps clip is drawn 5 times a second, not at the display's
+    // rate (WebGL on the CPU, as in a headless browser, is slow).  The follow camera glides.
+    if (!this.followOn && this.clips.every((c, i) => this.frameOf(i, t) === this.frameOf(i))) {
+      this.time = t;
+      if (this.scrub) this.scrub.value = t;
+      return;
+    }
     this.seek(t);
   }
 

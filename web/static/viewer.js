@@ -264,7 +264,9 @@ function renderDetails(d) {
   const review = d.reviewable
     ? `<button type="button" id="review-button" class="${state.mode === "review" ? "active" : ""}">Review retargeting</button> <button type="button" id="clip-button" class="quiet">Clip only</button>`
     : `<span class="muted small">${esc(d.review_note)}</span>`;
-  $("details").innerHTML = `<div class="detail-actions">${review}</div><dl>${rows.map(([k, v]) => `<dt>${k}</dt><dd>${v}</dd>`).join("")}</dl>${lineage}`;
+  const id = encodeURIComponent(d.seq_id);
+  const files = `<span class="downloads"><a href="/api/clip/${id}/download.glb" download>glTF</a> · <a href="/api/clip/${id}/download.bvh" download>BVH</a></span>`;
+  $("details").innerHTML = `<div class="detail-actions">${review} ${files}</div><dl>${rows.map(([k, v]) => `<dt>${k}</dt><dd>${v}</dd>`).join("")}</dl>${lineage}`;
 }
 
 // ---------------------------------------------------------------------------------- charts

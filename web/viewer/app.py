@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from flask import Flask, abort, jsonify, render_template, request, send_file
+from flask import Flask, Response, abort, jsonify, render_template, request, send_file
 
 from animgan.web import server
 from animgan.web.viewer import motion, payloads, runs, sources
@@ -24,6 +24,7 @@ SEQ_ID = re.compile(r"[A-Za-z0-9_.:-]{1,128}")
 MAX_VALUE = 200  # characters of a filter value or a search
 MAX_VALUES = 64  # values of one filter
 MAX_TOGETHER = 8  # clips played together
+DOWNLOADS = {"glb": "model/gltf-binary", "bvh": "text/plain"}  # file kind -> its media type
 QUERY_KEYS = {*FILTERS, "q", "min_s", "max_s", "sort", "order", "page", "size"}
 
 
@@ -139,6 +140,18 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
     @app.get("/api/clip/<seq_id>/motion")
     def clip_motion(seq_id: str) -> Any:
         return jsonify(payloads.clip_payload(cat, clip_row(seq_id)))
+
+    @app.get("/api/clip/<seq_id>/download.<kind>")
+    def clip_download(seq_id: str, kind: str) -> Any:
+        """The file `animgan export-gltf` / `export-bvh` writes for this clip, to open in Blender
+        or an engine (or three.js's GLTFLoader)."""
+        if kind not in DOWNLOADS:
+            abort(404, f"no .{kind} download: {', '.join(DOWNLOADS)}")
+        row = clip_row(seq_id)
+        data = payloads.clip_file(cat, row, kind)
+        return Response(
+            data, mimetype=DOWNLOADS[kind], headers={"Content-Disposition": f'attachment; filename="{seq_id}.{kind}"'}
+        )
 
     @app.get("/api/motion")
     def together() -> Any:

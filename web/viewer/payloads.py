@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from animgan.ops import kinematics
+from animgan.formats import bvh as bvh_format
+from animgan.formats import gltf as gltf_format
+from animgan.ops import canonical_bvh, canonical_gltf, kinematics
 from animgan.web import clips
 from animgan.web.viewer import motion, review, sources
 from animgan.web.viewer.dataset import Build
@@ -80,6 +82,16 @@ def clip_payload(cat: Catalogue, row: dict) -> dict:
     assert where is not None  # row came from the catalogue
     rot, root = motion.motion(*where)
     return clips.payload(rot, root, row["fps"], title(row), seq_id=row["seq_id"])
+
+
+def clip_file(cat: Catalogue, row: dict, kind: str) -> bytes:
+    """One clip as the bytes of a .glb or .bvh file (the exports' own writers)."""
+    where = cat.location(row["seq_id"])
+    assert where is not None  # row came from the catalogue
+    rot, root = motion.motion(*where)
+    if kind == "glb":
+        return gltf_format.to_bytes(canonical_gltf.clip_to_gltf(rot, root, fps=row["fps"], name=row["seq_id"]))
+    return bvh_format.format_bvh(canonical_bvh.clip_to_bvh(rot, root, fps=row["fps"])).encode()
 
 
 def review_payload(build: Build, cat: Catalogue, cache: sources.TakeCache, row: dict) -> dict:
