@@ -16,6 +16,7 @@ names no file is raised again naming the target, so "No space left on device" sa
 for every reader while the system runs, but after a power cut the file may be empty or short.
 Only for a cache whose every read checks the content (a build's parts, pipeline.parts).
 
+`fsync_dir` makes a rename in a folder durable (for a writer that renames a whole folder);
 `sha256_file` hashes a file in 1 MB blocks; `file_version` names one version of a file for a
 cache key.  Standard library only."""
 
@@ -44,7 +45,7 @@ def tmp_name(path: str | os.PathLike) -> Path:
     return path.with_name(f".{name}.{os.getpid()}.tmp")
 
 
-def _fsync_dir(folder: Path) -> None:
+def fsync_dir(folder: Path) -> None:
     """Make a rename in `folder` durable; a platform or file system that cannot open or fsync a
     folder (Windows, some network mounts) is left to its own guarantees."""
     try:
@@ -87,7 +88,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     except BaseException as e:
         _fail(tmp, path, e)
         raise
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
 
 
 @contextlib.contextmanager
@@ -113,7 +114,7 @@ def atomic_open(
         _fail(tmp, path, e)
         raise
     if sync:
-        _fsync_dir(path.parent)
+        fsync_dir(path.parent)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, sync: bool = True) -> None:

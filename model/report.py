@@ -170,7 +170,7 @@ def plot_clips(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from animgan.model.generate import BONES
+    from animgan.model.preview import BONES
 
     names = list(samples)
     a = np.radians(view_deg)

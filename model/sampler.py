@@ -33,12 +33,15 @@ class Sampler:
             if self.embedder is not None
             else np.zeros((t, 20), np.float32)
         )
-        label = getattr(ref.provenance, self.cfg.label_field)
-        if label not in self.vocab:  # never another label's class
-            raise ValueError(
-                f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
-                "which this run was not trained on"
-            )
-        rot = sample_rotations(self.g, codes, self.vocab.index(label), n, settled(self.cfg.noise, "noise"), seed)
+        index = 0  # STC-GAN's generator reads no label (networks.Conditioner)
+        if self.cfg.model == "cgan":
+            label = getattr(ref.provenance, self.cfg.label_field)
+            if label not in self.vocab:  # never another label's class
+                raise ValueError(
+                    f"{self.run}: reference {ref.seq_id} has {self.cfg.label_field} {label!r}, "
+                    "which this run was not trained on"
+                )
+            index = self.vocab.index(label)
+        rot = sample_rotations(self.g, codes, index, n, settled(self.cfg.noise, "noise"), seed)
         root = root_track(self.cfg.model, ref, t)
         return [finish_clip(rot[i], root, self.foot_cleanup, fps=self.fps) for i in range(n)]

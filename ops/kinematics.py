@@ -7,6 +7,12 @@ import numpy as np
 from animgan.core import skeleton as sk
 from animgan.ops import quaternion as quat
 
+# (point, parent point) of the figure a drawing shows: the 21 joints' bones, then one bone to
+# each End Site (points 21.., in forward_kinematics(with_end_sites=True)'s order)
+FIGURE_BONES: list[tuple[int, int]] = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0] + [
+    (sk.N_JOINTS + k, j) for k, j in enumerate(sk.END_SITES)
+]
+
 
 def global_rotations(rotations: np.ndarray) -> np.ndarray:
     """(T, 21, 4) local quaternions -> (T, 21, 3, 3) world rotation matrices."""

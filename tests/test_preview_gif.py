@@ -1,4 +1,4 @@
-"""The preview GIF of `animgan generate` (model.generate.write_preview): one frame per clip frame at
+"""The preview GIF of `animgan generate` (model.preview.write_preview): one frame per clip frame at
 the clip's rate, a front and a side view per clip, and every figure framed - measured from the
 GIF's pixels: the drawn figure fills a good part of its panel and stays inside it in every frame,
 also for a clip that walks many metres (a fixed window over the whole path fails this).
@@ -84,7 +84,7 @@ def clips(sample_corpus):
 def test_preview_frames_every_figure(clips, tmp_path):
     from PIL import Image
 
-    from animgan.model.generate import write_preview
+    from animgan.model.preview import write_preview
 
     ref, generated = clips
     travel = np.linalg.norm(np.ptp(ref.root_position[:, [0, 2]], axis=0))
@@ -106,7 +106,7 @@ def test_preview_frames_every_figure(clips, tmp_path):
 def test_preview_of_a_clip_without_reference_and_a_short_one(clips, tmp_path):
     from PIL import Image
 
-    from animgan.model.generate import write_preview
+    from animgan.model.preview import write_preview
 
     ref, (run, wave) = clips
     path = write_preview(tmp_path / "p.gif", None, [run, _cut(wave, 5, "short")], fps=10.0)

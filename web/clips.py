@@ -5,13 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from animgan.core import skeleton as sk
 from animgan.ops import kinematics
 
-# (point, parent point): the 21 joints' bones, then one bone to each end site (points 21..)
-CANONICAL_BONES: list[tuple[int, int]] = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0] + [
-    (sk.N_JOINTS + k, j) for k, j in enumerate(sk.END_SITES)
-]
+CANONICAL_BONES = kinematics.FIGURE_BONES
 
 
 def payload_from_positions(

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from animgan.core.files import atomic_write_json, atomic_write_text, sha256_file
+from animgan.core.files import atomic_write_json, atomic_write_text, fsync_dir, sha256_file
 from animgan.model import evaluate as ev
 from animgan.model.checkpoint import LAST
 from animgan.model.sampler import Sampler
@@ -127,19 +127,6 @@ def create_study(
     return study
 
 
-def _fsync_folder(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # a file system that cannot sync a folder keeps its own guarantees
-    finally:
-        os.close(fd)
-
-
 def freeze(out: Path, doc: dict, files: dict[str, str]) -> None:
     """Write study.json and clips/<id>.json into a temporary folder beside `out`, then rename it
     to `out`: a study folder is complete or absent, and an existing one is left alone."""
@@ -150,11 +137,11 @@ def freeze(out: Path, doc: dict, files: dict[str, str]) -> None:
         for cid, text in files.items():
             atomic_write_text(tmp / design.CLIPS_DIR / f"{cid}.json", text)
         atomic_write_json(tmp / design.STUDY_FILE, doc)
-        _fsync_folder(tmp / design.CLIPS_DIR)
+        fsync_dir(tmp / design.CLIPS_DIR)
         if out.exists() or out.is_symlink():  # made while we generated: keep it, drop ours
             raise StudyExists(f"{out} exists: a study is never overwritten (name a new folder)")
         os.rename(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    _fsync_folder(out.parent)
+    fsync_dir(out.parent)

@@ -12,32 +12,19 @@ from animgan.ops import canonical_bvh, canonical_gltf, kinematics
 from animgan.web import clips
 from animgan.web.viewer import motion, review, sources
 from animgan.web.viewer.dataset import Build
-from animgan.web.viewer.table import Catalogue
+from animgan.web.viewer.table import ROW_FIELDS, Catalogue
 
 CANONICAL_STYLE = {"colour": "#2563eb"}
 SOURCE_STYLE = {"colour": "#ea580c", "opacity": 0.7, "radius": 0.011}
+# a clip's details: the table's row fields and where in its take it lies
 DETAIL_FIELDS = (
-    "seq_id",
-    "source",
-    "dataset",
-    "source_path",
-    "label",
-    "style",
-    "subject",
-    "split",
-    "kind",
-    "operator",
-    "derived_from",
-    "n_frames",
-    "fps",
-    "duration",
+    *ROW_FIELDS,
     "source_fps",
     "start_time",
     "clip_index",
     "n_clips_in_take",
     "track",
     "group_id",
-    "text",
     "tags",
 )
 

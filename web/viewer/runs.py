@@ -18,9 +18,7 @@ import numpy as np
 from animgan.core.motion import Clip
 
 if TYPE_CHECKING:
-    from animgan.model.config import TrainConfig
-    from animgan.model.networks import Generator
-    from animgan.pipeline.embedding import Embedder
+    from animgan.model.sampler import Sampler
 
 # model.checkpoint's file names (importing it imports torch: the page lists runs without it)
 LAST, METRICS, VAL_METRICS, CURVES = "last.pt", "metrics.csv", "val.csv", "loss_curves.png"
@@ -148,71 +146,38 @@ def curves(run: Run, max_points: int = MAX_POINTS) -> dict:
     return out
 
 
-@dataclass
-class _Loaded:
-    generator: Generator
-    checkpoint: dict
-    config: TrainConfig
-    embedder: Embedder | None
-
-
 class Generations:
     """Clips generated from a run for a reference, by (run, reference, n, seed), the last few kept."""
 
     def __init__(self, size: int = 32):
         self.size = size
         self.cache: OrderedDict[tuple, list[tuple[np.ndarray, np.ndarray]]] = OrderedDict()
-        self.models: dict[Path, _Loaded] = {}
+        self.samplers: dict[Path, Sampler] = {}
         self.lock = threading.Lock()  # one generation at a time: torch on a small CPU
-
-    def _model(self, run: Run) -> _Loaded:
-        if run.path not in self.models:
-            from animgan.model import generate as gen
-            from animgan.model.checkpoint import run_embedder
-            from animgan.model.config import TrainConfig
-
-            g, ck, _ = gen.load_generator(run.path)
-            cfg = TrainConfig.from_dict(ck["config"])
-            self.models[run.path] = _Loaded(g, ck, cfg, run_embedder(run.path, cfg))
-        return self.models[run.path]
 
     def generate(self, run: Run, ref: Clip, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
         """n clips (rotations (T, 21, 4), root (T, 3)) for `ref`, as `animgan generate` makes them
-        (normalised, feet planted), without writing files."""
+        (normalised, feet planted; the evaluation's sampler), without writing files."""
         key = (run.path, ref.seq_id, int(n), int(seed))
         with self.lock:
             if key in self.cache:
                 self.cache.move_to_end(key)
                 return self.cache[key]
             from animgan.model import generate as gen
-            from animgan.model.config import settled
+            from animgan.model.sampler import Sampler
 
             try:
-                m = self._model(run)
+                if run.path not in self.samplers:
+                    self.samplers[run.path] = Sampler(run.path)
+                sampler = self.samplers[run.path]
             except (gen.GenerationError, FileNotFoundError) as e:  # a damaged checkpoint, no embedding
                 raise GenerationRefused(str(e)) from None
-            cfg, ck = m.config, m.checkpoint
-            fps = gen.run_fps(ck)
-            if abs(fps - float(ref.fps)) > 1e-9:
-                raise GenerationRefused(f"{run.name} was trained at {fps:g} fps; this clip is {ref.fps:g} fps")
-            vocab = list(ck["vocab"])
-            label = None
-            if cfg.model == "cgan":
-                label = getattr(ref.provenance, cfg.label_field)
-                if label not in vocab:
-                    raise GenerationRefused(
-                        f"the C-GAN {run.name} was not trained on {cfg.label_field} {label!r}: {', '.join(vocab)}"
-                    )
-            frames = ref.n_frames
-            codes = (
-                m.embedder(ref.rotations).astype(np.float32)
-                if m.embedder is not None
-                else np.zeros((frames, 20), np.float32)
-            )
-            lab = vocab.index(label) if label in vocab else 0
-            rot = gen.sample_rotations(m.generator, codes, lab, n, settled(cfg.noise, "noise"), seed)
-            root = gen.root_track(cfg.model, ref, frames)
-            out = [gen.finish_clip(rot[i], root, True, None, fps) for i in range(n)]
+            if abs(sampler.fps - float(ref.fps)) > 1e-9:
+                raise GenerationRefused(f"{run.name} was trained at {sampler.fps:g} fps; this clip is {ref.fps:g} fps")
+            try:
+                out = sampler.sample(ref, n, seed)
+            except ValueError as e:  # a label the run was not trained on
+                raise GenerationRefused(str(e)) from None
             self.cache[key] = out
             while len(self.cache) > self.size:
                 self.cache.popitem(last=False)
