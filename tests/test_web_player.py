@@ -63,3 +63,18 @@ def test_player_draws_a_skeleton_that_moves(tmp_path):
             "frame 20 / 20"
         )
         assert "three.js authors" in d.execute_script("return fetch('/vendor/three/LICENSE').then(r => r.text())")
+
+
+def test_an_installed_package_carries_the_three_files_it_serves():
+    """pyproject's package data lists every file of three.js the pages serve (a wheel built after
+    `npm ci` then holds them), and nothing of three.js beyond those."""
+    from pathlib import Path
+
+    import tomllib
+
+    from animgan.web import assets
+
+    repo = Path(__file__).resolve().parents[1]
+    data = tomllib.loads((repo / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["animgan.web"]
+    shipped = {d.removeprefix("node_modules/three/") for d in data if d.startswith("node_modules/")}
+    assert shipped == set(assets.THREE_FILES.values())
