@@ -12,21 +12,12 @@ from animgan.ops import canonical_bvh, canonical_gltf, kinematics
 from animgan.web import clips
 from animgan.web.viewer import motion, review, sources
 from animgan.web.viewer.dataset import Build
-from animgan.web.viewer.table import ROW_FIELDS, Catalogue
+from animgan.web.viewer.table import COLUMNS, Catalogue
 
 CANONICAL_STYLE = {"colour": "#2563eb"}
 SOURCE_STYLE = {"colour": "#ea580c", "opacity": 0.7, "radius": 0.011}
-# a clip's details: the table's row fields and where in its take it lies
-DETAIL_FIELDS = (
-    *ROW_FIELDS,
-    "source_fps",
-    "start_time",
-    "clip_index",
-    "n_clips_in_take",
-    "track",
-    "group_id",
-    "tags",
-)
+# a clip's details: every column of the table but the hash, and the duration
+DETAIL_FIELDS = (*(c for c in COLUMNS if c != "source_sha256"), "duration")
 
 
 def finite(x: np.ndarray, digits: int = 3) -> list:
