@@ -24,6 +24,7 @@ dataset: venv
 	$(BIN)/animgan build data/sample -o data/unified
 	$(BIN)/animgan validate data/unified --fk
 	$(BIN)/animgan info data/unified
+	@echo "look at it in the browser: $(BIN)/animgan view data/unified --open"
 
 test: venv
 	$(BIN)/python -m pytest -q
