@@ -10,6 +10,7 @@ from pathlib import Path
 from tokenize import TokenError
 from typing import IO, Any, Callable, Iterator
 
+from animgan.core.files import sha256_file
 from animgan.core.motion import Take
 
 MAX_FILE_BYTES = 2 * 1024**3  # refuse anything larger before reading it
@@ -53,6 +54,12 @@ class Adapter:
     # Peak memory one input may take above the worker's own (bytes, from the file size); the
     # local build enforces it, so a hostile file fails by itself.  Default: memory_bound.
     memory: Callable[[int], int] | None = None
+
+
+def content_hash(adapter: Adapter | None, path: Path) -> str:
+    """The content hash that names an input's take: the adapter's fingerprint, else the file's
+    SHA-256 (the build keys its rows by it; the viewer checks a source against it)."""
+    return adapter.fingerprint(path) if adapter is not None and adapter.fingerprint else sha256_file(path)
 
 
 def honoured_options(adapter: Adapter) -> set[str]:

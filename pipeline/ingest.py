@@ -27,6 +27,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from animgan.adapters import base as adapter_base
 from animgan.adapters.base import Adapter, AdapterError, adapter_for, companions_of, is_file, printable, why_unread
 from animgan.core.files import file_version, sha256_file
 from animgan.core.motion import Clip
@@ -167,7 +168,7 @@ def identify(path: Path, adapter: Adapter | None, portable: str = "") -> tuple[s
     file's SHA-256) names the take in its rows and finds byte-identical inputs; the identity adds
     what else decides its clips - the path as given (folders name data sets), the path rows carry
     (`portable`) and the companion files beside it, present or not - and names the cached part."""
-    content = adapter.fingerprint(path) if adapter is not None and adapter.fingerprint else sha256_file(path)
+    content = adapter_base.content_hash(adapter, path)
     companions = [[c.name, sha256_file(c) if is_file(c) else None] for c in companions_of(adapter, path)]
     blob = json.dumps([printable(str(path)), portable, content, companions])
     return content, hashlib.sha256(blob.encode()).hexdigest()[:32]

@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from animgan.adapters.base import AdapterError, adapters, is_file
+from animgan.adapters.base import AdapterError, adapters, content_hash, is_file
 from animgan.core import skeleton as sk
-from animgan.core.files import sha256_file
 from animgan.ops import retarget
 from animgan.pipeline.ingest import Settings
 from animgan.web.viewer.dataset import Build
@@ -83,7 +82,7 @@ def find_source(build: Build, row: dict) -> tuple[Path, str]:
             problems.append(f"{rec.path} is gone")
             continue
         try:  # the content hash the build named the take by (ingest.identify's rule)
-            content = adapter.fingerprint(p) if adapter.fingerprint else sha256_file(p)
+            content = content_hash(adapter, p)
         except OSError as e:
             problems.append(f"{rec.path} cannot be read ({e.strerror or e})")
             continue
