@@ -44,11 +44,11 @@ def euler_matrices(order: str, degrees: np.ndarray) -> np.ndarray:
     return out
 
 
-def _translation_replaces_offset(pos: np.ndarray, offset: np.ndarray) -> bool:
+def _translation_replaces_offset(median: np.ndarray, offset: np.ndarray) -> bool:
     """Translation channels replace the OFFSET (Blender's and bvhio's reading, and what the
     Bandai-Namco and Blender all-channel exports mean), unless they look like small deltas
-    added to a substantial offset."""
-    med = np.linalg.norm(np.median(pos, axis=0))
+    added to a substantial offset (`median`: the channels' per-axis median over the take)."""
+    med = np.linalg.norm(median)
     off = np.linalg.norm(offset)
     return not (off > 0 and med < 0.1 * off)
 
@@ -61,18 +61,20 @@ def local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
 
 def _replaced_offsets(bvh: Bvh, needed: np.ndarray | None = None) -> dict[int, bool]:
     """Node -> whether its translation channels replace its OFFSET, decided over all frames
-    (so a take computed in frame chunks decides as one computed whole)."""
-    F = bvh.n_frames
-    out = {}
+    (so a take computed in frame chunks decides as one computed whole).  One median over every
+    such node's columns: a call per node cost 1.5 of a build's 26 s on the Bandai corpora,
+    where each of 22 joints carries translations (measured); the medians are the same."""
+    nodes, cols = [], []
     for i, (chs, sl) in enumerate(zip(bvh.channels, bvh.channel_slices())):
-        pcols = [(k, POSITION_CHANNELS[c]) for k, c in enumerate(chs) if c in POSITION_CHANNELS]
+        pcols = {POSITION_CHANNELS[c]: sl.start + k for k, c in enumerate(chs) if c in POSITION_CHANNELS}
         if len(pcols) != 3 or (needed is not None and not needed[i]):
             continue
-        pos = np.zeros((F, 3))
-        for k, axis in pcols:
-            pos[:, axis] = bvh.motion[:, sl.start + k]
-        out[i] = _translation_replaces_offset(pos, bvh.offsets[i])
-    return out
+        nodes.append(i)
+        cols += [pcols[0], pcols[1], pcols[2]]
+    if not nodes:
+        return {}
+    med = np.median(bvh.motion[:, cols], axis=0).reshape(-1, 3)
+    return {i: _translation_replaces_offset(m, bvh.offsets[i]) for i, m in zip(nodes, med)}
 
 
 def _local_node_major(

@@ -7,6 +7,7 @@ One row per clip.  `rotations` is a list of frames, each 84 float32 (21 joints x
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 
@@ -57,9 +58,11 @@ FIELDS: list[tuple[str, pa.DataType, bool, str]] = [
 ]
 
 
+@functools.lru_cache(maxsize=16)
 def schema_for(fps: float = DEFAULT_FPS) -> pa.Schema:
     """The shard schema of a data set built at `fps`: "skeleton" holds the joint names (readers
-    since 1.0), "animgan_skeleton" everything FK needs and the frame rate."""
+    since 1.0), "animgan_skeleton" everything FK needs and the frame rate.  Cached: a build
+    asks once per input (0.4 ms a time) and a pa.Schema is immutable."""
     return pa.schema(
         [pa.field(n, t, nullable=nullable, metadata={"doc": doc}) for n, t, nullable, doc in FIELDS],
         metadata={

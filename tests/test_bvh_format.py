@@ -195,6 +195,60 @@ def test_errors_are_precise(edit, reason, tmp_path):
     assert str(f) in str(e.value) and reason.lower() in str(e.value).lower()
 
 
+def _numpy_values(chunk: str) -> np.ndarray:
+    """The reference reading: numpy's loadtxt, or fromstring for ragged lines (the old path)."""
+    try:
+        return np.loadtxt(chunk.splitlines(), dtype=np.float64, comments=None, ndmin=2).ravel()
+    except ValueError:
+        return np.fromstring(chunk, sep=" ")
+
+
+def test_motion_numbers_read_by_arrow_are_numpys_to_the_bit():
+    """The motion block goes through Arrow's split and cast; every double must be the one numpy
+    reads, in every way BVH writers print numbers (bits compared: -0.0 and subnormals too)."""
+    rng = np.random.default_rng(7)
+    v = np.concatenate(
+        [rng.normal(0, 90, 3000), rng.normal(0, 1e-6, 500), 10.0 ** rng.uniform(-320, 300, 500), [0.0, -0.0, 5e-324]]
+    )
+    v *= np.where(rng.random(len(v)) < 0.5, -1, 1)
+    formats = [repr, "{:.6f}".format, "{:.9g}".format, "{:e}".format, "{:.17g}".format, "{:+.3E}".format]
+    tokens = [formats[i % len(formats)](x) for i, x in enumerate(v.tolist())]
+    tokens[:6] = ["1.", ".5", "+7", "-0", "00012", "1E5"]
+    width = 8
+    lines = [" ".join(tokens[i : i + width]) for i in range(0, len(tokens) - len(tokens) % width, width)]
+    for sep in (" ", "\t", "  "):
+        chunk = "\r\n".join(ln.replace(" ", sep) for ln in lines) + " \n"
+        got, want = bvh_format._chunk_values(chunk), _numpy_values(chunk)
+        assert bvh_format._arrow_values(chunk.strip()) is not None  # the fast path read it
+        assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64))
+
+
+@pytest.mark.parametrize("text", ["1 2 x 4", "1 2 3,5", "1 2\u00a03 4", "1 0x10 2"])
+def test_what_arrow_refuses_numpy_decides(text):
+    """A token Arrow cannot read sends the chunk to numpy, whose error (or reading) stands."""
+    assert bvh_format._arrow_values(text) is None
+    try:
+        want = _numpy_values(text)
+    except ValueError:
+        with pytest.raises(bvh_format.BvhFormatError, match="non-numeric"):
+            bvh_format._chunk_values(text)
+    else:
+        assert np.array_equal(bvh_format._chunk_values(text), want)
+
+
+def test_shared_bvh_motion_is_the_same_on_both_paths(shared_data):
+    """Real files (Bandai-Namco, Xia, CMU-style exports): the Arrow reading equals numpy's."""
+    files = sorted((shared_data / "bvh").glob("*.bvh"))
+    assert files
+    for f in files:
+        text = f.read_text(encoding="utf-8", errors="replace")
+        start = bvh_format._parse_motion_header(text, text.upper().index("MOTION") + 6)[2]
+        block = text[start:]
+        want = _numpy_values(block)
+        got = bvh_format._chunk_values(block)
+        assert np.array_equal(got.view(np.int64), want.view(np.int64)), f.name
+
+
 def test_empty_and_binary_files(tmp_path):
     for name, data in (("empty.bvh", b""), ("bin.bvh", bytes(range(256)) * 10)):
         f = tmp_path / name
