@@ -35,7 +35,7 @@ from animgan.pipeline.ingest import (
     resolve_dependencies,
 )
 from animgan.pipeline.inputs import list_inputs
-from animgan.pipeline.local_pool import BuildInterrupted, run_inputs
+from animgan.pipeline.local_pool import BuildInterrupted, kept_workers, run_inputs
 from animgan.pipeline.parts import PART_SUFFIX, PARTS
 from animgan.pipeline.row_plan import RowPlan, link_duplicates, mark_duplicates, part_table, plan_rows
 from animgan.pipeline.shardio import ShardWriter, remove_unlisted
@@ -167,25 +167,29 @@ def _build_locked(
     # inputs whose parts are cached and intact need no worker: a no-op rebuild starts no pool
     known = cached_results(files, settings, out / PARTS)
     todo = [f for f, r in zip(files, known) if r is None]
-    try:
-        if executor == "ray":
-            from animgan.pipeline.executors import run_inputs_ray
+    # the local pool, once started for the inputs, also runs the near-duplicate check's pieces
+    with kept_workers(workers if executor == "local" else 0) as pool:
+        try:
+            if executor == "ray":
+                from animgan.pipeline.executors import run_inputs_ray
 
-            read = run_inputs_ray(todo, settings, out / PARTS, address=address, progress=progress)
-        elif executor == "local":
-            read = run_inputs(todo, settings, out / PARTS, workers, progress, timeout_s, max_memory_mb=max_memory_mb)
-        else:
-            raise ValueError(f"unknown executor {executor!r} (local or ray)")
-    except BuildInterrupted as e:
-        raise BuildInterrupted(e.done + len(files) - len(todo), len(files)) from None
-    except KeyboardInterrupt:  # Ray's: its tasks are gone with it; finished parts are kept
-        raise BuildInterrupted(len(files) - len(todo), len(files)) from None
-    t_read = time.time()
-    fresh = iter(read)
-    results = refused + [r if r is not None else next(fresh) for r in known]
-    ignored, companions = _split_companions(ignored, results)
-    mark_duplicates(results)
-    plan = plan_rows(out, results, split_by, keep_duplicates)
+                read = run_inputs_ray(todo, settings, out / PARTS, address=address, progress=progress)
+            elif executor == "local":
+                read = run_inputs(
+                    todo, settings, out / PARTS, workers, progress, timeout_s, max_memory_mb=max_memory_mb, keep=pool
+                )
+            else:
+                raise ValueError(f"unknown executor {executor!r} (local or ray)")
+        except BuildInterrupted as e:
+            raise BuildInterrupted(e.done + len(files) - len(todo), len(files)) from None
+        except KeyboardInterrupt:  # Ray's: its tasks are gone with it; finished parts are kept
+            raise BuildInterrupted(len(files) - len(todo), len(files)) from None
+        t_read = time.time()
+        fresh = iter(read)
+        results = refused + [r if r is not None else next(fresh) for r in known]
+        ignored, companions = _split_companions(ignored, results)
+        mark_duplicates(results)
+        plan = plan_rows(out, results, split_by, keep_duplicates, pool if pool.running else None)
     for r in results:
         r.plan = None  # planned: not held through assembly
     t_plan = time.time()

@@ -300,9 +300,25 @@ def _candidates(prints: list[Print]) -> np.ndarray:
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 
-def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[dict]:
-    """Verified near-duplicate pairs {"a", "b", "pose_m", "root_m", "offset"} (a < b in row order),
-    from the fingerprints and `load(row) -> (joint_positions, root)` for the frame-by-frame check."""
+Job = tuple[int, int, float]  # (row a, row b, pose tolerance): a candidate pair to verify, a < b
+Found = tuple[int, int, float, float, float]  # (row a, row b, pose_m, root_m, offset) of a pair that passed
+
+
+def jobs(prints: list[Print]) -> list[Job]:
+    """The candidate pairs to verify, in a fixed order (by row a, then b), with their tolerance."""
+    out = []
+    for i, j in _candidates(prints):
+        a, b = prints[i], prints[j]
+        if a.row > b.row:
+            a, b = b, a
+        out.append((a.row, b.row, POSE_TOL_M if a.collection == b.collection else CROSS_POSE_TOL_M))
+    return out
+
+
+def verify(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[Found]:
+    """The pairs of `todo` that pass the frame-by-frame check, in `todo`'s order; `load(row) ->
+    (joint_positions, root)`.  Each pair's answer depends on its two clips alone, so any split
+    of the jobs (pipeline.row_plan runs pieces in the build's workers) finds the same pairs."""
     clips, sets = _Lru(CLIP_CACHE_BYTES), _Lru(VERSION_CACHE_BYTES)
 
     def clip(row: int) -> _Clip:
@@ -312,23 +328,33 @@ def find(prints: list[Print], load: Callable[[int], tuple[np.ndarray, np.ndarray
         return sets.get((na, nb, offsets), lambda: _versions(na, nb, offsets))
 
     found = []
-    for i, j in _candidates(prints):
-        a, b = prints[i], prints[j]
-        if a.row > b.row:
-            a, b = b, a
-        tol = POSE_TOL_M if a.collection == b.collection else CROSS_POSE_TOL_M
-        pose, root, offset = _verify(clip(a.row), clip(b.row), tol, prune=True, versions=versions)
+    for a, b, tol in todo:
+        pose, root, offset = _verify(clip(a), clip(b), tol, prune=True, versions=versions)
         if pose < tol and root < ROOT_TOL_M:
             found.append((a, b, pose, root, offset))
+    return found
+
+
+def find(
+    prints: list[Print],
+    load: Callable[[int], tuple[np.ndarray, np.ndarray]],
+    run: Callable[[list[Job]], list[Found]] | None = None,
+) -> list[dict]:
+    """Verified near-duplicate pairs {"a", "b", "pose_m", "root_m", "offset"} (a < b in row order),
+    from the fingerprints and `load(row) -> (joint_positions, root)` for the frame-by-frame check
+    (`run(jobs)`: verify() elsewhere, the same pairs in the same order; None: here)."""
+    todo = jobs(prints)
+    found = verify(todo, load) if run is None else run(todo)
     # a clip pairs with its closest clip of each other input (ties kept)
+    source = {p.row: p.source for p in prints}
     closest: dict[tuple[int, str], float] = {}
     for a, b, pose, _, _ in found:
-        for k in ((a.row, b.source), (b.row, a.source)):
+        for k in ((a, source[b]), (b, source[a])):
             closest[k] = min(closest.get(k, math.inf), pose)
     pairs = [
-        {"a": a.row, "b": b.row, "pose_m": round(pose, 4), "root_m": round(root, 4), "offset": offset}
+        {"a": a, "b": b, "pose_m": round(pose, 4), "root_m": round(root, 4), "offset": offset}
         for a, b, pose, root, offset in found
-        if pose <= closest[(a.row, b.source)] + TIE_M and pose <= closest[(b.row, a.source)] + TIE_M
+        if pose <= closest[(a, source[b])] + TIE_M and pose <= closest[(b, source[a])] + TIE_M
     ]
     return sorted(pairs, key=lambda d: (d["a"], d["b"]))
 

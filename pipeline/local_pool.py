@@ -8,11 +8,12 @@ in order (BuildInterrupted): queued inputs are cancelled, the parts already writ
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import queue
 import signal
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, wait
 from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
@@ -167,11 +168,13 @@ def run_inputs(
     timeout_s: float | None = None,
     work: Callable[[str, Settings, str], InputResult] = process_input,
     max_memory_mb: float | None = None,
+    keep: Workers | None = None,
 ) -> list[InputResult]:
     """Every input through `work` (process_input), in worker processes (`workers` = 0: in this
     process, for debugging: no time limit, memory bound or crash isolation).  Results in input
     order.  Ctrl-C cancels what has not started, gives running inputs INTERRUPT_GRACE_S to finish
-    (a second Ctrl-C: none), then raises BuildInterrupted."""
+    (a second Ctrl-C: none), then raises BuildInterrupted.  With `keep`, the pool is started in
+    it and left running for the build's later work (keep.close() ends it)."""
     args = [str(f) for f in files]
     if not args:
         return []
@@ -183,15 +186,10 @@ def run_inputs(
         except KeyboardInterrupt:
             raise BuildInterrupted(len(done), len(args)) from None
         return done
-    # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch) can
-    # leave a child holding a dead thread's lock; the workers then die (seen with Ray).
-    ctx = multiprocessing.get_context(
-        "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    )
     results: list[InputResult | None] = [None] * len(args)
     bar = _progress(None, len(args), "ingest", progress) if progress else None
     n_workers = min(workers, len(args))
-    pool = ProcessPool(max_workers=n_workers, context=ctx, initializer=_worker_init, initargs=(dict(os.environ),))
+    pool = (keep or Workers(n_workers)).start(n_workers)
     # the futures in flight, and those done (each pushed once by its callback, in a pool thread):
     # a completion costs O(1), not a wait over every pending future
     pending: dict[Future, tuple[int, int]] = {}
@@ -243,12 +241,79 @@ def run_inputs(
     finally:
         if bar is not None:
             bar.close()
-        if finished:
+        if not finished:
+            if keep is not None:
+                keep.stop()
+            else:
+                pool.stop()
+                pool.join()
+        elif keep is None:
             pool.close()  # no work left: let every worker exit (stopping one still starting up
-        else:  # makes it print a traceback: its semaphores are already gone)
-            pool.stop()
-        pool.join()
+            pool.join()  # makes it print a traceback: its semaphores are already gone)
     return results  # type: ignore[return-value]
+
+
+class Workers:
+    """The build's worker processes, started by the first run_inputs that needs them and kept
+    for the whole-build work that splits into independent pieces (the near-duplicate check:
+    pipeline.row_plan), so that work runs on every worker instead of in this process alone.
+    A piece whose worker fails is done again here: pieces are pure, so the answer is the same."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.pool: ProcessPool | None = None
+
+    def start(self, n: int) -> ProcessPool:
+        if self.pool is None:
+            # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch)
+            # can leave a child holding a dead thread's lock; the workers then die (seen with Ray).
+            ctx = multiprocessing.get_context(
+                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+            )
+            self.size = n
+            self.pool = ProcessPool(max_workers=n, context=ctx, initializer=_worker_init, initargs=(dict(os.environ),))
+        return self.pool
+
+    @property
+    def running(self) -> bool:
+        return self.pool is not None and self.pool.active
+
+    def map(self, fn: Callable, tasks: list[tuple]) -> list:
+        """[fn(*t) for t in tasks], the tasks spread over the workers."""
+        assert self.pool is not None
+        futures = [self.pool.schedule(fn, args=t) for t in tasks]
+        out = []
+        for fut, t in zip(futures, tasks):
+            try:
+                out.append(fut.result())
+            except Exception:  # a dead worker, or an error: here it is retried, or raised as it is
+                out.append(fn(*t))
+        return out
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+            self.pool = None
+
+    def stop(self) -> None:
+        if self.pool is not None:
+            self.pool.stop()
+            self.pool.join()
+            self.pool = None
+
+
+@contextlib.contextmanager
+def kept_workers(size: int) -> Iterator[Workers]:
+    """Workers for a build (none start until run_inputs needs them; size 0: never): closed when
+    the block ends, stopped at once if it raises (Ctrl-C)."""
+    w = Workers(size)
+    try:
+        yield w
+    except BaseException:
+        w.stop()
+        raise
+    w.close()
 
 
 def _wind_down(pool: ProcessPool, pending: dict[Future, tuple[int, int]], results: list) -> None:

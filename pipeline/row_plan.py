@@ -4,10 +4,12 @@ group_id), and each take group's split (`pipeline.splits`)."""
 
 from __future__ import annotations
 
-import functools
-from collections import Counter
+import dataclasses
+from collections import Counter, OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -46,14 +48,62 @@ class RowPlan:
 
 
 PLAN_COLUMNS = [*PLAN_FIELDS, "source_sha256", "joint_positions", "root_position"]
+PIECES_PER_WORKER = 2  # the near-duplicate check's jobs in this many pieces per worker (see _in_pieces)
+MIN_JOBS_PER_PIECE = 200  # fewer candidate pairs than this are checked here: a piece costs a round trip
+
+
+class Pool(Protocol):
+    """What plan_rows needs of the build's workers (pipeline.local_pool.Workers)."""
+
+    size: int
+
+    def map(self, fn: Callable, tasks: list[tuple]) -> list: ...
+
+
+class _Frames:
+    """row -> (joint positions, root) of that clip, read from its input's part (checked to be
+    that input's, see part_table); the last few parts are kept, since rows of a part come
+    together in the check's order."""
+
+    def __init__(self, out: Path, sources: dict[int, tuple[InputResult, int]]) -> None:
+        self.out, self.sources, self.tables = out, sources, OrderedDict[str, pa.Table]()
+
+    def __call__(self, row: int) -> tuple[np.ndarray, np.ndarray]:
+        r, i = self.sources[row]
+        t = self.tables.get(r.part or "")
+        if t is None:
+            t = self.tables[r.part or ""] = part_table(self.out, r, columns=["joint_positions", "root_position"])
+            if len(self.tables) > 8:
+                self.tables.popitem(last=False)
+        jp, jps = frames_flat(t.column("joint_positions"), 63)
+        root, rs = frames_flat(t.column("root_position"), 3)
+        return jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]
+
+
+def verify_piece(out: str, sources: dict[int, tuple[InputResult, int]], todo: list) -> list:
+    """One piece of the near-duplicate check, in a worker: duplicates.verify over the parts."""
+    return duplicates.verify(todo, _Frames(Path(out), sources))
+
+
+def _in_pieces(todo: list, n: int) -> list[list]:
+    """`todo` cut into n runs of about equal length, in order.  Runs, not a deal: jobs come
+    sorted by their first clip, so a run reads each clip about once (two runs of the 8,906
+    jobs of the shared BVH files read 998 clips, against 789 for all in one)."""
+    step = -(-len(todo) // n)
+    return [todo[k : k + step] for k in range(0, len(todo), step)]
 
 
 def plan_rows(
-    out: Path, results: list[InputResult], rule: str = splits.DEFAULT_RULE, keep_duplicates: bool = False
+    out: Path,
+    results: list[InputResult],
+    rule: str = splits.DEFAULT_RULE,
+    keep_duplicates: bool = False,
+    pool: Pool | None = None,
 ) -> RowPlan:
     """Take the parts' grouping columns and fingerprints (in input order: from each result's
     `plan`, which a worker or a cached part's record gives, else from its part), find
-    near-duplicates across inputs, and assign each group one split."""
+    near-duplicates across inputs (the frame-by-frame check in pieces on `pool`'s workers when
+    given: the same pairs), and assign each group one split."""
     takes: list[splits.Take] = []
     prints: list[duplicates.Print] = []
     where: list[tuple[int, int]] = []  # global row -> (result index, row in its part)
@@ -82,19 +132,21 @@ def plan_rows(
             where.append((k, i))
             ids.append(d["seq_id"][i])
 
-    @functools.lru_cache(maxsize=8)
-    def clips_of(k: int) -> pa.Table:
-        return part_table(out, results[k], columns=["joint_positions", "root_position"])
+    light = {k: dataclasses.replace(r, plan=None, warnings=[], seconds={}) for k, r in enumerate(results)}
 
-    def load(row: int) -> tuple[np.ndarray, np.ndarray]:  # a candidate pair's frames, to verify it
-        k, i = where[row]
-        t = clips_of(k)
-        jp, jps = frames_flat(t.column("joint_positions"), 63)
-        root, rs = frames_flat(t.column("root_position"), 3)
-        return jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]
+    def sources(rows) -> dict[int, tuple[InputResult, int]]:
+        return {row: (light[where[row][0]], where[row][1]) for row in rows}
 
-    pairs = duplicates.find(prints, load)
-    clips_of.cache_clear()
+    frames = _Frames(out, sources(range(len(where))))
+
+    def run(todo: list) -> list:
+        if pool is None or pool.size < 2 or len(todo) < 2 * MIN_JOBS_PER_PIECE:
+            return duplicates.verify(todo, frames)
+        pieces = _in_pieces(todo, min(PIECES_PER_WORKER * pool.size, len(todo) // MIN_JOBS_PER_PIECE))
+        tasks = [(str(out), sources({row for a, b, _ in piece for row in (a, b)}), piece) for piece in pieces]
+        return [found for got in pool.map(verify_piece, tasks) for found in got]
+
+    pairs = duplicates.find(prints, frames, run)
     split, summary = splits.assign(takes, [(p["a"], p["b"]) for p in pairs])
     first = duplicates.first_of_sets(pairs)
     # Within one collection (same adapter and data set) a near-identical pair is as likely two

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,11 @@ from animgan.schemas import manifest as mf
 from animgan.schemas.shards import DEFAULT_FPS, SCHEMA_VERSION, schema_for
 
 SHARDS = "shards"
+# Shards are encoded, hashed and written on one thread beside the caller (Arrow's Parquet writer,
+# zstd and hashlib release the GIL), while the caller gathers the next shard's rows; each writer
+# lets at most this many of its shards wait there (their tables held in memory).
+_ENCODER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="animgan-shards")
+IN_FLIGHT = 2
 
 
 class ShardWriter:
@@ -38,6 +44,8 @@ class ShardWriter:
         self.pending: list[pa.Table] = []
         self.n_pending = 0
         self.written: list[dict] = []
+        self.in_flight: list[Future] = []
+        self.flushed = 0
 
     def add(self, table: pa.Table) -> None:
         start = 0
@@ -54,19 +62,29 @@ class ShardWriter:
             return
         # this version's schema metadata (the skeleton, the rate), whatever cached part the rows came from
         table = pa.concat_tables(self.pending).replace_schema_metadata(self.metadata)
+        self.pending, self.n_pending = [], 0
+        self.in_flight.append(_ENCODER.submit(self._write, table, self.flushed))
+        self.flushed += 1
+        while len(self.in_flight) > IN_FLIGHT:
+            self.written.append(self.in_flight.pop(0).result())
+
+    def _write(self, table: pa.Table, index: int) -> dict:
+        """Encode one shard and write it (temporary name, rename); its manifest entry."""
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf, compression="zstd", row_group_size=64)
         data = buf.getvalue().to_pybytes()
         digest = hashlib.sha256(data).hexdigest()
-        name = f"{self.prefix}-{len(self.written):05d}-{digest[:12]}.parquet"
+        name = f"{self.prefix}-{index:05d}-{digest[:12]}.parquet"
         if not _same_file(self.folder / SHARDS / name, data, digest):  # a no-op rebuild writes nothing
             atomic_write_bytes(self.folder / SHARDS / name, data)
         entry = {"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest}
-        self.written.append(entry if self.split is None else {**entry, "split": self.split})
-        self.pending, self.n_pending = [], 0
+        return entry if self.split is None else {**entry, "split": self.split}
 
     def close(self) -> list[dict]:
+        """Every shard written (an error of any write is raised here); their manifest entries."""
         self.flush()
+        while self.in_flight:
+            self.written.append(self.in_flight.pop(0).result())
         return self.written
 
 

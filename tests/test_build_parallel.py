@@ -1,0 +1,73 @@
+"""The build's whole-build work on its workers: the near-duplicate check in pieces, and shards
+encoded beside the assembly.  Neither may change a byte of what a build in one process writes."""
+
+import json
+import os
+
+import pytest
+
+from animgan.pipeline import local_pool, row_plan, shardio
+from animgan.pipeline.build import build
+from animgan.schemas import manifest as mf
+
+
+def _not_in(parent: int) -> int:
+    """A worker's pid; raises in `parent` itself (so a fallback run there is seen)."""
+    if os.getpid() == parent:
+        raise RuntimeError("ran in the build's own process")
+    return os.getpid()
+
+
+def _fails_in_workers(parent: int) -> str:
+    if os.getpid() != parent:
+        raise RuntimeError("a worker failed")
+    return "done here"
+
+
+def test_pieces_run_on_the_workers_and_a_failed_one_is_done_again_here():
+    with local_pool.kept_workers(2) as w:
+        assert not w.running  # nothing starts until needed
+        w.start(2)
+        pids = w.map(_not_in, [(os.getpid(),)] * 6)
+        assert os.getpid() not in pids and len(set(pids)) >= 1
+        assert w.map(_fails_in_workers, [(os.getpid(),)] * 3) == ["done here"] * 3
+    assert not w.running
+
+
+def _report(out):
+    return json.loads((out / mf.REPORT).read_text())
+
+
+def test_near_duplicates_found_in_pieces_are_those_found_in_one_process(sample_corpus, tmp_path, monkeypatch):
+    """The sample corpus holds each motion in several formats: the pairs, the splits and the
+    shards of a build that checks them in pieces on 2 workers equal a build in one process."""
+    one = build([sample_corpus], tmp_path / "one", progress=False, workers=0)
+    tasks: list[int] = []
+    real = local_pool.Workers.map
+
+    def spy(self, fn, todo):
+        tasks.append(len(todo))
+        return real(self, fn, todo)
+
+    monkeypatch.setattr(local_pool.Workers, "map", spy)
+    monkeypatch.setattr(row_plan, "MIN_JOBS_PER_PIECE", 1)  # the sample's few pairs, in pieces too
+    two = build([sample_corpus], tmp_path / "two", progress=False, workers=2)
+    assert tasks and tasks[0] == 2 * row_plan.PIECES_PER_WORKER  # it did run in pieces
+    pairs = _report(tmp_path / "one")["near_duplicates"]
+    assert len(pairs) >= 10 and _report(tmp_path / "two")["near_duplicates"] == pairs
+    assert [s["sha256"] for s in two["shards"]] == [s["sha256"] for s in one["shards"]]
+    assert two["split"] == one["split"]
+
+
+def test_a_shard_write_that_fails_fails_the_build(sample_corpus, tmp_path, monkeypatch):
+    """Shards are written on a thread: its error (a full disk) still ends the build, with no
+    manifest and no temporary left."""
+
+    def full(path, data, **kw):
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(shardio, "atomic_write_bytes", full)
+    out = tmp_path / "out"
+    with pytest.raises(OSError, match="No space left"):
+        build([sample_corpus], out, progress=False, workers=0)
+    assert not (out / mf.MANIFEST).exists() and not list(out.rglob("*.tmp"))
