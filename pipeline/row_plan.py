@@ -48,7 +48,7 @@ class RowPlan:
 
 
 PLAN_COLUMNS = [*PLAN_FIELDS, "source_sha256", "joint_positions", "root_position"]
-PIECES_PER_WORKER = 2  # the near-duplicate check's jobs in this many pieces per worker (see _in_pieces)
+PIECES_PER_WORKER = 1  # the near-duplicate check's jobs in this many pieces per worker (see _in_pieces)
 MIN_JOBS_PER_PIECE = 200  # fewer candidate pairs than this are checked here: a piece costs a round trip
 
 
@@ -88,7 +88,8 @@ def verify_piece(out: str, sources: dict[int, tuple[InputResult, int]], todo: li
 def _in_pieces(todo: list, n: int) -> list[list]:
     """`todo` cut into n runs of about equal length, in order.  Runs, not a deal: jobs come
     sorted by their first clip, so a run reads each clip about once (two runs of the 8,906
-    jobs of the shared BVH files read 998 clips, against 789 for all in one)."""
+    jobs of the shared BVH files read 998 clips, against 789 for all in one; four read 1,290,
+    which cost more than the finer balance gained: 1.7 against 1.56 s a worker, measured)."""
     step = -(-len(todo) // n)
     return [todo[k : k + step] for k in range(0, len(todo), step)]
 

@@ -71,3 +71,26 @@ def test_a_shard_write_that_fails_fails_the_build(sample_corpus, tmp_path, monke
     with pytest.raises(OSError, match="No space left"):
         build([sample_corpus], out, progress=False, workers=0)
     assert not (out / mf.MANIFEST).exists() and not list(out.rglob("*.tmp"))
+
+
+PROBE = """
+import multiprocessing, sys
+from animgan.pipeline import fork_server
+if sys.argv[1] == "early":
+    assert fork_server.start()
+ctx = multiprocessing.get_context("forkserver")
+with ctx.Pool(1) as pool:  # eval: a builtin, so the worker imports nothing to run it
+    print(pool.apply(eval, ("[m in __import__('sys').modules for m in ('animgan.adapters.bvh', 'scipy.signal')]",)))
+"""
+
+
+@pytest.mark.parametrize("how,loaded", [("early", "[True, True]"), ("bare", "[False, False]")])
+def test_workers_fork_from_a_server_that_loaded_the_pipeline(how, loaded):
+    """`animgan build` starts the fork server first: its workers are born with the adapters
+    and scipy's filters imported (a bare server's are not)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", PROBE, how], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == loaded

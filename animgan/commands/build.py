@@ -105,6 +105,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(a) -> int:
+    if a.executor == "local" and a.workers != 0:
+        from animgan.pipeline import fork_server
+
+        fork_server.start()  # the workers' imports, on the other core while this process imports
     from animgan.pipeline import outlock
     from animgan.pipeline.ingest import Settings
 
