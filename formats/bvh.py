@@ -162,10 +162,10 @@ def _arrow_values(text: str) -> np.ndarray | None:
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    tokens = pc.list_flatten(pc.ascii_split_whitespace(pa.array([text], type=pa.large_string())))
     try:
+        tokens = pc.list_flatten(pc.ascii_split_whitespace(pa.array([text], type=pa.large_string())))
         return pc.cast(tokens, pa.float64()).to_numpy()
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, UnicodeEncodeError):  # (a lone surrogate)
         return None
 
 

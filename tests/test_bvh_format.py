@@ -223,7 +223,7 @@ def test_motion_numbers_read_by_arrow_are_numpys_to_the_bit():
         assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64))
 
 
-@pytest.mark.parametrize("text", ["1 2 x 4", "1 2 3,5", "1 2\u00a03 4", "1 0x10 2"])
+@pytest.mark.parametrize("text", ["1 2 x 4", "1 2 3,5", "1 2\u00a03 4", "1 0x10 2", "1 2 \udc80 3"])
 def test_what_arrow_refuses_numpy_decides(text):
     """A token Arrow cannot read sends the chunk to numpy, whose error (or reading) stands."""
     assert bvh_format._arrow_values(text) is None
