@@ -2,8 +2,8 @@
 
 The pool's workers are forked from multiprocessing's fork server (pipeline.local_pool). Started
 bare, it makes each worker import what every read needs (the adapters, the pipeline, scipy's
-filters: ~1.9 s) after the pool starts, and the build command's own imports (~0.9 s) come before
-that. Started first with those modules preloaded, the server imports them on the other core
+filters: 1.1 s, warm) after the pool starts, and the build command's own imports (0.9 s) come
+before that. Started first with those modules preloaded, the server imports them on the other core
 while this process imports its own, and every worker is forked with them loaded.
 
 Only the standard library is imported here, so starting it costs this process nothing.
