@@ -189,7 +189,8 @@ def run_inputs(
     results: list[InputResult | None] = [None] * len(args)
     bar = _progress(None, len(args), "ingest", progress) if progress else None
     n_workers = min(workers, len(args))
-    pool = (keep or Workers(n_workers)).start(n_workers)
+    w = keep or Workers(n_workers)  # its own, closed here, unless the caller keeps them
+    pool = w.start(n_workers)
     # the futures in flight, and those done (each pushed once by its callback, in a pool thread):
     # a completion costs O(1), not a wait over every pending future
     pending: dict[Future, tuple[int, int]] = {}
@@ -242,14 +243,9 @@ def run_inputs(
         if bar is not None:
             bar.close()
         if not finished:
-            if keep is not None:
-                keep.stop()
-            else:
-                pool.stop()
-                pool.join()
-        elif keep is None:
-            pool.close()  # no work left: let every worker exit (stopping one still starting up
-            pool.join()  # makes it print a traceback: its semaphores are already gone)
+            w.stop()
+        elif keep is None:  # no work left: let every worker exit (stopping one still starting up
+            w.close()  # makes it print a traceback: its semaphores are already gone)
     return results  # type: ignore[return-value]
 
 
