@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from animgan.pipeline import duplicates
+from animgan.pipeline import duplicates, pair_check
 
 J = 21
 
@@ -39,11 +39,11 @@ def _bits(x: np.ndarray) -> np.ndarray:
 def test_quarter_table_is_the_interpolation_to_the_bit(n):
     rng = np.random.default_rng(n)
     jp, root = _motion(rng, n)
-    c = duplicates._Clip.of(jp, root)
+    c = pair_check.ClipArrays.of(jp, root)
     flat = np.concatenate([c.jp.reshape(n, -1), c.root], axis=1)
     t = rng.integers(0, 4 * (n - 1) + 1, (5, 11)) / 4
-    assert np.array_equal(_bits(c.table[np.rint(4 * t).astype(int)]), _bits(duplicates._between(flat, t)))
-    assert np.array_equal(_bits(c.table[::4]), _bits(duplicates._between(flat, np.arange(n, dtype=np.float64))))
+    assert np.array_equal(_bits(c.table[np.rint(4 * t).astype(int)]), _bits(pair_check._between(flat, t)))
+    assert np.array_equal(_bits(c.table[::4]), _bits(pair_check._between(flat, np.arange(n, dtype=np.float64))))
 
 
 def test_pruned_search_finds_what_the_full_check_finds(monkeypatch):
@@ -68,7 +68,7 @@ def test_pruned_search_finds_what_the_full_check_finds(monkeypatch):
             tj = tj + rng.normal(0, noise, tj.shape).astype(np.float32)
             if k % 3 == 1:  # a quarter frame later
                 v = np.concatenate([tj, tr], axis=1).astype(np.float64)
-                v = duplicates._between(v, np.arange(n) + 0.25).astype(np.float32)
+                v = pair_check._between(v, np.arange(n) + 0.25).astype(np.float32)
                 tj, tr = v[:, :-3], v[:, -3:]
             elif k % 3 == 2:  # a frame cut from the start
                 tj, tr = tj[1:], tr[1:]
@@ -77,8 +77,8 @@ def test_pruned_search_finds_what_the_full_check_finds(monkeypatch):
             add(tj, tr, f"copy{m}.{k}", "xy"[k % 2])
 
     fits = []
-    fit = duplicates._fit
-    monkeypatch.setattr(duplicates, "_fit", lambda *a: fits.append(1) or fit(*a))
+    fit = pair_check._fit
+    monkeypatch.setattr(pair_check, "_fit", lambda *a: fits.append(1) or fit(*a))
 
     def run(load=lambda row: clips[row]):
         fits.clear()
@@ -86,15 +86,15 @@ def test_pruned_search_finds_what_the_full_check_finds(monkeypatch):
 
     got, fitted = run()
     with monkeypatch.context() as m:
-        m.setattr(duplicates, "PRUNE_EPS_M", math.inf)  # no pair given up on the lower bounds
+        m.setattr(pair_check, "PRUNE_EPS_M", math.inf)  # no pair given up on the lower bounds
         want, every = run()
     assert got == want and len(want) > 10
     assert 0 < fitted < every
     # errors(), the public check, agrees with what find() keeps
     for p in got:
         a, b = prints[p["a"]], prints[p["b"]]
-        tol = duplicates.POSE_TOL_M if a.collection == b.collection else duplicates.CROSS_POSE_TOL_M
-        pose, root, offset = duplicates.errors(*clips[a.row], *clips[b.row], pose_tol=tol)
+        tol = pair_check.POSE_TOL_M if a.collection == b.collection else pair_check.CROSS_POSE_TOL_M
+        pose, root, offset = pair_check.errors(*clips[a.row], *clips[b.row], pose_tol=tol)
         assert (round(pose, 4), round(root, 4), offset) == (p["pose_m"], p["root_m"], p["offset"])
 
     monkeypatch.setattr(duplicates, "CLIP_CACHE_BYTES", 1)
@@ -102,3 +102,31 @@ def test_pruned_search_finds_what_the_full_check_finds(monkeypatch):
     loads: list[int] = []
     assert run(lambda row: loads.append(row) or clips[row])[0] == got
     assert len(loads) > len(set(loads))  # clips left the cache and were read again
+
+
+def test_pairs_checked_together_give_each_pair_its_own_answer_to_the_bit(monkeypatch):
+    """verify() checks the pairs of the same two lengths together (check: one numpy call for a
+    batch); every pair's (pose, root, offset), passing or not, is to the bit what check gives
+    it alone, and verify() finds the same pairs with batches of one."""
+    rng = np.random.default_rng(11)
+    clips = []
+    for _ in range(6):
+        jp, root = _motion(rng, 31)
+        clips.append(pair_check.ClipArrays.of(jp[:30], root[:30]))
+        for noise in (0.0, 0.01, 0.03, 0.2):  # passing, near the tolerances, far from them
+            tj, tr = _turned(jp, root, float(rng.uniform(-3, 3)), rng.normal(0, 1, 3) * [1, 0, 1])
+            tj = tj + rng.normal(0, noise, tj.shape).astype(np.float32)
+            cut = int(rng.integers(0, 2))  # a frame trimmed from the start, or none
+            clips.append(pair_check.ClipArrays.of(tj[cut : cut + 30], tr[cut : cut + 30]))
+    pairs = [(a, b, tol) for i, a in enumerate(clips) for b in clips[i + 1 :] for tol in (0.03, 0.05)]
+    for prune in (False, True):
+        together = pair_check.check(pairs, prune=prune)
+        alone = [pair_check.check([p], prune=prune)[0] for p in pairs]
+        assert _bits(np.array(together)).tolist() == _bits(np.array(alone)).tolist()
+        assert sum(math.isfinite(r) for _, r, _ in together) > 10  # some pairs fitted
+        assert sum(not math.isfinite(r) for _, r, _ in together) > 10  # some given up
+    todo = [(i, j, 0.03) for i in range(len(clips)) for j in range(i + 1, len(clips))]
+    load = [(c.jp.reshape(len(c.jp), -1), c.root) for c in clips]
+    found = duplicates.verify(todo, load.__getitem__)
+    monkeypatch.setattr(duplicates, "SCREEN_BYTES", 1)  # a batch of one pair
+    assert duplicates.verify(todo, load.__getitem__) == found and len(found) > 5
