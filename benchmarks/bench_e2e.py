@@ -20,6 +20,10 @@ N = 0 (in the CLI process), 1 and 2; best of REPEATS by wall time.  Per build:
                  seconds - build_s is interpreter start, imports, lock, README and exit
   ms_per_file    seconds / inputs;  fps: source frames / seconds (cpu_fps: / cpu_s)
 
+After the 2-worker builds, the same build is run again over the last one (the row "rebuild,
+nothing changed"): every part and every near-duplicate answer is reused, so it times the listing,
+the cache lookups, row planning and the assembly alone.
+
 Source frames are the manifest's per-input `source_frames` (what the adapters read, before
 resampling), over the inputs read (ok and byte-duplicate).
 
@@ -55,6 +59,7 @@ REPO = Path(__file__).resolve().parents[1]
 REPEATS = {True: 2, False: 2}  # best of N (builds and pybvh per file)
 WORKERS = (0, 1, 2)
 SAME_FILES = "build_workers_1 pybvh's files"
+REBUILD = "rebuild, nothing changed"
 TIMEOUT_S = 1800
 COLUMNS = [
     "workers",
@@ -110,9 +115,11 @@ def load1() -> float | None:
     return round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
 
 
-def one_build(paths: list[Path], out: Path, workers: int, tmp: Path) -> dict:
-    """One `animgan build` into a fresh `out`; its figures (raises with its stderr on failure)."""
-    shutil.rmtree(out, ignore_errors=True)
+def one_build(paths: list[Path], out: Path, workers: int, tmp: Path, fresh: bool = True) -> dict:
+    """One `animgan build` into a fresh `out` (fresh=False: over the build there, a rebuild); its
+    figures (raises with its stderr on failure)."""
+    if fresh:
+        shutil.rmtree(out, ignore_errors=True)
     usage = tmp / "rusage.json"
     usage.unlink(missing_ok=True)
     cmd = [sys.executable, "-c", WRAP, "build", *map(str, paths), "-o", str(out)]
@@ -183,12 +190,12 @@ def reap_orphans(deadline_s: float = 30.0) -> int:
     return n
 
 
-def timed_build(paths: list[Path], out: Path, workers: int, tmp: Path) -> dict:
+def timed_build(paths: list[Path], out: Path, workers: int, tmp: Path, fresh: bool = True) -> dict:
     """one_build with the CPU time of the whole process tree (RUSAGE_CHILDREN difference)."""
     import resource
 
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    r = one_build(paths, out, workers, tmp)
+    r = one_build(paths, out, workers, tmp, fresh)
     r["orphans_reaped"] = reap_orphans()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     r["cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -307,6 +314,11 @@ def _run(paths: list[Path], quick: bool, reaper: bool) -> tuple[list[dict], dict
                 best["all_seconds"] = [round(r["seconds"], 3) for r in runs]
                 builds[w] = best
                 rows.append(_build_row(w, best))
+        if builds.get(WORKERS[-1]):  # the same build again over the last one: nothing to read or check
+            runs = [timed_build(paths, tmp / "out", WORKERS[-1], tmp, fresh=False) for _ in range(REPEATS[quick])]
+            best = min(runs, key=lambda r: r["seconds"])
+            best["all_seconds"] = [round(r["seconds"], 3) for r in runs]
+            rows.append({**_build_row(WORKERS[-1], best), "case": REBUILD})
         shutil.rmtree(tmp / "out", ignore_errors=True)
         bvh_files = next((b["bvh_read"] for b in builds.values()), [])
         try:
@@ -405,6 +417,12 @@ def summarize(rows: list[dict]) -> dict:
             f"(p90 {o['p90']:.2f}) {'MET' if o['median'] < 5 else 'NOT MET'}"
         )
         out["outside_inner_median_ms"] = o["median"]
+    if by.get(REBUILD):
+        r, phases = by[REBUILD], (by[REBUILD].get("timings") or {}).get("build", {})
+        lines.append(
+            f"{REBUILD} ({r['workers']} workers): {r['seconds']:.2f} s wall (runs {r['all_seconds']}); phases "
+            + ", ".join(f"{k} {v:.2f}" for k, v in phases.items())
+        )
     if two and two.get("scaling"):
         lines.append(
             f"target 2 workers >= 1.8x 1 worker: t1/t2 = {two['scaling']:.2f} "

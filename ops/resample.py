@@ -26,20 +26,39 @@ def lowpass(data: np.ndarray, fps: float, cutoff_hz: float = CUTOFF_HZ) -> np.nd
     mask = np.isnan(flat)
     if mask.any():
         flat = _bridge_nans(flat)
-    sos = _butter(ORDER, float(cutoff_hz), float(fps)).copy()
+    sos, zi = _butter(ORDER, float(cutoff_hz), float(fps))
     padlen = min(len(flat) - 1, 3 * int(np.ceil(fps / cutoff_hz)))
-    from scipy import signal  # here: scipy.signal costs 0.6 s to import, and a build's parent never filters
-
-    out = signal.sosfiltfilt(sos, flat, axis=0, padtype="odd", padlen=padlen)
+    out = sosfiltfilt(sos, zi, flat, padlen)
     out[mask] = np.nan
     return out.reshape(x.shape)
 
 
 @lru_cache(maxsize=64)
-def _butter(order: int, cutoff_hz: float, fps: float) -> np.ndarray:
+def _butter(order: int, cutoff_hz: float, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The filter's second-order sections and their steady state (signal.sosfilt_zi), once per
+    filter (read-only: cached)."""
+    from scipy import signal  # here: scipy.signal costs 0.6 s to import, and a build's parent never filters
+
+    sos = signal.butter(order, cutoff_hz, btype="low", fs=fps, output="sos")
+    zi = signal.sosfilt_zi(sos)
+    sos.flags.writeable = zi.flags.writeable = False
+    return sos, zi
+
+
+def sosfiltfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, padlen: int) -> np.ndarray:
+    """signal.sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=padlen) for x (T, D) and
+    0 < padlen < T, given zi = signal.sosfilt_zi(sos), which that call works out anew each time:
+    a third of its 1.4 ms on a 5 fps take's points (876 takes: 0.47 of 1.26 s, profiled).  The
+    same steps on the same values (an odd extension, then forwards and backwards from the steady
+    state), so the same result to the bit (tests/test_resample.py)."""
     from scipy import signal
 
-    return signal.butter(order, cutoff_hz, btype="low", fs=fps, output="sos")
+    sos = np.array(sos)  # sosfilt takes a writable copy (the cached one is read-only)
+    ext = np.concatenate((2 * x[:1] - x[padlen:0:-1], x, 2 * x[-1:] - x[-2 : -(padlen + 2) : -1]))
+    z = zi[:, :, None]  # (sections, 2, 1): broadcast over the columns
+    y, _ = signal.sosfilt(sos, ext, axis=0, zi=z * ext[:1])
+    y, _ = signal.sosfilt(sos, y[::-1], axis=0, zi=z * y[-1:])
+    return y[::-1][padlen:-padlen]
 
 
 def _bridge_nans(flat: np.ndarray) -> np.ndarray:

@@ -80,6 +80,7 @@ class Print:
     n_frames: int
     key: np.ndarray  # fingerprint(): (5 * joints - 3,) float32 (102 for 21 joints)
     collection: str = ""  # adapter and data set: sets the pose tolerance (see find)
+    clip_key: str = ""  # pair_cache.clip_key of its frames ("": none, its pairs are always checked)
 
 
 def fingerprint(joint_positions: np.ndarray, root: np.ndarray) -> np.ndarray:
@@ -130,6 +131,7 @@ def _candidates(prints: list[Print]) -> np.ndarray:
 
 
 Job = tuple[int, int, float]  # (row a, row b, pose tolerance): a candidate pair to verify, a < b
+Answer = tuple[float, float, float]  # (pose_m, root_m, offset) of a checked pair (pair_check.check)
 Found = tuple[int, int, float, float, float]  # (row a, row b, pose_m, root_m, offset) of a pair that passed
 
 
@@ -144,10 +146,11 @@ def jobs(prints: list[Print]) -> list[Job]:
     return out
 
 
-def verify(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[Found]:
-    """The pairs of `todo` that pass the frame-by-frame check, in `todo`'s order; `load(row) ->
-    (joint_positions, root)`.  Each pair's answer depends on its two clips alone, so any split
-    of the jobs (pipeline.row_plan runs pieces in the build's workers) finds the same pairs."""
+def check_all(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[Answer]:
+    """Every job's answer (pair_check.check), in `todo`'s order; `load(row) -> (joint_positions,
+    root)`.  Each pair's answer depends on its two clips alone, so any split of the jobs
+    (pipeline.row_plan runs pieces in the build's workers, and keeps answers between builds:
+    pipeline.pair_cache) gives the same answers."""
     clips, sets = _Lru(CLIP_CACHE_BYTES), _Lru(VERSION_CACHE_BYTES)
 
     def clip(row: int) -> ClipArrays:
@@ -161,7 +164,7 @@ def verify(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]
     groups: dict[tuple[int, int], list[int]] = {}
     for k, (a, b, _) in enumerate(todo):
         groups.setdefault((len(clip(a).jp), len(clip(b).jp)), []).append(k)
-    answers: list[tuple[float, float, float]] = [(math.inf, math.inf, 0.0)] * len(todo)
+    answers: list[Answer] = [(math.inf, math.inf, 0.0)] * len(todo)
     for (na, nb), ks in groups.items():
         # _screen's (pairs, offsets, frames, features) float64 differences within SCREEN_BYTES
         per_pair = 8 * (2 * max_shift(max(na, nb)) + 1) * na * clip(todo[ks[0]][0]).feat.shape[1]
@@ -171,24 +174,38 @@ def verify(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]
             pairs = [(clip(todo[k][0]), clip(todo[k][1]), todo[k][2]) for k in batch]
             for k, got in zip(batch, check(pairs, prune=True, versions=versions)):
                 answers[k] = got
-    found = []
-    for (a, b, tol), (pose, root, offset) in zip(todo, answers):
-        if pose < tol and root < ROOT_TOL_M:
-            found.append((a, b, pose, root, offset))
-    return found
+    return answers
+
+
+def passing(todo: list[Job], answers: list[Answer]) -> list[Found]:
+    """The jobs whose answers pass: pose under their tolerance, root under ROOT_TOL_M."""
+    return [
+        (a, b, pose, root, offset)
+        for (a, b, tol), (pose, root, offset) in zip(todo, answers)
+        if pose < tol and root < ROOT_TOL_M
+    ]
+
+
+def verify(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[Found]:
+    """The pairs of `todo` that pass the frame-by-frame check, in `todo`'s order."""
+    return passing(todo, check_all(todo, load))
 
 
 def find(
     prints: list[Print],
     load: Callable[[int], tuple[np.ndarray, np.ndarray]],
-    run: Callable[[list[Job]], list[Found]] | None = None,
+    run: Callable[[list[Job]], list[Answer]] | None = None,
 ) -> list[dict]:
     """Verified near-duplicate pairs {"a", "b", "pose_m", "root_m", "offset"} (a < b in row order),
     from the fingerprints and `load(row) -> (joint_positions, root)` for the frame-by-frame check
-    (`run(jobs)`: verify() elsewhere, the same pairs in the same order; None: here)."""
+    (`run(jobs)`: check_all elsewhere, the same answers in the same order; None: here)."""
     todo = jobs(prints)
-    found = verify(todo, load) if run is None else run(todo)
-    # a clip pairs with its closest clip of each other input (ties kept)
+    return pairs_of(prints, passing(todo, check_all(todo, load) if run is None else run(todo)))
+
+
+def pairs_of(prints: list[Print], found: list[Found]) -> list[dict]:
+    """find()'s pairs from the jobs that passed: a clip pairs with its closest clip of each other
+    input (ties kept)."""
     source = {p.row: p.source for p in prints}
     closest: dict[tuple[int, str], float] = {}
     for a, b, pose, _, _ in found:

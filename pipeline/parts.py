@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from animgan.core.files import atomic_open
-from animgan.pipeline import duplicates
+from animgan.pipeline import duplicates, pair_cache
 from animgan.pipeline.rows import frames_flat
 
 PARTS = ".parts"
@@ -123,17 +123,17 @@ def read_part(path: Path, table: bool = True) -> tuple[dict, pa.Table | None]:
 
 def plan_info(table: pa.Table) -> dict:
     """What row planning needs of a part's clips, small enough to travel in its result: the
-    grouping columns and each clip's near-duplicate fingerprint (float32, base64)."""
+    grouping columns, each clip's near-duplicate fingerprint (float32, base64) and the key its
+    checked pairs are kept under (pipeline.pair_cache)."""
     d = table.select(list(PLAN_FIELDS)).to_pydict()
     jp, jps = frames_flat(table.column("joint_positions"), 63)
     root, rs = frames_flat(table.column("root_position"), 3)
-    prints = [
-        duplicates.fingerprint(jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]).astype("<f4")
-        for i in range(table.num_rows)
-    ]
+    frames = [(jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]) for i in range(table.num_rows)]
+    prints = [duplicates.fingerprint(j, r).astype("<f4") for j, r in frames]
     width = int(prints[0].size) if prints else 0
     blob = np.concatenate(prints).tobytes() if prints else b""
-    return {**d, "print_width": width, "prints": base64.b64encode(blob).decode("ascii")}
+    keys = [pair_cache.clip_key(j, r) for j, r in frames]  # the check's answers kept under them
+    return {**d, "print_width": width, "prints": base64.b64encode(blob).decode("ascii"), "clip_keys": keys}
 
 
 def plan_prints(info: dict) -> np.ndarray:

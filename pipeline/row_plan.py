@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 import pyarrow as pa
 
-from animgan.pipeline import duplicates, splits
+from animgan.pipeline import duplicates, pair_cache, splits
 from animgan.pipeline.ingest import InputResult
 from animgan.pipeline.parts import PART_SUFFIX, PARTS, PLAN_FIELDS, PartError, plan_info, plan_prints, read_part
 from animgan.pipeline.rows import frames_flat
@@ -80,9 +80,9 @@ class _Frames:
         return jp[jps[i] : jps[i + 1]], root[rs[i] : rs[i + 1]]
 
 
-def verify_piece(out: str, sources: dict[int, tuple[InputResult, int]], todo: list) -> list:
-    """One piece of the near-duplicate check, in a worker: duplicates.verify over the parts."""
-    return duplicates.verify(todo, _Frames(Path(out), sources))
+def check_piece(out: str, sources: dict[int, tuple[InputResult, int]], todo: list) -> list:
+    """One piece of the near-duplicate check, in a worker: duplicates.check_all over the parts."""
+    return duplicates.check_all(todo, _Frames(Path(out), sources))
 
 
 def _in_pieces(todo: list, n: int) -> list[list]:
@@ -112,9 +112,11 @@ def plan_rows(
     for k, r in enumerate(results):
         if r.status != "ok" or not r.clips:
             continue
-        d = r.plan if r.plan is not None else plan_info(part_table(out, r, columns=PLAN_COLUMNS))
+        # a part written before plans had clip keys (pair_cache) gives its plan again from its clips
+        have = r.plan is not None and len(r.plan.get("clip_keys") or []) == r.clips
+        d = r.plan if have else plan_info(part_table(out, r, columns=PLAN_COLUMNS))
         keys = plan_prints(d)
-        if len(keys) != r.clips:
+        if len(keys) != r.clips or len(d["clip_keys"]) != r.clips:
             raise RuntimeError(f"{r.path}: its result plans {len(keys)} clip(s), not {r.clips}")
         for i in range(r.clips):
             meta = splits.meta_of(d["meta_json"][i])
@@ -128,6 +130,7 @@ def plan_rows(
                     d["n_frames"][i],
                     keys[i],
                     f"{d['source'][i]}\0{d['dataset'][i]}",
+                    d["clip_keys"][i],
                 )
             )
             where.append((k, i))
@@ -142,12 +145,21 @@ def plan_rows(
 
     def run(todo: list) -> list:
         if pool is None or pool.size < 2 or len(todo) < 2 * MIN_JOBS_PER_PIECE:
-            return duplicates.verify(todo, frames)
+            return duplicates.check_all(todo, frames)
         pieces = _in_pieces(todo, min(PIECES_PER_WORKER * pool.size, len(todo) // MIN_JOBS_PER_PIECE))
         tasks = [(str(out), sources({row for a, b, _ in piece for row in (a, b)}), piece) for piece in pieces]
-        return [found for got in pool.map(verify_piece, tasks) for found in got]
+        return [answer for got in pool.map(check_piece, tasks) for answer in got]
 
-    pairs = duplicates.find(prints, frames, run)
+    # the candidate pairs whose answers an earlier build kept (pair_cache) are not checked again
+    todo = duplicates.jobs(prints)
+    kept = out / PARTS / pair_cache.NAME
+    stored = pair_cache.load(kept, prints, todo)
+    missing = [job for job, a in zip(todo, stored) if a is None]
+    checked = iter(run(missing) if missing else [])
+    answers = [a if a is not None else next(checked) for a in stored]
+    if missing or not kept.exists():
+        pair_cache.save(kept, prints, todo, answers)
+    pairs = duplicates.pairs_of(prints, duplicates.passing(todo, answers))
     split, summary = splits.assign(takes, [(p["a"], p["b"]) for p in pairs])
     first = duplicates.first_of_sets(pairs)
     # Within one collection (same adapter and data set) a near-identical pair is as likely two

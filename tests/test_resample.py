@@ -50,3 +50,21 @@ def test_upsampling_slow_sources():
     new_t, out = resample.resample(t[:, None], t, 1.0)
     assert len(new_t) == 46
     np.testing.assert_allclose(out[:, 0], new_t, atol=1e-9)
+
+
+@pytest.mark.parametrize("fps", RATES)
+@pytest.mark.parametrize("frames", [4, 5, 31, 400])
+def test_filter_is_scipys_sosfiltfilt_to_the_bit(fps, frames):
+    """lowpass runs scipy's sosfilt with the steady state worked out once per filter
+    (resample.sosfiltfilt): the values are signal.sosfiltfilt's, bit for bit."""
+    from scipy import signal
+
+    rng = np.random.default_rng(frames)
+    x = np.cumsum(rng.normal(0, 1, (frames, 7)), axis=0) * 10.0 ** rng.integers(-3, 3, 7)
+    sos, zi = resample._butter(resample.ORDER, resample.CUTOFF_HZ, fps)
+    padlen = min(frames - 1, 3 * int(np.ceil(fps / resample.CUTOFF_HZ)))
+    want = signal.sosfiltfilt(sos.copy(), x, axis=0, padtype="odd", padlen=padlen)
+    got = resample.sosfiltfilt(sos, zi, x, padlen)
+    assert got.shape == want.shape and got.view(np.uint64).tolist() == want.view(np.uint64).tolist()
+    out = resample.lowpass(x.reshape(frames, 7, 1), fps)
+    assert out.shape == (frames, 7, 1) and np.array_equal(out.reshape(frames, 7).view(np.uint64), want.view(np.uint64))
