@@ -21,12 +21,11 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-import pyarrow as pa
-
 from animgan.adapters.base import adapters, companions_of, honoured_options, printable
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_json
 from animgan.pipeline import hub, outlock, pair_cache, splits
+from animgan.pipeline.assembly import assemble
 from animgan.pipeline.ingest import (
     PIPELINE_VERSION,
     InputResult,
@@ -37,12 +36,12 @@ from animgan.pipeline.ingest import (
 from animgan.pipeline.inputs import list_inputs
 from animgan.pipeline.local_pool import BuildInterrupted, kept_workers, run_inputs
 from animgan.pipeline.parts import PART_SUFFIX, PARTS
-from animgan.pipeline.row_plan import RowPlan, link_duplicates, mark_duplicates, part_table, plan_rows
-from animgan.pipeline.shardio import ShardWriter, remove_unlisted
+from animgan.pipeline.row_plan import mark_duplicates, plan_rows
+from animgan.pipeline.shardio import remove_unlisted
 from animgan.pipeline.statistics import FeatureStats
 from animgan.pipeline.timings import read_timings
 from animgan.schemas import manifest as mf
-from animgan.schemas.shards import SCHEMA_VERSION, SPLITS
+from animgan.schemas.shards import SCHEMA_VERSION
 
 DEFAULT_SHARD_ROWS = 256  # <= 256 x 300 frames x 150 floats: about 45 MB a shard
 
@@ -61,41 +60,6 @@ def _split_companions(ignored: list[Path], results: list[InputResult]) -> tuple[
     }
     rest = [p for p in ignored if os.path.realpath(p) not in comp]
     return rest, len(ignored) - len(rest)
-
-
-def assemble(
-    out: Path,
-    results: list[InputResult],
-    settings: Settings,
-    shard_rows: int,
-    plan: RowPlan | None = None,
-    stats: FeatureStats | None = None,
-) -> list[dict]:
-    """Stream the parts, in input order, into shards of at most `shard_rows` rows, with the
-    plan's splits and without its dropped near-duplicates.  Each shard holds one split
-    (`shards/<split>-NNNNN-<hash>.parquet`), so a split is a set of files: what Hugging Face
-    `datasets` and any glob-based reader need (see pipeline.hub).  `stats` accumulates the train
-    split's feature statistics."""
-    plan = plan or plan_rows(out, results)
-    writers = {s: ShardWriter(out, shard_rows, prefix=s, split=s, fps=settings.fps) for s in SPLITS}
-    row = 0
-    for r in results:
-        if r.status == "ok" and r.clips:
-            t = part_table(out, r)
-            rows = range(row, row + t.num_rows)
-            row += t.num_rows
-            at = t.schema.get_field_index("split")
-            t = t.set_column(at, t.schema.field(at), pa.array([plan.split[i] for i in rows], pa.string()))
-            if any(i in plan.linked for i in rows):  # kept near-duplicates: linked by group_id
-                t = link_duplicates(t, rows, plan)
-            for s, w in writers.items():
-                keep = [j for j, i in enumerate(rows) if i not in plan.dropped and plan.split[i] == s]
-                if keep:
-                    part = t if len(keep) == t.num_rows else t.take(pa.array(keep, pa.int64()))
-                    w.add(part)
-                    if stats is not None and s == "train":
-                        stats.add(part)
-    return [entry for w in writers.values() for entry in w.close()]
 
 
 def build(
@@ -190,11 +154,11 @@ def _build_locked(
         ignored, companions = _split_companions(ignored, results)
         mark_duplicates(results)
         plan = plan_rows(out, results, split_by, keep_duplicates, pool if pool.running else None)
-    for r in results:
-        r.plan = None  # planned: not held through assembly
-    t_plan = time.time()
-    stats = FeatureStats(settings.fps)
-    shards = assemble(out, results, settings, shard_rows, plan, stats)
+        for r in results:
+            r.plan = None  # planned: not held through assembly
+        t_plan = time.time()
+        stats = FeatureStats(settings.fps)
+        shards = assemble(out, results, settings.fps, shard_rows, plan, stats, pool if pool.running else None)
     t_assemble = time.time()
     failures = [{"path": r.path, "reason": r.error} for r in results if r.status == "failed"]
     byte_duplicates = [{"path": r.path, "reason": r.error} for r in results if r.status == "duplicate"]

@@ -113,8 +113,9 @@ def plan_rows(
         if r.status != "ok" or not r.clips:
             continue
         # a part written before plans had clip keys (pair_cache) gives its plan again from its clips
-        have = r.plan is not None and len(r.plan.get("clip_keys") or []) == r.clips
-        d = r.plan if have else plan_info(part_table(out, r, columns=PLAN_COLUMNS))
+        d = r.plan
+        if d is None or len(d.get("clip_keys") or []) != r.clips:
+            d = plan_info(part_table(out, r, columns=PLAN_COLUMNS))
         keys = plan_prints(d)
         if len(keys) != r.clips or len(d["clip_keys"]) != r.clips:
             raise RuntimeError(f"{r.path}: its result plans {len(keys)} clip(s), not {r.clips}")

@@ -69,16 +69,7 @@ class ShardWriter:
             self.written.append(self.in_flight.pop(0).result())
 
     def _write(self, table: pa.Table, index: int) -> dict:
-        """Encode one shard and write it (temporary name, rename); its manifest entry."""
-        buf = pa.BufferOutputStream()
-        pq.write_table(table, buf, compression="zstd", row_group_size=64)
-        data = buf.getvalue().to_pybytes()
-        digest = hashlib.sha256(data).hexdigest()
-        name = f"{self.prefix}-{index:05d}-{digest[:12]}.parquet"
-        if not _same_file(self.folder / SHARDS / name, data, digest):  # a no-op rebuild writes nothing
-            atomic_write_bytes(self.folder / SHARDS / name, data)
-        entry = {"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest}
-        return entry if self.split is None else {**entry, "split": self.split}
+        return encode_shard(self.folder, table, self.prefix, index, self.split)
 
     def close(self) -> list[dict]:
         """Every shard written (an error of any write is raised here); their manifest entries."""
@@ -86,6 +77,20 @@ class ShardWriter:
         while self.in_flight:
             self.written.append(self.in_flight.pop(0).result())
         return self.written
+
+
+def encode_shard(folder: Path, table: pa.Table, prefix: str, index: int, split: str | None) -> dict:
+    """Encode one shard and write it under folder/shards/ (temporary name, rename); its manifest
+    entry."""
+    buf = pa.BufferOutputStream()
+    pq.write_table(table, buf, compression="zstd", row_group_size=64)
+    data = buf.getvalue().to_pybytes()
+    digest = hashlib.sha256(data).hexdigest()
+    name = f"{prefix}-{index:05d}-{digest[:12]}.parquet"
+    if not _same_file(folder / SHARDS / name, data, digest):  # a no-op rebuild writes nothing
+        atomic_write_bytes(folder / SHARDS / name, data)
+    entry = {"path": f"{SHARDS}/{name}", "rows": table.num_rows, "bytes": len(data), "sha256": digest}
+    return entry if split is None else {**entry, "split": split}
 
 
 def _same_file(path: Path, data: bytes, digest: str) -> bool:

@@ -29,7 +29,12 @@ class FeatureStats:
         self.clips = 0
 
     def add(self, table: pa.Table) -> None:
-        self.clips += table.num_rows
+        self.merge(self.sums(table))
+
+    def sums(self, table: pa.Table) -> dict:
+        """One table's counts and sums: merge() adds them (the build's workers sum their rows and
+        this process adds them in the order add() would have: the same floats)."""
+        out: dict = {"clips": table.num_rows}
         for name, (column, width, _) in FEATURES.items():
             x, starts = frames_flat(table.column(column), width)
             x = x.astype(np.float64)
@@ -37,9 +42,16 @@ class FeatureStats:
                 inner = np.ones(len(x), dtype=bool)
                 inner[starts[:-1][starts[:-1] < len(x)]] = False
                 x = (np.diff(x, axis=0, prepend=x[:1]) * self.fps)[inner]
-            self.n[name] += len(x)
-            self.sum[name] += x.sum(axis=0)
-            self.sq[name] += np.square(x).sum(axis=0)
+            out[name] = (len(x), x.sum(axis=0), np.square(x).sum(axis=0))
+        return out
+
+    def merge(self, sums: dict) -> None:
+        self.clips += sums["clips"]
+        for name in FEATURES:
+            n, total, sq = sums[name]
+            self.n[name] += n
+            self.sum[name] += total
+            self.sq[name] += sq
 
     def result(self) -> dict:
         out = {"fitted_on": "train split, the clips kept (kind real)", "clips": self.clips}

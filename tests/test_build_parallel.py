@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from animgan.pipeline import local_pool, row_plan, shardio
+from animgan.pipeline import assembly, local_pool, row_plan, shardio
 from animgan.pipeline.build import build
 from animgan.schemas import manifest as mf
 
@@ -57,6 +57,37 @@ def test_near_duplicates_found_in_pieces_are_those_found_in_one_process(sample_c
     assert len(pairs) >= 10 and _report(tmp_path / "two")["near_duplicates"] == pairs
     assert [s["sha256"] for s in two["shards"]] == [s["sha256"] for s in one["shards"]]
     assert two["split"] == one["split"]
+
+
+def test_shards_written_on_the_workers_are_those_written_here(sample_corpus, tmp_path, monkeypatch):
+    """With workers each shard is one task (pipeline.assembly): small shards, so parts straddle
+    them, give the same files, manifest entries and train statistics, to the bit, as the stream
+    in one process."""
+    one = build([sample_corpus], tmp_path / "one", progress=False, workers=0, shard_rows=3)
+    shards: list[int] = []
+    real = local_pool.Workers.map
+
+    def spy(self, fn, todo):
+        if fn is assembly.write_shard:
+            shards.append(len(todo))
+        return real(self, fn, todo)
+
+    monkeypatch.setattr(local_pool.Workers, "map", spy)
+    two = build([sample_corpus], tmp_path / "two", progress=False, workers=2, shard_rows=3)
+    assert shards == [len(one["shards"])] and len(one["shards"]) > 8
+    assert two["shards"] == one["shards"] and two["statistics"] == one["statistics"]
+
+
+def test_shards_are_cut_where_the_stream_cuts_them():
+    """assembly.cut: each split's rows in order, every shard full but its split's last."""
+    sizes = [("train", 3), ("val", 2), ("train", 5), ("train", 1), ("test", 4), ("train", 6), ("val", 1)]
+    parts = [assembly.Piece(i, 0, s, tuple(range(n))) for i, (s, n) in enumerate(sizes)]
+    shards = assembly.cut(parts, 4)
+    for split in ("train", "val", "test"):
+        rows = [(i, j) for i, (s, n) in enumerate(sizes) if s == split for j in range(n)]
+        got = [[(i, j) for i, start, n in shard for j in range(start, start + n)] for shard in shards[split]]
+        assert got == [rows[k : k + 4] for k in range(0, len(rows), 4)]
+    assert [len(shards[s]) for s in ("train", "val", "test")] == [4, 1, 1]
 
 
 def test_a_shard_write_that_fails_fails_the_build(sample_corpus, tmp_path, monkeypatch):
