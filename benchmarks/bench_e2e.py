@@ -38,8 +38,11 @@ beside the load average in each row, since wall times are only meaningful on idl
 
 Quick: /work/shared/data/bvh only; full: it and the labelled corpora (corpora/*).  Without the
 shared data (ANIMGAN_SHARED_DATA or ../shared/data) the benchmark says so and returns no timings.
-Children run in a temporary folder, so `PYTHONPATH=<tree> python -m benchmarks.run --only e2e`
-times the animgan that tree holds (the summary names the one used).
+Children run with this interpreter in a temporary folder: they time the animgan this Python
+imports (the summary names the folder of its command line and of its pipeline).  PYTHONPATH does
+not change that for an editable install (its finder maps the subpackages: `animgan.pipeline`
+would still come from the installed tree); to time another checkout, give it its own venv
+(`pip install --no-deps -e <tree>` in a venv whose .pth adds this one's site-packages).
 """
 
 from __future__ import annotations
@@ -94,7 +97,10 @@ sys.argv = ["animgan", *sys.argv[1:]]
 runpy.run_module("animgan", run_name="__main__", alter_sys=True)
 """
 
-WHICH = "import os, animgan.cli; print(os.path.dirname(os.path.dirname(os.path.realpath(animgan.cli.__file__))))"
+WHICH = (
+    "import os, animgan.cli, animgan.pipeline.build as b; up = lambda m: os.path.dirname(os.path.dirname("
+    "os.path.realpath(m.__file__))); print(up(animgan.cli), '(pipeline:', up(b) + ')')"
+)
 
 
 def data_root() -> Path:
