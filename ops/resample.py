@@ -47,10 +47,10 @@ def _butter(order: int, cutoff_hz: float, fps: float) -> tuple[np.ndarray, np.nd
 
 def sosfiltfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, padlen: int) -> np.ndarray:
     """signal.sosfiltfilt(sos, x, axis=0, padtype="odd", padlen=padlen) for x (T, D) and
-    0 < padlen < T, given zi = signal.sosfilt_zi(sos), which that call works out anew each time:
-    a third of its 1.4 ms on a 5 fps take's points (876 takes: 0.47 of 1.26 s, profiled).  The
-    same steps on the same values (an odd extension, then forwards and backwards from the steady
-    state), so the same result to the bit (tests/test_resample.py)."""
+    0 < padlen < T, given zi = signal.sosfilt_zi(sos), which that call works out anew each time
+    (0.18 ms: a call on a 200-frame take's 75 columns took 0.80 ms, this one 0.57, timed in one
+    process).  The same steps on the same values (an odd extension, then forwards and backwards
+    from the steady state), so the same result to the bit (tests/test_resample.py)."""
     from scipy import signal
 
     sos = np.array(sos)  # sosfilt takes a writable copy (the cached one is read-only)

@@ -15,23 +15,16 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import pyarrow as pa
 
 from animgan.pipeline.ingest import InputResult
-from animgan.pipeline.row_plan import RowPlan, link_duplicates, part_table
+from animgan.pipeline.row_plan import Pool, RowPlan, link_duplicates, part_table
 from animgan.pipeline.shardio import SHARDS, ShardWriter, encode_shard
 from animgan.pipeline.statistics import FeatureStats
 from animgan.schemas.shards import SPLITS, schema_for
 
 MIN_SHARDS_FOR_WORKERS = 2  # fewer are written here: a task costs a round trip and a part read
-
-
-class Pool(Protocol):
-    size: int
-
-    def map(self, fn, tasks: list[tuple]) -> list: ...
 
 
 @dataclass(frozen=True)

@@ -246,7 +246,7 @@ def cached_results(files: list[Path], settings: Settings, parts_dir: Path) -> li
 
 
 def _write_part(parts: Path, at: Located, result: InputResult, table: pa.Table | None = None) -> None:
-    """The part of `result`: its clips and its record (no asdict: its deep copy cost 0.2 ms)."""
+    """The part of `result`: its clips and its record (no asdict: it deep-copies the plan)."""
     rec = {f.name: getattr(result, f.name) for f in dataclasses.fields(result) if f.name not in ("path", "seconds")}
     rec["ident"] = at.ident
     rec["clips_in_part"] = table.num_rows if table is not None else 0

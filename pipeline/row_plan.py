@@ -53,7 +53,8 @@ MIN_JOBS_PER_PIECE = 200  # fewer candidate pairs than this are checked here: a 
 
 
 class Pool(Protocol):
-    """What plan_rows needs of the build's workers (pipeline.local_pool.Workers)."""
+    """What the whole-build work (plan_rows, pipeline.assembly) needs of the build's workers
+    (pipeline.local_pool.Workers)."""
 
     size: int
 
