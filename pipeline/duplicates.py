@@ -15,9 +15,9 @@ between the original's), after the turn about the vertical and the horizontal sh
 fit one clip onto the other over the frames they share (each clip is normalised at its own first
 frame, so a copy that starts later is turned and shifted): mean hips-relative joint distance
 under POSE_TOL_M and mean root distance under ROOT_TOL_M (a pair whose lower bounds of these,
-from the features, are already over them is not fitted: see check).  A clip pairs with at most
-one clip of each other input, its closest (ties kept), so a long take's pieces are not linked
-crosswise.
+from the features, are already over them is not fitted: see pair_check.check).  A clip pairs
+with at most one clip of each other input, its closest (ties kept), so a long take's pieces are
+not linked crosswise.
 
 Tolerances.  Within one collection (same adapter and data set) POSE_TOL_M = 3 cm: two
 performances of one actor can come close (Xia's proud and neutral takes of content clip 22:

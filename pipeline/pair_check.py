@@ -25,7 +25,7 @@ SUBFRAME = (-0.5, -0.25, 0.25, 0.5)  # quarter frames either side of the best wh
 # no-op rebuild of Bandai-Namco set 2 (630 clips, all one collection) took 15 s instead of 29 s,
 # with the same 373 pairs found.
 BOUND_MARGIN = 2.0
-PRUNE_EPS_M = 1e-9  # slack on the lower bounds find() gives pairs up with (see check): far over rounding
+PRUNE_EPS_M = 1e-9  # slack on the lower bounds pairs are given up on (see check): far over rounding
 
 
 def features(joint_positions: np.ndarray, root: np.ndarray) -> np.ndarray:
