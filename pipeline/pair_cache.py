@@ -1,12 +1,12 @@
-"""The near-duplicate check's answers kept between builds (OUT/.parts/pairs.json), so a rebuild
+"""The near-duplicate check's answers kept between builds (OUT/.parts/pairs.sealed), so a rebuild
 checks only the pairs it has not checked before: a no-op rebuild of the 877 shared BVH files
 spent 3.4 of its 5 s re-verifying 8,906 candidate pairs.
 
 A pair's answer (pose, root, offset: pipeline.pair_check.check) depends on nothing but its two
 clips' frames, its tolerance and the check's code, so it is stored under exactly those: each
 clip's key is the SHA-256 of the joint positions and root it is checked on (parts.plan_info,
-taken in the worker that made them), and the file names the check it came from (the SHA-256 of
-pair_check.py, numpy's version and the machine type).  Any other check, or a clip whose frames
+taken in the worker that made them), and the file names the check it came from (check_id: the
+SHA-256 of pair_check.py, its tolerances as they stand, numpy's version and the machine type).  Any other check, or a clip whose frames
 moved by a bit, finds no answer and is checked again.  The file is private to the build (never
 read by users), written whole (temporary name, rename) and sealed like a part; a file that cannot
 be read, whose seal fails, or of another check is ignored: the worst it can cost is the check it

@@ -63,13 +63,10 @@ class ShardWriter:
         # this version's schema metadata (the skeleton, the rate), whatever cached part the rows came from
         table = pa.concat_tables(self.pending).replace_schema_metadata(self.metadata)
         self.pending, self.n_pending = [], 0
-        self.in_flight.append(_ENCODER.submit(self._write, table, self.flushed))
+        self.in_flight.append(_ENCODER.submit(encode_shard, self.folder, table, self.prefix, self.flushed, self.split))
         self.flushed += 1
         while len(self.in_flight) > IN_FLIGHT:
             self.written.append(self.in_flight.pop(0).result())
-
-    def _write(self, table: pa.Table, index: int) -> dict:
-        return encode_shard(self.folder, table, self.prefix, index, self.split)
 
     def close(self) -> list[dict]:
         """Every shard written (an error of any write is raised here); their manifest entries."""
