@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # only in annotations: `animgan build` reads the split names before numpy is loaded
+    import numpy as np
 
 # The splits and their cumulative shares (80/10/10): the `split` column's values.
 SPLIT_SHARES = (("train", 0.8), ("val", 0.9), ("test", 1.0))

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from animgan.pipeline import shard_cache
 from animgan.pipeline.ingest import InputResult
 from animgan.pipeline.row_plan import Pool, RowPlan, link_duplicates, part_table
 from animgan.pipeline.shardio import SHARDS, ShardWriter, encode_shard
@@ -122,9 +123,32 @@ def assemble(
     pool: Pool | None = None,
 ) -> list[dict]:
     """The build's shards (their manifest entries, SPLITS order), `stats` fed with the train
-    split's rows: on `pool`'s workers a shard a task when there are MIN_SHARDS_FOR_WORKERS or
-    more, else here."""
+    split's rows: those an earlier assembly of the same rows wrote, when they are all still there
+    (pipeline.shard_cache); else written on `pool`'s workers a shard a task when there are
+    MIN_SHARDS_FOR_WORKERS or more, or here."""
     parts = pieces(results, plan)
+    key = shard_cache.key(
+        out, [(results[p.result].part or "", p.first_row, p.split, p.keep) for p in parts], plan, fps, shard_rows
+    )
+    kept = shard_cache.load(out, key)
+    if kept is not None:
+        stats.merge(kept[1])
+        return kept[0]
+    entries = _assemble(out, results, fps, shard_rows, plan, stats, pool, parts)
+    shard_cache.save(out, key, entries, stats)
+    return entries
+
+
+def _assemble(
+    out: Path,
+    results: list[InputResult],
+    fps: float,
+    shard_rows: int,
+    plan: RowPlan,
+    stats: FeatureStats,
+    pool: Pool | None,
+    parts: list[Piece],
+) -> list[dict]:
     shards = cut(parts, shard_rows)
     tasks = [(s, k, sl) for s in SPLITS for k, sl in enumerate(shards[s])]
     if pool is None or pool.size < 2 or len(tasks) < MIN_SHARDS_FOR_WORKERS:

@@ -24,7 +24,7 @@ from pathlib import Path
 from animgan.adapters.base import adapters, companions_of, honoured_options, printable
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_json
-from animgan.pipeline import hub, outlock, pair_cache, splits
+from animgan.pipeline import hub, outlock, pair_cache, shard_cache, splits
 from animgan.pipeline.assembly import assemble
 from animgan.pipeline.ingest import (
     PIPELINE_VERSION,
@@ -259,7 +259,7 @@ def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult]) 
     """After the manifest is in place: drop shards and parts it no longer refers to, and the
     temporaries of writers that are gone (this build holds OUT's lock, so no other build's)."""
     remove_unlisted(out, shards)
-    keep = {f"{r.part}{PART_SUFFIX}" for r in results if r.part} | {pair_cache.NAME}
+    keep = {f"{r.part}{PART_SUFFIX}" for r in results if r.part} | {pair_cache.NAME, shard_cache.NAME}
     for f in (out / PARTS).iterdir():
         if f.name not in keep:  # other inputs', temporaries, and parts of older layouts (.json records)
             f.unlink(missing_ok=True)

@@ -121,6 +121,21 @@ def read_part(path: Path, table: bool = True) -> tuple[dict, pa.Table | None]:
     return record, clips
 
 
+def part_seal(path: Path) -> str:
+    """The seal a part's trailer records (hex), read without checking it: it names the content
+    that was sealed (pipeline.shard_cache keys the shards made from it by it).  PartError when
+    the file is not a part of this layout, OSError when it cannot be read."""
+    with open(path, "rb") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size < _TRAILER.size:
+            raise PartError(f"{path}: too short for a part")
+        f.seek(size - _TRAILER.size)
+        n_ipc, n_rec, digest, magic = _TRAILER.unpack(f.read(_TRAILER.size))
+    if magic != MAGIC or n_ipc + n_rec + _TRAILER.size != size:
+        raise PartError(f"{path}: not a part of this layout, or cut short")
+    return digest.hex()
+
+
 def plan_info(table: pa.Table) -> dict:
     """What row planning needs of a part's clips, small enough to travel in its result: the
     grouping columns, each clip's near-duplicate fingerprint (float32, base64) and the key its

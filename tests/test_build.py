@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from animgan.cli import main
-from animgan.pipeline import pair_cache
+from animgan.pipeline import pair_cache, shard_cache
 from animgan.pipeline.build import build
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import check_positions, validate_table
@@ -327,9 +327,10 @@ def test_torn_corrupt_foreign_and_old_parts_are_read_again(sample_corpus, tmp_pa
     m = build([src], out, progress=False, workers=1)
     assert sorted(reread) == sorted([truncated, edited, foreign, old])
     assert [s["sha256"] for s in m["shards"]] == [s["sha256"] for s in clean["shards"]]
-    # one part per input, and the near-duplicate check's kept answers (pipeline.pair_cache)
+    # one part per input, the near-duplicate check's kept answers (pipeline.pair_cache) and the
+    # shards' record (pipeline.shard_cache)
     left = sorted(p.name for p in (out / ".parts").iterdir())
-    assert left == sorted([*(p.name for p in parts.values()), pair_cache.NAME])
+    assert left == sorted([*(p.name for p in parts.values()), pair_cache.NAME, shard_cache.NAME])
     for name, p in _parts_by_input(out, src).items():
         assert read_part(p)[1].num_rows >= 1, name  # all intact again
     reread.clear()
