@@ -125,3 +125,18 @@ def test_workers_fork_from_a_server_that_loaded_the_pipeline(how, loaded):
     r = subprocess.run([sys.executable, "-c", PROBE, how], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == loaded
+
+
+def test_the_fork_server_starts_before_numpy_loads():
+    """What `animgan build` runs before it starts the fork server (its parser, the split rules)
+    loads no numpy, so the server's preload begins ~0.1 s into the command, not after it."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys; from animgan.cli import parser; parser('build').parse_args(['build', 'x', '-o', 'y']); "
+        "print('numpy' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"
