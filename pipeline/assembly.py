@@ -134,25 +134,27 @@ def assemble(
     if kept is not None:
         stats.merge(kept[1])
         return kept[0]
-    entries = _assemble(out, results, fps, shard_rows, plan, stats, pool, parts)
+    shards = cut(parts, shard_rows)
+    tasks = [(s, k, sl) for s in SPLITS for k, sl in enumerate(shards[s])]
+    if pool is None or pool.size < 2 or len(tasks) < MIN_SHARDS_FOR_WORKERS:
+        entries = assemble_here(out, results, fps, shard_rows, plan, stats)
+    else:
+        entries = _on_workers(pool, tasks, parts, out, results, fps, plan, stats)
     shard_cache.save(out, key, entries, stats)
     return entries
 
 
-def _assemble(
+def _on_workers(
+    pool: Pool,
+    tasks: list,
+    parts: list[Piece],
     out: Path,
     results: list[InputResult],
     fps: float,
-    shard_rows: int,
     plan: RowPlan,
     stats: FeatureStats,
-    pool: Pool | None,
-    parts: list[Piece],
 ) -> list[dict]:
-    shards = cut(parts, shard_rows)
-    tasks = [(s, k, sl) for s in SPLITS for k, sl in enumerate(shards[s])]
-    if pool is None or pool.size < 2 or len(tasks) < MIN_SHARDS_FOR_WORKERS:
-        return assemble_here(out, results, fps, shard_rows, plan, stats)
+    """The shards of `tasks` ((split, index, slices) each), one a task on `pool`'s workers."""
     (out / SHARDS).mkdir(parents=True, exist_ok=True)
     light = {k: dataclasses.replace(results[k], plan=None, warnings=[], seconds={}) for k in {p.result for p in parts}}
     jobs = []
