@@ -130,3 +130,23 @@ def test_the_key_names_every_row_and_its_split(sample_corpus, tmp_path):
     ]
     assert len({base, *others}) == 1 + len(others)
     assert shard_cache.key(out, [("no-such-part", 0, "train", (0,))], plan, 5.0, 256) is None
+
+
+def test_a_build_with_workers_takes_what_one_without_wrote(sample_corpus, tmp_path, monkeypatch):
+    """The record does not depend on where the shards were written: shards assembled in this
+    process are taken by a rebuild with two workers, and the manifest is the same."""
+    src = _corpus(sample_corpus, tmp_path / "in")
+    out = tmp_path / "out"
+    build([src], out, progress=False, workers=0, shard_rows=4)
+    first = _outcome(out)
+    taken: list[bool] = []
+    real = shard_cache.load
+
+    def spy(*args):
+        got = real(*args)
+        taken.append(got is not None)
+        return got
+
+    monkeypatch.setattr(shard_cache, "load", spy)
+    build([src], out, progress=False, workers=2, shard_rows=4)
+    assert taken == [True] and _outcome(out) == first
