@@ -33,6 +33,9 @@ files, in this process, best of REPEATS per file; the files pybvh cannot parse a
 counted.  Those files are then built on their own too (one worker, named one by one on the
 command line: the row "build_workers_1 pybvh's files"): over_pybvh = that build's frames/s over
 pybvh's on the same files (wall; cpu_over_pybvh: by CPU time).
+The row "workers' imports (fork server preload)" times a fresh interpreter importing what a
+worker loads before its first input (pipeline.fork_server.PRELOAD), best of REPEATS: no build
+starts reading sooner, and on pybvh's files it is beside pybvh's whole time.
 scaling = t(workers 1) / t(workers 2) by wall time (the target is >= 1.8 on 2 cores): read it
 beside the load average in each row, since wall times are only meaningful on idle cores.
 
@@ -63,6 +66,7 @@ REPEATS = {True: 2, False: 2}  # best of N (builds and pybvh per file)
 WORKERS = (0, 1, 2)
 SAME_FILES = "build_workers_1 pybvh's files"
 REBUILD = "rebuild, nothing changed"
+IMPORTS = "workers' imports (fork server preload)"
 TIMEOUT_S = 1800
 COLUMNS = [
     "workers",
@@ -248,6 +252,20 @@ def pybvh_reference(files: list[str], repeats: int) -> dict:
     }
 
 
+def imports_floor(repeats: int) -> dict:
+    """Wall seconds of a fresh interpreter importing what a worker needs before its first input
+    (pipeline.fork_server.PRELOAD), best of `repeats`: the floor under any build's start."""
+    from animgan.pipeline.fork_server import PRELOAD
+
+    code = "import " + ", ".join(PRELOAD)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=TIMEOUT_S)
+        times.append(time.perf_counter() - t)
+    return {"case": IMPORTS, "seconds": min(times), "all_seconds": [round(x, 3) for x in times], "load1": load1()}
+
+
 def _build_row(workers: int, r: dict) -> dict:
     n = r["inputs"] or 1
     return {
@@ -326,6 +344,7 @@ def _run(paths: list[Path], quick: bool, reaper: bool) -> tuple[list[dict], dict
             best["all_seconds"] = [round(r["seconds"], 3) for r in runs]
             rows.append({**_build_row(WORKERS[-1], best), "case": REBUILD})
         shutil.rmtree(tmp / "out", ignore_errors=True)
+        rows.append(imports_floor(REPEATS[quick]))
         bvh_files = next((b["bvh_read"] for b in builds.values()), [])
         try:
             ref = pybvh_reference(bvh_files, REPEATS[quick])
@@ -406,6 +425,12 @@ def summarize(rows: list[dict]) -> dict:
             f"time) {'MET' if met else 'NOT MET'}; over all inputs 1 worker reads "
             f"{one['fps'] if one else float('nan'):,.0f} frames/s"
         )
+        if by.get(IMPORTS):
+            lines.append(
+                f"  (a fresh interpreter importing what each worker needs before its first input: "
+                f"{by[IMPORTS]['seconds']:.2f} s, runs {by[IMPORTS]['all_seconds']}; pybvh's whole parse + positions "
+                f"of those {same['inputs']} files: {ref['seconds']:.2f} s)"
+            )
         out["over_pybvh_w1"], out["cpu_over_pybvh_w1"] = same["over_pybvh"], same["cpu_over_pybvh"]
     t = (one or {}).get("timings") or {}
     per = t.get("per_input") or {}
