@@ -125,6 +125,22 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, sync: bool = True) 
         f.write(data)
 
 
+def write_sealed(path: str | os.PathLike, body: bytes, sync: bool = True) -> None:
+    """`body`, a newline and the SHA-256 of `body` (hex), written as atomic_write_bytes does: a
+    build's private caches, whose damage read_sealed sees."""
+    atomic_write_bytes(path, body + b"\n" + hashlib.sha256(body).hexdigest().encode(), sync=sync)
+
+
+def read_sealed(path: str | os.PathLike) -> bytes | None:
+    """The body of a file write_sealed wrote, or None when it cannot be read or its seal fails."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError:
+        return None
+    body, _, seal = data.rpartition(b"\n")
+    return body if hashlib.sha256(body).hexdigest().encode() == seal else None
+
+
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8") -> None:
     """atomic_write_bytes of `text` encoded (no newline translation: the same bytes everywhere)."""
     atomic_write_bytes(path, text.encode(encoding))

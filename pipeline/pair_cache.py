@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from animgan.core.files import atomic_write_bytes
+from animgan.core.files import read_sealed, write_sealed
 from animgan.pipeline import pair_check
 from animgan.pipeline.duplicates import Answer, Job, Print
 
@@ -74,13 +74,12 @@ def load(path: Path, prints: list[Print], todo: list[Job]) -> list[Answer | None
 def _read(path: Path) -> dict:
     """The answers of an intact file of this check (its seal: the SHA-256 of the JSON before it,
     as parts have one), else none."""
+    body = read_sealed(path)
+    if body is None:
+        return {}
     try:
-        data = path.read_bytes()
-        body, _, seal = data.rpartition(b"\n")
-        if hashlib.sha256(body).hexdigest().encode() != seal:
-            return {}
         doc = json.loads(body)
-    except (OSError, ValueError):
+    except ValueError:
         return {}
     ok = isinstance(doc, dict) and doc.get("check") == check_id() and isinstance(doc.get("answers"), dict)
     return doc["answers"] if ok else {}
@@ -95,4 +94,4 @@ def save(path: Path, prints: list[Print], todo: list[Job], answers: list[Answer]
             stored[key] = [float(v) for v in answer]
     # infinite errors (pairs given up) are written as Infinity, which json reads back as inf
     body = json.dumps({"check": check_id(), "answers": stored}, separators=(",", ":"), allow_nan=True).encode()
-    atomic_write_bytes(path, body + b"\n" + hashlib.sha256(body).hexdigest().encode())
+    write_sealed(path, body)

@@ -22,14 +22,19 @@ import json
 import platform
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 
 from animgan import core, pipeline, schemas
-from animgan.core.files import atomic_write_bytes, sha256_file
+from animgan.core.files import read_sealed, sha256_file, write_sealed
 from animgan.pipeline.parts import PART_SUFFIX, PARTS, PartError, part_seal
+from animgan.pipeline.shardio import SHARDS
 from animgan.pipeline.statistics import FEATURES, FeatureStats
+
+if TYPE_CHECKING:
+    from animgan.pipeline.row_plan import RowPlan
 
 NAME = "shards.sealed"  # JSON, a newline, its SHA-256 (not a .part: no input's)
 
@@ -47,9 +52,11 @@ def code_id() -> str:
     return h.hexdigest()
 
 
-def key(out: Path, parts: list[tuple[str, int, str, tuple[int, ...]]], plan, fps: float, shard_rows: int) -> str | None:
+def key(
+    out: Path, parts: list[tuple[str, int, str, tuple[int, ...]]], plan: RowPlan, fps: float, shard_rows: int
+) -> str | None:
     """The key of the shards of `parts` ((part stem, first row, split, kept rows) per piece, in
-    assembly order) under `plan` (row_plan.RowPlan); None when a part's seal cannot be read (its
+    assembly order) under `plan`; None when a part's seal cannot be read (its
     shards are made again, and the assembly reports the part)."""
     seals: dict[str, str] = {}
     try:
@@ -74,20 +81,20 @@ def load(out: Path, k: str | None) -> tuple[list[dict], dict] | None:
     (FeatureStats.merge takes them), when every shard is on disk as recorded; else None."""
     if k is None:
         return None
+    body = read_sealed(out / PARTS / NAME)
+    if body is None:
+        return None
     try:
-        data = (out / PARTS / NAME).read_bytes()
-        body, _, seal = data.rpartition(b"\n")
-        if hashlib.sha256(body).hexdigest().encode() != seal:
-            return None
         doc = json.loads(body)
         if not isinstance(doc, dict) or doc.get("key") != k:
             return None
         entries, state = doc["shards"], doc["stats"]
         for e in entries:
-            path = out / e["path"]
-            if Path(e["path"]).parent.name != "shards" or path.stat().st_size != e["bytes"]:
+            where = Path(e["path"]).parts  # shards/<name>, nowhere else
+            if len(where) != 2 or where[0] != SHARDS or where[1] in ("", ".", ".."):
                 return None
-            if sha256_file(path) != e["sha256"]:
+            path = out / e["path"]
+            if path.stat().st_size != e["bytes"] or sha256_file(path) != e["sha256"]:
                 return None
         arrays = {
             n: (int(state["n"][n]), np.array(state["sum"][n], np.float64), np.array(state["sq"][n], np.float64))
@@ -113,4 +120,4 @@ def save(out: Path, k: str | None, entries: list[dict], stats: FeatureStats) -> 
         "sq": {n: [float(v) for v in stats.sq[n]] for n in FEATURES},
     }
     body = json.dumps({"key": k, "shards": entries, "stats": state}, separators=(",", ":")).encode()
-    atomic_write_bytes(out / PARTS / NAME, body + b"\n" + hashlib.sha256(body).hexdigest().encode(), sync=False)
+    write_sealed(out / PARTS / NAME, body, sync=False)  # a cache: like a part, not fsynced

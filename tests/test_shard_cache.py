@@ -150,3 +150,25 @@ def test_a_build_with_workers_takes_what_one_without_wrote(sample_corpus, tmp_pa
     monkeypatch.setattr(shard_cache, "load", spy)
     build([src], out, progress=False, workers=2, shard_rows=4)
     assert taken == [True] and _outcome(out) == first
+
+
+def test_a_record_naming_a_file_outside_the_shards_is_not_taken(sample_corpus, tmp_path):
+    """Only OUT/shards/<name> is read back: an entry pointing elsewhere, even at a file with the
+    recorded size and SHA-256 and under a valid seal, makes the record unusable."""
+    from animgan.core.files import read_sealed, write_sealed
+
+    src = _corpus(sample_corpus, tmp_path / "in")
+    out = tmp_path / "out"
+    build([src], out, progress=False, workers=0, shard_rows=4)
+    kept = out / PARTS / shard_cache.NAME
+    doc = json.loads(read_sealed(kept))
+    k = doc["key"]
+    assert shard_cache.load(out, k) is not None  # as written: taken
+    entry = doc["shards"][0]
+    for where in ("../elsewhere.parquet", "shards/../../elsewhere.parquet", "other/shards/x.parquet"):
+        target = (out / where).resolve()
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(out / entry["path"], target)
+        doc["shards"][0] = {**entry, "path": where}
+        write_sealed(kept, json.dumps(doc).encode())
+        assert shard_cache.load(out, k) is None, where
