@@ -99,12 +99,7 @@ def read_part(path: Path, table: bool = True) -> tuple[dict, pa.Table | None]:
     PartError when the file is not a whole part of this layout, OSError when it cannot be read."""
     with pa.OSFile(os.fspath(path)) as f:
         buf = f.read_buffer()
-    size = buf.size
-    if size < _TRAILER.size:
-        raise PartError(f"{path}: too short for a part")
-    n_ipc, n_rec, digest, magic = _TRAILER.unpack(buf.slice(size - _TRAILER.size).to_pybytes())
-    if magic != MAGIC or n_ipc + n_rec + _TRAILER.size != size:
-        raise PartError(f"{path}: not a part of this layout, or cut short")
+    n_ipc, n_rec, digest = _trailer(path, buf.size, buf.slice(max(buf.size - _TRAILER.size, 0)).to_pybytes())
     body = memoryview(buf)
     rec = body[n_ipc : n_ipc + n_rec].tobytes()
     if _digest(body[:n_ipc], rec) != digest:
@@ -127,13 +122,19 @@ def part_seal(path: Path) -> str:
     the file is not a part of this layout, OSError when it cannot be read."""
     with open(path, "rb") as f:
         size = f.seek(0, os.SEEK_END)
-        if size < _TRAILER.size:
-            raise PartError(f"{path}: too short for a part")
-        f.seek(size - _TRAILER.size)
-        n_ipc, n_rec, digest, magic = _TRAILER.unpack(f.read(_TRAILER.size))
+        f.seek(max(size - _TRAILER.size, 0))
+        return _trailer(path, size, f.read(_TRAILER.size))[2].hex()
+
+
+def _trailer(path: Path, size: int, tail: bytes) -> tuple[int, int, bytes]:
+    """(IPC length, record length, seal) from the last bytes (`tail`) of a part of `size` bytes;
+    PartError when they are not a trailer of this layout that fits the file."""
+    if size < _TRAILER.size:
+        raise PartError(f"{path}: too short for a part")
+    n_ipc, n_rec, digest, magic = _TRAILER.unpack(tail)
     if magic != MAGIC or n_ipc + n_rec + _TRAILER.size != size:
         raise PartError(f"{path}: not a part of this layout, or cut short")
-    return digest.hex()
+    return n_ipc, n_rec, digest
 
 
 def plan_info(table: pa.Table) -> dict:
