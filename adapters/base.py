@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from tokenize import TokenError
 from typing import IO, Any, Callable, Iterator
 
+from animgan.core import jsonsafe
 from animgan.core.files import sha256_file
 from animgan.core.motion import Take
+from animgan.core.text import printable  # noqa: F401  (where the adapters and the pipeline take it from)
 
 MAX_FILE_BYTES = 2 * 1024**3  # refuse anything larger before reading it
 
@@ -54,6 +55,10 @@ class Adapter:
     # Peak memory one input may take above the worker's own (bytes, from the file size); the
     # local build enforces it, so a hostile file fails by itself.  Default: memory_bound.
     memory: Callable[[int], int] | None = None
+    # The bytes of data one input stands for, when that is more than the file (a folder of
+    # per-frame files: all of them): its memory and time bounds are figured from it.  Default:
+    # the file's size.
+    size: Callable[[Path], int] | None = None
 
 
 def content_hash(adapter: Adapter | None, path: Path) -> str:
@@ -110,6 +115,14 @@ def why_unread(path: Path) -> str:
     return f"no adapter reads this file (no adapter takes the extension {path.suffix or '(none)'!r})"
 
 
+def input_size(adapter: Adapter | None, path: Path) -> int:
+    """The bytes `path` stands for as an input (Adapter.size); 0 when it cannot be looked at."""
+    try:
+        return adapter.size(path) if adapter is not None and adapter.size else os.path.getsize(path)
+    except OSError:
+        return 0
+
+
 def memory_bound(size: int) -> int:
     """The default per-input memory bound: 512 MiB plus 16 times the file's size (a valid BVH
     peaks near 13x its size: text, float parse, FK at the source rate)."""
@@ -140,25 +153,59 @@ MAX_SIDECAR_BYTES = 65536
 
 def labels_sidecar(path: str | os.PathLike) -> dict:
     """animgan's own `<stem>.labels.json` beside an input ({"dataset", "label", "style",
-    "subject", "take", ...}); {} when absent, too large or not a JSON object."""
+    "subject", "take", ...}); {} when absent or unusable (read_labels_sidecar says why)."""
+    return read_labels_sidecar(path)[0]
+
+
+def read_labels_sidecar(path: str | os.PathLike) -> tuple[dict, list[str]]:
+    """labels_sidecar, and the warnings of a sidecar that is there but cannot be used (too
+    large, not text, not JSON within core.jsonsafe's bounds, not an object)."""
     side = Path(path).with_suffix(".labels.json")
-    if not is_file(side) or side.stat().st_size > MAX_SIDECAR_BYTES:
-        return {}
-    try:
-        meta = json.loads(side.read_text())
-    except (ValueError, UnicodeDecodeError):
-        return {}
-    return meta if isinstance(meta, dict) else {}
+    meta, problem = read_sidecar_json(side)
+    if problem is None and meta is not None and not isinstance(meta, dict):
+        problem = sidecar_warning(side, "not a JSON object")
+    return (meta if isinstance(meta, dict) else {}), ([problem] if problem else [])
 
 
-def printable(text: str) -> str:
-    """`text` as valid UTF-8: undecodable bytes of a file name (a Latin-1 name from a Windows
-    archive reaches Python as surrogates) shown as backslash escapes instead of failing later."""
+def read_sidecar_json(side: Path, limit: int = MAX_SIDECAR_BYTES) -> tuple[Any, str | None]:
+    """The JSON of a sidecar beside an input: (document, None); (None, None) when there is none;
+    (None, warning) when it cannot be read.  A damaged sidecar costs what it says (labels), never
+    the take, and the warning (report.json: warnings) names the file and the problem."""
+    if not is_file(side):
+        return None, None
     try:
-        text.encode("utf-8")
-        return text
-    except UnicodeEncodeError:
-        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+        if side.stat().st_size > limit:
+            return None, sidecar_warning(side, f"over {limit} bytes")
+        return jsonsafe.loads(side.read_text(encoding="utf-8")), None
+    except UnicodeDecodeError:
+        return None, sidecar_warning(side, "not UTF-8 text")
+    except OSError as e:
+        return None, sidecar_warning(side, f"cannot be read ({e.strerror or e})")
+    except jsonsafe.BadJSON as e:
+        return None, sidecar_warning(side, str(e))
+
+
+def sidecar_warning(side: Path, problem: str) -> str:
+    return f"{printable(str(side))}: sidecar not used ({problem}): the take is built without what it says"
+
+
+MAX_JOINT_MAP_BYTES = 1024**2
+
+
+def load_joint_map(path: str | os.PathLike) -> dict[str, str]:
+    """A `--joint-map` file: a JSON object of canonical body point -> the rig's joint name.
+    ValueError with one line (naming neither the option nor the file: the caller does) when it
+    is not one, read within core.jsonsafe's bounds."""
+    size = os.path.getsize(path)
+    if size > MAX_JOINT_MAP_BYTES:
+        raise ValueError(f"{size} bytes, over the {MAX_JOINT_MAP_BYTES}-byte limit of a joint mapping")
+    try:
+        data = jsonsafe.loads(Path(path).read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise ValueError("not UTF-8 text") from None
+    if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+        raise ValueError("a joint mapping is a JSON object of canonical point -> joint name")
+    return data
 
 
 def npy_header(f: IO[bytes]) -> tuple[Any, tuple[int, ...]] | None:
@@ -235,20 +282,17 @@ def read_text(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> str:
 
 def read_label_sidecar(*candidates: Path) -> dict:
     """The first `*.labels.json` sidecar that exists: {"label", "style", "subject", "text"} (strings
-    only; anything else is ignored).  A damaged sidecar costs only the labels (tag `bad-sidecar-json`)."""
-    import json
-
+    only; anything else is ignored).  A damaged sidecar costs only the labels (tag
+    `bad-sidecar-json`, and its problem in "warnings")."""
     for side in candidates:
-        if is_file(side) and side.stat().st_size < 65536:
-            try:
-                meta = json.loads(side.read_text())
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                return {"tags": ["bad-sidecar-json"]}
-            if isinstance(meta, dict):
-                out = {k: meta[k] for k in ("label", "style", "subject") if isinstance(meta.get(k), str)}
-                if isinstance(meta.get("text"), list):
-                    out["text"] = [t for t in meta["text"] if isinstance(t, str)]
-                return out
+        meta, problem = read_sidecar_json(side, limit=65535)
+        if problem is not None:
+            return {"tags": ["bad-sidecar-json"], "warnings": [problem]}
+        if isinstance(meta, dict):
+            out = {k: meta[k] for k in ("label", "style", "subject") if isinstance(meta.get(k), str)}
+            if isinstance(meta.get("text"), list):
+                out["text"] = [t for t in meta["text"] if isinstance(t, str)]
+            return out
     return {}
 
 

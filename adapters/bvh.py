@@ -5,7 +5,6 @@ labels come from `animgan.adapters.labels` (sidecars, CMU tables, collection nam
 from __future__ import annotations
 
 import functools
-import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animgan.adapters.base import Adapter, AdapterError, Source, read_source, register
+from animgan.adapters.base import Adapter, AdapterError, Source, load_joint_map, read_source, register
 from animgan.adapters.labels import label_files, labels_for, provenance
 from animgan.core.motion import Take
 from animgan.formats.bvh import Bvh, BvhFormatError, parse
@@ -108,10 +107,10 @@ def rest_proportions(rig: rigmap.Rig, rmap: rigmap.RigMap) -> dict[str, float]:
 def load_user_map(path: str | Path | None) -> dict[str, str] | None:
     if path is None:
         return None
-    data = json.loads(Path(path).read_text())
-    if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
-        raise ValueError(f"{path}: a joint mapping is a JSON object of canonical point -> joint name")
-    return data
+    try:
+        return load_joint_map(path)
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
 
 
 def _to_metres(pos: np.ndarray, R: np.ndarray, scale: float, path) -> np.ndarray:
@@ -290,7 +289,7 @@ def read_takes(
     lab = labels_for(path)
     fps = 1.0 / frame_time
     prov = provenance("bvh", path, sha, lab, {**info, "source_frames": n_frames})
-    warnings_ = []
+    warnings_ = list(lab["warnings"])  # a sidecar that could not be used
     if fps < 5.0:
         warnings_.append(
             f"{path}: Frame Time {frame_time:g} s is slower than 5 fps; the take is "

@@ -23,7 +23,8 @@ from typing import Iterator
 import numpy as np
 
 from animgan.adapters import smpl_body
-from animgan.adapters.base import Adapter, AdapterError, is_file, labels_sidecar, npy_header, register
+from animgan.adapters.base import Adapter, AdapterError, is_file, npy_header, read_labels_sidecar, register
+from animgan.core import limits
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
 from animgan.ops.retarget import CHEST_FRACTION, SPINE_FRACTION, along_chain
@@ -133,6 +134,12 @@ def read_joints(path: Path) -> np.ndarray:
     xyz = np.asarray(xyz, dtype=np.float64)
     if not np.isfinite(xyz).all(axis=(1, 2)).any():
         raise AdapterError(path, "no frame has finite joint positions")
+    at = limits.first_over(xyz, limits.MAX_POSITION_M)  # corrupt numbers: refused before any sum overflows
+    if at is not None:
+        raise AdapterError(
+            path,
+            f"frame {at[0]}: a joint at {xyz[at]:g} m lies over {limits.MAX_POSITION_M:g} m from the origin (corrupt data)",
+        )
     return xyz
 
 
@@ -141,7 +148,7 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     path = Path(path)
     xyz = read_joints(path)
     caps, warnings = captions(path)
-    side = labels_sidecar(path)
+    side, side_warnings = read_labels_sidecar(path)
     split = official_split(path)
     meta = {
         "humanml3d_id": path.stem,
@@ -168,7 +175,7 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
         times=np.arange(len(xyz)) / FPS,
         source_fps=FPS,
         provenance=prov,
-        warnings=warnings,
+        warnings=warnings + side_warnings,
     )
 
 

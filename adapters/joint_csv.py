@@ -24,7 +24,6 @@ x/y/z triplets *and* a mapping file beside it; so other CSVs are never taken for
 from __future__ import annotations
 
 import itertools
-import json
 import re
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -33,8 +32,18 @@ import numpy as np
 
 from animgan.adapters import csv_text
 from animgan.adapters import markersets as ms
-from animgan.adapters.base import Adapter, AdapterError, Source, is_file, read_head, read_source, register
+from animgan.adapters.base import (
+    Adapter,
+    AdapterError,
+    Source,
+    is_file,
+    load_joint_map,
+    read_head,
+    read_source,
+    register,
+)
 from animgan.adapters.labels import label_files, labels_for, provenance
+from animgan.core import jsonsafe
 from animgan.core.motion import Take
 from animgan.ops import retarget
 
@@ -120,8 +129,8 @@ def _load_json(p: Path, path: Path):
     try:
         if p.stat().st_size > MAX_MAPPING_BYTES:
             raise AdapterError(path, f"mapping {p.name} is over {MAX_MAPPING_BYTES} bytes")
-        return json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        return jsonsafe.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, jsonsafe.BadJSON) as e:
         raise AdapterError(path, f"mapping {p.name}: {str(e)[:120]}") from None
 
 
@@ -136,10 +145,10 @@ def read_joint_csv(
     """(canonical points (m, Y up), times, fps, info) of the file, or of `src` (its bytes as read once)."""
     mapping = load_mapping(path)
     if joint_map and not mapping.get("joints"):  # the file's own mapping is the more specific
-        user = _load_json(Path(joint_map), path)
-        if not isinstance(user, dict):
-            raise AdapterError(path, "joint_map must be a JSON object of body point -> joint name")
-        mapping["joints"] = user
+        try:
+            mapping["joints"] = load_joint_map(joint_map)
+        except (OSError, ValueError) as e:
+            raise AdapterError(path, f"joint mapping {Path(joint_map).name}: {e}") from None
     text = (src or read_source(path, limit=MAX_BYTES)).text()
     # Lines up to the header (of the first 64), length-checked and read by position: splitting
     # the text copied all of it.  `ends`: where each line read ends.
@@ -196,10 +205,11 @@ def read_joint_csv(
     if unit:
         scale = ms.unit_scale(path, str(unit))
     else:
-        leg = np.nanmedian(
-            np.linalg.norm(pts["LeftLeg"] - pts["LeftUpLeg"], axis=1)
-            + np.linalg.norm(pts["LeftFoot"] - pts["LeftLeg"], axis=1)
+        legs = np.linalg.norm(pts["LeftLeg"] - pts["LeftUpLeg"], axis=1) + np.linalg.norm(
+            pts["LeftFoot"] - pts["LeftLeg"], axis=1
         )
+        legs = legs[np.isfinite(legs)]  # nanmedian warned "All-NaN slice" on the console for none
+        leg = float(np.median(legs)) if legs.size else float("nan")
         if not np.isfinite(leg) or leg <= 0:
             raise AdapterError(path, "joint CSV: legs have no length; cannot detect the unit")
         unit = ms.detect_unit(float(leg))
@@ -227,7 +237,7 @@ def read_takes(
     del src
     lab = labels_for(path)
     prov = provenance("joint_csv", path, sha, lab, {**info, "source_frames": len(times)})
-    yield Take(points=pts, times=times, source_fps=rate, provenance=prov)
+    yield Take(points=pts, times=times, source_fps=rate, provenance=prov, warnings=list(lab["warnings"]))
 
 
 def companions(path: Path) -> list[Path]:
@@ -239,8 +249,12 @@ def companions(path: Path) -> list[Path]:
     ]
     mp = mapping_path(path)
     try:
-        joints = json.loads(mp.read_text()).get("joints") if mp and mp.stat().st_size <= MAX_MAPPING_BYTES else None
-    except (OSError, ValueError, AttributeError):
+        joints = (
+            jsonsafe.loads(mp.read_text(encoding="utf-8")).get("joints")
+            if mp and mp.stat().st_size <= MAX_MAPPING_BYTES
+            else None
+        )
+    except (OSError, ValueError, AttributeError):  # the read refuses a bad mapping by name
         joints = None
     if isinstance(joints, str):
         try:

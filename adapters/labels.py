@@ -5,11 +5,10 @@ subject_trial names with the CMU description tables (`*CMU*data*.csv`)."""
 from __future__ import annotations
 
 import functools
-import json
 import re
 from pathlib import Path
 
-from animgan.adapters.base import is_file, label_provenance
+from animgan.adapters.base import label_provenance, read_sidecar_json, sidecar_warning
 from animgan.core.files import file_version
 from animgan.core.motion import Provenance
 
@@ -26,7 +25,9 @@ def label_files(path: Path) -> list[Path]:
 
 
 def labels_for(path: Path) -> dict:
-    """Labels and metadata from the file name and the files beside it."""
+    """Labels and metadata from the file name and the files beside it.  A sidecar that cannot be
+    used costs only its labels: its problem is in "warnings" (the adapter hands them on with the
+    take, for report.json)."""
     stem = path.stem
     out: dict = {
         "dataset": path.parent.name or "bvh",
@@ -36,19 +37,18 @@ def labels_for(path: Path) -> dict:
         "text": [],
         "tags": [],
         "meta": {},
+        "warnings": [],
     }
     m = re.match(r"dataset-(\d+)_(.+?)_(.+)_(\d{3})$", stem)
     if m:  # Bandai-Namco: dataset-<n>_<content>_<style>_<take>
         out.update(dataset=f"bandai-namco-{m.group(1)}", label=m.group(2), style=m.group(3))
         out["meta"]["take"] = m.group(4)
-        side = path.with_suffix(".json")
-        if is_file(side) and side.stat().st_size < 65536:
-            try:
-                ids = json.loads(side.read_text())
-                if isinstance(ids, dict):
-                    out["meta"]["label_ids"] = {k: v for k, v in ids.items() if isinstance(v, (int, str))}
-            except (json.JSONDecodeError, UnicodeDecodeError):
-                out["tags"].append("bad-sidecar-json")
+        ids, problem = read_sidecar_json(path.with_suffix(".json"), limit=65535)
+        if problem is not None:
+            out["tags"].append("bad-sidecar-json")
+            out["warnings"].append(problem)
+        elif isinstance(ids, dict):
+            out["meta"]["label_ids"] = {k: v for k, v in ids.items() if isinstance(v, (int, str))}
         return out
     styles = ("angry", "childlike", "depressed", "neutral", "old", "proud", "sexy", "strutting")
     m = re.match(rf"(?:xia_)?({'|'.join(styles)})_(\d+)_(\d+)$", stem)
@@ -66,19 +66,19 @@ def labels_for(path: Path) -> dict:
             out["text"] = [desc]
         return out
     side = path.with_suffix(".labels.json")  # animgan's own sidecar: {"label", "style", "subject"}
-    if is_file(side) and side.stat().st_size < 65536:
-        try:
-            meta = json.loads(side.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            meta = None
-        if isinstance(meta, dict):
-            # a user's sidecar names its own data set (else the folder does); the sample writers name theirs
-            out.update(**{k: str(meta[k]) for k in ("dataset", "label", "style", "subject") if meta.get(k) is not None})
-            if meta.get("rig") is not None:
-                out["meta"]["sample_rig"] = str(meta["rig"])
-            if isinstance(meta.get("take"), str) and meta["take"]:
-                out["meta"]["take_id"] = meta["take"]  # the take across files and formats (splits)
-            return out
+    meta, problem = read_sidecar_json(side, limit=65535)
+    if problem is None and meta is not None and not isinstance(meta, dict):
+        problem = sidecar_warning(side, "not a JSON object")
+    if problem is not None:
+        out["warnings"].append(problem)
+    if isinstance(meta, dict):
+        # a user's sidecar names its own data set (else the folder does); the sample writers name theirs
+        out.update(**{k: str(meta[k]) for k in ("dataset", "label", "style", "subject") if meta.get(k) is not None})
+        if meta.get("rig") is not None:
+            out["meta"]["sample_rig"] = str(meta["rig"])
+        if isinstance(meta.get("take"), str) and meta["take"]:
+            out["meta"]["take_id"] = meta["take"]  # the take across files and formats (splits)
+        return out
     out["label"] = stem
     return out
 

@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from animgan.adapters.base import AdapterError
+from animgan.core import limits
 from animgan.ops.plugin_gait import (
     OPTIONAL_MARKERS,
     REQUIRED_MARKERS,
@@ -79,9 +80,11 @@ def up_rotation(up: str) -> np.ndarray:
 def detect_up(points: dict[str, np.ndarray]) -> str:
     """The file's up axis from head-above-feet, averaged over the frames that have both."""
     feet = 0.5 * (points["LeftFoot"] + points["RightFoot"])
-    v = np.nanmean(points["Head"] - feet, axis=0)
-    if not np.isfinite(v).all():
+    d = points["Head"] - feet
+    seen = np.isfinite(d)
+    if not seen.any(axis=0).all():  # nanmean would warn "Mean of empty slice" on the console
         raise ValueError("no frame has both the head and the feet")
+    v = np.where(seen, d, 0.0).sum(axis=0) / seen.sum(axis=0)  # nanmean's own sum and count
     axis = int(np.argmax(np.abs(v)))
     return ("-" if v[axis] < 0 else "") + "xyz"[axis]
 
@@ -103,7 +106,11 @@ def check_points(path, points: dict[str, np.ndarray]) -> None:
 
 
 def frame_times(path, n: int, fps: float | None, time_col: np.ndarray | None) -> tuple[np.ndarray, float]:
-    """Frame times from a time column when it is usable, else from the rate."""
+    """Frame times from a time column when it is usable, else from the rate; a rate given (a
+    header's, a mapping's) or one the time column gives must be within the shared bounds
+    (`core.limits`), so corrupt numbers are refused here instead of failing the resampling."""
+    if fps and (why := limits.rate_problem(fps)):  # 0 or None: not given
+        raise AdapterError(path, why)
     if (
         time_col is not None
         and len(time_col) == n
@@ -111,10 +118,13 @@ def frame_times(path, n: int, fps: float | None, time_col: np.ndarray | None) ->
         and (n == 1 or np.all(np.diff(time_col) > 0))
     ):
         t = np.asarray(time_col, dtype=np.float64)
+        why = limits.times_problem(t, "the time column")
+        if why:
+            raise AdapterError(path, why)
         rate = fps if fps else (float((n - 1) / (t[-1] - t[0])) if n > 1 else 0.0)
-        if rate and np.isfinite(rate) and rate > 0:
+        if rate:
             return t - t[0], float(rate)
-    if not fps or not np.isfinite(fps) or fps <= 0 or fps > 10000:
+    if not fps:
         raise AdapterError(path, f"no usable frame rate ({fps!r}) and no usable time column")
     return np.arange(n) / float(fps), float(fps)
 

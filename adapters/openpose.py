@@ -63,6 +63,7 @@ from animgan.adapters.openpose_files import (
     parse_openpose_frame,
     sniff,
 )
+from animgan.core import limits
 from animgan.core import skeleton as sk
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
@@ -208,6 +209,8 @@ def read_takes(
     kind = content_kind(path)
     if kind is None:
         raise AdapterError(path, "neither an OpenPose keypoint file nor a Kinetics-skeleton JSON")
+    if fps is not None and (why := limits.rate_problem(fps)):
+        raise AdapterError(path, why)
     model = find_lifter(path, lifter)
     size: tuple[float, float] | None  # the video's (width, height) in pixels
     if kind == "kinetics":
@@ -239,6 +242,7 @@ def read_takes(
         width, height = np.maximum(allp.max(axis=0), 1.0)
         size = (float(width), float(height))
         meta["image_size"] = "unknown (bounded by the keypoints)"
+    sidecar_warnings = labels.pop("warnings", [])  # a label sidecar that could not be used
     prov_common = dict(
         source="openpose" if kind == "openpose" else "kinetics",
         dataset=dataset,
@@ -279,7 +283,8 @@ def read_takes(
                 provenance=prov,
                 warnings=[
                     "3D lifted from 2D keypoints by a learned model: depth and the "
-                    "hidden side are inferred, not measured"
+                    "hidden side are inferred, not measured",
+                    *sidecar_warnings,
                 ],
             )
     if n_takes == 0:
@@ -296,6 +301,14 @@ def fingerprint(path: Path) -> str:
     if len(files) <= 1:
         return sha256_file(path)
     return hashlib.sha256("".join(sha256_file(f) for f in files).encode()).hexdigest()
+
+
+def size(path: Path) -> int:
+    """The bytes of the clip: every frame file of its group (Kinetics JSON: the file itself).
+    The memory and time bounds come from it: a 100,000-frame folder is no 2 kB input."""
+    if content_kind(Path(path)) != "openpose":
+        return os.path.getsize(path)
+    return sum(os.path.getsize(f) for f in frame_group(Path(path)))
 
 
 def companions(path: Path) -> list[Path]:
@@ -324,5 +337,6 @@ ADAPTER = register(
         fingerprint=fingerprint,
         companions=companions,
         dependencies=lambda options: [lifter_path(options)],
+        size=size,
     )
 )

@@ -9,7 +9,6 @@ an `AdapterError`.  Read by `animgan.adapters.openpose` (docs/formats.md#openpos
 from __future__ import annotations
 
 import functools
-import json
 import os
 import re
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from animgan.adapters.base import AdapterError, is_file, read_head, read_text
+from animgan.core import jsonsafe
 from animgan.ops.pose2d import BODY25_TO_COCO18, N_KP
 
 KINETICS_SIZE = (340, 256)
@@ -76,13 +76,12 @@ def sniff(path: Path) -> bool:
 
 # ------------------------------------------------------------------------------ parsing
 def load_json(path: Path) -> object:
+    """One frame file (or Kinetics JSON) within core.jsonsafe's bounds; NaN / Infinity literals,
+    not JSON, are refused rather than read."""
     try:
-        # parse_constant: NaN / Infinity literals are not JSON; refuse them rather than read them
-        return json.loads(read_text(path), parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
-    except json.JSONDecodeError as e:
-        raise AdapterError(path, f"malformed JSON: {e}") from None
-    except ValueError as e:
-        raise AdapterError(path, f"non-finite number {e} in the JSON") from None
+        return jsonsafe.loads(read_text(path), finite=True)
+    except jsonsafe.BadJSON as e:
+        raise AdapterError(path, str(e)) from None
 
 
 def _numbers(values: object, path: Path, what: str) -> np.ndarray:

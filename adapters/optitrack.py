@@ -358,7 +358,7 @@ def read_takes(path: str | Path, unit: str | None = None, up: str | None = None,
             track=k,
             group_id=group,
         )
-        warnings = []
+        warnings = list(lab["warnings"])  # a sidecar that could not be used
         if tr["kind"] == "skeleton" and not tr.get("dirs"):
             warnings.append(
                 f"{path}: no quaternion rotations ({info['rotation_type']}): head yaw and hand "

@@ -29,9 +29,10 @@ from typing import Any, Iterator
 import numpy as np
 
 from animgan.adapters import labels
-from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, register
+from animgan.adapters.base import Adapter, AdapterError, labels_sidecar, read_labels_sidecar, register
 from animgan.adapters.smpl_body import BODY_JOINTS, PARENTS, forward_kinematics, load_body_model, rest_joints, to_points
 from animgan.adapters.smpl_files import TORCH_SUFFIXES, load_arrays, npz_members, torch_pickle
+from animgan.core import limits
 from animgan.core.files import sha256_file
 from animgan.core.motion import Provenance, Take
 
@@ -135,11 +136,33 @@ def _poses(path: Path, d: dict) -> tuple[np.ndarray, np.ndarray, float, str, str
     fps = _scalar(d, "mocap_framerate", "mocap_frame_rate")
     if fps is None:
         raise AdapterError(path, "no frame rate (mocap_framerate or mocap_frame_rate)")
+    _check_rate(path, fps, "mocap_framerate")
     rot = np.zeros((len(poses), len(PARENTS), 3))
     rot[:, :BODY_JOINTS] = poses[:, : BODY_JOINTS * 3].reshape(-1, BODY_JOINTS, 3)
     if poses.shape[1] == 72:  # SMPL's own hand joints
         rot[:, BODY_JOINTS:] = poses[:, 66:72].reshape(-1, 2, 3)
     return rot, trans, fps, POSE_LAYOUTS[poses.shape[1]], "z"
+
+
+def _check_rate(path: Path, fps: float, what: str) -> None:
+    why = limits.rate_problem(fps, what)
+    if why:
+        raise AdapterError(path, why)
+
+
+def _check_magnitudes(path: Path, track: int, rot: np.ndarray, trans: np.ndarray) -> None:
+    """Refuse an axis angle beyond limits.MAX_ROTATION_RAD or a translation beyond
+    limits.MAX_POSITION_M: corrupt numbers, read as a glitch of the motion or overflowing the
+    kinematics."""
+    checks = ((rot, limits.MAX_ROTATION_RAD, "pose", "rad"), (trans, limits.MAX_POSITION_M, "translation", "m"))
+    for values, bound, what, unit in checks:
+        at = limits.first_over(values, bound)
+        if at is not None:
+            raise AdapterError(
+                path,
+                f"track {track}: frame {at[0]}: {what} value {values[at]:g} {unit} is beyond "
+                f"{bound:,.0f} {unit}: corrupt data",
+            )
 
 
 def _video_tracks(
@@ -169,6 +192,7 @@ def _video_tracks(
             'no frame rate (an fps, mocap_framerate or frame_rate array, or "fps" in '
             f"{path.with_suffix('.labels.json').name})",
         )
+    _check_rate(path, fps, "fps")
     frame = (_text(d, "frame") or "world").lower()
     if frame not in ("world", "camera"):
         raise AdapterError(path, f"frame {frame!r} is neither world nor camera")
@@ -208,7 +232,7 @@ def read_takes(
         if kind == "amass"
         else {"dataset": path.parent.name or "smpl", "subject": None, "take": path.stem}
     )
-    side = labels_sidecar(path)  # animgan's own labels (the sample corpus writes them)
+    side, side_warnings = read_labels_sidecar(path)  # animgan's own labels (the sample corpus writes them)
     lab.update({k: str(side[k]) for k in ("dataset", "subject", "take") if side.get(k)})
     text: list[str] = []
     cmu = _cmu_trial(path)
@@ -222,6 +246,7 @@ def read_takes(
     for track, (rot, trans, fps, layout, axis) in enumerate(tracks):
         if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
             raise AdapterError(path, f"track {track}: non-finite pose or translation values")
+        _check_magnitudes(path, track, rot, trans)
         if len(rot) < 1:
             raise AdapterError(path, f"track {track}: no frames")
         pos, world = forward_kinematics(rot, trans, rest)
@@ -255,7 +280,11 @@ def read_takes(
             group_id=f"{digest[:16]}:persons" if len(tracks) > 1 else None,
         )
         yield Take(
-            points=to_points(pos, world, frame), times=np.arange(len(rot)) / fps, source_fps=fps, provenance=prov
+            points=to_points(pos, world, frame),
+            times=np.arange(len(rot)) / fps,
+            source_fps=fps,
+            provenance=prov,
+            warnings=list(side_warnings),
         )
 
 

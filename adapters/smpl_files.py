@@ -8,6 +8,9 @@ file is loaded with `torch.load(weights_only=True)` only: tensors and plain cont
 
 from __future__ import annotations
 
+import pickle
+import re
+import warnings
 import zipfile
 from pathlib import Path
 from tokenize import TokenError
@@ -67,11 +70,16 @@ def _load_torch(path: Path) -> dict[str, np.ndarray]:
     except ImportError:
         raise AdapterError(path, "reading a torch file needs torch (pip install 'animgan[train]')") from None
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises UnpicklingError, RuntimeError, EOFError, zip errors, ...
-        raise AdapterError(
-            path, f"not loadable as plain tensors (weights_only): {str(e).splitlines()[0][:200]}"
-        ) from None
+        with warnings.catch_warnings():
+            # torch's note on an uncommon pickle protocol asks to file an issue with torch; what
+            # the user needs is the outcome (read, or refused below), not that note on the console
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            obj = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise AdapterError(path, _pickled_objects(e)) from None
+    except Exception as e:  # torch raises RuntimeError, EOFError, zip errors, ...
+        first = (str(e).splitlines() or [""])[0].split(". ")[0]  # torch's first sentence says what failed
+        raise AdapterError(path, f"not a readable torch file: {first[:160]}") from None
     if not isinstance(obj, dict):
         raise AdapterError(path, f"holds a {type(obj).__name__}, not a dict of SMPL parameters")
     params, frame = obj, None
@@ -90,6 +98,28 @@ def _load_torch(path: Path) -> dict[str, np.ndarray]:
     if frame is not None:
         out["frame"] = np.asarray(frame)
     return out
+
+
+_GLOBAL = re.compile(r"GLOBAL ([\w.]+)")  # the class or function a refused pickle names
+_REFUSED = re.compile(r"WeightsUnpickler error:\s*([^\n]+)")
+
+
+def _pickled_objects(e: Exception) -> str:
+    """The refusal of a torch file holding more than tensors and plain containers, in our words:
+    torch's own message goes on to say how to load the file anyway (unpickling it, which can run
+    whatever it names), and a refusal must not read as that advice."""
+    named = _GLOBAL.search(str(e))
+    if named:
+        return (
+            f"holds pickled Python objects (it names {named.group(1)}), which animgan will not unpickle: "
+            "only tensors and plain containers are read from a torch file"
+        )
+    detail = _REFUSED.search(str(e))
+    what = f" ({detail.group(1).strip().split('. ')[0][:80]})" if detail else ""
+    return (
+        f"holds a pickle stream that is not plain tensors{what}, which animgan will not unpickle: "
+        "only tensors and plain containers are read from a torch file"
+    )
 
 
 def load_arrays(path: Path) -> dict[str, np.ndarray]:

@@ -29,6 +29,7 @@ from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register
 from animgan.adapters.c3d_file import read_c3d, sniff_c3d
 from animgan.adapters.labels import label_files, labels_for, provenance
+from animgan.core import limits
 from animgan.core.files import sha256_file
 from animgan.core.motion import Take
 
@@ -111,9 +112,11 @@ def read_nexus_csv(path: Path, src: Source | None = None) -> tuple[list[str], np
 
 # ---------------------------------------------------------------------------------------- takes
 def _takes(path: Path, fmt: str, labels, xyz, rate, unit_word, meas, unit, up, sha: str) -> Iterator[Take]:
-    if not np.isfinite(rate) or rate <= 0 or rate > 10000:
-        raise AdapterError(path, f"{fmt}: frame rate {rate!r} is not usable")
+    why = limits.rate_problem(rate)
+    if why:
+        raise AdapterError(path, f"{fmt}: {why}")
     scale = ms.unit_scale(path, unit or unit_word)
+    _check_markers(path, fmt, labels, xyz, scale)
     found = ms.pig_takes_points(path, labels, xyz, scale, meas)
     times = np.arange(len(xyz)) / rate
     lab = labels_for(path)
@@ -138,7 +141,21 @@ def _takes(path: Path, fmt: str, labels, xyz, rate, unit_word, meas, unit, up, s
             track=k,
             group_id=group,
         )
-        yield Take(points=pts, times=times, source_fps=float(rate), provenance=prov)
+        yield Take(points=pts, times=times, source_fps=float(rate), provenance=prov, warnings=list(lab["warnings"]))
+
+
+def _check_markers(path: Path, fmt: str, labels: list[str], xyz: np.ndarray, scale: float) -> None:
+    """Refuse a marker coordinate beyond limits.MAX_POSITION_M before the joint-centre rules
+    square and cross it: corrupt numbers (1e308) overflowed there, and numpy's warnings reached
+    the console, before check_points refused the joints they made."""
+    at = limits.first_over(xyz, limits.MAX_POSITION_M / scale)
+    if at is not None:
+        frame, marker = at[0], at[1]
+        raise AdapterError(
+            path,
+            f"{fmt}: frame {frame}: marker {labels[marker]} at {xyz[at]:g} file units lies over "
+            f"{limits.MAX_POSITION_M:g} m from the origin (corrupt data or wrong unit)",
+        )
 
 
 def read_takes_csv(path: str | Path, unit: str | None = None, up: str | None = None, **_: object) -> Iterator[Take]:

@@ -306,7 +306,7 @@ def read_takes(
                     [f"track {n_takes}: no usable {', '.join(dropped)} (unseen too long); retargeted without"]
                     if dropped
                     else []
-                )
+                ) + list(labels.get("warnings", []))  # a label sidecar that could not be used
                 n_takes += 1
                 yield Take(points=pts, times=tt, source_fps=eff_fps, provenance=prov, warnings=warnings)
     if n_takes == 0:

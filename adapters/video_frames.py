@@ -7,13 +7,13 @@ needs that, but the conversion to BGR and the copy are skipped) and never retrie
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 
 from animgan.adapters.base import AdapterError
+from animgan.core import limits
 
 
 def open_video(path: Path):
@@ -31,9 +31,12 @@ def open_video(path: Path):
     fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
     w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
-    if not (math.isfinite(fps) and 0.5 <= fps <= 1000.0) or w <= 0 or h <= 0:
+    why = limits.rate_problem(fps, "the video's frame rate") or (
+        f"the video reports a size of {w}x{h}: not usable" if w <= 0 or h <= 0 else None
+    )
+    if why:
         cap.release()
-        raise AdapterError(path, f"video reports fps={fps:g}, size {w}x{h}: not usable")
+        raise AdapterError(path, why)
     return cap, fps, w, h, n
 
 

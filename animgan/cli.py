@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import threading
 from typing import Any
 
 from animgan.commands import Interrupted, UsageError
+from animgan.core.text import printable
 
 # Every command: name -> (module in animgan.commands, one-line help).  Only the chosen command's
 # module is imported, so `animgan --help` and `animgan CMD --help` start fast.
@@ -74,16 +78,28 @@ def _run(argv: list[str]) -> int:
     return int(a.handler(a) or 0)
 
 
+def _interruption(e: BaseException) -> str | None:
+    """The line for Ctrl-C, or None when `e` is something else.  Nothing is imported for it: a
+    Ctrl-C during the command's imports leaves modules half imported (numpy's, then failing
+    every later import of it), so this answer must need none of them."""
+    if isinstance(e, Interrupted):
+        return f"interrupted: {e}"
+    seen: list[BaseException] = []
+    at: BaseException | None = e
+    while at is not None and not any(at is x for x in seen):  # a library may raise its own error over it
+        if isinstance(at, KeyboardInterrupt):
+            return "interrupted"
+        seen.append(at)
+        at = at.__cause__ or at.__context__
+    return None
+
+
 def _failure(e: BaseException) -> tuple[int, str] | None:
     """(exit code, one line) for the failures a user can act on; None for a bug."""
     from animgan.adapters.base import AdapterError
     from animgan.pipeline.outlock import OutBusy, OutUnusable
     from animgan.schemas.manifest import ManifestError
 
-    if isinstance(e, Interrupted):
-        return EXIT_INTERRUPTED, f"interrupted: {e}"
-    if isinstance(e, KeyboardInterrupt):
-        return EXIT_INTERRUPTED, "interrupted"
     if isinstance(e, OutBusy):
         return EXIT_BUSY, str(e)
     if isinstance(e, (UsageError, OutUnusable)):
@@ -104,36 +120,78 @@ def _failure(e: BaseException) -> tuple[int, str] | None:
     return None
 
 
+class CtrlC(KeyboardInterrupt):
+    """Ctrl-C, as main's SIGINT handler raises it.  CPython takes a KeyboardInterrupt of exactly
+    that type that passes through code compiled from a string (the methods namedtuple and
+    dataclasses generate while a module imports) as never handled, and at exit kills itself with
+    SIGINT instead of returning main's 130 (seen as -2); every `except KeyboardInterrupt` catches
+    this subclass all the same."""
+
+
+# Set by every Ctrl-C main sees: a library may swallow the KeyboardInterrupt or turn it into an
+# error of its own (pyarrow's lazy import of pandas, interrupted, failed later as "partially
+# initialized module"), and a failure after a Ctrl-C is the interruption's, not a bug.
+_ctrl_c = threading.Event()
+
+
+def _on_sigint(signum: int, frame: object) -> None:
+    _ctrl_c.set()
+    raise CtrlC
+
+
+DEBUG_ENV = "ANIMGAN_DEBUG"
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    argv = [x for x in argv if x != "--debug"]
-    _safe_streams()
-    try:
+    _ctrl_c.clear()
+    previous = _catch_sigint()
+    try:  # Ctrl-C may come at any point of the start, the command's imports included
+        argv = [x for x in argv if x != "--debug"]
+        if debug:
+            os.environ[DEBUG_ENV] = "1"  # the build's workers inherit it: tracebacks in report.json too
+        _safe_streams()
         return _run(argv)
     except SystemExit:
         raise
     except BaseException as e:
+        stop = _interruption(e) or ("interrupted" if _ctrl_c.is_set() else None)
+        if stop is not None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while exiting: no chained traceback
+            previous = None
         if debug:
             import traceback
 
             traceback.print_exc()
-        known = _failure(e)
-        if known is None:
-            code, line = (
-                EXIT_FAILED,
-                (f"internal error {type(e).__name__}: {e} (a bug: rerun with --debug for the traceback and report it)"),
-            )
-        else:
-            code, line = known
-        if code == EXIT_INTERRUPTED:
-            import signal
-
-            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while exiting: no chained traceback
-        from animgan.adapters.base import printable
-
+        code, line = (EXIT_INTERRUPTED, stop) if stop is not None else _known(e) or _internal(e)
         print(f"animgan: {printable(line)}", file=sys.stderr)
         return code
+    finally:
+        if previous is not None:  # main called in a program of its own (the tests): its handler back
+            signal.signal(signal.SIGINT, previous)
+
+
+def _catch_sigint() -> Any:
+    """Install _on_sigint; the handler it replaces (None where signals cannot be set: not the
+    main thread, or a handler not set from Python)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, _on_sigint)
+
+
+def _known(e: BaseException) -> tuple[int, str] | None:
+    try:
+        return _failure(e)
+    except Exception:  # its imports failed too (a broken install): the one line must still come
+        return None
+
+
+def _internal(e: BaseException) -> tuple[int, str]:
+    return (
+        EXIT_FAILED,
+        f"internal error {type(e).__name__}: {e} (a bug: rerun with --debug for the traceback and report it)",
+    )
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ mask of the real frames.  `fps` and `skeleton` read the rate and the skeleton fr
     clips.to_pandas()                                   # provenance columns included
 
     from torch.utils.data import DataLoader
-    ds = ad.ClipDataset("OUT", split="train", kinds=("real", "augmented"))
+    ds = ad.ClipDataset(ad.snapshot("OUT"), split="train", kinds=("real", "augmented"))
     for batch in DataLoader(ds, batch_size=16, shuffle=True, collate_fn=ad.pad_collate):
         batch["rotations"]      # (B, T, 21, 4) float32, quaternions w, x, y, z; zeros past a clip's end
         batch["mask"]           # (B, T) bool, True on real frames; batch["lengths"] (B,)
@@ -35,7 +35,7 @@ from animgan.core import skeleton as sk
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import KINDS, SCHEMA, SPLITS
 
-__all__ = ["load", "pad_collate", "fps", "skeleton", "NO_LABEL", "STAGE_DIRS", "FEATURES"]
+__all__ = ["load", "snapshot", "pad_collate", "fps", "skeleton", "NO_LABEL", "STAGE_DIRS", "FEATURES"]
 
 NO_LABEL = "<none>"  # the class of a clip without a label (never another label's)
 STAGE_DIRS = {"augmented": "augmented", "negative": "negatives"}  # kind -> OUT/<folder>/
@@ -132,7 +132,7 @@ def load(
     a list column (tags, text, derived_from) matches when any item does.  `columns`: the columns
     to return (None: all, provenance included).  Unknown names raise ValueError.
     """
-    out = Path(out)
+    out = mf.snapshot(Path(out))  # one generation for every shard set read below
     splits = None if split is None else _names(split, SPLITS, "split")
     wanted = None if kinds is None else _names(kinds, KINDS, "kind")
     conds = _check_where(where)
@@ -154,6 +154,13 @@ def load(
         parts.append(_filter(t, splits, wanted, conds).cast(parts[0].schema))
     table = _first_of_each(pa.concat_tables(parts)) if len(parts) > 1 else parts[0]
     return table if cols is None else table.select(cols)
+
+
+def snapshot(out: str | Path) -> Path:
+    """The folder of the generation of `out` that is current at this instant
+    (OUT/.generations/<id>/): read it, and every read sees that one whole generation, whatever a
+    rebuild does meanwhile (it is kept on disk while readers may be on it; pipeline.outdir)."""
+    return mf.snapshot(Path(out))
 
 
 def fps(out: str | Path) -> float:

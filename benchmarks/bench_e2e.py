@@ -147,8 +147,10 @@ def one_build(paths: list[Path], out: Path, workers: int, tmp: Path, fresh: bool
     seconds = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"build failed ({p.returncode}): {stderr.decode(errors='replace').strip()[-800:]}")
-    m = json.loads((out / "manifest.json").read_text())
-    report = json.loads((out / "report.json").read_text())
+    from animgan.schemas import manifest as mf
+
+    m = json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())
+    report = json.loads((mf.snapshot(out) / mf.REPORT).read_text())
     u = json.loads(usage.read_text()) if usage.is_file() else {}
     read = [i for i in m["inputs"] if i["status"] in ("ok", "duplicate")]
     return {

@@ -3,11 +3,13 @@
 Each round changes the inputs (files and sidecars rewritten, removed, added), then runs one or two
 real `animgan build` processes over one OUT and disturbs them: inputs rewritten while they are
 read, SIGKILL or SIGINT at a random moment, a second build racing the first (it must exit 75 or
-wait its turn).  Then the same build is run once more with the world quiet, and the round checks
-what a user would trust: `validate` passes, the shards equal a fresh build of the inputs as they
-now are, no stage output outlives its ingest set, no temporary is left, no traceback was printed.
-The report counts rounds, kills, interrupts, races, rewrites and mismatches (the goal: 0).
-Exits 1 on any mismatch.
+wait its turn).  Meanwhile a reader loops over the README's recipes (animgan.data, pandas, DuckDB
+and polars over one snapshot of OUT) and checks each read is one whole generation: every clip
+once, as many as that generation's manifests list, no file missing.  Then the same build is run
+once more with the world quiet, and the round checks what a user would trust: `validate` passes,
+the shards equal a fresh build of the inputs as they now are, no stage output outlives its ingest
+set, no temporary is left, no traceback was printed.  The report counts rounds, kills,
+interrupts, races, rewrites, reads, mixed reads and mismatches (the goal: 0).  Exits 1 on any.
 """
 
 from __future__ import annotations
@@ -116,6 +118,70 @@ def finish(p: subprocess.Popen, timeout: float = 600) -> tuple[int, str]:
     return p.returncode, err
 
 
+def _expected_rows(snap: Path) -> tuple[int, int]:
+    """(real clips, all clips) a generation's manifests list."""
+    from animgan.schemas import manifest as mf
+
+    real = sum(s["rows"] for s in mf.load(snap)["shards"])
+    stages = sum(
+        s["rows"]
+        for sub in ("augmented", "negatives")
+        if (snap / sub / mf.MANIFEST).is_file()
+        for s in mf.load(snap / sub)["shards"]
+    )
+    return real, real + stages
+
+
+def read_once(out: Path) -> list[str]:
+    """One pass of the README's recipes over one snapshot of OUT; what was not one whole generation."""
+    import duckdb
+    import pandas as pd
+    import polars as pl
+
+    import animgan.data as ad
+    from animgan.schemas import manifest as mf
+
+    if not (out / mf.CURRENT).is_file():
+        return []  # nothing published yet
+    snap = ad.snapshot(out)
+    real, every = _expected_rows(snap)
+    found = []
+    ids = ad.load(snap, kinds=None, columns=["seq_id"]).column("seq_id").to_pylist()
+    if len(ids) != len(set(ids)) or len(set(ids)) != every:
+        found.append(
+            f"animgan.data read {len(ids)} rows ({len(set(ids))} distinct) of {snap.name}, which lists {every}"
+        )
+    if real:
+        n = len(pd.read_parquet(f"{snap}/shards", columns=["seq_id"]))
+        if n != real:
+            found.append(f"pandas read {n} real clips of {snap.name}, which lists {real}")
+    ((n, d),) = duckdb.sql(
+        f"SELECT count(*), count(DISTINCT seq_id) FROM read_parquet('{snap}/**/*.parquet')"
+    ).fetchall()
+    if not n == d == every:
+        found.append(f"duckdb read {n} rows ({d} distinct) of {snap.name}, which lists {every}")
+    n, d = pl.scan_parquet(f"{snap}/**/*.parquet").select(pl.len(), pl.col("seq_id").n_unique()).collect().row(0)
+    if not n == d == every:
+        found.append(f"polars read {n} rows ({d} distinct) of {snap.name}, which lists {every}")
+    return found
+
+
+class Reader(threading.Thread):
+    """Loops read_once over OUT until stopped; counts reads and every read that was not whole."""
+
+    def __init__(self, out: Path):
+        super().__init__(daemon=True)
+        self.out, self.stop, self.reads, self.bad = out, threading.Event(), 0, []
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            try:
+                self.bad += read_once(self.out)
+            except Exception as e:  # a missing file or a refused read mid-rebuild breaks the contract too
+                self.bad.append(f"{type(e).__name__}: {str(e)[:200]}")
+            self.reads += 1
+
+
 def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> list[str]:
     """One round; returns its problems."""
     from animgan.cli import main as cli_main
@@ -128,6 +194,8 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
     workers = rng.choice((1, 2))
     action = rng.choice(("plain", "rewrite", "kill", "interrupt", "race"))
     tally[action] += 1
+    reader = Reader(out)
+    reader.start()
     p = start(world.root, out, stages, workers)
     stop = threading.Event()
     mutator = None
@@ -163,6 +231,11 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
         if rc_ == 75 and rq == 75:
             problems.append(f"round {k}: both racing builds were refused")
     stop.set()
+    reader.stop.set()
+    reader.join()
+    tally["reads"] += reader.reads
+    tally["mixed_reads"] += len(reader.bad)
+    problems += [f"round {k}: reader during a {action} build: {b}" for b in reader.bad[:3]]
     if mutator is not None:
         mutator.join()
     if "Traceback" in err:
@@ -194,7 +267,7 @@ def round_(k: int, world: World, out: Path, rng: random.Random, tally: dict) -> 
     if got != want:
         tally["mismatches"] += 1
         problems.append(f"round {k}: shards differ from a fresh build after a {action} build")
-    neg = out / "negatives"
+    neg = mf.snapshot(out) / "negatives"
     if neg.is_dir() and mf.stage_ingest(neg) != mf.ingest_id(mf.load(out)):
         problems.append(f"round {k}: negatives/ made from another ingest set")
     left = [str(f) for f in out.rglob("*.tmp")]
@@ -224,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
             "race_refused",
             "rewrites_during",
             "mismatches",
+            "reads",
+            "mixed_reads",
         )
     }
     problems: list[str] = []
@@ -243,8 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"soak: {a.rounds} rounds ({tally['plain']} plain, {tally['rewrite']} with {tally['rewrites_during']} "
         f"rewrites during the build, {tally['kills']} SIGKILLs, {tally['interrupts']} SIGINTs, {tally['races']} "
-        f"races in which {tally['race_refused']} builds were refused with 75); mismatches with a fresh build: "
-        f"{tally['mismatches']}; problems: {len(problems)}; {res['seconds']} s"
+        f"races in which {tally['race_refused']} builds were refused with 75); readers during the builds: "
+        f"{tally['reads']} reads, {tally['mixed_reads']} not one whole generation; mismatches with a fresh "
+        f"build: {tally['mismatches']}; problems: {len(problems)}; {res['seconds']} s"
     )
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from animgan.core import limits
 from animgan.core.files import atomic_write_text
 
 MAX_VALUES = 400_000_000  # frames x channels, checked before allocating
@@ -83,6 +84,7 @@ def parse(text: str) -> Bvh:
     if not np.isfinite(motion).all():
         bad = int(np.argwhere(~np.isfinite(motion))[0, 0])
         raise BvhFormatError(f"non-finite value (NaN or infinity) in frame {bad}")
+    _check_magnitudes(motion, names, channels)
     return Bvh(
         list(names),
         list(parents),
@@ -92,6 +94,25 @@ def parse(text: str) -> Bvh:
         frame_time,
         motion,
     )
+
+
+def _check_magnitudes(motion: np.ndarray, names, channels) -> None:
+    """Refuse a rotation beyond limits.MAX_ROTATION_DEG or a position beyond limits.MAX_FILE_UNITS:
+    corrupt numbers, which would otherwise be read as motion (a 1e308-degree rotation is a
+    one-frame glitch) or overflow the kinematics."""
+    kinds = [c for ch in channels for c in ch]
+    bound = np.array([limits.MAX_ROTATION_DEG if c in ROTATION_CHANNELS else limits.MAX_FILE_UNITS for c in kinds])
+    at = limits.first_over(motion, bound)
+    if at is None:
+        return
+    frame, col = at
+    joint = next(names[i] for i, k in enumerate(np.cumsum([len(ch) for ch in channels])) if col < k)
+    channel = kinds[col].capitalize()
+    if kinds[col] in ROTATION_CHANNELS:
+        what = f"degrees (beyond {limits.MAX_ROTATION_DEG:,.0f})"
+    else:
+        what = f"file units (beyond {limits.MAX_FILE_UNITS:,.0f}: 10 km even in millimetres)"
+    raise BvhFormatError(f"frame {frame}: {joint} {channel} is {motion[frame, col]:g} {what}: corrupt data")
 
 
 @functools.lru_cache(maxsize=64)
@@ -246,6 +267,10 @@ def _parse_hierarchy(head: str):
             vals, i = take_floats(i + 1, 3)
             if len(vals) != 3 or not np.isfinite(vals).all():
                 raise BvhFormatError(f"bad OFFSET for {names[stack[-1]]}")
+            if limits.first_over(np.array(vals), limits.MAX_FILE_UNITS) is not None:
+                raise BvhFormatError(
+                    f"OFFSET of {names[stack[-1]]} is beyond {limits.MAX_FILE_UNITS:,.0f} file units: corrupt data"
+                )
             offsets[stack[-1]] = vals
         elif u == "CHANNELS":
             if not stack:
@@ -298,8 +323,9 @@ def _parse_motion_header(text: str, pos: int = 0) -> tuple[int, float, int]:
         raise BvhFormatError(f"bad Frames/Frame Time: {m.group(1)!r} {m.group(2)!r}") from None
     if frames < 1:
         raise BvhFormatError(f"Frames: {frames} (need at least 1)")
-    if not np.isfinite(frame_time) or frame_time <= 0 or frame_time > 10:
-        raise BvhFormatError(f"Frame Time: {frame_time} s is not a usable frame time")
+    why = limits.frame_time_problem(frame_time)
+    if why:
+        raise BvhFormatError(why)
     return frames, frame_time, m.end()
 
 

@@ -19,6 +19,8 @@ from typing import Sequence
 
 import numpy as np
 
+from animgan.core import limits
+
 try:  # the hardened parser; the byte scan in `parse_xml_bytes` refuses DTDs even without it
     from defusedxml import DefusedXmlException
     from defusedxml import ElementTree as _defused_et
@@ -227,6 +229,22 @@ def _parse_v2(motion: ET.Element) -> dict:
     }
 
 
+def _check_magnitudes(d: dict) -> None:
+    """Refuse a root position beyond limits.MAX_FILE_UNITS (millimetres) or an angle beyond
+    limits.MAX_ROTATION_RAD: corrupt numbers, which the kinematics would read as a glitch of
+    the motion (sine and cosine of 1e308) or overflow on."""
+    for key, tag, bound, unit in (
+        ("root_pos", "RootPosition", limits.MAX_FILE_UNITS, "mm"),
+        ("root_rot", "RootRotation", limits.MAX_ROTATION_RAD, "rad"),
+        ("q", "JointPosition", limits.MAX_ROTATION_RAD, "rad"),
+    ):
+        at = limits.first_over(d[key], bound)
+        if at is not None:
+            raise MmmFormatError(
+                f"frame {at[0]}: <{tag}> value {d[key][at]:g} {unit} is beyond {bound:,.0f} {unit}: corrupt data"
+            )
+
+
 def parse_motion(root: ET.Element) -> MmmMotion:
     """The first <Motion> of a parsed MMM document (1.x or 2.x layout)."""
     if root.tag != "MMM":
@@ -242,6 +260,7 @@ def parse_motion(root: ET.Element) -> MmmMotion:
     if len(times) > 1 and not np.all(np.diff(times) > 0):
         k = int(np.flatnonzero(np.diff(times) <= 0)[0]) + 1
         raise MmmFormatError(f"frame {k}: Timestep {times[k]:g} does not increase (previous {times[k - 1]:g})")
+    _check_magnitudes(d)
     out = MmmMotion(
         name=motion.get("name") or "",
         layout=layout,

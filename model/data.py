@@ -61,6 +61,7 @@ def read_all(out: Path, columns: list[str] | None = COLUMNS) -> pa.Table:
     """The ingest shards plus the stage outputs OUT/augmented/ and OUT/negatives/ when built
     (each through its manifest, hashes checked, a stage set refused when it was not made from
     these ingest shards); a seq_id seen twice is kept once."""
+    out = mf.snapshot(out)  # one generation for every shard set
     parts = [mf.read_table(out, columns=columns)]
     for sub in (AUGMENTED_DIR, NEGATIVES_DIR):
         if (Path(out) / sub / mf.MANIFEST).is_file():
@@ -306,7 +307,7 @@ def load_training_data(
     from the column `label_field`."""
     from animgan.pipeline.embedding import Embedder
 
-    out = Path(out)
+    out = mf.snapshot(Path(out))  # one generation: shards, embedding and main joints agree
     table = read_all(out)
     emb_path = find_embedding(out, embedding) if model == "stc" else None
     embedder = Embedder(emb_path) if emb_path else None

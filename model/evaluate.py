@@ -254,7 +254,8 @@ def evaluate(
     from animgan.schemas import manifest as mf
 
     torch.set_num_threads(1)
-    shards, out = Path(shards), Path(out_dir)
+
+    shards, out = mf.snapshot(Path(shards)), Path(out_dir)  # one generation of the build throughout
     out.mkdir(parents=True, exist_ok=True)
     samplers = {"stc": Sampler(run_stc, foot_cleanup)}
     if run_cgan is not None:

@@ -6,6 +6,7 @@ import hashlib
 
 import numpy as np
 
+from animgan.core import limits
 from animgan.core import skeleton as sk
 from animgan.core.motion import SPLIT_SHARES, Clip, Take
 from animgan.ops import contacts, kinematics, resample, retarget
@@ -135,6 +136,10 @@ def take_to_clips(
     times = np.asarray(take.times, dtype=np.float64)
     if times.ndim != 1 or len(times) < 1 or not np.all(np.diff(times) > 0):
         raise ClipError("frame times must be strictly increasing")
+    # each adapter checks the rate it reads; this holds for any take (a singular filter otherwise)
+    why = limits.rate_problem(take.source_fps, "the source rate") or limits.times_problem(times)
+    if why:
+        raise ClipError(why)
     names = [n for n in retarget.BODY_POINTS if n in take.points]
     # gap filling keeps a track's finite values, so the raw points answer this
     if not any(np.isfinite(take.points[n]).any() for n in retarget.REQUIRED if n in names):

@@ -24,7 +24,7 @@ from pathlib import Path
 from animgan.adapters.base import adapters, companions_of, honoured_options, printable
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_json
-from animgan.pipeline import hub, outlock, pair_cache, shard_cache, splits
+from animgan.pipeline import hub, outdir, outlock, pair_cache, shard_cache, splits
 from animgan.pipeline.assembly import assemble
 from animgan.pipeline.ingest import (
     PIPELINE_VERSION,
@@ -77,40 +77,53 @@ def build(
     lock: bool = True,
     split_by: str = splits.DEFAULT_RULE,
     keep_duplicates: bool = False,
+    into: Path | None = None,
+    allow_foreign: bool = False,
+    follow_links: bool = False,
 ) -> dict:
     """Build (or resume, or update) the data set in `out`.  Returns the manifest.
 
-    One build at a time per `out` (pipeline.outlock: another raises OutBusy, or is waited for
-    with `wait_lock`; `lock=False`: the caller holds it).  `executor="ray"` runs the per-input work as Ray tasks (`address` of an existing
+    `out` must be a folder this build may own (pipeline.outdir.claim: new, empty, built before,
+    or `allow_foreign`).  The data set is written as a new generation of `out`, published when
+    the build ends (`into`: a staging generation the caller opened with outdir.begin and will
+    publish itself, after the stages).  One build at a time per `out` (pipeline.outlock:
+    another raises OutBusy, or is waited for with `wait_lock`; `lock=False`: the caller holds it).  `executor="ray"` runs the per-input work as Ray tasks (`address` of an existing
     cluster, or a local Ray instance); everything else, and the output, is the same as a local
     build.  `timeout_s` limits each input of a local build (None: by its size, see input_timeout;
     0: none), `max_memory_mb` its memory (None: by its size, see memory_limit; 0: none).
     `split_by` is the split rule (pipeline.splits.RULES); near-duplicate clips across inputs are
-    kept once unless `keep_duplicates` (pipeline.duplicates)."""
+    kept once unless `keep_duplicates` (pipeline.duplicates).  A link in an input folder that
+    leaves its root is reported, not read, unless `follow_links`; one into `out` never is."""
     out = Path(out)
     if split_by not in splits.RULES:
         raise ValueError(f"split rule {split_by!r} is not one of {', '.join(splits.RULES)}")
-    outlock.prepare(out)
+    if into is None:
+        outdir.claim(out, paths, allow_foreign)
     # lock=False: the caller holds OUT's lock (the CLI, across ingest and stages)
     with outlock.hold(out, wait=wait_lock) if lock else contextlib.nullcontext():
-        return _build_locked(
-            paths,
-            out,
-            settings or Settings(),
-            workers,
-            shard_rows,
-            progress,
-            executor,
-            address,
-            timeout_s,
-            max_memory_mb,
-            split_by,
-            keep_duplicates,
-        )
+        with outdir.updating(out) if into is None else contextlib.nullcontext(into) as gen:
+            return _build_locked(
+                paths,
+                out,
+                follow_links,
+                gen,
+                settings or Settings(),
+                workers,
+                shard_rows,
+                progress,
+                executor,
+                address,
+                timeout_s,
+                max_memory_mb,
+                split_by,
+                keep_duplicates,
+            )
 
 
 def _build_locked(
     paths: list[str | Path],
+    root: Path,
+    follow_links: bool,
     out: Path,
     settings: Settings,
     workers: int | None,
@@ -123,9 +136,10 @@ def _build_locked(
     split_by: str,
     keep_duplicates: bool,
 ) -> dict:
+    """The build into `out`, a staging generation (its .parts is OUT's cache, linked)."""
     (out / PARTS).mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    files, ignored, refused = list_inputs(paths)
+    files, ignored, refused = list_inputs(paths, out=root, follow_links=follow_links)
     settings = dataclasses.replace(resolve_dependencies(settings, files), roots=[str(p) for p in paths])
     workers = workers if workers is not None else min(os.cpu_count() or 1, 8)
     # inputs whose parts are cached and intact need no worker: a no-op rebuild starts no pool
@@ -261,7 +275,8 @@ def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult]) 
     remove_unlisted(out, shards)
     keep = {f"{r.part}{PART_SUFFIX}" for r in results if r.part} | {pair_cache.NAME, shard_cache.NAME}
     for f in (out / PARTS).iterdir():
-        if f.name not in keep:  # other inputs', temporaries, and parts of older layouts (.json records)
+        ours = f.name.endswith((PART_SUFFIX, ".tmp", ".json")) or f.name in keep
+        if ours and f.name not in keep:  # other inputs', temporaries, and parts of older layouts (.json records)
             f.unlink(missing_ok=True)
     for f in out.glob(".*.tmp"):  # a manifest or report write cut short by a kill
         f.unlink(missing_ok=True)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import html
 import json
+import re
 from collections import Counter, defaultdict
 from pathlib import Path
 
@@ -15,9 +17,31 @@ from animgan.schemas import manifest as mf
 CARD_DIR = "card"
 
 
+# Markdown's own marks that would make a user's text a link, emphasis, code or a table cell's end
+_MARKS = str.maketrans({c: "\\" + c for c in "\\`*_[]|"})
+
+
+def _md(text: object) -> str:
+    """A user's text (a label, style, data set or file name, a reason) as literal Markdown text:
+    HTML-escaped (a label `<img src=x onerror=...>` is shown, never run, where the card is
+    rendered), Markdown's marks and a table's `|` backslash-escaped, and a line break kept
+    inside its cell or line (`<br>`)."""
+    s = html.escape(str(text), quote=False).translate(_MARKS)
+    return s.replace("\r\n", "<br>").replace("\n", "<br>").replace("\r", "<br>")
+
+
+def _code(text: str) -> str:
+    """`text` as a Markdown code span (literal: no HTML or marks inside one), fenced by more
+    backticks than any run in it, on one line."""
+    text = " ".join(str(text).splitlines())
+    fence = "`" * (max(map(len, re.findall(r"`+", text)), default=0) + 1)
+    pad = " " if text.startswith("`") or text.endswith("`") else ""
+    return f"{fence}{pad}{text}{pad}{fence}"
+
+
 def _table(rows: list[list], header: list[str]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    out += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
     return "\n".join(out)
 
 
@@ -41,7 +65,14 @@ def _stage_tables(out: Path) -> dict[str, pa.Table | mf.ManifestError]:
 
 
 def write_card(out: Path) -> Path:
-    """Write OUT/card/README.md and its plots; returns the Markdown path."""
+    """Write OUT/card/README.md and its plots; returns the Markdown path.  `out` is a staging
+    generation, or a built OUT: then under its lock, into a new generation."""
+    from animgan.pipeline import outdir, outlock
+
+    if outdir.is_build_folder(Path(out)):
+        with outlock.hold(Path(out)), outdir.updating(Path(out)) as gen:
+            rel = write_card(gen).relative_to(gen)
+        return mf.snapshot(out) / rel
     import matplotlib
 
     matplotlib.use("Agg")
@@ -55,7 +86,7 @@ def write_card(out: Path) -> Path:
     d = t.to_pydict()
     report = json.loads((out / mf.REPORT).read_text()) if (out / mf.REPORT).is_file() else {}
     lines = [
-        f"# Data set card: `{out.name}`",
+        f"# Data set card: {_code(out.parent.parent.name if out.parent.name == mf.GENERATIONS else out.name)}",
         "",
         f"Schema version {m['schema_version']}; {t.num_rows} clips in {len(m['shards'])} shard(s); "
         f"{sum(d['n_frames'])} frames at 5 fps = {_hours(sum(d['n_frames']))} hours. "
@@ -94,7 +125,7 @@ def write_card(out: Path) -> Path:
         lines.append(f"\n... and {len(top) - 40} more labels.")
     styles = Counter(s for s in d["style"] if s)
     if styles:
-        lines += ["", "Styles: " + ", ".join(f"{k} ({v})" for k, v in sorted(styles.items()))]
+        lines += ["", "Styles: " + ", ".join(f"{_md(k)} ({v})" for k, v in sorted(styles.items()))]
     lines += [
         "",
         "## Splits",

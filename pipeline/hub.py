@@ -1,5 +1,10 @@
 """OUT/README.md: the built folder as a Hugging Face data set (`datasets.load_dataset(OUT)`).
 
+Each generation has its own card (paths relative to it, so `load_dataset` of a generation's
+folder reads that generation); OUT/README.md is the current generation's card with its paths
+prefixed by the generation's folder (pipeline.outdir writes it when it publishes), so
+`load_dataset(OUT)` reads one whole generation, never a mix, whatever a build does meanwhile.
+
 The YAML header's `configs` name the files of each config and split: `default` is the real clips
 with their train/val/test splits (each ingest shard holds one split, see build.assemble), and
 `augmented` and `negatives` the stage outputs when they are there and fresh.  Only files are
@@ -25,20 +30,22 @@ def _config(name: str, files: dict[str, list[str]]) -> list[str]:
     return lines
 
 
-def readme_text(out: Path) -> str:
+def readme_text(out: Path, prefix: str = "") -> str:
+    """The card of the generation in `out`; `prefix` goes before every path (OUT/README.md's:
+    the generation's folder)."""
     out = Path(out)
     m = mf.load(out)
     by_split: dict[str, list[str]] = {}
     for s in m["shards"]:
         if s["rows"]:
-            by_split.setdefault(s.get("split", "train"), []).append(s["path"])
+            by_split.setdefault(s.get("split", "train"), []).append(prefix + s["path"])
     lines = ["---", "configs:"]
     lines += _config("default", {k: by_split[k] for k in ("train", "val", "test") if k in by_split} or {"train": []})
     staged = []
     for name in STAGE_CONFIGS:
         folder = out / name
         if (folder / mf.MANIFEST).is_file() and mf.stage_ingest(folder) == mf.ingest_id(m):
-            paths = [f"{name}/{s['path']}" for s in mf.load(folder)["shards"] if s["rows"]]
+            paths = [f"{prefix}{name}/{s['path']}" for s in mf.load(folder)["shards"] if s["rows"]]
             if paths:
                 lines += _config(name, {"train": paths})
                 staged.append(name)
@@ -56,8 +63,8 @@ def readme_text(out: Path) -> str:
         f"{sp.get('clips', {})}; no take, subject or near-duplicate set is in two splits.",
         "- Configs: `default` (real clips, train/val/test)" + "".join(f", `{n}`" for n in staged) + ".",
         "- The skeleton (joint names, parents, offsets, conventions) is in each shard's schema metadata "
-        "`animgan_skeleton` and in `manifest.json`; provenance and failures in `report.json`.",
-        "- The card with plots: `card/README.md` (`animgan card OUT`).",
+        f"`animgan_skeleton` and in `{prefix}manifest.json`; provenance and failures in `{prefix}report.json`.",
+        f"- The card with plots: `{prefix}card/README.md` (`animgan card OUT`).",
         "",
     ]
     return "\n".join(lines)

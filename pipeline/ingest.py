@@ -43,8 +43,9 @@ from animgan.schemas.shards import validate_table
 # is hashed again after its read.
 RACY_S = 3.0
 
-# bump when the output of the same input changes (3: foot pitch; 4: schema 2, `derived_from`)
-PIPELINE_VERSION = "4"
+# bump when the output of the same input changes (3: foot pitch; 4: schema 2, `derived_from`;
+# 5: absurd rates and values refused, core.limits)
+PIPELINE_VERSION = "5"
 
 
 @dataclass
@@ -359,8 +360,9 @@ def process_input(path: str, settings: Settings, parts_dir: str) -> InputResult:
         result.error = f"{shown}: cannot read: {e.strerror or e}"
     except Exception as e:  # a bug must not stop the build: report it against the file
         result.status, keep_record = "failed", False
-        result.error = printable(f"{shown}: internal error {type(e).__name__}: {e}")
-        result.warnings.append(printable(traceback.format_exc(limit=3)))
+        result.error = printable(f"{shown}: internal error {type(e).__name__}: {e} (a bug: rerun with --debug)")
+        if os.environ.get("ANIMGAN_DEBUG"):  # `animgan --debug`: the traceback, for a bug report
+            result.warnings.append(printable(traceback.format_exc(limit=3)))
     result.warnings = [printable(w) for w in result.warnings]
     if result.status != "ok":
         result.clips = result.frames = 0

@@ -13,6 +13,7 @@ import multiprocessing
 import os
 import queue
 import signal
+import threading
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, wait
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -20,8 +21,8 @@ from pathlib import Path
 
 from pebble import ProcessExpired, ProcessPool
 
-from animgan.adapters.base import adapter_for, memory_bound, printable
-from animgan.pipeline import ingest
+from animgan.adapters.base import Adapter, adapter_for, input_size, memory_bound, printable
+from animgan.pipeline import fork_server, ingest
 from animgan.pipeline.ingest import InputResult, Settings, process_input
 
 # Per-input time limit unless --timeout sets one: generous, so only a hang reaches it (a long
@@ -45,6 +46,10 @@ def _worker_init(environ: dict[str, str]) -> None:
     os.environ.clear()
     os.environ.update(environ)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the fork server started with SIGINT blocked (fork_server.ensure_running); ignored now, it
+    # can be unblocked: a Ctrl-C pending since is dropped, and the worker's own children (the
+    # C3D reader's) start with the usual mask
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     import numpy as np
     import scipy.signal  # noqa: F401  (ops.resample imports it lazily)
 
@@ -55,17 +60,18 @@ def _worker_init(environ: dict[str, str]) -> None:
     a @ a
 
 
-def memory_limit(path: str, max_memory_mb: float | None) -> int:
+def memory_limit(
+    path: str, max_memory_mb: float | None, size: int | None = None, adapter: Adapter | None = None
+) -> int:
     """The peak memory (bytes above the worker's own) one input may take: `max_memory_mb` if
-    given (0: none), else its adapter's bound from the file size (adapters.base.memory_bound:
-    512 MiB + 16 x the size)."""
+    given (0: none), else its adapter's bound from the input's whole size (`size`, else
+    adapters.base.input_size: an OpenPose clip is its folder's frame files, not the first one;
+    adapters.base.memory_bound: 512 MiB + 16 x the size)."""
     if max_memory_mb is not None:
         return int(max_memory_mb * 2**20)
-    try:
-        size = os.path.getsize(path)
-    except OSError:
-        size = 0
-    adapter = adapter_for(Path(path))
+    adapter = adapter or adapter_for(Path(path))
+    if size is None:
+        size = input_size(adapter, Path(path))
     return (adapter.memory if adapter is not None and adapter.memory else memory_bound)(size)
 
 
@@ -113,15 +119,14 @@ def _progress(it, total, desc, enabled):
     return tqdm(it, total=total, desc=desc, unit="file")
 
 
-def input_timeout(path: str, timeout_s: float | None) -> float | None:
-    """The time limit of one input: `timeout_s` if given (0: none), else by its size."""
+def input_timeout(path: str, timeout_s: float | None, size: int | None = None) -> float | None:
+    """The time limit of one input: `timeout_s` if given (0: none), else by its whole size
+    (`size`, else adapters.base.input_size, as memory_limit)."""
     if timeout_s is not None:
         return float(timeout_s) or None
-    try:
-        mb = os.path.getsize(path) / 2**20
-    except OSError:
-        mb = 0.0
-    return TIMEOUT_BASE_S + TIMEOUT_PER_MB_S * mb
+    if size is None:
+        size = input_size(adapter_for(Path(path)), Path(path))
+    return TIMEOUT_BASE_S + TIMEOUT_PER_MB_S * size / 2**20
 
 
 def _lost(path: str, why: str) -> InputResult:
@@ -198,8 +203,11 @@ def run_inputs(
     upcoming = iter(range(len(args)))
 
     def submit(k: int, attempt: int) -> None:
-        limit = input_timeout(args[k], timeout_s)
-        job = (work, memory_limit(args[k], max_memory_mb), args[k], settings, str(parts_dir))
+        # the adapter and the input's whole size (a folder of frame files), once for both bounds
+        adapter = adapter_for(Path(args[k])) if None in (timeout_s, max_memory_mb) else None
+        size = input_size(adapter, Path(args[k])) if None in (timeout_s, max_memory_mb) else 0
+        limit = input_timeout(args[k], timeout_s, size)
+        job = (work, memory_limit(args[k], max_memory_mb, size, adapter), args[k], settings, str(parts_dir))
         fut = pool.schedule(bounded, args=job, timeout=limit)
         pending[fut] = (k, attempt)
         fut.add_done_callback(done_q.put)
@@ -263,11 +271,16 @@ class Workers:
         if self.pool is None:
             # forkserver, not fork: forking a process that runs threads (Ray, onnxruntime, torch)
             # can leave a child holding a dead thread's lock; the workers then die (seen with Ray).
-            ctx = multiprocessing.get_context(
-                "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-            )
+            forkserver = "forkserver" in multiprocessing.get_all_start_methods()
+            if forkserver:
+                fork_server.ensure_running()  # deaf to Ctrl-C from its start, where the build did not start it
+            ctx = multiprocessing.get_context("forkserver" if forkserver else "spawn")
             self.size = n
-            self.pool = ProcessPool(max_workers=n, context=ctx, initializer=_worker_init, initargs=(dict(os.environ),))
+            with _ctrl_c_deferred():
+                self.pool = ProcessPool(
+                    max_workers=n, context=ctx, initializer=_worker_init, initargs=(dict(os.environ),)
+                )
+                self.pool.active  # noqa: B018  (pebble starts a pool's workers on its first use: here)
         return self.pool
 
     @property
@@ -297,6 +310,27 @@ class Workers:
             self.pool.stop()
             self.pool.join()
             self.pool = None
+
+
+@contextlib.contextmanager
+def _ctrl_c_deferred() -> Iterator[None]:
+    """Ctrl-C during the block raised as it ends.  A pool interrupted while it starts a worker
+    loses track of it, and the worker, still reading its start-up state from the pipe, finds
+    the pool's semaphores gone and prints a traceback.  Not where signals cannot be set (not
+    the main thread), which never sees Ctrl-C anyway."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught and callable(previous):  # the handler that was in place answers it (the CLI's raises)
+        previous(signal.SIGINT, None)
+    elif caught and previous != signal.SIG_IGN:
+        raise KeyboardInterrupt
 
 
 @contextlib.contextmanager

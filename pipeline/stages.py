@@ -108,7 +108,7 @@ def read_main_joints(out: Path, columns: list[str] | None = None):
     import pyarrow.feather as feather
     import pyarrow.parquet as pq
 
-    out = Path(out)
+    out = mf.snapshot(Path(out))
     if (out / MAIN_JOINTS_FILE).is_file():
         mf.check_stage(out, (out / MAIN_JOINTS_FILE).parent)
         return feather.read_table(out / MAIN_JOINTS_FILE, columns=columns)
@@ -129,8 +129,15 @@ def clip_embeddings(embedder, rotations: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def run_stages(out: Path, st: StageSettings, progress: bool = True, only: list[str] | None = None) -> dict:
-    """Run the stages in order; a stage that cannot run here is reported and skipped."""
+    """Run the stages in order; a stage that cannot run here is reported and skipped.  `out` is
+    a staging generation (`animgan build` runs them in the one its ingest wrote), or a built
+    OUT: then under OUT's lock, in a new generation published when they end."""
+    from animgan.pipeline import outdir, outlock
+
     out = Path(out)
+    if outdir.is_build_folder(out):
+        with outlock.hold(out), outdir.updating(out) as gen:
+            return run_stages(gen, st, progress, only)
     results: dict[str, dict] = {}
     for name, fn in STAGES:
         if only and name not in only:

@@ -34,7 +34,7 @@ class ClipMotion:
 def clip_motion(out: str | Path, seq_id: str) -> ClipMotion | None:
     """The clip `seq_id` of the build in `out` (read through the manifest, so hashes are checked),
     or None when the build has no such clip.  A folder that is not a build raises ManifestError."""
-    t = mf.read_table(Path(out), columns=COLUMNS)
+    t = mf.read_table(mf.snapshot(Path(out)), columns=COLUMNS)
     hit = t.filter(pc.equal(t.column("seq_id"), seq_id))
     if hit.num_rows == 0:
         return None

@@ -1,10 +1,19 @@
 """The manifest beside the shards: schema version, shard list with row counts and hashes, build
-settings and input hashes.  Readers go through it, so a shard it does not list is never seen."""
+settings and input hashes.  Readers go through it, so a shard it does not list is never seen.
+
+A build folder (OUT) holds complete generations of the data set, each in its own folder
+(`OUT/.generations/g000007/`: manifest.json, shards/, the stage outputs, the card), and
+`OUT/CURRENT`, one line naming the newest (replaced by rename, so it names one whole generation
+at every instant).  `snapshot(OUT)` reads it once: every reader resolves OUT to one generation at
+its start and reads only that folder, which a later build never changes (it writes a new one
+and keeps the old for readers still on it; pipeline.outdir).  A folder with manifest.json and no
+CURRENT (one generation, or a folder an older animgan built) is its own snapshot."""
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import pyarrow as pa
@@ -15,14 +24,49 @@ from animgan.schemas.shards import DEFAULT_FPS, MAX_FRAMES, SCHEMA, SCHEMA_VERSI
 
 MANIFEST = "manifest.json"
 REPORT = "report.json"
+CURRENT = "CURRENT"  # OUT/CURRENT: ".generations/<id>", the generation readers get
+GENERATIONS = ".generations"
+GENERATION_NAME = re.compile(r"g[0-9]{6}")
 
 
 class ManifestError(ValueError):
     pass
 
 
+def snapshot(out: str | Path) -> Path:
+    """The folder of the one generation a reader of `out` should read: OUT/.generations/<id>
+    as OUT/CURRENT names it at this instant, or `out` itself when it has no CURRENT (a generation
+    folder given directly, a folder an older animgan built).  Resolve once per read: two calls
+    during a rebuild may name two generations, each complete."""
+    out = Path(out)
+    pointer = out / CURRENT
+    try:
+        text = pointer.read_bytes()[:256].decode("ascii", "replace").strip()
+    except FileNotFoundError:
+        if not out.exists() and (out.parent / CURRENT).is_file():
+            return snapshot(out.parent) / out.name  # OUT/augmented: the current generation's
+        return out
+    except NotADirectoryError:
+        return out  # `out` is a file: load() says what is wrong
+    except OSError as e:
+        raise ManifestError(f"{pointer}: unreadable: {e.strerror}") from None
+    parent, _, name = text.partition("/")
+    if parent != GENERATIONS or not GENERATION_NAME.fullmatch(name):
+        raise ManifestError(f"{pointer}: does not name a generation of the data set ({text[:80]!r})")
+    folder = out / GENERATIONS / name
+    if not (folder / MANIFEST).is_file():
+        raise ManifestError(f"{pointer}: names {folder}, which holds no manifest (damaged folder: rebuild it)")
+    return folder
+
+
+def generation(out: str | Path) -> str | None:
+    """The id of the generation `out` serves now (None: a folder without generations)."""
+    snap = snapshot(out)
+    return snap.name if snap != Path(out) else None
+
+
 def load(out: Path) -> dict:
-    path = Path(out) / MANIFEST
+    path = snapshot(out) / MANIFEST
     if not path.is_file():
         raise ManifestError(f"{path}: no manifest (not a built data set?)")
     try:
@@ -110,25 +154,39 @@ def stage_ingest(folder: Path) -> str | None:
 
 def check_stage(out: Path, folder: Path) -> None:
     """Refuse a stage output that was not made from OUT's current ingest shards (stale after the
-    inputs changed, or from a build killed between ingest and stages)."""
-    want = ingest_id(load(out))
+    inputs changed, or from a build killed between ingest and stages).  `folder` is read as
+    given: resolve both through one snapshot() first."""
+    snap = snapshot(out)
+    if snap != Path(out) and Path(folder).parent == Path(out):
+        folder = snap / Path(folder).name
+    want = ingest_id(load(snap))
     got = stage_ingest(folder)
-    if got != want:
-        how = "records no ingest set" if got is None else "was made from other ingest shards"
+    if got is None:
         raise ManifestError(
-            f"{folder}: {how} than {Path(out) / MANIFEST} lists (stale: the inputs changed "
-            "since the stage ran); rerun `animgan build` with its stages, or remove the folder"
+            f"{folder}: records no ingest shard set (made by an older animgan, or not by a build); "
+            "rerun `animgan build` with its stages"
+        )
+    if got != want:
+        raise ManifestError(
+            f"{folder}: made from other ingest shards than {snap / MANIFEST} lists (stale: "
+            "the inputs changed since the stage ran); rerun `animgan build` with its stages"
         )
 
 
 def read_stage_table(out: Path, folder: Path, verify: bool = True, columns: list[str] | None = None) -> pa.Table:
-    """A stage's shard set (augmented, negatives), refused when stale against OUT's ingest set."""
-    check_stage(out, folder)
+    """A stage's shard set (augmented, negatives), refused when stale against OUT's ingest set.
+    `out` and `folder` are of one snapshot (`folder` = snapshot(OUT) / "augmented")."""
+    snap = snapshot(out)
+    if snap != Path(out) and Path(folder).parent == Path(out):
+        folder = snap / Path(folder).name  # OUT/augmented given: the snapshot's own
+    check_stage(snap, folder)
     return read_table(folder, verify=verify, columns=columns)
 
 
 def shard_paths(out: Path, manifest: dict | None = None) -> list[Path]:
-    out = Path(out).resolve()
+    """The shard files `manifest` (else out's own) lists, each checked to lie inside the folder;
+    `out` is a snapshot (one generation) when `manifest` is given."""
+    out = (Path(out) if manifest is not None else snapshot(out)).resolve()
     m = manifest or load(out)
     paths = []
     for s in m["shards"]:
@@ -146,6 +204,7 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
     to decode: a tampered shard (manifest fixed up to match) of 874 KB decoded into 1.6 GB before
     the schema check saw it.  So the Parquet footer is checked first, cheaply: schema, row count,
     and the bytes it decodes to against a bound per row."""
+    out = snapshot(out)  # one generation for the manifest and every shard
     m = load(out)
     frames = rate(m)[1]
     # A row holds at most `frames` frames of 150 float32 (84 rotation + 3 root + 63 joint position
@@ -158,10 +217,7 @@ def read_table(out: Path, verify: bool = True, columns: list[str] | None = None)
     tables = []
     for s, p in zip(m["shards"], shard_paths(out, m)):
         if not p.is_file():
-            raise ManifestError(
-                f"{p}: listed in the manifest but missing (if a build of this folder is "
-                "running, read it again when the build ends)"
-            )
+            raise ManifestError(f"{p}: listed in the manifest but missing (damaged folder: rebuild it)")
         if verify and sha256_file(p) != s["sha256"]:
             raise ManifestError(f"{p}: content does not match the manifest's SHA-256 (corrupted or modified)")
         try:

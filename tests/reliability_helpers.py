@@ -57,7 +57,7 @@ def lengthen(src: Path, dst: Path, times: int) -> Path:
 
 
 def shard_hashes(out: Path) -> list[str]:
-    return [s["sha256"] for s in json.loads((Path(out) / mf.MANIFEST).read_text())["shards"]]
+    return [s["sha256"] for s in json.loads((mf.snapshot(Path(out)) / mf.MANIFEST).read_text())["shards"]]
 
 
 def fresh_build(paths: list[Path], out: Path, **kw) -> list[str]:

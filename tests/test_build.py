@@ -61,7 +61,7 @@ def test_every_shared_bvh_converts_or_is_refused_with_reason(shared_data, tmp_pa
     assert rows["dataset-1_walk_normal_001.bvh"]["style"] == "normal"
     assert rows["xia_angry_13_000.bvh"]["style"] == "angry"
     assert "jump" in rows["cmu_01_01.bvh"]["label"] and rows["cmu_01_01.bvh"]["subject"] == "1"
-    report = json.loads((out / "report.json").read_text())
+    report = json.loads((mf.snapshot(out) / "report.json").read_text())
     assert [f["path"].split("/")[-1] for f in report["failures"]] == ["ganimator_truebones_Elephant_idle1.bvh"]
 
 
@@ -89,11 +89,11 @@ def test_unreadable_files_failed_when_named_and_listed_when_found(sample_corpus,
     out = tmp_path / "out"
     assert main(["build", str(src), "-o", str(out), "-q", "--workers", "1"]) == 0
     printed = capsys.readouterr().out
-    report = json.loads((out / mf.REPORT).read_text())
+    report = json.loads((mf.snapshot(out) / mf.REPORT).read_text())
     sidecar = next(src.glob("*.labels.json")).name
     # the take's label sidecar is read with it (a companion), not left out
     assert sorted(Path(p).name for p in report["ignored"]) == sorted(["README.txt", "export_take3.csv"])
-    assert json.loads((out / mf.MANIFEST).read_text())["totals"]["companion_files"] == 1
+    assert json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())["totals"]["companion_files"] == 1
     assert f"{bad}: no adapter reads this file: its extension is read by" in printed
     assert "optitrack" in printed and "1 .txt" in printed
     assert "README.txt:" not in printed and f"{sidecar}:" not in printed  # counted, not listed
@@ -122,7 +122,7 @@ def test_report_says_where_the_reads_spent_their_time(sample_corpus, tmp_path):
     rerun that reuses every part), and each read's overhead outside the inner path."""
     src = _bvh_subset(sample_corpus, tmp_path, 4)
     m = build([src], tmp_path / "a", progress=False, workers=1)
-    t = json.loads((tmp_path / "a" / "report.json").read_text())["timings"]
+    t = json.loads((mf.snapshot(tmp_path / "a") / "report.json").read_text())["timings"]
     per = t["per_input"]
     assert per["inputs_read"] == m["totals"]["ok"] == 4
     inner = sum(per["cpu_s"][k] for k in ("read", "retarget", "rows", "validate"))
@@ -130,7 +130,7 @@ def test_report_says_where_the_reads_spent_their_time(sample_corpus, tmp_path):
     assert 0 <= per["outside_inner_ms"]["median"] <= per["outside_inner_ms"]["p90"]
     assert set(t["build"]) and all(v >= 0 for v in t["build"].values())
     build([src], tmp_path / "a", progress=False, workers=1)
-    again = json.loads((tmp_path / "a" / "report.json").read_text())["timings"]["per_input"]
+    again = json.loads((mf.snapshot(tmp_path / "a") / "report.json").read_text())["timings"]["per_input"]
     assert again == {"inputs_read": 0}
 
 
@@ -154,7 +154,7 @@ def test_incremental_change_and_removal(sample_corpus, tmp_path):
     assert not removed_ids & set(t.column("seq_id").to_pylist())
     assert m["totals"]["inputs"] == 3 and m["totals"]["failed"] == 0
     assert len(list((out / ".parts").glob("*.part"))) == 3
-    assert len(list((out / "shards").glob("*.parquet"))) == len(m["shards"])
+    assert len(list((mf.snapshot(out) / "shards").glob("*.parquet"))) == len(m["shards"])
 
 
 def test_no_temporary_files_left_and_shards_bounded(sample_corpus, tmp_path):
@@ -163,14 +163,14 @@ def test_no_temporary_files_left_and_shards_bounded(sample_corpus, tmp_path):
     assert all(s["rows"] <= 4 for s in m["shards"]) and len(m["shards"]) > 1
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
     for s in m["shards"]:
-        assert pq.read_metadata(out / s["path"]).num_rows == s["rows"]
+        assert pq.read_metadata(mf.snapshot(out) / s["path"]).num_rows == s["rows"]
 
 
 def test_tampered_shard_is_refused(sample_corpus, tmp_path):
     src = _bvh_subset(sample_corpus, tmp_path, 2)
     out = tmp_path / "out"
     m = build([src], out, progress=False, workers=1)
-    shard = out / m["shards"][0]["path"]
+    shard = mf.snapshot(out) / m["shards"][0]["path"]
     data = bytearray(shard.read_bytes())
     data[len(data) // 2] ^= 0xFF
     shard.write_bytes(bytes(data))
@@ -183,9 +183,9 @@ def test_manifest_path_escape_is_refused(sample_corpus, tmp_path):
     src = _bvh_subset(sample_corpus, tmp_path, 1)
     out = tmp_path / "out"
     build([src], out, progress=False, workers=1)
-    m = json.loads((out / "manifest.json").read_text())
+    m = json.loads((mf.snapshot(out) / "manifest.json").read_text())
     m["shards"][0]["path"] = "../../etc/passwd"
-    (out / "manifest.json").write_text(json.dumps(m))
+    (mf.snapshot(out) / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(mf.ManifestError, match="leaves"):
         mf.read_table(out)
 
@@ -211,7 +211,7 @@ def test_cli_build_validate_info_export(sample_corpus, tmp_path, capsys):
     rot, root = canonical_bvh.bvh_to_canonical(b)
     want = np.array(t.column("rotations")[0].as_py(), dtype=np.float64).reshape(-1, 21, 4)
     assert np.abs(np.abs(np.sum(rot * want, -1)) - 1).max() < 1e-5
-    assert main(["export-bvh", str(out), "--id", "nope", "-o", str(f)]) == 1
+    assert main(["export-bvh", str(out), "--id", "nope", "-o", str(tmp_path / "other.bvh")]) == 1
     assert main(["validate", str(tmp_path / "missing")]) == 1
 
 

@@ -35,7 +35,7 @@ def test_pieces_run_on_the_workers_and_a_failed_one_is_done_again_here():
 
 
 def _report(out):
-    return json.loads((out / mf.REPORT).read_text())
+    return json.loads((mf.snapshot(out) / mf.REPORT).read_text())
 
 
 def test_near_duplicates_found_in_pieces_are_those_found_in_one_process(sample_corpus, tmp_path, monkeypatch):
@@ -101,7 +101,7 @@ def test_a_shard_write_that_fails_fails_the_build(sample_corpus, tmp_path, monke
     out = tmp_path / "out"
     with pytest.raises(OSError, match="No space left"):
         build([sample_corpus], out, progress=False, workers=0)
-    assert not (out / mf.MANIFEST).exists() and not list(out.rglob("*.tmp"))
+    assert not (mf.snapshot(out) / mf.MANIFEST).exists() and not list(out.rglob("*.tmp"))
 
 
 PROBE = """

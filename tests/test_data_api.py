@@ -79,7 +79,7 @@ def test_splits_are_disjoint_and_their_union_is_the_ingest_set(built, reference)
 def test_kinds_read_the_stage_sets(built, reference):
     aug = ad.load(built, kinds=("augmented",))
     assert aug.num_rows > 0 and set(aug.column("kind").to_pylist()) == {"augmented"}
-    assert _ids(aug) == _ids(mf.read_stage_table(built, built / "augmented", columns=["seq_id"]))
+    assert _ids(aug) == _ids(mf.read_stage_table(built, mf.snapshot(built) / "augmented", columns=["seq_id"]))
     real = set(_ids(ad.load(built)))
     assert all(d and d[0] in real for d in aug.column("derived_from").to_pylist())  # lineage kept
     neg = ad.load(built, kinds="negative", columns=["seq_id", "kind", "operator"])
@@ -161,7 +161,7 @@ def test_a_tampered_shard_raises_the_manifest_error(built, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(built, out)
     assert ad.load(out).num_rows == ad.load(built).num_rows
-    shard = out / mf.load(out)["shards"][0]["path"]
+    shard = mf.snapshot(out) / mf.load(out)["shards"][0]["path"]
     data = bytearray(shard.read_bytes())
     data[len(data) // 2] ^= 0xFF
     shard.write_bytes(bytes(data))
@@ -175,7 +175,7 @@ def test_a_tampered_shard_raises_the_manifest_error(built, tmp_path):
     # a stage set's shard too; the real clips of an intact copy still load
     out2 = tmp_path / "copy2"
     shutil.copytree(built, out2)
-    aug = out2 / "augmented" / mf.load(out2 / "augmented")["shards"][0]["path"]
+    aug = mf.snapshot(out2) / "augmented" / mf.load(mf.snapshot(out2) / "augmented")["shards"][0]["path"]
     aug.write_bytes(aug.read_bytes()[:-1] + bytes([aug.read_bytes()[-1] ^ 1]))
     with pytest.raises(mf.ManifestError, match="SHA-256"):
         ad.load(out2, kinds=("augmented",))
@@ -185,14 +185,14 @@ def test_a_tampered_shard_raises_the_manifest_error(built, tmp_path):
 def test_a_stale_stage_set_is_refused(built, tmp_path):
     out = tmp_path / "stale"
     shutil.copytree(built, out)
-    m = json.loads((out / "negatives" / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(out) / "negatives" / mf.MANIFEST).read_text())
     m["ingest"] = "0" * 64  # made from other ingest shards
-    (out / "negatives" / mf.MANIFEST).write_text(json.dumps(m))
+    (mf.snapshot(out) / "negatives" / mf.MANIFEST).write_text(json.dumps(m))
     for kinds in (("negative",), None):
         with pytest.raises(mf.ManifestError, match="stale"):
             ad.load(out, kinds=kinds)
     assert ad.load(out, kinds=("real", "augmented")).num_rows > 0
-    shutil.rmtree(out / "augmented")  # asked for, not built
+    shutil.rmtree(mf.snapshot(out) / "augmented")  # asked for, not built
     with pytest.raises(mf.ManifestError, match="augmented"):
         ad.load(out, kinds="augmented")
 
@@ -271,7 +271,7 @@ def test_max_frames_serves_the_first_frames(built):
 
 
 def test_fps_and_skeleton_come_from_the_manifest(built):
-    m = json.loads((built / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(built) / mf.MANIFEST).read_text())
     assert ad.fps(built) == m["settings"]["fps"] == 5.0
     skel = ad.skeleton(built)
     assert skel == m["skeleton"] and len(skel["joints"]) == len(skel["parents"]) == 21
@@ -297,7 +297,7 @@ def _readme_snippets(out) -> list[str]:
 def test_polars_snippet_counts_each_clip_once(built, reference):
     pl = pytest.importorskip("polars")
     (line,) = [s for s in _readme_snippets(built) if s.startswith("import polars")]
-    ns: dict = {}
+    ns: dict = {"snap": mf.snapshot(built)}
     exec(line, ns)
     per_kind = {r["kind"]: r for r in ns["per_kind"].to_dicts()}
     assert (built / ".parts").is_dir()  # the build's cache is beside the shards, not counted
@@ -305,7 +305,10 @@ def test_polars_snippet_counts_each_clip_once(built, reference):
     for kind, r in per_kind.items():
         assert r["len"] == r["seq_id"] == (reference.kind == kind).sum()
     n, distinct = (
-        pl.scan_parquet(f"{built}/**/*.parquet").select(pl.len(), pl.col("seq_id").n_unique()).collect().row(0)
+        pl.scan_parquet(f"{mf.snapshot(built)}/**/*.parquet")
+        .select(pl.len(), pl.col("seq_id").n_unique())
+        .collect()
+        .row(0)
     )
     assert n == distinct == len(reference)
 
@@ -320,6 +323,7 @@ def test_readme_snippets_run_on_a_build(built, reference, tmp_path, monkeypatch)
     monkeypatch.setattr(datasets.config, "HF_DATASETS_CACHE", tmp_path / "hf")
     lines = _readme_snippets(built)
     assert [s.split()[1].rstrip(";") for s in lines] == [
+        "animgan.data",
         "animgan.data",
         "pandas",
         "polars",

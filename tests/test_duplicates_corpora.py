@@ -108,7 +108,7 @@ def corpus_build(shared_data, tmp_path_factory):
     (inp / "re").mkdir()
     re_exports = {(rel, k): _reexport(files[rel], k, inp / "re") for rel in REEXPORTED for k in VARIANTS}
     m = build([inp], d / "out", progress=False, workers=2, keep_duplicates=True)
-    report = json.loads((d / "out" / mf.REPORT).read_text())
+    report = json.loads((mf.snapshot(d / "out") / mf.REPORT).read_text())
     return files, re_exports, m, report
 
 
@@ -161,7 +161,7 @@ def test_repeated_takes_of_one_gesture_are_kept_in_one_split(shared_data, tmp_pa
     takes = [f"corpora/bandai_dataset-2/dataset-2_raise-up-left-hand_normal_00{k}.bvh" for k in (4, 5)]
     paths = [_copy(shared_data, rel, tmp_path / "in") for rel in takes]
     m = build([tmp_path / "in"], tmp_path / "out", progress=False, workers=1)
-    report = json.loads((tmp_path / "out" / mf.REPORT).read_text())
+    report = json.loads((mf.snapshot(tmp_path / "out") / mf.REPORT).read_text())
     assert hashlib.sha256(paths[0].read_bytes()).digest() != hashlib.sha256(paths[1].read_bytes()).digest()
     assert [d["same_collection"] and d["kept"] for d in report["near_duplicates"]] == [True]
     rows = mf.read_table(tmp_path / "out", columns=["source_path", "split"]).to_pylist()

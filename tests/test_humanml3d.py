@@ -149,7 +149,7 @@ def test_captions_and_official_splits(written, tmp_path):
     rb = next(r for r in rows if json.loads(r["meta_json"])["humanml3d_id"] == b)
     assert rb["text"] == ["a person waves", "then bows low", "broken line"] and rb["label"] is None
     assert json.loads(rb["meta_json"])["captions"][1] == {"text": "then bows low", "start": 2.5, "end": 4.0}
-    report = json.loads((tmp_path / "out" / mf.REPORT).read_text())
+    report = json.loads((mf.snapshot(tmp_path / "out") / mf.REPORT).read_text())
     assert any("start/end are not numbers" in w for w in sum(report["warnings"].values(), []))
     # an edited caption file (a companion) relabels the take on the next build
     (root / "texts" / f"{b}.txt").write_text("a person jumps#a/DET#0.0#0.0\n")
@@ -182,7 +182,7 @@ def test_bad_files_are_refused_by_name(tmp_path):
         with pytest.raises(AdapterError, match=why) as e:
             list(h.read_takes(tmp_path / name))
         assert name in str(e.value)
-    m = build([tmp_path], tmp_path / "out", progress=False, workers=0)
+    m = build([tmp_path], tmp_path.with_name(tmp_path.name + "_out"), progress=False, workers=0)
     failed = {i["path"].rsplit("/", 1)[-1]: i["error"] for i in m["inputs"] if i["status"] == "failed"}
     assert {"cut.npy", "nan.npy"} <= set(failed)
 
@@ -194,5 +194,7 @@ def test_an_option_the_format_does_not_take_is_reported(written, tmp_path, capsy
 
     assert "unit" not in honoured_options(h.ADAPTER)
     assert main(["build", str(written[0]), "-o", str(tmp_path / "out"), "--unit", "cm", "--stages", "none", "-q"]) == 0
-    assert json.loads((tmp_path / "out" / mf.REPORT).read_text())["options_not_used"] == {"unit": ["humanml3d"]}
+    assert json.loads((mf.snapshot(tmp_path / "out") / mf.REPORT).read_text())["options_not_used"] == {
+        "unit": ["humanml3d"]
+    }
     assert "--unit does not apply to the humanml3d input(s)" in capsys.readouterr().out

@@ -18,7 +18,7 @@ def built(sample_corpus, tmp_path_factory):
     build([sample_corpus / "bvh", sample_corpus / "ntu"], out, progress=False, workers=2)
     run_stages(out, StageSettings(), progress=False, only=["negatives"])
     real = mf.read_table(out, columns=["seq_id", "split"]).to_pydict()
-    neg = mf.read_stage_table(out, out / "negatives", columns=["seq_id"]).num_rows
+    neg = mf.read_stage_table(out, mf.snapshot(out) / "negatives", columns=["seq_id"]).num_rows
     assert neg > 0 and (out / ".parts").is_dir()
     return out, real, neg
 
@@ -26,6 +26,7 @@ def built(sample_corpus, tmp_path_factory):
 def test_a_recursive_glob_counts_every_clip_once(built):
     duckdb = pytest.importorskip("duckdb")
     out, real, neg = built
+    out = mf.snapshot(out)  # one generation (the README's recipe)
     ((n, distinct),) = duckdb.sql(
         f"SELECT count(*), count(DISTINCT seq_id) FROM read_parquet('{out}/**/*.parquet')"
     ).fetchall()
@@ -48,5 +49,5 @@ def test_hugging_face_load_dataset_gives_the_splits_and_configs(built, tmp_path,
     assert len(ds["train"][0]["rotations"][0]) == 84
     negatives = datasets.load_dataset(str(out), "negatives", cache_dir=str(tmp_path / "hf"))
     assert negatives["train"].num_rows == neg and set(negatives["train"]["kind"]) == {"negative"}
-    m = json.loads((out / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())
     assert all(s["path"].startswith(f"shards/{s['split']}-") for s in m["shards"])

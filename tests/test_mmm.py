@@ -20,6 +20,7 @@ from animgan.core import skeleton as sk
 from animgan.ops import clips, fidelity, kinematics, mmm_kinematics, retarget
 from animgan.pipeline.sample_corpus import motions
 from animgan.pipeline.samples import mmm as mmm_samples
+from animgan.schemas import manifest as mf
 
 
 @pytest.fixture(scope="module")
@@ -355,7 +356,7 @@ def test_build_over_the_shared_kit_folder_validates(kit, tmp_path, capsys):
 
     out = tmp_path / "out"
     assert main(["build", str(kit), "-o", str(out), "--quiet", "--strict", "--workers", "1"]) == 0
-    report = json.loads((out / "report.json").read_text())
+    report = json.loads((mf.snapshot(out) / "report.json").read_text())
     assert report["failures"] == []
     assert sorted(Path(p).name for p in report["ignored"]) == ["kit2.asf", "mmm_reference_model.xml"]
     assert main(["validate", "--fk", str(out)]) == 0

@@ -410,7 +410,7 @@ def test_build_real_and_sample_files(tmp_path, shared_data):
     assert len(sample) == 6 and all(i["status"] == "ok" for i in sample)
     assert {i["adapter"] for i in sample} == {"optitrack", "joint_csv", "vicon", "c3d"}
     assert validate_table(mf.read_table(out)) == []
-    report = json.loads((out / "report.json").read_text())
+    report = json.loads((mf.snapshot(out) / "report.json").read_text())
     assert len(report["failures"]) == 2
 
 

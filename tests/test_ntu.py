@@ -15,6 +15,7 @@ from animgan.core import skeleton as sk
 from animgan.ops import clips, fidelity, kinematics, resample
 from animgan.pipeline import sample_corpus as sc
 from animgan.pipeline.samples import ntu as ntu_samples
+from animgan.schemas import manifest as mf
 
 REAL = "S001C001P001R001A001.skeleton"
 
@@ -335,10 +336,10 @@ def test_build_real_and_sample(shared_data, sample_corpus, tmp_path, capsys):
     out = tmp_path / "real"
     assert cli(["build", str(shared_data / "ntu"), "-o", str(out), "--quiet", "--workers", "1"]) == 0
     assert cli(["validate", "--fk", str(out)]) == 0
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((mf.snapshot(out) / "manifest.json").read_text())
     assert manifest["totals"]["clips"] >= 1 and manifest["totals"]["failed"] == 0
     out = tmp_path / "sample"
     assert cli(["build", str(sample_corpus / "ntu"), "-o", str(out), "--quiet", "--workers", "1"]) == 0
     assert cli(["validate", "--fk", str(out)]) == 0
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((mf.snapshot(out) / "manifest.json").read_text())
     assert manifest["totals"]["failed"] == 0 and manifest["totals"]["inputs"] == 9

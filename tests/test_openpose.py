@@ -354,4 +354,4 @@ def test_a_frame_folder_build_lists_no_frame_file_as_unread(shared_data, tiny_li
     m = build([tmp_path / "in"], tmp_path / "out", Settings(lifter=str(tiny_lifter[0])), progress=False, workers=0)
     frames = len(list(src.glob("*.json")))
     assert m["totals"]["ok"] == 1 and m["totals"]["companion_files"] == frames - 1
-    assert json.loads((tmp_path / "out" / mf.REPORT).read_text())["ignored"] == []
+    assert json.loads((mf.snapshot(tmp_path / "out") / mf.REPORT).read_text())["ignored"] == []

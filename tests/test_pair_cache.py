@@ -28,8 +28,8 @@ def checked(monkeypatch) -> list[int]:
 
 
 def _outcome(out):
-    report = json.loads((out / mf.REPORT).read_text())
-    manifest = json.loads((out / mf.MANIFEST).read_text())
+    report = json.loads((mf.snapshot(out) / mf.REPORT).read_text())
+    manifest = json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())
     return report["near_duplicates"], [s["sha256"] for s in manifest["shards"]], manifest["split"]
 
 

@@ -44,6 +44,7 @@ def builds(sample_corpus, tmp_path_factory):
 
 def test_the_rate_is_recorded_everywhere_and_validates(builds, capsys):
     _, at20 = builds
+    at20 = mf.snapshot(at20)
     m = mf.load(at20)
     assert mf.rate(m) == (20.0, 120) and m["skeleton"]["fps"] == 20.0
     for sub in ("", "augmented", "negatives"):

@@ -292,17 +292,17 @@ def test_stage_outputs_never_outlive_their_ingest_set(sample_corpus, tmp_path):
     out = tmp_path / "out"
     build([many], out, progress=False, workers=1)
     run_stages(out, StageSettings(), progress=False, only=["negatives"])
-    assert (out / "negatives" / mf.MANIFEST).is_file()
+    assert (mf.snapshot(out) / "negatives" / mf.MANIFEST).is_file()
     old = tmp_path / "old_negatives"
-    shutil.copytree(out / "negatives", old)
+    shutil.copytree(mf.snapshot(out) / "negatives", old)
     # the next build has fewer inputs and runs no stage: the negatives of the old set go
     assert cli("build", few, "-o", out, "--workers", "1", "--stages", "none", "-q").returncode == 0
-    assert not (out / "negatives").exists()
+    assert not (mf.snapshot(out) / "negatives").exists()
     n_real = mf.read_table(out).num_rows
     assert read_all(out).num_rows == n_real
     assert cli("validate", out).returncode == 0
     # a stage folder from another ingest set (a kill between ingest and stages, a copy): refused
-    shutil.copytree(old, out / "negatives")
+    shutil.copytree(old, mf.snapshot(out) / "negatives")
     r = cli("validate", out)
     assert r.returncode == 1 and "stale" in r.stderr, r.stderr
     with pytest.raises(mf.ManifestError, match="stale"):
@@ -310,7 +310,7 @@ def test_stage_outputs_never_outlive_their_ingest_set(sample_corpus, tmp_path):
     # a stage run over the new set replaces it, and everything reads again
     run_stages(out, StageSettings(), progress=False, only=["negatives"])
     assert cli("validate", out).returncode == 0
-    assert mf.stage_ingest(out / "negatives") == mf.ingest_id(mf.load(out))
+    assert mf.stage_ingest(mf.snapshot(out) / "negatives") == mf.ingest_id(mf.load(out))
     assert read_all(out).num_rows >= n_real
 
 
@@ -334,7 +334,7 @@ def test_ctrl_c_stops_the_build_keeps_its_parts_and_resumes(sample_corpus, tmp_p
     assert stopped_in < 15, f"took {stopped_in:.1f} s to stop"
     kept = len(list((out / ".parts").glob("*.part")))  # one file per finished input
     assert 1 <= kept < 10
-    assert not list(out.rglob("*.tmp")) and not (out / mf.MANIFEST).exists()
+    assert not list(out.rglob("*.tmp")) and not (mf.snapshot(out) / mf.MANIFEST).exists()
     r = cli("build", src, "-o", out, "--workers", "1", "--stages", "none", "-q")
     assert r.returncode == 0, r.stderr
     assert shard_hashes(out) == fresh_build([src], tmp_path / "fresh", workers=2)
@@ -371,7 +371,7 @@ def test_any_file_name_the_os_allows_builds(sample_corpus, tmp_path):
     r = cli("build", src, "-o", out, "--workers", "1", "--stages", "none", env={"PYTHONIOENCODING": "ascii:strict"})
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     assert "d\\xe9g\\xe2t.bvh" in r.stdout  # the refused one, named in escapes
-    m = json.loads((out / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())
     assert m["totals"]["ok"] == 2, m["inputs"]
     paths = mf.read_table(out, columns=["source_path"]).column("source_path").to_pylist()
     assert any(p.endswith("caf\\xe9_walk.bvh") for p in paths) and any(p.endswith("x" * 246 + ".bvh") for p in paths)
@@ -448,7 +448,7 @@ def test_output_that_is_a_file_and_odd_input_paths(sample_corpus, tmp_path):
     )
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
     assert "pipe.bvh: not a regular file (a FIFO)" in r.stdout and "missing.bvh: no such file or folder" in r.stdout
-    assert json.loads((out / mf.MANIFEST).read_text())["totals"]["ok"] == 1
+    assert json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())["totals"]["ok"] == 1
     r = cli("build", f, fifo, "-o", tmp_path / "out2", "--stages", "none", "-q", "--strict")
     assert r.returncode == 1
 
@@ -473,7 +473,7 @@ def test_malformed_manifest_is_one_line_in_every_reader(case, tmp_path):
 
     out = tmp_path / "out"
     out.mkdir()
-    (out / mf.MANIFEST).write_text(MALFORMED[case].replace('"1.0"', json.dumps(SCHEMA_VERSION)))
+    (mf.snapshot(out) / mf.MANIFEST).write_text(MALFORMED[case].replace('"1.0"', json.dumps(SCHEMA_VERSION)))
     for args in (["validate", out], ["info", out], ["export-bvh", out, "--id", "x", "-o", tmp_path / "x.bvh"]):
         r = cli(*args)
         assert r.returncode == 1, (args, r.stdout, r.stderr)
@@ -512,7 +512,9 @@ def test_symlinked_subfolders_are_followed_once(sample_corpus, tmp_path):
     shutil.copy(c, other / c.name)
     (src / "linked").symlink_to(other, target_is_directory=True)
     (src / "loop").symlink_to(src, target_is_directory=True)  # a cycle ends, not hangs
-    m = build([src], tmp_path / "out", progress=False, workers=1)
+    # `linked` leaves the root: read only when links are followed (--follow-links; else reported:
+    # tests/test_inputs_bounds.py)
+    m = build([src], tmp_path / "out", progress=False, workers=1, follow_links=True)
     names = sorted(Path(i["path"]).name for i in m["inputs"])
     assert names == sorted([a.name, b.name, c.name]), names
 

@@ -272,11 +272,11 @@ def _no_decoding(*_a, **_k):
 
 def _tamper(ds: Path, table: pa.Table, **write) -> Path:
     """Write `table` over shard 0 and fix the manifest's hash, rows and bytes up to match."""
-    m = json.loads((ds / mf.MANIFEST).read_text())
-    p = ds / m["shards"][0]["path"]
+    m = json.loads((mf.snapshot(ds) / mf.MANIFEST).read_text())
+    p = mf.snapshot(ds) / m["shards"][0]["path"]
     pq.write_table(table, p, compression="zstd", **write)
     m["shards"][0].update(sha256=sha256_file(p), rows=table.num_rows, bytes=p.stat().st_size)
-    (ds / mf.MANIFEST).write_text(json.dumps(m))
+    (mf.snapshot(ds) / mf.MANIFEST).write_text(json.dumps(m))
     return p
 
 
@@ -296,7 +296,7 @@ def test_decompression_bomb_refused_before_decoding(ds, dictionary):
     """100,000 frames of zeros in one row (34 MB decoded, a few KB on disk): over the bound of 3
     rows of at most 300 frames.  Dictionary pages declare only the indices' size uncompressed,
     so the value count is checked too."""
-    p0 = ds / json.loads((ds / mf.MANIFEST).read_text())["shards"][0]["path"]
+    p0 = mf.snapshot(ds) / json.loads((mf.snapshot(ds) / mf.MANIFEST).read_text())["shards"][0]["path"]
     table = pq.ParquetFile(p0).read()
     p = _tamper(ds, _bomb(table, 100_000), use_dictionary=dictionary)
     assert p.stat().st_size < 2 * MB
@@ -309,15 +309,15 @@ def test_decompression_bomb_refused_before_decoding(ds, dictionary):
 
 
 def test_footer_row_count_checked_before_decoding(ds):
-    m = json.loads((ds / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(ds) / mf.MANIFEST).read_text())
     m["shards"][0]["rows"] += 1
-    (ds / mf.MANIFEST).write_text(json.dumps(m))
+    (mf.snapshot(ds) / mf.MANIFEST).write_text(json.dumps(m))
     with pytest.raises(mf.ManifestError, match="3 rows, manifest says 4"):
         mf.read_table(ds)
 
 
 def test_footer_schema_checked_before_decoding(ds):
-    p0 = ds / json.loads((ds / mf.MANIFEST).read_text())["shards"][0]["path"]
+    p0 = mf.snapshot(ds) / json.loads((mf.snapshot(ds) / mf.MANIFEST).read_text())["shards"][0]["path"]
     t = pq.ParquetFile(p0).read()
     _tamper(ds, t.drop_columns(["meta_json"]))
     with pytest.raises(mf.ManifestError, match="columns or types differ"):

@@ -52,7 +52,7 @@ def killed_build(src: Path, out: Path, after_s: float, workers: int = 2) -> bool
 
 
 def shard_list(out: Path) -> list[tuple[str, str, int]]:
-    m = json.loads((out / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())
     return [(s["path"], s["sha256"], s["rows"]) for s in m["shards"]]
 
 
@@ -113,7 +113,7 @@ def test_killed_builds_resume_to_the_same_shards(corpus, reference, tmp_path):
         assert mf.read_table(out).equals(ref_table)
         assert not leftovers(out), leftovers(out)
         listed = {Path(p).name for p, _, _ in ref_shards}
-        assert {p.name for p in (out / "shards").iterdir()} == listed  # no orphaned shard stays
+        assert {p.name for p in (mf.snapshot(out) / "shards").iterdir()} == listed  # no orphaned shard stays
     assert killed >= max(1, KILLS // 2), f"only {killed} of {attempts} builds were killed before finishing"
 
 
@@ -139,17 +139,23 @@ STALE = {
 def stale_build(corpus, tmp_path_factory) -> Path:
     """A writer killed between writing its temporary and renaming it leaves `.NAME.PID.tmp`
     (core.files.atomic_write_bytes): plant one in each folder, then complete a build."""
+    from animgan.pipeline import outdir
+
     out = tmp_path_factory.mktemp("stale") / "out"
+    run_build(corpus, out, workers=2)
+    stage = outdir.begin(out)  # the unpublished generation a killed build leaves
     for where, name in STALE.items():
-        (out / where).mkdir(parents=True, exist_ok=True)
-        (out / where / name).write_bytes(b"half a file")
+        folder = out / where if where == ".parts" else stage / where
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_bytes(b"half a file")
     run_build(corpus, out, workers=2)
     return out
 
 
 def test_stale_shard_and_part_temporaries_are_cleaned(stale_build):
-    for where in ("shards", ".parts"):
-        assert not (stale_build / where / STALE[where]).exists(), where
+    assert not (stale_build / ".parts" / STALE[".parts"]).exists()
+    assert not (mf.snapshot(stale_build) / "shards" / STALE["shards"]).exists()
+    assert not (stale_build / mf.GENERATIONS / "staging").exists()  # the rerun published it
 
 
 def test_stale_manifest_temporary_is_cleaned(stale_build):

@@ -40,15 +40,15 @@ def ds(built, tmp_path) -> Path:
 
 
 def manifest(ds: Path) -> dict:
-    return json.loads((ds / mf.MANIFEST).read_text())
+    return json.loads((mf.snapshot(ds) / mf.MANIFEST).read_text())
 
 
 def save(ds: Path, m: dict) -> None:
-    (ds / mf.MANIFEST).write_text(json.dumps(m))
+    (mf.snapshot(ds) / mf.MANIFEST).write_text(json.dumps(m))
 
 
 def shard(ds: Path, k: int = 0) -> Path:
-    return ds / manifest(ds)["shards"][k]["path"]
+    return mf.snapshot(ds) / manifest(ds)["shards"][k]["path"]
 
 
 def refused(ds: Path, *words: str) -> str:
@@ -119,7 +119,7 @@ def test_manifest_path_escape_refused(ds, bad):
 def test_symlink_escape_refused(ds, tmp_path):
     outside = tmp_path / "elsewhere.parquet"
     shutil.copyfile(shard(ds), outside)
-    link = ds / "shards" / "link.parquet"
+    link = mf.snapshot(ds) / "shards" / "link.parquet"
     link.symlink_to(outside)
     m = manifest(ds)
     m["shards"][0]["path"] = "shards/link.parquet"
@@ -131,7 +131,7 @@ def test_symlink_escape_refused(ds, tmp_path):
     "text", ["", "{", "[]", '{"shards": []', '{"no": "shards"}', '{"schema_version": "99.0", "shards": []}']
 )
 def test_damaged_manifest_refused(ds, text):
-    (ds / mf.MANIFEST).write_text(text)
+    (mf.snapshot(ds) / mf.MANIFEST).write_text(text)
     refused(ds, "manifest.json")
 
 

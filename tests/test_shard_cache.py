@@ -9,7 +9,7 @@ import shutil
 import pytest
 
 from animgan.core.files import sha256_file
-from animgan.pipeline import shard_cache, shardio
+from animgan.pipeline import outdir, shard_cache, shardio
 from animgan.pipeline.build import build
 from animgan.pipeline.parts import PARTS
 from animgan.schemas import manifest as mf
@@ -31,7 +31,7 @@ def encoded(monkeypatch) -> list[str]:
 
 
 def _outcome(out):
-    manifest = json.loads((out / mf.MANIFEST).read_text())
+    manifest = json.loads((mf.snapshot(out) / mf.MANIFEST).read_text())
     return manifest["shards"], manifest["statistics"], manifest["split"], manifest["totals"]
 
 
@@ -53,16 +53,18 @@ def test_a_rebuild_of_the_same_rows_takes_the_shards_it_wrote(sample_corpus, tmp
     assert encoded == [] and _outcome(out) == first  # nothing encoded, the same shards and statistics
 
     # a shard changed on disk (same size), then one gone: made again, as a fresh build makes them
-    shards = sorted((out / "shards").glob("*.parquet"))
-    data = bytearray(shards[0].read_bytes())
-    data[len(data) // 2] ^= 0x01
-    shards[0].write_bytes(bytes(data))
-    for damage in (lambda: None, shards[1].unlink):
-        damage()
+    for damage in ("flip", "unlink"):
+        shards = sorted((mf.snapshot(out) / "shards").glob("*.parquet"))  # the current generation's
+        if damage == "flip":
+            data = bytearray(shards[0].read_bytes())
+            data[len(data) // 2] ^= 0x01
+            shards[0].write_bytes(bytes(data))
+        else:
+            shards[1].unlink()
         encoded.clear()
         build([src], out, progress=False, workers=0, shard_rows=4)
         assert len(encoded) == len(first[0]) and _outcome(out) == first
-        assert all(sha256_file(out / e["path"]) == e["sha256"] for e in first[0])  # on disk as listed
+        assert all(sha256_file(mf.snapshot(out) / e["path"]) == e["sha256"] for e in first[0])  # on disk as listed
 
     # another shard size: other shards, as a fresh build with it writes them
     encoded.clear()
@@ -163,12 +165,13 @@ def test_a_record_naming_a_file_outside_the_shards_is_not_taken(sample_corpus, t
     kept = out / PARTS / shard_cache.NAME
     doc = json.loads(read_sealed(kept))
     k = doc["key"]
+    out = outdir.begin(out)  # where a rebuild reads the record: its staging generation
     assert shard_cache.load(out, k) is not None  # as written: taken
     entry = doc["shards"][0]
     for where in ("../elsewhere.parquet", "shards/../../elsewhere.parquet", "other/shards/x.parquet"):
         target = (out / where).resolve()
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out / entry["path"], target)
+        shutil.copyfile(mf.snapshot(out) / entry["path"], target)
         doc["shards"][0] = {**entry, "path": where}
         write_sealed(kept, json.dumps(doc).encode())
         assert shard_cache.load(out, k) is None, where

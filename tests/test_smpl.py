@@ -137,7 +137,7 @@ def test_an_amass_folder_tree_with_shape_files(shared_data, tmp_path):
         np.savez(folder / "shape.npz", betas=d["betas"], gender=d["gender"])
     (root / "CMU" / "cmu_CMU_data.csv").write_bytes((shared_data / "bvh" / "cmu_iclone_CMU_data.csv").read_bytes())
     m = build([root], tmp_path / "out", progress=False, workers=0)
-    report = json.loads((tmp_path / "out" / mf.REPORT).read_text())
+    report = json.loads((mf.snapshot(tmp_path / "out") / mf.REPORT).read_text())
     # the two shape.npz and the CMU description table: companions, never listed as unread
     assert m["totals"]["failed"] == 0 and report["ignored"] == [] and m["totals"]["companion_files"] == 3
     labels = {json.loads(r["meta_json"])["take_id"]: r["label"] for r in mf.read_table(tmp_path / "out").to_pylist()}
@@ -247,10 +247,10 @@ def test_bad_files_are_refused_by_name(shared_data, tmp_path):
         with pytest.raises(AdapterError, match=why) as e:
             list(smpl.read_takes(tmp_path / name))
         assert name in str(e.value)
-    m = build([tmp_path], tmp_path / "out", progress=False, workers=0)
+    m = build([tmp_path], tmp_path.with_name(tmp_path.name + "_out"), progress=False, workers=0)
     failed = {Path(i["path"]).name for i in m["inputs"] if i["status"] == "failed"}
     assert {"objects.npz", "width.npz", "norate.npz", "nan.npz"} <= failed
-    ignored = json.loads((tmp_path / "out" / mf.REPORT).read_text())["ignored"]
+    ignored = json.loads((mf.snapshot(tmp_path.with_name(tmp_path.name + "_out")) / mf.REPORT).read_text())["ignored"]
     assert any(p.endswith("cut.npz") for p in ignored) and m["totals"]["companion_files"] == 1  # shape.npz
 
 
@@ -392,7 +392,7 @@ def test_torch_files_of_smpl_parameters_load_as_tensors_only(shared_data, tmp_pa
     for name in ("Hips", "LeftHand", "RightFoot", "HeadTop"):
         np.testing.assert_allclose(pt.points[name], npz.points[name], atol=1e-9)
     torch.save({"smpl_params_global": params, "extra": NotATensor()}, tmp_path / "objects.pt")
-    with pytest.raises(AdapterError, match="weights_only"):
+    with pytest.raises(AdapterError, match="pickled Python objects .*NotATensor.*will not unpickle"):
         list(smpl.read_takes(tmp_path / "objects.pt"))
     torch.save({"conv.weight": torch.zeros(3, 3)}, tmp_path / "model.pt")
     assert adapter_for(tmp_path / "model.pt") is None

@@ -63,7 +63,7 @@ def test_same_motion_in_other_formats_is_found_and_kept_once(sample_builds):
     for s, p in zip(t_one["source"], t_one["source_path"]):
         kept[_motion_of(s, p)] += 1
     assert set(kept) == set(motions_all) and max(kept.values()) <= 2  # the 75 s take is two clips
-    report = json.loads((d / "one" / mf.REPORT).read_text())
+    report = json.loads((mf.snapshot(d / "one") / mf.REPORT).read_text())
     assert len(report["near_duplicates"]) == one["totals"]["near_duplicates_dropped"]
     for r in report["near_duplicates"]:
         assert _motion_of(_source(r["path"]), r["path"]) == _motion_of(_source(r["same_as_path"]), r["same_as_path"])

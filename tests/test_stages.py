@@ -43,7 +43,7 @@ def test_every_stage_ran_and_validates(built):
             assert r["seq_id"] not in ids
             if kind == "augmented":
                 assert r["split"] == "train" and set(r["derived_from"]) <= train_ids  # no leak into val/test
-    b = json.loads((out / "augmented" / "balance.json").read_text())
+    b = json.loads((mf.snapshot(out) / "augmented" / "balance.json").read_text())
     assert b["entropy_after"] >= b["entropy_before"]
 
 
@@ -53,10 +53,10 @@ def test_main_joints_cover_every_training_clip(built):
     from animgan.pipeline.stages import MAIN_JOINTS_FILE, read_main_joints
 
     out, res = built
-    mj = feather.read_table(out / MAIN_JOINTS_FILE)  # Arrow IPC: out of a *.parquet glob's way
+    mj = feather.read_table(mf.snapshot(out) / MAIN_JOINTS_FILE)  # Arrow IPC: out of a *.parquet glob's way
     assert read_main_joints(out).equals(mj)
     real = set(mf.read_table(out).column("seq_id").to_pylist())
-    aug = set(mf.read_table(out / "augmented").column("seq_id").to_pylist())
+    aug = set(mf.read_table(mf.snapshot(out) / "augmented").column("seq_id").to_pylist())
     assert set(mj.column("seq_id").to_pylist()) == real | aug
     w = mj.column("joint_weights").to_pylist()
     assert all(abs(sum(x) - 1) < 1e-3 or sum(x) == 0 for x in w)
@@ -66,14 +66,14 @@ def test_main_joints_cover_every_training_clip(built):
 def test_stages_are_deterministic_and_resume(built, tmp_path, sample_corpus):
     out, _ = built
     before = {
-        n: json.loads((out / n / "stage.json").read_text())["key"]
+        n: json.loads((mf.snapshot(out) / n / "stage.json").read_text())["key"]
         for n in ("embedding", "augmented", "negatives", "main_joints")
     }
     shards = {n: [s["sha256"] for s in mf.load(out / n)["shards"]] for n in ("augmented", "negatives")}
     res = run_stages(out, StageSettings(embedding_epochs=15), progress=False)  # unchanged: a no-op
     assert all(r["status"] == "ok" and r["seconds"] < 5 for r in res.values())
     assert {n: [s["sha256"] for s in mf.load(out / n)["shards"]] for n in ("augmented", "negatives")} == shards
-    assert {n: json.loads((out / n / "stage.json").read_text())["key"] for n in before} == before
+    assert {n: json.loads((mf.snapshot(out) / n / "stage.json").read_text())["key"] for n in before} == before
     # a second data set built from the same inputs gets identical stage output
     other = tmp_path / "other"
     build([sample_corpus / "bvh"], other, progress=False, workers=1)

@@ -1,7 +1,7 @@
-"""A scripted rater in the real browser (headless chromium, tests/browser.py) rates a whole
-6-reference study by clicking the scores (pointer clicks and a key on a few, the buttons' click
+"""A scripted rater in the real browser (headless chromium, tests/browser.py) opens their invite
+link (the page without one rates nothing) and rates a whole 6-reference study by clicking the scores (pointer clicks and a key on a few, the buttons' click
 events dispatched in the page on the rest: each WebDriver command waits on the busy software
-renderer), leaving half-way and coming back; the page draws both figures and plays them; every click is stored as shown; `animgan study report` computes the MOS of exactly the
+renderer), leaving half-way and coming back by the page's address alone; the page draws both figures and plays them; every click is stored as shown; `animgan study report` computes the MOS of exactly the
 stored answers."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("flask")
 
-from test_study_setup import N_REFS, base_study, fresh_copy  # noqa: E402
+from test_study_setup import N_REFS, base_study, fresh_copy, token_of  # noqa: E402
 
 from animgan.cli import main  # noqa: E402
 from animgan.web.study import design  # noqa: E402
@@ -64,12 +64,16 @@ def test_a_rater_completes_the_study_in_the_browser(study_base, tmp_path):
     clicked = []  # (position, clip shown, score)
     with serving(create_app(study_dir)) as url, chrome(tmp_path) as d:  # the browser quits first
         d.set_script_timeout(60)
-        d.get(url + "/")
+        d.get(url + "/")  # no link: nothing to rate
+        wait_for(d, "document.body.dataset.state === 'uninvited'")
+        assert d.find_element(By.ID, "start-button").get_attribute("disabled")
+        d.get(url + "/#token=" + token_of(study_dir, "Ada L."))
         wait_for(d, "document.body.dataset.state === 'start'")
-        d.find_element(By.ID, "name").send_keys("Ada L.")
+        assert "token" not in d.current_url  # out of the address bar, kept in the browser
+        assert d.find_element(By.ID, "name").get_attribute("value") == "Ada L."  # the link's name
         d.find_element(By.ID, "start-button").click()
         for k in range(total):
-            if k == 7:  # leave and come back: the same name goes on where it stopped
+            if k == 7:  # leave and come back by the page alone: the browser kept the link's token
                 d.get(url + "/")
                 wait_for(d, "document.body.dataset.state === 'start'")
                 assert d.find_element(By.ID, "name").get_attribute("value") == "Ada L."

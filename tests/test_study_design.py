@@ -188,7 +188,7 @@ def test_report_from_known_answers(study_base, tmp_path):
     store.init()
     score = {"retrieval": 4, "cgan": 2, "stc": 5}
     for k, name in enumerate(["ann", "bo", "cy"]):
-        index = store.register(name, "t")
+        index, _ = store.invite(name, f"hash of {name}'s token", "t")
         trials = study.trials(index)
         for t in trials[: len(trials) - k]:  # cy leaves two unanswered
             bump = (t.position + k) % 2  # raters disagree by a point now and then

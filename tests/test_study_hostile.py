@@ -1,6 +1,8 @@
 """Hostile and careless requests to the rating server (path traversal in clip ids and file names,
-unknown ids, oversized and malformed bodies, bad scores, duplicate and out-of-turn answers) get a
-4xx JSON answer and change nothing; and no response a rater can get names the method of a clip."""
+unknown ids, oversized and malformed bodies, bad scores, duplicate and out-of-turn answers, bad
+rater names) get a 4xx JSON answer and change nothing, even with a rater's valid token; and no
+response a rater can get names the method of a clip.  (Requests without a valid token, and other
+hosts: tests/test_web_hosts.py.)"""
 
 from __future__ import annotations
 
@@ -13,10 +15,11 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("flask")
 
-from test_study_setup import N_REFS, answer_all, base_study, fresh_copy, request, rows  # noqa: E402
+from test_study_setup import N_REFS, answer_all, base_study, fresh_copy, request, rows, token_of  # noqa: E402
 
 from animgan.web.study import design  # noqa: E402
 from animgan.web.study.app import create_app  # noqa: E402
+from animgan.web.study.raters import invite  # noqa: E402
 from animgan.web.study.store import Store  # noqa: E402
 from tests.browser import serving  # noqa: E402
 
@@ -45,13 +48,14 @@ def snapshot(study_dir):
 def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
     study_dir = fresh_copy(study_base, tmp_path / "study")
     study = design.load(study_dir)
+    ann = token_of(study_dir, "ann")
     with serving(create_app(study_dir)) as base:
-        done = answer_all(base, "ann", limit=2)
+        done = answer_all(base, ann, limit=2)
         trials = study.trials(0)
         answered, current, later = done[-1]["clip"], trials[2].candidate.clip, trials[5].candidate.clip
         ref_clip = trials[0].reference.clip
         before = snapshot(study_dir)
-        good = {"rater": "ann", "clip": current, "score": 3}
+        good = {"clip": current, "score": 3}
         get_404 = [
             "/api/clips/../study.json",
             "/api/clips/..%2Fstudy.json",
@@ -74,52 +78,53 @@ def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
             "/api/next/../../study.json",
         ]
         for path in get_404:
-            status, body, _ = request(base, "GET", path)
+            status, body, _ = request(base, "GET", path, token=ann)
             assert status == 404, (path, status, body)
         posts = [
-            (415, "/api/answers", None, b"rater=ann&score=3", {"Content-Type": "application/x-www-form-urlencoded"}),
+            (415, "/api/answers", None, b"clip=x&score=3", {"Content-Type": "application/x-www-form-urlencoded"}),
+            (415, "/api/answers", None, b'{"clip": "x", "score": 3}', {"Content-Type": "text/plain"}),
             (400, "/api/answers", None, b"{not json", None),
             (400, "/api/answers", None, b"[" * 60_000, None),  # nested past Python's recursion limit
             (400, "/api/answers", [1, 2, 3], None, None),
-            (400, "/api/answers", {"rater": "ann", "clip": current}, None, None),
+            (400, "/api/answers", {"clip": current}, None, None),
             (400, "/api/answers", {**good, "method": "x"}, None, None),
             (400, "/api/answers", {**good, "clip": "../study"}, None, None),
             (400, "/api/answers", {**good, "clip": "../../" + current}, None, None),
             (400, "/api/answers", {**good, "clip": 7}, None, None),
             (404, "/api/answers", {**good, "clip": "0123456789abcdef"}, None, None),
             (404, "/api/answers", {**good, "clip": ref_clip}, None, None),  # a reference is not rated
-            (404, "/api/answers", {**good, "rater": "nobody"}, None, None),
+            (400, "/api/answers", {**good, "rater": "ann"}, None, None),  # the token says who: no name
             (409, "/api/answers", {**good, "clip": answered}, None, None),  # duplicate
             (409, "/api/answers", {**good, "clip": later}, None, None),  # not this clip's turn
             (413, "/api/answers", {**good, "pad": "x" * 70_000}, None, None),
-            (400, "/api/raters", {"name": ""}, None, None),
-            (400, "/api/raters", {"name": "   "}, None, None),
-            (400, "/api/raters", {"name": "x" * 65}, None, None),
-            (400, "/api/raters", {"name": "ann\x00"}, None, None),
-            (400, "/api/raters", {"name": 5}, None, None),
-            (400, "/api/raters", {"name": "eve", "admin": True}, None, None),
+            (404, "/api/raters", {"name": "eve"}, None, None),  # no registering by name: raters are invited
         ]
         for score in ("5", 5.0, 0, 6, -1, 3.5, True, None, [3], float("nan")):
             posts.append((400, "/api/answers", {**good, "score": score}, None, None))
         for want, path, body, raw, headers in posts:
-            status, got, _ = request(base, "POST", path, body, raw=raw, headers=headers)
+            status, got, _ = request(base, "POST", path, body, raw=raw, headers=headers, token=ann)
             assert status == want, (path, body if raw is None else raw[:40], status, got)
             assert isinstance(got, dict) and got.get("detail"), got  # a reason, in JSON
         big = json.dumps({**good, "pad": "x" * 100_000}).encode()
-        chunked = request(base, "POST", "/api/answers", raw=big, headers={"Transfer-Encoding": "chunked"}, chunked=True)
+        chunked = request(
+            base, "POST", "/api/answers", raw=big, headers={"Transfer-Encoding": "chunked"}, chunked=True, token=ann
+        )
         assert chunked[0] == 413, chunked[:2]  # no length said: still refused past 64 KiB
         for method, path, want in [
-            ("GET", "/api/next", 400),
-            ("GET", "/api/next?rater=nobody", 404),
+            ("GET", "/api/next?rater=nobody", 400),
+            ("GET", "/api/next?rater=ann", 400),
             ("GET", "/api/answers", 405),
             ("DELETE", "/api/answers", 405),
             ("PUT", "/", 405),
-            ("GET", "/api/raters", 405),
+            ("GET", "/api/raters", 404),
         ]:
-            assert request(base, method, path)[0] == want, (method, path)
+            assert request(base, method, path, token=ann)[0] == want, (method, path)
+        for name in ("", "   ", "x" * 65, "ann\x00", "a\u200fb", 5, None):
+            with pytest.raises(ValueError, match="rater's name"):
+                invite(study_dir, name)
         assert snapshot(study_dir) == before  # no answer, no rater, no file written or changed
         # and the rater goes on as if nothing happened
-        assert request(base, "POST", "/api/answers", good)[0] == 200
+        assert request(base, "POST", "/api/answers", good, token=ann)[0] == 200
     assert [r[3] for r in rows(study_dir)] == [t.candidate.clip for t in trials[:3]]
 
 
@@ -128,30 +133,31 @@ def test_no_response_to_a_rater_names_a_method(study_base, tmp_path):
     assert LEAKS.search((study_dir / "study.json").read_bytes())  # the key is on the server: the search works
     seen: list[tuple[str, bytes, bytes]] = []  # (path, body, headers)
 
-    def get(base, method, path, body=None):
-        status, got, headers = request(base, method, path, body)
+    def get(base, method, path, body=None, token=None):
+        status, got, headers = request(base, method, path, body, token=token)
         raw = got if isinstance(got, bytes) else json.dumps(got).encode()
         seen.append((path, raw, json.dumps(headers).encode()))
         return status, got
 
+    tokens = {name: token_of(study_dir, name) for name in ("ann", "bob")}
     with serving(create_app(study_dir)) as base:
         for path in ("/", "/static/study.js", "/static/study.css", "/static/player.js"):
             assert get(base, "GET", path)[0] == 200
-        for name in ("ann", "bob"):
-            assert get(base, "POST", "/api/raters", {"name": name})[0] == 200
+        for token in tokens.values():
             while True:
-                status, nxt = get(base, "GET", f"/api/next?rater={name}")
+                status, nxt = get(base, "GET", "/api/next", token=token)
                 t = nxt["trial"]
                 if t is None:
                     break
                 assert set(t) == {"position", "reference", "clip"}
                 for cid in (t["reference"], t["clip"]):
-                    assert get(base, "GET", f"/api/clips/{cid}")[0] == 200
-                assert get(base, "POST", "/api/answers", {"rater": name, "clip": t["clip"], "score": 2})[0] == 200
-                assert get(base, "POST", "/api/answers", {"rater": name, "clip": t["clip"], "score": 2})[0] == 409
-            assert get(base, "POST", "/api/raters", {"name": name})[1]["done"] == 3 * N_REFS
-        get(base, "GET", "/api/clips/0123456789abcdef")
-        get(base, "POST", "/api/answers", {"rater": "ann", "clip": "0123456789abcdef", "score": 2})
+                    assert get(base, "GET", f"/api/clips/{cid}", token=token)[0] == 200
+                assert get(base, "POST", "/api/answers", {"clip": t["clip"], "score": 2}, token=token)[0] == 200
+                assert get(base, "POST", "/api/answers", {"clip": t["clip"], "score": 2}, token=token)[0] == 409
+            assert get(base, "GET", "/api/next", token=token)[1]["done"] == 3 * N_REFS
+        get(base, "GET", "/api/clips/0123456789abcdef", token=tokens["ann"])
+        get(base, "POST", "/api/answers", {"clip": "0123456789abcdef", "score": 2}, token=tokens["ann"])
+        get(base, "GET", "/api/next")  # and the refusal without a token
     clip_ids = {c for _, b, _ in seen for c in re.findall(rb'"clip": "([0-9a-f]{16})"', b)}
     assert len(clip_ids) == 3 * N_REFS  # every candidate was served
     leaked = [(path, m.group(0)) for path, b, h in seen for m in [LEAKS.search(b + h)] if m]

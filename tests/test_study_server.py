@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("flask")
 
-from test_study_setup import N_REFS, answer_all, base_study, fresh_copy, request, rows  # noqa: E402
+from test_study_setup import N_REFS, answer_all, base_study, fresh_copy, request, rows, token_of  # noqa: E402
 
 from animgan.web.study import design  # noqa: E402
 from animgan.web.study.app import create_app  # noqa: E402
@@ -39,16 +39,16 @@ def test_two_raters_answering_at_once_lose_nothing(study_base, tmp_path):
     together = threading.Barrier(2, timeout=60)
     failures = []
 
+    tokens = {name: token_of(study_dir, name) for name in ("bob", "ann", "cy")}  # indexes 0, 1, 2
+
     def rater(name: str, base: str) -> None:
         try:
-            assert request(base, "POST", "/api/raters", {"name": name})[0] == 200
             for k in range(TOTAL):
-                status, nxt, _ = request(base, "GET", f"/api/next?rater={name}")
+                status, nxt, _ = request(base, "GET", "/api/next", token=tokens[name])
                 t = nxt["trial"]
                 together.wait()  # both answers in flight at the same moment
-                status, got, _ = request(
-                    base, "POST", "/api/answers", {"rater": name, "clip": t["clip"], "score": 1 + (k + len(name)) % 5}
-                )
+                body = {"clip": t["clip"], "score": 1 + (k + len(name)) % 5}
+                status, got, _ = request(base, "POST", "/api/answers", body, token=tokens[name])
                 statuses.append((name, k, status))
         except BaseException as e:  # the assertion below names it
             failures.append(repr(e))
@@ -64,14 +64,13 @@ def test_two_raters_answering_at_once_lose_nothing(study_base, tmp_path):
         assert Counter(s for _, _, s in statuses) == {200: 2 * TOTAL}
 
         # one answer sent by eight clients at once: stored once, the seven others refused
-        assert request(base, "POST", "/api/raters", {"name": "cy"})[0] == 200
-        clip = request(base, "GET", "/api/next?rater=cy")[1]["trial"]["clip"]
+        clip = request(base, "GET", "/api/next", token=tokens["cy"])[1]["trial"]["clip"]
         eight = threading.Barrier(8, timeout=60)
         got: list[int] = []
 
         def post() -> None:
             eight.wait()
-            got.append(request(base, "POST", "/api/answers", {"rater": "cy", "clip": clip, "score": 3})[0])
+            got.append(request(base, "POST", "/api/answers", {"clip": clip, "score": 3}, token=tokens["cy"])[0])
 
         posters = [threading.Thread(target=post) for _ in range(8)]
         for t in posters:
@@ -83,7 +82,7 @@ def test_two_raters_answering_at_once_lose_nothing(study_base, tmp_path):
     stored = rows(study_dir)
     study = design.load(study_dir)
     for name in ("ann", "bob"):
-        i = Store(study_dir / "answers.sqlite").rater_index(name)  # by arrival: either may be first
+        i = Store(study_dir / "answers.sqlite").rater_index(name)  # by invitation
         mine = [r for r in stored if r[0] == name]
         assert [r[4] for r in mine] == list(range(TOTAL))  # every position, once
         assert [r[5] for r in mine] == [1 + (k + len(name)) % 5 for k in range(TOTAL)]
@@ -124,19 +123,20 @@ def _serve(study: Path) -> tuple[subprocess.Popen, str]:
 def test_a_killed_server_keeps_every_stored_answer(study_base, tmp_path):
     study_dir = fresh_copy(study_base, tmp_path / "study")
     trials = None
+    ann = token_of(study_dir, "ann")
     proc, base = _serve(study_dir)
     try:
-        answer_all(base, "ann", limit=3)
+        answer_all(base, ann, limit=3)
         acked: list[str] = []
         stop = threading.Event()
 
         def keep_answering() -> None:
             try:
                 while not stop.is_set():
-                    t = request(base, "GET", "/api/next?rater=ann")[1]["trial"]
+                    t = request(base, "GET", "/api/next", token=ann)[1]["trial"]
                     if t is None:
                         return
-                    if request(base, "POST", "/api/answers", {"rater": "ann", "clip": t["clip"], "score": 4})[0] == 200:
+                    if request(base, "POST", "/api/answers", {"clip": t["clip"], "score": 4}, token=ann)[0] == 200:
                         acked.append(t["clip"])
             except OSError:  # the server is gone
                 return
@@ -163,11 +163,11 @@ def test_a_killed_server_keeps_every_stored_answer(study_base, tmp_path):
     assert stored == [t.candidate.clip for t in trials[: len(stored)]]
     proc, base = _serve(study_dir)
     try:
-        nxt = request(base, "GET", "/api/next?rater=ann")[1]
+        nxt = request(base, "GET", "/api/next", token=ann)[1]
         assert nxt["done"] == len(stored) and nxt["trial"]["clip"] == trials[len(stored)].candidate.clip
-        status, again, _ = request(base, "POST", "/api/answers", {"rater": "ann", "clip": stored[-1], "score": 1})
+        status, again, _ = request(base, "POST", "/api/answers", {"clip": stored[-1], "score": 1}, token=ann)
         assert status == 409  # an answer stored before the kill still counts as given
-        rest = answer_all(base, "ann")
+        rest = answer_all(base, ann)
         assert len(stored) + len(rest) == TOTAL
     finally:
         proc.kill()

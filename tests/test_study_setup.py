@@ -13,7 +13,7 @@ import json
 import shutil
 import sqlite3
 from pathlib import Path
-from urllib.parse import quote, urlsplit
+from urllib.parse import urlsplit
 
 from train_settings import TINY
 
@@ -50,13 +50,24 @@ def fresh_copy(study: Path, dest: Path) -> Path:
     return dest
 
 
-def request(base: str, method: str, path: str, body=None, raw: bytes | None = None, headers=None, chunked=False):
+def token_of(study: Path, name: str) -> str:
+    """The token of a new link for rater `name` (what `animgan study invite` prints after #token=)."""
+    from animgan.web.study.raters import invite
+
+    return invite(study, name).link.rpartition("#token=")[2]
+
+
+def request(
+    base: str, method: str, path: str, body=None, raw: bytes | None = None, headers=None, chunked=False, token=None
+):
     """(status, parsed JSON or raw bytes, headers) of one request sent exactly as given (the body
-    in chunks, with no length, when `chunked`)."""
+    in chunks, with no length, when `chunked`; a rater's `token` as the page sends it)."""
     u = urlsplit(base)
     conn = http.client.HTTPConnection(u.hostname, u.port, timeout=60)
     data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
     hdrs = {"Content-Type": "application/json"} if data is not None else {}
+    if token is not None:
+        hdrs["Authorization"] = f"Bearer {token}"
     hdrs.update(headers or {})
     try:
         conn.request(method, path, body=data, headers=hdrs, encode_chunked=chunked)
@@ -79,19 +90,17 @@ def rows(study: Path) -> list[tuple]:
         ).fetchall()
 
 
-def answer_all(base: str, name: str, score_of=lambda k: 1 + (3 * k) % 5, limit: int | None = None) -> list[dict]:
-    """Register `name` and answer its trials in order through the API; the trials answered."""
-    status, got, _ = request(base, "POST", "/api/raters", {"name": name})
-    assert status == 200, got
+def answer_all(base: str, token: str, score_of=lambda k: 1 + (3 * k) % 5, limit: int | None = None) -> list[dict]:
+    """Answer the trials of the rater whose link's token is `token` in order through the API; the trials answered."""
     done = []
     while limit is None or len(done) < limit:
-        status, nxt, _ = request(base, "GET", f"/api/next?rater={quote(name)}")
+        status, nxt, _ = request(base, "GET", "/api/next", token=token)
         assert status == 200, nxt
         if nxt["trial"] is None:
             break
         t = nxt["trial"]
         status, got, _ = request(
-            base, "POST", "/api/answers", {"rater": name, "clip": t["clip"], "score": score_of(t["position"])}
+            base, "POST", "/api/answers", {"clip": t["clip"], "score": score_of(t["position"])}, token=token
         )
         assert status == 200, got
         done.append(t)

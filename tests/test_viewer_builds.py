@@ -27,7 +27,7 @@ def sample_build(tmp_path_factory, sample_corpus: Path) -> Path:
     from animgan.pipeline.stages import StageSettings, run_stages
 
     out = tmp_path_factory.getbasetemp() / "viewer-sample-build"
-    if not (out / "stages.json").is_file():
+    if not (mf.snapshot(out) / "stages.json").is_file():
         build([sample_corpus], out, progress=False, workers=1)
         stages = ["embedding", "augment", "negatives"]
         run_stages(out, StageSettings(embedding_epochs=5), progress=False, only=stages)
@@ -65,7 +65,7 @@ def test_what_is_not_a_build_is_refused(tmp_path, viewer_build, capsys):
     # a shard whose size is not the manifest's is refused by name
     copy = tmp_path / "copy"
     shutil.copytree(viewer_build, copy)
-    shard = copy / mf.load(copy)["shards"][0]["path"]
+    shard = mf.snapshot(copy) / mf.load(copy)["shards"][0]["path"]
     with open(shard, "ab") as f:
         f.write(b"\0")
     with pytest.raises(NotABuild, match=shard.name):
@@ -77,9 +77,9 @@ def test_what_is_not_a_build_is_refused(tmp_path, viewer_build, capsys):
 def test_a_stale_stage_set_is_left_out_and_named(tmp_path, viewer_build):
     copy = tmp_path / "copy"
     shutil.copytree(viewer_build, copy)
-    m = json.loads((copy / "augmented" / mf.MANIFEST).read_text())
+    m = json.loads((mf.snapshot(copy) / "augmented" / mf.MANIFEST).read_text())
     m["ingest"] = "0" * 64  # made from other ingest shards
-    (copy / "augmented" / mf.MANIFEST).write_text(json.dumps(m))
+    (mf.snapshot(copy) / "augmented" / mf.MANIFEST).write_text(json.dumps(m))
     b = open_build(copy)
     assert [s.name for s in b.sets] == ["shards", "negatives"]
     assert len(b.skipped) == 1 and b.skipped[0].startswith("augmented:")

@@ -29,7 +29,7 @@ def main() -> int:
     a = ap.parse_args()
 
     from PIL import Image
-    from test_study_setup import fresh_copy, make_study
+    from test_study_setup import fresh_copy, make_study, token_of
 
     from animgan.core.files import atomic_write_bytes
     from animgan.web.study.app import create_app
@@ -48,9 +48,8 @@ def main() -> int:
                 "Emulation.setDeviceMetricsOverride",
                 {"width": WIDTH, "height": HEIGHT, "deviceScaleFactor": 1, "mobile": False},
             )
-            d.get(url + "/")
+            d.get(url + "/#token=" + token_of(study, "rater 07"))  # the rater's invite link
             wait_for(d, "document.body.dataset.state === 'start'")
-            d.find_element("id", "name").send_keys("rater 07")
             d.find_element("id", "start-button").click()
             for k in range(a.answer):
                 wait_for(

@@ -13,6 +13,7 @@ from animgan.adapters.base import Adapter, AdapterError, read_head, read_source,
 from animgan.adapters.mmm.model import BODY_NODES, EYE_NODES, HAND_FRAME, load_model
 from animgan.adapters.mmm.sidecars import sidecar_files, sidecars
 from animgan.adapters.mmm.source import parse_source
+from animgan.core import limits
 from animgan.core.motion import Provenance, Take
 from animgan.formats.mmm_xml import MAX_XML_BYTES, MmmMotion
 from animgan.ops.mmm_kinematics import Model, forward_kinematics
@@ -65,6 +66,9 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
     src = read_source(path, MAX_XML_BYTES, " for XML")
     m, sha = parse_source(src), src.sha256
     del src
+    why = limits.times_problem(m.times, "the Timestep values")
+    if why:
+        raise AdapterError(path, f"MMM: {why}")
     pts, notes = body_points(m, path)
     side = sidecars(path)
     times = m.times - m.times[0]
@@ -98,7 +102,7 @@ def read_takes(path: str | Path, **_: object) -> Iterator[Take]:
         tags=side["tags"],
         meta=meta,
     )
-    yield Take(points=pts, times=times, source_fps=fps, provenance=prov, warnings=m.warnings + notes)
+    yield Take(points=pts, times=times, source_fps=fps, provenance=prov, warnings=m.warnings + notes + side["warnings"])
 
 
 def sniff(path: Path) -> bool:

@@ -10,3 +10,17 @@ class UsageError(Exception):
 
 class Interrupted(Exception):
     """Ctrl-C, with what was kept: exit 130."""
+
+
+def add_force(p) -> None:
+    p.add_argument("--force", action="store_true", help="replace the output file if it exists")
+
+
+def check_new_file(path: str, force: bool) -> None:
+    """An export never replaces a file unless asked: it may be someone's own (UsageError)."""
+    import os
+
+    if os.path.lexists(path) and not force:
+        raise UsageError(f"{path}: exists; choose another name, or pass --force to replace it")
+    if os.path.isdir(path):
+        raise UsageError(f"{path}: is a folder; give a file name")

@@ -14,7 +14,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from animgan.pipeline.splits import RULES as SPLIT_RULES
 
     p.add_argument("paths", nargs="+", help="files or folders (formats detected)")
-    p.add_argument("-o", "--out", required=True, help="output folder")
+    p.add_argument(
+        "-o",
+        "--out",
+        required=True,
+        help="output folder: new, empty, or one animgan built (never inside an input)",
+    )
+    p.add_argument(
+        "--allow-nonempty-out",
+        action="store_true",
+        help="build into a folder that holds other files (they are never changed or deleted)",
+    )
     p.add_argument(
         "--workers",
         type=int,
@@ -92,6 +102,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="keep near-identical clips of different inputs (linked by group_id; default: the first)",
     )
     p.add_argument("--strict", action="store_true", help="exit 1 if any input was refused")
+    p.add_argument(
+        "--follow-links",
+        action="store_true",
+        help="read links in the input folders that point outside them (default: reported, not read; "
+        "a link into OUT is never read)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--stages",
@@ -128,14 +144,25 @@ def run(a) -> int:
     for opt, f in (("--joint-map", a.joint_map), ("--lifter", a.lifter), ("--body-model", a.body_model)):
         if f and not Path(f).is_file():
             raise UsageError(f"{opt} {f}: no such file")
-    out = Path(a.out)
-    outlock.prepare(out)
-    # one lock across ingest and stages: no other build can change the ingest set in between
-    with outlock.hold(out, wait=a.wait):
-        return build_and_stages(a, out, settings)
+    check_option_files(a)
+    if nothing_to_build(a):
+        return 1
+    from animgan.pipeline import outdir
+    from animgan.schemas import manifest as mf
+
+    root = Path(a.out)
+    outdir.claim(root, a.paths, a.allow_nonempty_out)
+    # one lock across ingest and stages, and one generation: readers get both or neither
+    with outlock.hold(root, wait=a.wait):
+        stage = outdir.begin(root)
+        code = build_and_stages(a, root, stage, settings)
+        gid = outdir.publish(root, stage)
+    print(f"published {root / mf.GENERATIONS / gid} ({root / mf.CURRENT} names it; readers of older ones keep theirs)")
+    return code
 
 
-def build_and_stages(a, out: Path, settings) -> int:
+def build_and_stages(a, root: Path, out: Path, settings) -> int:
+    """Ingest and stages into `out`, the staging generation of `root` (published by the caller)."""
     from animgan.pipeline.build import build
     from animgan.pipeline.local_pool import BuildInterrupted
     from animgan.schemas import manifest as mf
@@ -143,7 +170,7 @@ def build_and_stages(a, out: Path, settings) -> int:
     try:
         m = build(
             a.paths,
-            out,
+            root,
             settings=settings,
             workers=a.workers,
             shard_rows=a.shard_rows,
@@ -155,10 +182,12 @@ def build_and_stages(a, out: Path, settings) -> int:
             lock=False,
             split_by=a.split_by,
             keep_duplicates=a.keep_duplicates,
+            into=out,
+            follow_links=a.follow_links,  # a link into OUT is never read
         )
     except KeyboardInterrupt as e:
         done = f"{e.done} of {e.total} inputs read and kept; " if isinstance(e, BuildInterrupted) else ""
-        raise Interrupted(f"build of {out} interrupted: {done}rerun the same command to resume") from None
+        raise Interrupted(f"build of {root} interrupted: {done}rerun the same command to resume") from None
     t = m["totals"]
     print(
         f"built {a.out}: {t['clips']} clips, {t['frames']} frames from {t['ok']}/{t['inputs']} "
@@ -175,15 +204,15 @@ def build_and_stages(a, out: Path, settings) -> int:
         )
         print(
             f"  {near} clip(s) repeat a clip of another input ({how}; each set in one split; listed in "
-            f"{out / mf.REPORT})"
+            f"the new generation's {mf.REPORT})"
         )
     sp = m.get("split", {})
     print(f"  splits by {sp.get('rule')}: {sp.get('groups')} group(s) of takes, clips {sp.get('clips')}")
     if failed:
-        print(f"{len(failed)} input(s) refused (also in {Path(a.out) / mf.REPORT}):")
+        print(f"{len(failed)} input(s) refused (also in the new generation's {mf.REPORT}):")
         for i in failed:
             print(f"  {i['error']}")
-    report = json.loads((Path(a.out) / mf.REPORT).read_text())
+    report = json.loads((out / mf.REPORT).read_text())
     print_ignored(report.get("ignored", []), [i["path"] for i in m["inputs"]])
     for opt, names in (report.get("options_not_used") or {}).items():
         print(
@@ -207,7 +236,7 @@ def build_and_stages(a, out: Path, settings) -> int:
                     f"stage {name}: {r['status']}"
                     + (f" ({r['reason']})" if r.get("reason") else f" in {r['seconds']} s")
                 )
-            print(f"card: {write_card(out)}")
+            print(f"card: {mf.GENERATIONS}/<new>/{write_card(out).relative_to(out)}")
         except KeyboardInterrupt:
             raise Interrupted(
                 f"stages of {a.out} interrupted: the ingest shards are complete; rerun the same "
@@ -216,6 +245,31 @@ def build_and_stages(a, out: Path, settings) -> int:
     if a.strict and failed:
         return 1
     return 0
+
+
+def check_option_files(a) -> None:
+    """Option files read by every input's adapter, checked once before anything is built: a bad
+    one is one usage error naming it, not every input refused for the same reason."""
+    from animgan.adapters.base import load_joint_map
+
+    if a.joint_map:
+        try:
+            load_joint_map(a.joint_map)
+        except (OSError, ValueError) as e:
+            raise UsageError(f"--joint-map {a.joint_map}: {getattr(e, 'strerror', None) or e}") from None
+
+
+def nothing_to_build(a) -> bool:
+    """Whether no path named can be an input (all missing, special files...): said in one line
+    (exit 1, as a refused input), before OUT is touched; an empty data set would replace OUT's."""
+    import sys
+
+    from animgan.pipeline.inputs import nothing_to_read
+
+    line = nothing_to_read(a.paths)  # an input inside OUT: outdir.claim's usage error says it
+    if line:
+        print(f"animgan: {line}", file=sys.stderr)
+    return line is not None
 
 
 def print_ignored(ignored: list[str], inputs: list[str], show: int = 20) -> None:

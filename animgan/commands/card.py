@@ -11,9 +11,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(a: argparse.Namespace) -> int:
-    from animgan.pipeline import outlock
     from animgan.pipeline.card import write_card
 
-    with outlock.hold(Path(a.out)):  # the card is written into OUT: not while a build changes it
-        print(write_card(Path(a.out)))
+    # into a new generation of OUT, under OUT's lock: never while a build changes it
+    print(write_card(Path(a.out)))
     return 0

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from animgan.commands import UsageError
+from animgan.commands import UsageError, add_force, check_new_file
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,6 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", help="seq_id of the clip in OUT")
     p.add_argument("--bvh", help="a canonical animgan BVH file (what `animgan generate` writes) instead")
     p.add_argument("-o", "--output", required=True, help=".glb file to write")
+    add_force(p)
 
 
 def _check(a: argparse.Namespace) -> None:
@@ -31,6 +32,7 @@ def _check(a: argparse.Namespace) -> None:
 
 
 def run(a: argparse.Namespace) -> int:
+    check_new_file(a.output, a.force)
     _check(a)
     import numpy as np
 

@@ -16,8 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(a: argparse.Namespace) -> int:
     from animgan.schemas import manifest as mf
 
-    m = mf.load(Path(a.out))
-    t = mf.read_table(Path(a.out), columns=["dataset", "split", "kind", "n_frames", "label", "source"])
+    out = mf.snapshot(Path(a.out))
+    m = mf.load(out)
+    t = mf.read_table(out, columns=["dataset", "split", "kind", "n_frames", "label", "source"])
     d = t.to_pydict()
     frames = sum(d["n_frames"])
     info = {

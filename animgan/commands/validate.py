@@ -18,9 +18,10 @@ def run(a: argparse.Namespace) -> int:
     from animgan.schemas import manifest as mf
     from animgan.schemas.shards import check_positions, validate_table
 
-    out = Path(a.out)
-    sets = [out] + [out / s for s in ("augmented", "negatives") if (out / s / mf.MANIFEST).is_file()]
+    root = Path(a.out)
     try:
+        out = mf.snapshot(root)  # one generation, whatever a build does meanwhile
+        sets = [out] + [out / s for s in ("augmented", "negatives") if (out / s / mf.MANIFEST).is_file()]
         fps, max_frames = mf.rate(mf.load(out))  # the build's settings, not the defaults
     except mf.ManifestError as e:
         print(f"invalid: {e}", file=sys.stderr)
@@ -50,7 +51,7 @@ def run(a: argparse.Namespace) -> int:
             print("invalid: the data set has no clips", file=sys.stderr)
             bad += 1
         else:
-            print(f"valid: {folder}: {table.num_rows} rows")
+            print(f"valid: {root if folder == out else root / folder.name}: {table.num_rows} rows")
     for sub in ("embedding", "main_joints"):  # stage outputs that are not shard sets
         if (out / sub).is_dir():
             try:
@@ -58,4 +59,6 @@ def run(a: argparse.Namespace) -> int:
             except mf.ManifestError as e:
                 print(f"invalid: {e}", file=sys.stderr)
                 bad += 1
+    if out != root:
+        print(f"(generation {out.name}, the one {root / mf.CURRENT} names)")
     return 1 if bad else 0

@@ -1,11 +1,11 @@
 """`animgan view`: look at a build (and training runs) in the browser - the clip table, the 3D
 player, the retargeting review, lineage, and runs' generated clips and curves - served by
-waitress on 127.0.0.1 unless --host says otherwise."""
+waitress on 127.0.0.1 unless --host says otherwise, answering only requests that name it
+(web.server's Host check; --allow-host adds a name)."""
 
 from __future__ import annotations
 
 import argparse
-import sys
 
 from animgan.commands import UsageError
 
@@ -17,6 +17,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000; 0: any free one)")
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="another name the page may be opened by (a proxy's, a DNS name; repeat for more)",
+    )
     p.add_argument("--open", action="store_true", help="open the page in the browser")
 
 
@@ -36,10 +43,11 @@ def run(a: argparse.Namespace) -> int:
         raise UsageError(f"--run {e}") from None
     except assets.MissingAssets as e:
         raise UsageError(str(e)) from None
-    if a.host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"animgan view: listening on {a.host}: anyone who can reach it sees the data set", file=sys.stderr)
+    exposes = "anyone who can reach it sees the data set"
     try:
-        server.serve(app, a.host, a.port, a.open, what="animgan view")
+        server.serve(app, a.host, a.port, a.open, what="animgan view", allow=a.allow_host, exposes=exposes)
+    except ValueError as e:  # a --host or --allow-host that no Host header can name
+        raise UsageError(str(e)) from None
     except OSError as e:  # the port is taken, the address is not this machine's
         raise UsageError(f"cannot listen on {a.host}:{a.port}: {e.strerror or e}") from None
     return 0

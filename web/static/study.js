@@ -1,16 +1,22 @@
-// The rating page of `animgan study serve`: a rater enters a name, then sees the reference and one
+// The rating page of `animgan study serve`: a rater opens the link the study's owner gave them
+// (`animgan study invite`: the page's address with #token=...), then sees the reference and one
 // motion to rate at a time, side by side in one Player (one clock, both looping), and answers on
-// a 1-5 scale.  The server decides what comes next (GET /api/next), so a reload or a new visit with
-// the same name goes on where the rater stopped.  Clips are known by opaque ids only.
+// a 1-5 scale.  The server decides what comes next (GET /api/next), so a reload or a new visit
+// goes on where the rater stopped.  Clips are known by opaque ids only.
 //
-// document.body.dataset.state says where the page is (start, loading, rating, saving, done, error);
-// #rating's data-position and data-clip are the trial shown (tests and screenshots wait on them).
+// The token names the rater: it is sent with every request in an Authorization header (never in
+// a URL), and kept in this browser's storage so the page alone, opened again, goes on.
+//
+// document.body.dataset.state says where the page is (start, uninvited, loading, rating, saving,
+// done, error); #rating's data-position and data-clip are the trial shown (tests and screenshots
+// wait on them).
 import { Player } from "/static/player.js";
 
-const NAME_KEY = "animgan-study-rater";
+const TOKEN_KEY = "animgan-study-token";
 const $ = (id) => document.getElementById(id);
 const buttons = () => [...document.querySelectorAll("button.score")];
 const clipCache = new Map();
+let token = null;
 let rater = null;
 let player = null;
 let trial = null;
@@ -26,7 +32,7 @@ function say(text) {
 }
 
 async function api(method, url, body) {
-  const init = { method, headers: {} };
+  const init = { method, headers: { Authorization: "Bearer " + token } };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);
@@ -60,7 +66,7 @@ function show(section) {
 
 async function next() {
   setState("loading");
-  const n = await api("GET", "/api/next?rater=" + encodeURIComponent(rater));
+  const n = await api("GET", "/api/next");
   showProgress(n.done, n.total);
   if (!n.trial) {
     if (player) player.pause();
@@ -85,7 +91,7 @@ async function answer(score) {
   setState("saving");
   for (const b of buttons()) b.classList.toggle("chosen", b.dataset.score === String(score));
   try {
-    await api("POST", "/api/answers", { rater, clip: trial.clip, score });
+    await api("POST", "/api/answers", { clip: trial.clip, score });
     say("");
   } catch (e) {
     // 409: answered already (another tab) or not this clip's turn: the server says what is next
@@ -107,21 +113,47 @@ async function fail(step) {
   }
 }
 
+function takeToken() {
+  // the link's token is in the fragment, which no request carries (nor a Referer header); kept
+  // for the next visit and taken out of the address bar, where it would be read over a shoulder
+  const fromLink = new URLSearchParams(location.hash.slice(1)).get("token");
+  if (fromLink) {
+    localStorage.setItem(TOKEN_KEY, fromLink);
+    history.replaceState(null, "", location.pathname + location.search);
+  }
+  return localStorage.getItem(TOKEN_KEY);
+}
+
+function uninvited(text) {
+  $("name").value = "";
+  $("name").disabled = $("start-button").disabled = true;
+  say(text);
+  setState("uninvited");
+}
+
+async function init() {
+  token = takeToken();
+  if (!token) return uninvited("This study is by invitation: open the link you were given.");
+  const n = await api("GET", "/api/next").catch((e) => {
+    if (e.status !== 401) throw e;
+    return null;
+  });
+  if (!n) {
+    localStorage.removeItem(TOKEN_KEY); // replaced by a newer link, or another study's
+    return uninvited("This link no longer works: ask for a new one.");
+  }
+  rater = n.rater;
+  $("name").value = rater; // the link's name, shown, not typed
+  $("name").readOnly = true;
+  $("name").disabled = $("start-button").disabled = false;
+  say(n.done > 0 && n.trial ? `Welcome back: ${n.done} of ${n.total} already rated.` : "");
+  setState("start");
+}
+
 async function start(ev) {
   ev.preventDefault();
-  const name = $("name").value.trim();
-  if (!name) return;
-  setState("loading");
-  try {
-    const r = await api("POST", "/api/raters", { name });
-    rater = r.rater;
-    localStorage.setItem(NAME_KEY, rater);
-    say(r.done > 0 && r.trial ? `Welcome back: ${r.done} of ${r.total} already rated.` : "");
-  } catch (e) {
-    say(e.message);
-    setState("start");
-    return;
-  }
+  if (!rater || document.body.dataset.state !== "start") return;
+  say("");
   await fail(next);
 }
 
@@ -131,5 +163,9 @@ document.addEventListener("keydown", (ev) => {
   if (ev.target instanceof HTMLInputElement) return;
   if (/^[1-5]$/.test(ev.key)) answer(parseInt(ev.key, 10));
 });
-$("name").value = localStorage.getItem(NAME_KEY) || "";
-setState("start");
+// a link opened in the tab already showing the page changes only the fragment: no new page load
+window.addEventListener("hashchange", () => {
+  if (new URLSearchParams(location.hash.slice(1)).has("token")) fail(init);
+});
+setState("loading");
+fail(init);

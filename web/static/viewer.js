@@ -45,8 +45,17 @@ function fmtS(s) {
   return s == null ? "–" : s < 60 ? s.toFixed(1) + " s" : `${Math.floor(s / 60)}:${String(Math.round(s % 60)).padStart(2, "0")}`;
 }
 
+let generation = null; // the data set generation the page loaded (the server serves the newest)
+
 async function api(url, options) {
   const r = await fetch(url, options);
+  const gen = r.headers.get("X-Animgan-Generation");
+  if (gen) {
+    if (generation && gen !== generation) {
+      notice("The data set was rebuilt: the server now serves the new one. Reload the page for its filters and counts.");
+    }
+    generation = gen;
+  }
   const body = await r.json().catch(() => ({}));
   if (!r.ok) {
     const e = new Error(body.detail || body.error || r.statusText);

@@ -3,34 +3,32 @@ the reference and one candidate at a time and stores the answers (store.Store).
 
 The browser only ever sees opaque clip ids: the key (clip -> method) stays in study.json on the
 server, no response names a method, and the only files served are the study's clips, by an id
-that must be in the study (and animgan's static files).  Routes:
+that must be in the study (and animgan's static files).  Raters are invited by the study's owner
+(`animgan study invite`, web.study.raters): every request but the page's own files carries the
+rater's token in `Authorization: Bearer TOKEN`, and a missing or wrong one gets the same 401.
+Routes:
 
-    GET  /                     the page (templates/study.html, static/study.js)
-    POST /api/raters           {"name"} -> the rater's progress (a known name resumes)
-    GET  /api/next?rater=NAME  the next unanswered trial in the rater's order, or none
+    GET  /                     the page (templates/study.html, static/study.js; it reads the token from the link)
+    GET  /api/next             the rater's progress and next unanswered trial in their order, or none
     GET  /api/clips/<id>       a clip's player payload
-    POST /api/answers          {"rater", "clip", "score"} -> stored (committed) or 4xx, nothing stored
+    POST /api/answers          {"clip", "score"} -> stored (committed) or 4xx, nothing stored
 """
 
 from __future__ import annotations
 
-import unicodedata
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, NoReturn
 
 from flask import Flask, abort, jsonify, render_template, request, send_file
 from flask.typing import ResponseReturnValue
+from werkzeug.datastructures import WWWAuthenticate
+from werkzeug.exceptions import Unauthorized
 
 from animgan.web import server
-from animgan.web.study import design
+from animgan.web.study import design, raters
 from animgan.web.study.store import Answer, Refused, Store
 
-MAX_NAME = 64
-
-
-def now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+NO_TOKEN = "this needs a rater's link: open the link you were given (its token is missing or no longer valid)"
 
 
 def _refuse(status: int, detail: str) -> NoReturn:
@@ -39,6 +37,7 @@ def _refuse(status: int, detail: str) -> NoReturn:
 
 def _body(keys: set[str]) -> dict[str, Any]:
     """The request's JSON object, which must hold exactly `keys`."""
+    # JSON only: a cross-site form or text/plain post (a "simple" request, sent without asking) is refused
     if not request.is_json:
         _refuse(415, "send JSON (Content-Type: application/json)")
     try:
@@ -48,16 +47,6 @@ def _body(keys: set[str]) -> dict[str, Any]:
     if not isinstance(data, dict) or set(data) != keys:
         _refuse(400, f"the body must be a JSON object with exactly the keys {', '.join(sorted(keys))}")
     return data
-
-
-def rater_name(value: Any) -> str:
-    """A rater's name as given, trimmed: 1 to MAX_NAME printable characters."""
-    if not isinstance(value, str):
-        _refuse(400, "the rater's name must be a string")
-    name = unicodedata.normalize("NFC", value.strip())
-    if not 1 <= len(name) <= MAX_NAME or any(unicodedata.category(ch)[0] == "C" for ch in name):
-        _refuse(400, f"a rater's name is 1 to {MAX_NAME} printable characters")
-    return name
 
 
 def create_app(folder: str | Path) -> Flask:
@@ -70,11 +59,18 @@ def create_app(folder: str | Path) -> Flask:
     store.init()
     app = server.base_app(__name__)  # templates from web/study/templates
 
-    def order_of(name: str) -> list[design.Trial]:
-        index = store.rater_index(name)
-        if index is None:
-            _refuse(404, "no rater of that name has started: enter the name on the first page")
-        return study.trials(index)
+    def rater() -> tuple[str, list[design.Trial]]:
+        """The name and order of the rater whose token the request carries; else 401, the same
+        for every missing or wrong token, so no answer tells a known name from an unknown one."""
+        # a header, never a cookie or the query: a browser attaches it to no cross-site request
+        # by itself, and it makes every call a non-simple one (a preflight no other site passes)
+        auth = request.authorization
+        token = auth.token if auth is not None and auth.type == "bearer" else None
+        found = store.rater_by_token(raters.token_hash(token)) if token else None
+        if found is None:
+            raise Unauthorized(NO_TOKEN, www_authenticate=WWWAuthenticate("bearer"))
+        name, index = found
+        return name, study.trials(index)
 
     def progress(name: str, trials: list[design.Trial]) -> dict[str, Any]:
         done = store.answered(name)
@@ -97,19 +93,16 @@ def create_app(folder: str | Path) -> Flask:
             total=study.n_trials,
         )
 
-    @app.post("/api/raters")
-    def register() -> ResponseReturnValue:
-        name = rater_name(_body({"name"})["name"])
-        index = store.register(name, now())
-        return jsonify(progress(name, study.trials(index)))
-
     @app.get("/api/next")
     def next_trial() -> ResponseReturnValue:
-        name = rater_name(request.args.get("rater"))
-        return jsonify(progress(name, order_of(name)))
+        name, trials = rater()
+        if request.args:  # the token says who: a ?rater=NAME (the API before links) is refused, not ignored
+            _refuse(400, "/api/next takes no parameters")
+        return jsonify(progress(name, trials))
 
     @app.get("/api/clips/<clip_id>")
     def clip(clip_id: str) -> ResponseReturnValue:
+        rater()  # the study's clips are for its raters
         # the id is checked against the study's own before it is used in a path
         if not design.CLIP_ID.fullmatch(clip_id) or clip_id not in ids:
             _refuse(404, "no such clip")
@@ -117,8 +110,8 @@ def create_app(folder: str | Path) -> Flask:
 
     @app.post("/api/answers")
     def answer() -> ResponseReturnValue:
-        body = _body({"rater", "clip", "score"})
-        name = rater_name(body["rater"])
+        name, trials = rater()
+        body = _body({"clip", "score"})  # no "rater": the token says who answers
         score, clip_id = body["score"], body["clip"]
         if type(score) is not int or not 1 <= score <= 5:  # not a bool, a float or a string
             _refuse(400, "the score must be a whole number from 1 to 5")
@@ -128,9 +121,8 @@ def create_app(folder: str | Path) -> Flask:
         if found is None:
             _refuse(404, "no such clip to rate")
         ref, cand = found
-        trials = order_of(name)
         position = next(t.position for t in trials if t.candidate.clip == clip_id)
-        row = Answer(name, ref.seq_id, cand.method, clip_id, position, score, now())
+        row = Answer(name, ref.seq_id, cand.method, clip_id, position, score, raters.now())
         try:
             done = store.add(row, [t.candidate.clip for t in trials])
         except Refused as e:

@@ -1,5 +1,6 @@
 """The study's answers in SQLite (STUDY/answers.sqlite): the raters (their index decides their
-order) and one row per answer - rater, reference, method, clip, position, score, time.
+order; the SHA-256 of their link's token, web.study.raters) and one row per answer - rater,
+reference, method, clip, position, score, time.
 
 Safe with several raters at once and with a killed server: WAL journal, one connection per call,
 every write in a BEGIN IMMEDIATE transaction (writers queue on the busy timeout instead of failing
@@ -15,13 +16,14 @@ from contextlib import contextmanager
 from dataclasses import astuple, dataclass
 from pathlib import Path
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS raters (
+SCHEMA = (
+    """CREATE TABLE IF NOT EXISTS raters (
     id INTEGER PRIMARY KEY,
     name TEXT NOT NULL UNIQUE,
-    registered TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS answers (
+    registered TEXT NOT NULL,
+    token_hash TEXT
+)""",
+    """CREATE TABLE IF NOT EXISTS answers (
     id INTEGER PRIMARY KEY,
     rater TEXT NOT NULL REFERENCES raters(name),
     reference TEXT NOT NULL,
@@ -32,8 +34,10 @@ CREATE TABLE IF NOT EXISTS answers (
     answered_at TEXT NOT NULL,
     UNIQUE (rater, clip),
     UNIQUE (rater, reference, method)
-);
-"""
+)""",
+)
+# after the column is sure to be there (a study made before links lacks it); NULLs are many
+TOKEN_INDEX = "CREATE UNIQUE INDEX IF NOT EXISTS raters_token ON raters (token_hash)"
 COLUMNS = "rater, reference, method, clip, position, score, answered_at"
 
 
@@ -68,10 +72,16 @@ class Store:
         self.timeout_s = timeout_s
 
     def init(self) -> None:
-        """Create the tables (and switch the file to WAL, which it keeps)."""
+        """Create the tables (and switch the file to WAL, which it keeps); give a study's file from
+        before links its token column (its raters have none until invited)."""
         with self._connect() as db:
-            db.execute("PRAGMA journal_mode=WAL")
-            db.executescript(SCHEMA)
+            db.execute("PRAGMA journal_mode=WAL")  # not inside a transaction
+        with self._write() as db:  # one at a time: the server and `study invite` may start together
+            for statement in SCHEMA:
+                db.execute(statement)
+            if "token_hash" not in {r[1] for r in db.execute("PRAGMA table_info(raters)")}:
+                db.execute("ALTER TABLE raters ADD COLUMN token_hash TEXT")
+            db.execute(TOKEN_INDEX)
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
@@ -94,11 +104,22 @@ class Store:
                 raise
             db.execute("COMMIT")
 
-    def register(self, name: str, now: str) -> int:
-        """The rater's index (0, 1, ... in order of arrival), registering a new name."""
+    def invite(self, name: str, token_hash: str, now: str) -> tuple[int, bool]:
+        """Give `name` (registered now if new) the link whose token hashes to `token_hash`, in place
+        of any earlier one.  -> (the rater's index, 0, 1, ... in order of arrival; whether the name
+        was there before)."""
         with self._write() as db:
-            db.execute("INSERT OR IGNORE INTO raters (name, registered) VALUES (?, ?)", (name, now))
-            return int(db.execute("SELECT id FROM raters WHERE name = ?", (name,)).fetchone()[0]) - 1
+            new = db.execute("INSERT OR IGNORE INTO raters (name, registered) VALUES (?, ?)", (name, now)).rowcount
+            db.execute("UPDATE raters SET token_hash = ? WHERE name = ?", (token_hash, name))
+            index = int(db.execute("SELECT id FROM raters WHERE name = ?", (name,)).fetchone()[0]) - 1
+        return index, not new
+
+    def rater_by_token(self, token_hash: str) -> tuple[str, int] | None:
+        """(name, index) of the rater whose link's token hashes to `token_hash`, if any."""
+        # looked up by the hash: a lookup's timing says nothing about the token, whose hash is unknown
+        with self._connect() as db:
+            row = db.execute("SELECT name, id FROM raters WHERE token_hash = ?", (token_hash,)).fetchone()
+        return None if row is None else (str(row[0]), int(row[1]) - 1)
 
     def rater_index(self, name: str) -> int | None:
         with self._connect() as db:

@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from flask import Flask, Response, abort, jsonify, render_template, request, send_file
+from flask import Flask, Response, abort, g, jsonify, render_template, request, send_file
 
+from animgan.schemas import manifest as mf
 from animgan.web import server
 from animgan.web.viewer import motion, payloads, runs, sources
-from animgan.web.viewer.dataset import open_build
+from animgan.web.viewer.dataset import Build, NotABuild, open_build
 from animgan.web.viewer.table import FILTERS, MAX_PAGE, SORTS, Catalogue, Query
 
 SEQ_ID = re.compile(r"[A-Za-z0-9_.:-]{1,128}")
@@ -79,25 +81,63 @@ def parse_query() -> Query:
     )
 
 
+class LiveBuild:
+    """The generation of `out` the viewer serves: the one OUT/CURRENT names, opened again when a
+    rebuild publishes a new one (checked per request: one small file read).  A request is served
+    from one generation throughout; one that names a clip the new generation lacks gets 404, and
+    the files of the one it replaced stay on disk for readers still on it (pipeline.outdir)."""
+
+    def __init__(self, out: str | Path):
+        self.out = Path(out)
+        self.lock = threading.Lock()
+        self.build = open_build(self.out)
+        self.cat = Catalogue(self.build)
+
+    def current(self) -> tuple[Build, Catalogue]:
+        try:
+            newest = mf.generation(self.out)
+        except mf.ManifestError:
+            newest = self.build.generation  # a damaged pointer: keep serving what we have
+        if newest != self.build.generation:
+            with self.lock:
+                if newest != self.build.generation:
+                    try:
+                        build = open_build(self.out)
+                        self.build, self.cat = build, Catalogue(build)
+                    except NotABuild:
+                        pass  # the new one cannot be shown: the old one is still complete
+        return self.build, self.cat
+
+
 def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
     """The viewer of the build in `out` (dataset.NotABuild if it is none) and the runs in
     `run_dirs` (runs.NotARun for a folder without a checkpoint)."""
-    build = open_build(out)
-    cat = Catalogue(build)
+    live = LiveBuild(out)
     run_list = [runs.open_run(r) for r in run_dirs]
     takes = sources.TakeCache()
     generations = runs.Generations()
     app = server.base_app(__name__)  # templates from this package's templates/
     app.json.sort_keys = False  # type: ignore[attr-defined]  # curves and facets keep their order
     name = Path(out).resolve().name
-    app.extensions["animgan_catalogue"] = cat  # for tools and tests: the same queries the API runs
+    app.extensions["animgan_live"] = live
+    app.extensions["animgan_catalogue"] = live.cat  # for tools and tests: the same queries the API runs (at start)
+
+    @app.before_request
+    def pin_generation() -> None:
+        g.build, g.cat = live.current()  # one generation for the whole request
+
+    @app.after_request
+    def name_generation(resp: Response) -> Response:
+        if "build" in g and g.build.generation:
+            resp.headers["X-Animgan-Generation"] = g.build.generation  # the page notices a rebuild
+        return resp
 
     def clip_row(seq_id: str) -> dict:
         if not SEQ_ID.fullmatch(seq_id):
             abort(400, "not a clip id")
-        row = cat.get(seq_id)
+        row = g.cat.get(seq_id)
         if row is None:
-            abort(404, f"no clip {seq_id!r} in this build")
+            abort(404, f"no clip {seq_id!r} in this build (if it was rebuilt since the page loaded: reload the page)")
         return row
 
     def run_of(k: int) -> runs.Run:
@@ -111,14 +151,15 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
 
     @app.get("/api/info")
     def info() -> Any:
-        lo, hi = cat.durations()
+        lo, hi = g.cat.durations()
         return jsonify(
             name=name,
-            clips=cat.total,
-            fps=build.fps,
-            sets=[{"name": s.name, "rows": s.rows, "files": len(s.files)} for s in build.sets],
-            skipped=list(build.skipped),
-            facets=cat.facets(),
+            clips=g.cat.total,
+            generation=g.build.generation,
+            fps=g.build.fps,
+            sets=[{"name": s.name, "rows": s.rows, "files": len(s.files)} for s in g.build.sets],
+            skipped=list(g.build.skipped),
+            facets=g.cat.facets(),
             filters=list(FILTERS),
             sorts=list(SORTS),
             durations=[lo, hi],
@@ -130,16 +171,16 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
 
     @app.get("/api/clips")
     def clip_page() -> Any:
-        p = cat.query(parse_query())
+        p = g.cat.query(parse_query())
         return jsonify(total=p.total, page=p.page, size=p.size, rows=p.rows)
 
     @app.get("/api/clip/<seq_id>")
     def clip_details(seq_id: str) -> Any:
-        return jsonify(payloads.details(cat, clip_row(seq_id)))
+        return jsonify(payloads.details(g.cat, clip_row(seq_id)))
 
     @app.get("/api/clip/<seq_id>/motion")
     def clip_motion(seq_id: str) -> Any:
-        return jsonify(payloads.clip_payload(cat, clip_row(seq_id)))
+        return jsonify(payloads.clip_payload(g.cat, clip_row(seq_id)))
 
     @app.get("/api/clip/<seq_id>/download.<kind>")
     def clip_download(seq_id: str, kind: str) -> Any:
@@ -148,7 +189,7 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
         if kind not in DOWNLOADS:
             abort(404, f"no .{kind} download: {', '.join(DOWNLOADS)}")
         row = clip_row(seq_id)
-        data = payloads.clip_file(cat, row, kind)
+        data = payloads.clip_file(g.cat, row, kind)
         return Response(
             data, mimetype=DOWNLOADS[kind], headers={"Content-Disposition": f'attachment; filename="{seq_id}.{kind}"'}
         )
@@ -158,13 +199,13 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
         ids = request.args.getlist("id")
         if set(request.args) - {"id"} or not 1 <= len(ids) <= MAX_TOGETHER:
             abort(400, f"id=SEQ_ID, 1 to {MAX_TOGETHER} of them")
-        return jsonify([payloads.clip_payload(cat, clip_row(i)) for i in ids])
+        return jsonify([payloads.clip_payload(g.cat, clip_row(i)) for i in ids])
 
     @app.get("/api/clip/<seq_id>/review")
     def clip_review(seq_id: str) -> Any:
         row = clip_row(seq_id)
         try:
-            return jsonify(payloads.review_payload(build, cat, takes, row))
+            return jsonify(payloads.review_payload(g.build, g.cat, takes, row))
         except sources.SourceUnavailable as e:
             return jsonify(error="no review", kind=e.kind, detail=e.reason), 409
 
@@ -204,14 +245,14 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
         if not (isinstance(n, int) and 1 <= n <= runs.MAX_SAMPLES) or not (isinstance(seed, int) and 0 <= seed < 2**31):
             abort(400, f"n is 1..{runs.MAX_SAMPLES} and seed 0..2^31-1")
         row = clip_row(ref_id)
-        where = cat.location(row["seq_id"])
+        where = g.cat.location(row["seq_id"])
         assert where is not None
         ref = motion.clip(*where)
         try:
             samples = generations.generate(r, ref, n, seed)
         except runs.GenerationRefused as e:
             abort(409, str(e))
-        ref_payload = payloads.clip_payload(cat, row)
+        ref_payload = payloads.clip_payload(g.cat, row)
         model = runs.MODEL_NAMES.get(r.model, r.model)
         return jsonify(clips=payloads.generated_payload(row, ref_payload, samples, model, seed), run=r.title)
 

@@ -40,12 +40,13 @@ class Input:
 
 @dataclass(frozen=True)
 class Build:
-    out: Path
+    out: Path  # the generation's folder (schemas.manifest.snapshot)
     manifest: dict
     fps: float
     sets: tuple[ShardSet, ...]
     skipped: tuple[str, ...] = ()  # stage sets left out, each with the reason
     inputs: dict[str, tuple[Input, ...]] = field(default_factory=dict)  # content hash -> inputs
+    generation: str | None = None  # its id (None: a folder without generations)
 
     @property
     def files(self) -> list[Path]:
@@ -94,8 +95,9 @@ def _inputs(manifest: dict) -> dict[str, tuple[Input, ...]]:
 def open_build(out: str | Path) -> Build:
     """The build in `out`; NotABuild with the reason when it is none the viewer can show.  A stage
     set made from other ingest shards (stale) is left out and named in `skipped`."""
-    out = Path(out)
+    root = Path(out)
     try:
+        out = mf.snapshot(root)  # one generation; a later build writes another and keeps this one
         manifest = mf.load(out)
         sets = [ShardSet("shards", tuple(check_shards(out, manifest)), sum(s["rows"] for s in manifest["shards"]))]
     except mf.ManifestError as e:
@@ -113,4 +115,5 @@ def open_build(out: str | Path) -> Build:
             skipped.append(f"{name}: {e}")
             continue
         sets.append(ShardSet(name, tuple(files), sum(s["rows"] for s in stage["shards"])))
-    return Build(out, manifest, mf.rate(manifest)[0], tuple(sets), tuple(skipped), _inputs(manifest))
+    gen = out.name if out != root else None
+    return Build(out, manifest, mf.rate(manifest)[0], tuple(sets), tuple(skipped), _inputs(manifest), gen)
