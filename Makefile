@@ -46,16 +46,24 @@ robustness: venv
 #   make evaluate                                  Bandai-Namco set 2, content labels
 #   make evaluate LABEL=style                      the same corpus and STC run, style labels
 #   make evaluate CORPUS=../shared/data/corpora/xia_style EVAL=runs/eval-xia LABEL=style
+# Two reference sets (issue 33): the build's own test split, and a build of other takes of the
+# same performers and motions (REFS: take 014 of the 829 more takes of Bandai-Namco set 2), whose
+# near-duplicates of training clips are left out; tools/eval_table.py writes both tables.
 CORPUS ?= ../shared/data/corpora/bandai_dataset-2
+REFS   ?= $(wildcard ../shared/data/corpora/bandai_dataset-2-more/*_014.bvh)
 EVAL   ?= runs/eval
 LABEL  ?= label
 EPOCHS ?= 30
 TRAIN   = $(BIN)/animgan train $(EVAL)/data --epochs $(EPOCHS) --seed 0 --resume --no-progress
+EVALUATE = $(BIN)/animgan evaluate $(EVAL)/stc --cgan-run $(EVAL)/cgan-$(LABEL) --shards $(EVAL)/data \
+	--n-refs 50 --seed 0
 evaluate: venv
 	$(BIN)/animgan build $(CORPUS) -o $(EVAL)/data -q
+	$(if $(REFS),$(BIN)/animgan build $(REFS) -o $(EVAL)/refs -q --stages none)
 	$(MAKE) -j2 eval-stc eval-cgan
-	$(BIN)/animgan evaluate $(EVAL)/stc --cgan-run $(EVAL)/cgan-$(LABEL) --shards $(EVAL)/data \
-		-o $(EVAL)/report-$(LABEL) --n-refs 50 --seed 0
+	$(EVALUATE) -o $(EVAL)/report-$(LABEL)
+	$(if $(REFS),$(EVALUATE) --references $(EVAL)/refs -o $(EVAL)/report-$(LABEL)-other)
+	$(BIN)/python tools/eval_table.py $(EVAL)/report-$(LABEL) $(if $(REFS),$(EVAL)/report-$(LABEL)-other)
 
 eval-stc:
 	$(TRAIN) -o $(EVAL)/stc --model stc > $(EVAL)/stc.log 2>&1 || (tail -n 20 $(EVAL)/stc.log; exit 1)

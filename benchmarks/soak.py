@@ -142,6 +142,7 @@ def read_once(out: Path) -> list[str]:
     from animgan.schemas import manifest as mf
 
     if not (out / mf.CURRENT).is_file():
+        time.sleep(0.01)
         return []  # nothing published yet
     snap = ad.snapshot(out)
     real, every = _expected_rows(snap)
@@ -175,6 +176,9 @@ class Reader(threading.Thread):
 
     def run(self) -> None:
         while not self.stop.is_set():
+            if not (self.out / "CURRENT").is_file():
+                time.sleep(0.01)  # nothing published yet: not a read
+                continue
             try:
                 self.bad += read_once(self.out)
             except Exception as e:  # a missing file or a refused read mid-rebuild breaks the contract too

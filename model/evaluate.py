@@ -17,7 +17,18 @@ Candidates, per reference clip of the test split:
 * retrieval  - a random real train clip with the reference's label (real vs real similarity);
 * cgan       - C-GAN sample for the reference's label, same length (root over the origin);
 * stc        - STC-GAN sample from the reference (root copied from the reference);
-* noisy      - the reference with Gaussian noise added to every quaternion component.
+* perturbed  - the matched copy: the reference plus a smooth (time-correlated) rotation
+               perturbation scaled per reference to lie exactly as far from it as STC-GAN's
+               sample does (`model.novelty`): at equal distance, STC-GAN must look as real and
+               as recognisable as a copy, or its deviation is error, not variation;
+* noisy      - the reference with Gaussian noise added to every quaternion component;
+* embedded   - the reference through STC-GAN's pose embedding alone (encoded and decoded, root
+               kept): what the generator's condition still holds of the reference, so its
+               d_reference and per-part errors are the floor under STC-GAN's (a diagnostic).
+Novelty and variety for every candidate, in metres on hip-relative positions (`novelty.ALIGNMENT`):
+`d_reference` (to its reference), `d_nearest_train` (to the nearest real train clip; the real
+candidate's is the reference's own), `sample_spread` (between two samples of one reference), and
+the per-body-part distance to the reference (`err_hands`, `err_arms`, `err_legs`, `err_spine`).
 Generation (`model.sampler`) repeats `generate.generate`'s steps (generator, embedding codes, root track,
 `generate.finish_clip`: normalised, feet planted unless `--no-foot-cleanup`) in memory instead of
 writing BVH files.  Every number is computed for
@@ -31,6 +42,7 @@ from __future__ import annotations
 import json
 import logging
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import cast
 
@@ -40,6 +52,7 @@ import torch
 from animgan.core import skeleton as sk
 from animgan.core.files import atomic_write_text
 from animgan.core.motion import Clip
+from animgan.model import novelty as nv
 from animgan.model import recogniser as rec
 from animgan.model.metrics import (
     FPS,
@@ -55,13 +68,13 @@ from animgan.model.metrics import (
     mean_speed,
     multimodality,
 )
-from animgan.model.report import markdown_report, plot_clips, plot_metrics, verdict
+from animgan.model.report import markdown_report, plot_clips, plot_contact_sheet, plot_metrics, verdict
 from animgan.model.sampler import Sampler
 from animgan.ops import kinematics
 
 log = logging.getLogger(__name__)
 
-CANDIDATES = ("real", "retrieval", "cgan", "stc", "noisy")
+CANDIDATES = ("real", "retrieval", "cgan", "stc", "perturbed", "noisy", "embedded")
 
 
 def label_of(clip: Clip, field: str) -> str | None:
@@ -96,16 +109,32 @@ def _main_joints(shards: Path) -> dict[str, list[int]]:
     }
 
 
+def cache_dir() -> Path:
+    """Where trained recognisers are kept between reports: $ANIMGAN_CACHE, else ~/.cache/animgan."""
+    import os
+
+    return Path(os.environ.get("ANIMGAN_CACHE") or Path.home() / ".cache" / "animgan") / "recognisers"
+
+
 def get_recogniser(
     clips: list[Clip], manifest: dict, path: Path, epochs: int = 60, seed: int = 0, field: str = "label"
 ):
-    """Load `path` when it was trained on this data set version, else train and save it."""
+    """The recogniser of this data set version: `path` (the report's copy) or the cache's when
+    either was trained on it with these settings, else trained and saved to both (cached per
+    data set version, label field, epochs and seed: a second report does not train it again)."""
     version = rec.dataset_version(manifest)
-    if path.is_file():
-        try:
-            return rec.load(path, dataset=version)
-        except ValueError as e:
-            log.warning("retraining the recogniser: %s", e)
+    cached = cache_dir() / f"{version[:24]}_{field}_e{epochs}_s{seed}.pt"
+    for p in (path, cached):
+        if p.is_file():
+            try:
+                model, meta = rec.load(p, dataset=version)
+            except ValueError as e:
+                log.warning("not using %s: %s", p, e)
+                continue
+            if meta.get("epochs", epochs) == epochs and meta.get("seed", seed) == seed:
+                if p != path:
+                    rec.save(path, model, meta)
+                return model, meta
     vocab = sorted({_label(c, field) for c in clips})
     split = {s: [c for c in clips if c.split == s] for s in ("train", "val", "test")}
     seqs = {s: [rec.hip_relative(c.rotations, c.root_position) for c in cs] for s, cs in split.items()}
@@ -115,18 +144,28 @@ def get_recogniser(
     )
     meta["test_accuracy"] = rec.accuracy(model, seqs["test"], ys["test"]) if seqs["test"] else None
     meta["train_accuracy"] = rec.accuracy(model, seqs["train"], ys["train"])
+    meta.update(epochs=epochs, seed=seed)
     rec.save(path, model, meta)
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(cached, model, meta)
+    except OSError as e:  # a read-only home: the report's own copy still serves
+        log.warning("recogniser not cached (%s): %s", cached, e)
     return model, meta
 
 
-def _clip_metrics(rot, root, ref_hr, main, fps: float = FPS) -> dict:
+def _clip_metrics(rot, root, ref_hr, joints, bank: np.ndarray, fps: float = FPS) -> dict:
     pos = kinematics.forward_kinematics(rot, root)
     hr = pos - pos[:, :1]
     ref_speed = mean_speed(ref_hr, fps)
+    parts = nv.part_errors(hr, ref_hr)
     return {
+        "d_reference": nv.distance(hr, ref_hr),
+        "d_nearest_train": nv.nearest_train(hr, bank),
+        **{f"err_{k}": v for k, v in parts.items()},
         "speed": mean_speed(hr, fps),
         "speed_ratio": mean_speed(hr, fps) / ref_speed if ref_speed > 0 else float("nan"),
-        "dtw_main": dtw(hr[:, main], ref_hr[:, main]),
+        "dtw": dtw(hr[:, joints], ref_hr[:, joints]),
         "jitter": jitter(pos, fps),
         "skating": foot_skating(pos, fps),
         "contact": foot_contact(pos),
@@ -144,9 +183,13 @@ def score_candidates(
     rng: np.random.Generator,
     field: str = "label",
     fps: float = FPS,
+    bank: np.ndarray | None = None,
 ) -> dict[str, dict[str, float]]:
     """One repeat: samples[candidate][i] = list of (rotations, root) for reference i (first one
-    scored; the second, when present, gives the intra-reference spread).  -> metric means."""
+    scored; the second, when present, gives the intra-reference spread).  `main`: the joints
+    DTW compares per reference (all joints for one it lacks); `bank`: novelty.train_bank of the
+    real train clips.  -> metric means."""
+    bank = np.zeros((0, nv.RESAMPLED, sk.N_JOINTS, 3)) if bank is None else bank
     ref_seqs = [rec.hip_relative(r.rotations, r.root_position) for r in refs]
     ref_feats, _ = rec.predict(model, ref_seqs)
     ref_pos = [kinematics.forward_kinematics(r.rotations, r.root_position) for r in refs]
@@ -157,12 +200,19 @@ def score_candidates(
         first = [s[0] for s in per_ref]
         feats, pred = rec.predict(model, [rec.hip_relative(r, p) for r, p in first])
         per = [
-            _clip_metrics(r, p, ref_pos[i] - ref_pos[i][:, :1], main.get(refs[i].seq_id, list(range(sk.N_JOINTS))), fps)
+            _clip_metrics(
+                r, p, ref_pos[i] - ref_pos[i][:, :1], main.get(refs[i].seq_id, list(range(sk.N_JOINTS))), bank, fps
+            )
             for i, (r, p) in enumerate(first)
         ]
         with warnings.catch_warnings():  # a metric undefined for every clip stays NaN ("n/a")
             warnings.simplefilter("ignore", RuntimeWarning)
             m = {k: float(np.nanmean([d[k] for d in per])) for k in per[0]}
+            by_label: dict[str, list[float]] = {}
+            for i, d in enumerate(per):
+                by_label.setdefault(vocab[ref_lab[i]], []).append(d["speed_ratio"])
+            ratios = [float(np.nanmean(v)) for v in by_label.values()]
+            m["speed_ratio_min"], m["speed_ratio_max"] = float(np.nanmin(ratios)), float(np.nanmax(ratios))
         m["bone_error"] = float(max(d["bone_error"] for d in per))
         m.update(
             fid=fid(boot, feats),
@@ -174,10 +224,26 @@ def score_candidates(
         seconds = [s[1] for s in per_ref if len(s) > 1]
         if len(seconds) == len(per_ref):
             f2, _ = rec.predict(model, [rec.hip_relative(r, p) for r, p in seconds])
-            m["sample_spread"] = float(np.linalg.norm(feats - f2, axis=1).mean())
+            m["feature_spread"] = float(np.linalg.norm(feats - f2, axis=1).mean())
+            m["sample_spread"] = float(
+                np.mean([nv.distance(nv.hip_relative(*a), nv.hip_relative(*b)) for a, b in zip(first, seconds)])
+            )
         else:
-            m["sample_spread"] = float("nan")
+            m["feature_spread"] = m["sample_spread"] = float("nan")
         out[name] = m
+    return out
+
+
+def through_embedding(embedder, refs: list[Clip]) -> list | None:
+    """Each reference encoded and decoded by the pose embedding (unit quaternions again, sign
+    continuous, the reference's root), or None without an embedder."""
+    if embedder is None:
+        return None
+    out = []
+    for c in refs:
+        rec_ = embedder.run(c.rotations.reshape(-1, sk.N_JOINTS, 4))[1].reshape(-1, sk.N_JOINTS, 4).astype(np.float64)
+        rec_ /= np.maximum(np.linalg.norm(rec_, axis=-1, keepdims=True), 1e-9)
+        out.append([(rec_, c.root_position.astype(np.float64))])
     return out
 
 
@@ -206,20 +272,45 @@ def sample_seed(seed: int, repeat: int, index: int) -> int:
     return seed * 100_003 + repeat * 1009 + index
 
 
+def near_copies(candidates: list[Clip], train: list[Clip]) -> set[int]:
+    """Indices of `candidates` that the build's near-duplicate rule (pipeline.duplicates: the
+    fingerprint radius search, then the frame-by-frame fit; 3 cm within a collection, 5 cm
+    across) pairs with a clip of `train`: the same take in other bytes, which a reference from
+    another build must not be."""
+    from animgan.pipeline import duplicates as dup
+
+    clips = train + candidates
+    pos = [kinematics.forward_kinematics(c.rotations, c.root_position) for c in clips]
+    prints = [
+        dup.Print(
+            k,
+            ("train:" if k < len(train) else "ref:") + c.provenance.source_sha256,
+            c.n_frames,
+            dup.fingerprint(p.reshape(len(p), -1), c.root_position),
+            f"{c.provenance.source}\0{c.provenance.dataset}",
+        )
+        for k, (c, p) in enumerate(zip(clips, pos))
+    ]
+    pairs = dup.find(prints, lambda row: (pos[row].reshape(len(pos[row]), -1), clips[row].root_position))
+    n = len(train)
+    return {max(p["a"], p["b"]) - n for p in pairs if min(p["a"], p["b"]) < n <= max(p["a"], p["b"])}
+
+
 def outside_references(
-    references: str | Path, field: str, manifest: dict, known: set[str], fps: float
+    references: str | Path, field: str, manifest: dict, known: set[str], fps: float, train: Sequence[Clip] = ()
 ) -> tuple[list[Clip], dict, dict]:
     """The real clips of a separate build that can serve as references: not made from an input
     of the training build (`manifest`, by content hash), with a `field` value in `known` (the
     labels the runs and the recogniser share, matched by name).  -> (clips, that build's
-    manifest, counts left out)."""
+    manifest, counts left out).  A clip the near-duplicate rule pairs with a clip of `train`
+    (the same take in other bytes) is left out too and counted."""
     other, other_m = read_clips(Path(references), field)
     from animgan.schemas import manifest as mf
 
     if mf.rate(other_m)[0] != fps:
         raise ValueError(f"{references}: built at {mf.rate(other_m)[0]:g} fps, the training data at {fps:g} fps")
     seen = {i.get("sha256") for i in manifest.get("inputs", [])}
-    left_out = {"in_training_build": 0, "label_unknown_to_the_runs": 0}
+    left_out = {"in_training_build": 0, "label_unknown_to_the_runs": 0, "near_duplicate_of_training": 0}
     keep = []
     for c in other:
         if c.provenance.source_sha256 in seen:
@@ -228,7 +319,9 @@ def outside_references(
             left_out["label_unknown_to_the_runs"] += 1
         else:
             keep.append(c)
-    return keep, other_m, left_out
+    copies = near_copies(keep, list(train))
+    left_out["near_duplicate_of_training"] = len(copies)
+    return [c for k, c in enumerate(keep) if k not in copies], other_m, left_out
 
 
 def evaluate(
@@ -245,21 +338,27 @@ def evaluate(
     label_field: str | None = None,
     foot_cleanup: bool = True,
     references: str | Path | None = None,
+    samplers: dict | None = None,
 ) -> dict:
     """Score the candidates on up to `n_refs` references (the test split of `shards`, or the
     real clips of the separate build `references`); write REPORT_DIR/report.md, results.json,
     metrics.png, clips.png and recogniser.pt.  Labels (recogniser, agreement, retrieval,
     multimodality) come from `label_field`, by default the one the C-GAN was trained on ("label"
-    without a C-GAN run).  Returns the results dict."""
+    without a C-GAN run).  `samplers`: {"stc": ..., "cgan": ...} objects with Sampler's
+    `sample`, `fps`, `vocab` and `cfg` instead of the runs (tests: a model that copies).
+    Returns the results dict."""
     from animgan.schemas import manifest as mf
 
     torch.set_num_threads(1)
 
+    from animgan.pipeline.outdir import claim_results
+
     shards, out = mf.snapshot(Path(shards)), Path(out_dir)  # one generation of the build throughout
-    out.mkdir(parents=True, exist_ok=True)
-    samplers = {"stc": Sampler(run_stc, foot_cleanup)}
-    if run_cgan is not None:
-        samplers["cgan"] = Sampler(run_cgan, foot_cleanup)
+    claim_results(out, "evaluate")  # never over a folder of someone else's files
+    if samplers is None:
+        samplers = {"stc": Sampler(run_stc, foot_cleanup)}
+        if run_cgan is not None:
+            samplers["cgan"] = Sampler(run_cgan, foot_cleanup)
     field = label_field or (samplers["cgan"].cfg.label_field if "cgan" in samplers else "label")
     if "cgan" in samplers and samplers["cgan"].cfg.label_field != field:
         raise ValueError(
@@ -289,7 +388,7 @@ def evaluate(
         if not tests:
             raise ValueError(f"{shards}: no test clips to evaluate on")
     else:
-        tests, other_m, left_out = outside_references(references, field, manifest, known, fps)
+        tests, other_m, left_out = outside_references(references, field, manifest, known, fps, train)
         ref_from = {
             "build": str(references),
             "split": "all",
@@ -302,7 +401,15 @@ def evaluate(
                 f"{references}: no real clip outside the training build with a {field!r} the runs know ({left_out})"
             )
     refs = choose_references(tests, n_refs, seed)
+    if all(c.seq_id in main for c in refs):
+        dtw_joints = "each reference's main joints (ST-NBNN, the build's main_joints stage)"
+    else:  # never called "main joints" when they are not: every joint, for every reference
+        missing = sum(c.seq_id not in main for c in refs)
+        dtw_joints = f"all {sk.N_JOINTS} joints ({missing} of {len(refs)} references have no main joints in the build)"
+        main = {}
     train_feats, _ = rec.predict(model, [rec.hip_relative(c.rotations, c.root_position) for c in train])
+    bank = nv.train_bank([(c.rotations, c.root_position) for c in train])
+    embedded = through_embedding(getattr(samplers["stc"], "embedder", None), refs)
     per_repeat: list[dict[str, dict[str, float]]] = []
     keep: dict[str, list] | None = None
     for r in range(repeats):
@@ -316,6 +423,20 @@ def evaluate(
         ]
         for name, s in samplers.items():
             samples[name] = [s.sample(c, 2, sample_seed(seed, r, i)) for i, c in enumerate(refs)]
+        # the matched copy: as far from each reference as STC-GAN's first sample is
+        samples["perturbed"] = [
+            [
+                nv.matched_copy(
+                    c.rotations,
+                    c.root_position,
+                    nv.distance(nv.hip_relative(*samples["stc"][i][0]), nv.hip_relative(c.rotations, c.root_position)),
+                    fps,
+                    rng,
+                )
+                for _ in range(2)
+            ]
+            for i, c in enumerate(refs)
+        ]
         samples["noisy"] = [
             [
                 (
@@ -326,7 +447,9 @@ def evaluate(
             ]
             for c in refs
         ]
-        per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field, fps))
+        if embedded:
+            samples["embedded"] = embedded
+        per_repeat.append(score_candidates(samples, refs, model, vocab, train_feats, main, rng, field, fps, bank))
         keep = keep or samples
     if keep is None:  # no repeat ran
         raise ValueError(f"repeats must be at least 1, not {repeats}")
@@ -347,6 +470,8 @@ def evaluate(
         "fps": fps,
         "references": [c.seq_id for c in refs],
         "references_from": ref_from,
+        "distances": nv.ALIGNMENT,
+        "dtw_joints": dtw_joints,
         "recogniser": {k: v for k, v in meta.items() if k != "vocab"} | {"vocab": vocab},
         "summary": summary,
         "verdict": verdict(summary),
@@ -358,5 +483,12 @@ def evaluate(
         labels = [label_of(c, field) for c in refs]
         show = [labels.index(lab) for lab in dict.fromkeys(labels)][:4]  # different labels
         plot_clips([refs[i] for i in show], {n: [keep[n][i] for i in show] for n in names}, out / "clips.png")
+        sheet = [refs[i] for i in [labels.index(lab) for lab in dict.fromkeys(labels)][:5]]  # 5 labels
+        cols: dict[str, list] = {}
+        for name, s in samplers.items():
+            draws = [s.sample(c, 3 if name == "stc" else 1, sample_seed(seed, 0, k)) for k, c in enumerate(sheet)]
+            for k in range(len(draws[0])):
+                cols[f"{name} {k + 1}" if len(draws[0]) > 1 else name] = [d[k] for d in draws]
+        plot_contact_sheet(sheet, cols, out / "contact_sheet.png")
     atomic_write_text(out / "report.md", markdown_report(results, figures))
     return results

@@ -223,7 +223,9 @@ def generate(
     problems = validate_table(table, fps) + check_positions(table)
     if problems:
         raise GenerationError("generated clips break the shard contract: " + "; ".join(map(str, problems[:5])))
-    out.mkdir(parents=True, exist_ok=True)
+    from animgan.pipeline.outdir import claim_results
+
+    claim_results(out, "generate")  # never over a folder of someone else's files
     stem = f"{cfg.model}_{(ref.seq_id[:8] if ref else label or 'clip')}".replace("/", "_").replace(" ", "_")
     files = []
     template = up = None

@@ -281,3 +281,25 @@ def updating(out: Path) -> Iterator[Path]:
 def is_build_folder(out: Path) -> bool:
     """Whether `out` is a build's root (its marker), as opposed to one generation's folder."""
     return (Path(out) / MARKER).is_file()
+
+
+def claim_results(folder: Path, kind: str) -> Path:
+    """A folder a command writes its results into (`generate -o`, `evaluate -o`): new or empty,
+    or one this kind of command wrote before (its marker `.animgan-<kind>.json`); one holding
+    anything else is refused (OutUnusable) before anything is written, so no file of the user's
+    is ever replaced."""
+    folder = Path(folder)
+    marker = folder / f".animgan-{kind}.json"
+    if folder.exists() and not folder.is_dir():
+        raise OutUnusable(f"{folder}: exists and is not a folder; `{kind}` writes a folder there")
+    if folder.is_dir() and not marker.is_file():
+        entries = sorted(os.listdir(folder))
+        if entries:
+            shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
+            raise OutUnusable(
+                f"{folder}: holds files animgan {kind} did not write ({shown}); choose an empty or new folder"
+            )
+    outlock.prepare(folder)
+    if not marker.is_file():
+        atomic_write_json(marker, {"animgan": f"{kind} output"})
+    return folder

@@ -171,3 +171,21 @@ def test_old_generations_are_kept_for_their_readers_then_removed_by_inventory(mo
     assert gens[1].is_dir() and gens[2].is_dir()
     assert (gens[0] / "shards" / "my_notes.txt").read_text() == "not animgan's"  # not in the inventory
     assert not (gens[0] / "manifest.json").exists()
+
+
+def test_result_folders_of_generate_and_evaluate_are_claimed_like_out(tmp_path):
+    from animgan.pipeline.outlock import OutUnusable
+
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "report.md").write_text("my own report")
+    before = tree(theirs)
+    for kind in ("generate", "evaluate"):
+        with pytest.raises(OutUnusable, match="did not write"):
+            outdir.claim_results(theirs, kind)
+    assert tree(theirs) == before
+    ours = outdir.claim_results(tmp_path / "new", "evaluate")
+    (ours / "report.md").write_text("evaluate's report")
+    assert outdir.claim_results(ours, "evaluate") == ours  # a rerun into its own folder
+    with pytest.raises(OutUnusable):
+        outdir.claim_results(ours, "generate")  # another command's folder is not generate's

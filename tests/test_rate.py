@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -134,6 +135,14 @@ def test_evaluate_against_references_from_another_build(builds, sample_corpus, t
     seen = sorted((sample_corpus / "bvh").glob("walk_*.bvh"))[0]
     shutil.copyfile(seen, other_in / seen.name)  # an input the runs were trained on
     shutil.copyfile(seen.with_suffix(".labels.json"), other_in / seen.with_suffix(".labels.json").name)
+    # a training take in other bytes (CRLF line ends): the same clips, a near-duplicate, not a reference
+    t = mf.read_table(at5, columns=["source_path", "split"]).to_pydict()
+    trained = next(p for p, s in zip(t["source_path"], t["split"]) if s == "train" and p.endswith(".bvh"))
+    src = sample_corpus / "bvh" / Path(trained).name
+    (other_in / f"resaved_{src.name}").write_bytes(src.read_bytes().replace(b"\n", b"\r\n"))
+    label_file = src.with_name(src.name.split(".")[0] + ".labels.json")
+    if label_file.is_file():
+        shutil.copyfile(label_file, other_in / f"resaved_{label_file.name}")
     other = tmp_path / "other"
     _build([other_in], other, "--stages", "none", "-q", "--keep-duplicates")
     other_ids = set(mf.read_table(other, columns=["seq_id"]).column("seq_id").to_pylist())
@@ -143,6 +152,8 @@ def test_evaluate_against_references_from_another_build(builds, sample_corpus, t
     assert res["references"] and set(res["references"]) <= other_ids
     left = res["references_from"]["left_out"]
     assert left["in_training_build"] >= 1 and left["label_unknown_to_the_runs"] >= 1
+    assert left["near_duplicate_of_training"] >= 1, left
+    assert res["summary"]["embedded"]["d_reference"]["mean"] > 0  # the reference through the embedding alone
     assert res["references_from"]["build"] == str(other)
     assert "separate build" in (tmp_path / "ev" / "report.md").read_text()
     vocab = set(res["recogniser"]["vocab"])
