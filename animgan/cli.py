@@ -15,7 +15,7 @@ import os
 import signal
 import sys
 import threading
-from typing import Any
+from typing import Any, NoReturn
 
 from animgan.commands import Interrupted, UsageError
 from animgan.core.text import printable
@@ -44,14 +44,19 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The program's parser; `command`'s own options are added (its module imported) when named."""
+    """The program's parser; `command`'s own options are added (its module imported) when named.
+    No parser takes abbreviations: `--epoch 1` is a typo to report, not `--epochs 1`, and an
+    abbreviation that works today breaks the day another option shares its prefix."""
     p = argparse.ArgumentParser(
-        prog="animgan", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="animgan",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        allow_abbrev=False,
     )
     p.add_argument("--debug", action="store_true", help="print the traceback of a failure")
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
     for name, (module, text) in COMMANDS.items():
-        cp = sub.add_parser(name, help=text, description=text)
+        cp = sub.add_parser(name, help=text, description=text, allow_abbrev=False)
         if name == command:
             mod = importlib.import_module(f"animgan.commands.{module}")
             mod.add_arguments(cp)
@@ -74,8 +79,44 @@ def _safe_streams() -> None:
 
 def _run(argv: list[str]) -> int:
     command = next((x for x in argv if not x.startswith("-")), None)
-    a = parser(command if command in COMMANDS else None).parse_args(argv)
+    p = parser(command if command in COMMANDS else None)
+    if command is not None and command not in COMMANDS:
+        _usage_exit(p, f"animgan: unknown command {command!r}{_did_you_mean(command, list(COMMANDS))}")
+    if command is None and argv and not {"-h", "--help"} & set(argv):  # `animgan --wat`: not "COMMAND is required"
+        _unknown_arguments(p, argv)
+    a, extra = p.parse_known_args(argv)
+    if extra:  # argparse would blame the top-level parser and show its usage, not the command's
+        _unknown_arguments(_subparser(p, a.cmd), extra)
     return int(a.handler(a) or 0)
+
+
+def _subparser(p: argparse.ArgumentParser, name: str) -> argparse.ArgumentParser:
+    action = next(x for x in p._actions if isinstance(x, argparse._SubParsersAction))
+    return action.choices[name]
+
+
+def _unknown_arguments(cp: argparse.ArgumentParser, extra: list[str]) -> None:
+    """Exit 2 naming the first unknown option and the closest one `cp` has, under its usage."""
+    option = next((x for x in extra if x.startswith("-") and x != "-"), None)
+    if option is None:
+        _usage_exit(cp, f"{cp.prog}: unexpected argument {extra[0]!r}")
+    name = option.partition("=")[0]  # --wrokers=2
+    known = [s for action in cp._actions for s in action.option_strings]
+    _usage_exit(cp, f"{cp.prog}: unknown option {name}{_did_you_mean(name, known)}")
+
+
+def _did_you_mean(word: str, choices: list[str]) -> str:
+    import difflib  # here, not at the top: its namedtuple, built while `animgan` starts, is code
+    # compiled from a string, which a Ctrl-C then must not pass through (see CtrlC)
+
+    close = difflib.get_close_matches(word, choices, n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _usage_exit(p: argparse.ArgumentParser, line: str) -> NoReturn:
+    p.print_usage(sys.stderr)
+    print(printable(line), file=sys.stderr)
+    raise SystemExit(EXIT_USAGE)
 
 
 def _interruption(e: BaseException) -> str | None:

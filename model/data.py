@@ -285,6 +285,22 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     return float(np.abs(pa - pb).mean())
 
 
+class EmptyBuild(mf.ManifestError):
+    """A build with no clips at all (every input refused): one line naming the refusals' report,
+    instead of the missing pose embedding the empty build could not train."""
+
+
+def check_not_empty(out: Path, table: pa.Table) -> None:
+    """EmptyBuild when `table` (the build `out` read) holds no clip."""
+    if table.num_rows:
+        return
+    totals = mf.load(out).get("totals", {})
+    refused = f"{totals.get('failed', 0)} of {totals.get('inputs', 0)} input(s) refused"
+    raise EmptyBuild(
+        f"{out}: the build has 0 clips ({refused}; the reasons are in {out / mf.REPORT}): nothing to train on"
+    )
+
+
 def find_embedding(out: Path, embedding: str | Path | None = None) -> Path:
     path = Path(embedding) if embedding else Path(out) / EMBEDDING_FILE
     if not embedding and path.is_file():
@@ -309,6 +325,7 @@ def load_training_data(
 
     out = mf.snapshot(Path(out))  # one generation: shards, embedding and main joints agree
     table = read_all(out)
+    check_not_empty(out, table)  # before the embedding: an empty build trains none
     emb_path = find_embedding(out, embedding) if model == "stc" else None
     embedder = Embedder(emb_path) if emb_path else None
     weights = load_main_joint_weights(out, uniform_mix)

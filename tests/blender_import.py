@@ -103,6 +103,9 @@ def main(argv: list[str]) -> None:
             "parents": {b.name: b.parent.name if b.parent else None for b in arm.data.bones},
             "matrix_world": [list(r) for r in arm.matrix_world],
             "scene_fps": scene.render.fps / scene.render.fps_base,
+            # the importer sets fps = round(1 / Frame Time) and fps_base to make up the rest
+            "render_fps": scene.render.fps,
+            "fps_base": scene.render.fps_base,
             "scene_frame_end": scene.frame_end,
             "blender_version": bpy.app.version_string,
         }

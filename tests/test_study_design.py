@@ -1,10 +1,13 @@
 """The study's design and numbers: counterbalanced rater orders, the statistics against published
 values and brute force, `study create` freezing the three candidates it claims (checked against the
-evaluation's machinery and the shards), refusing to overwrite, and `study report` on known answers."""
+evaluation's machinery and the shards), refusing to overwrite, and `study report` on known answers:
+per question, its MOS is SQLite's own AVG over the stored answers, an older study's one-question
+answers counting for similarity alone."""
 
 from __future__ import annotations
 
 import json
+import sqlite3
 from collections import Counter
 from itertools import permutations
 
@@ -14,7 +17,7 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("flask")
 
-from test_study_setup import base_study, fresh_copy  # noqa: E402
+from test_study_setup import SCHEMA_BEFORE_QUALITY, base_study, fresh_copy  # noqa: E402
 
 from animgan.cli import main  # noqa: E402
 from animgan.web.study import design, stats  # noqa: E402
@@ -187,6 +190,7 @@ def test_report_from_known_answers(study_base, tmp_path):
     store = Store(study_dir / design.ANSWERS_FILE)
     store.init()
     score = {"retrieval": 4, "cgan": 2, "stc": 5}
+    quality = {"retrieval": 5, "cgan": 3, "stc": 4}
     for k, name in enumerate(["ann", "bo", "cy"]):
         index, _ = store.invite(name, f"hash of {name}'s token", "t")
         trials = study.trials(index)
@@ -199,6 +203,7 @@ def test_report_from_known_answers(study_base, tmp_path):
                 t.candidate.clip,
                 t.position,
                 score[t.candidate.method] - bump,
+                quality[t.candidate.method] - (t.position + k) % 3,
                 "t",
             )
             store.add(row, [x.candidate.clip for x in trials])
@@ -206,9 +211,13 @@ def test_report_from_known_answers(study_base, tmp_path):
     assert len(answers) == 3 * 18 - 3
     res = analyse(study, answers, n_boot=300)
     for m in design.METHODS:
-        mine = [a.score for a in answers if a.method == m]
-        assert res["mos"][m]["mean"] == pytest.approx(np.mean(mine)) and res["mos"][m]["answers"] == len(mine)
-        assert res["mos"][m]["lo"] <= res["mos"][m]["mean"] <= res["mos"][m]["hi"]
+        for key in ("similarity", "quality"):
+            got = res["questions"][key]["mos"][m]
+            mine = [getattr(a, key) for a in answers if a.method == m]
+            assert got["mean"] == pytest.approx(np.mean(mine)) and got["answers"] == len(mine)
+            assert got["lo"] <= got["mean"] <= got["hi"]
+    assert res["mos"] == res["questions"]["similarity"]["mos"]  # the old key: similarity, as before
+    assert res["questions"]["quality"]["mos"]["retrieval"]["mean"] > res["questions"]["quality"]["mos"]["cgan"]["mean"]
     assert res["n_raters"] == 3 and res["raters_complete"] == 1
     stc_cgan = res["paired"][0]
     assert (stc_cgan["a"], stc_cgan["b"]) == ("stc", "cgan") and stc_cgan["mean_difference"] > 2
@@ -218,5 +227,86 @@ def test_report_from_known_answers(study_base, tmp_path):
     assert (tmp_path / "rep" / "mos.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (tmp_path / "rep" / "report.md").read_text()
     assert f"| STC-GAN | {res['mos']['stc']['mean']:.2f} |" in md and "Krippendorff" in md
+    assert design.QUALITY_QUESTION in md and design.QUESTION in md
     empty = fresh_copy(study_base, tmp_path / "e")
     assert main(["study", "report", str(empty)]) == 2  # nothing answered yet
+
+
+def _sql_mos(db_path) -> dict:
+    """{question: {method: (AVG, COUNT)}} straight from SQLite (AVG and COUNT skip NULLs)."""
+    with sqlite3.connect(db_path) as db:
+        cols = {r[1] for r in db.execute("PRAGMA table_info(answers)")}
+        out = {}
+        for key, column in (("similarity", "score"), ("quality", "quality")):
+            if column not in cols:
+                out[key] = {}
+                continue
+            q = f"SELECT method, AVG({column}), COUNT({column}) FROM answers GROUP BY method"
+            out[key] = {m: (avg, n) for m, avg, n in db.execute(q) if n}
+    return out
+
+
+def _reported(res: dict, key: str) -> dict:
+    return {m: (r["mean"], r["answers"]) for m, r in res["questions"][key]["mos"].items() if r["answers"]}
+
+
+def _same(reported: dict, sql: dict) -> bool:
+    """The same methods, the same counts and the same means (to rounding)."""
+    means = {m: avg for m, (avg, _) in sql.items()}
+    return {m: n for m, (_, n) in reported.items()} == {m: n for m, (_, n) in sql.items()} and {
+        m: avg for m, (avg, _) in reported.items()
+    } == pytest.approx(means, abs=1e-12)
+
+
+def test_report_mos_per_question_is_the_sql_average(study_base, tmp_path, capsys):
+    study_dir = fresh_copy(study_base, tmp_path / "s")
+    study = design.load(study_dir)
+    db_path = study_dir / design.ANSWERS_FILE
+    with sqlite3.connect(db_path) as db:  # an older study: ann rated 7 clips, for similarity alone
+        db.executescript(SCHEMA_BEFORE_QUALITY)
+        db.execute("INSERT INTO raters (name, registered) VALUES ('ann', 't')")
+        for t in study.trials(0)[:7]:
+            row = ("ann", t.reference.seq_id, t.candidate.method, t.candidate.clip, t.position, 1 + t.position % 5)
+            db.execute(
+                "INSERT INTO answers (rater, reference, method, clip, position, score, answered_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, 't')",
+                row,
+            )
+    # reported as it is, never served since: similarity only, and the file is not changed
+    before = db_path.read_bytes()
+    assert main(["study", "report", str(study_dir), "-o", str(tmp_path / "old")]) == 0
+    assert db_path.read_bytes() == before
+    old = json.loads((tmp_path / "old" / "results.json").read_text())
+    assert _same(_reported(old, "similarity"), _sql_mos(db_path)["similarity"])
+    assert sum(n for _, n in _reported(old, "similarity").values()) == 7 and _reported(old, "quality") == {}
+    assert old["n_similarity_only"] == 7 and old["mos"] == old["questions"]["similarity"]["mos"]
+    assert "n/a" in (tmp_path / "old" / "report.md").read_text()  # no quality answers yet
+
+    store = Store(db_path)
+    store.init()  # as `study serve` opens it: the quality column added, ann's answers kept
+    rng = np.random.default_rng(5)
+    for name in ("ann", "bo", "cy"):
+        index, _ = store.invite(name, f"hash of {name}'s token", "t")
+        order = study.trials(index)
+        for t in order[len(store.answered(name)) : len(order) - index]:  # cy leaves two, bo one
+            sim, qual = (int(x) for x in rng.integers(1, 6, 2))
+            answer = Answer(name, t.reference.seq_id, t.candidate.method, t.candidate.clip, t.position, sim, qual, "t")
+            store.add(answer, [x.candidate.clip for x in order])
+    assert main(["study", "report", str(study_dir), "-o", str(tmp_path / "rep")]) == 0
+    res = json.loads((tmp_path / "rep" / "results.json").read_text())
+    sql = _sql_mos(db_path)
+    for key in ("similarity", "quality"):
+        assert _same(_reported(res, key), sql[key]), (key, _reported(res, key), sql[key])
+        for r in res["questions"][key]["mos"].values():
+            assert r["lo"] <= r["mean"] <= r["hi"]
+    assert sum(n for _, n in sql["quality"].values()) == 3 * 18 - 3 - 7  # ann's first 7: similarity only
+    assert res["n_answers"] == 3 * 18 - 3 and res["n_similarity_only"] == 7
+    assert res["mos"] == res["questions"]["similarity"]["mos"]  # the old keys, read as before
+    assert res["paired"] == res["questions"]["similarity"]["paired"]
+    md = (tmp_path / "rep" / "report.md").read_text()
+    for m, name in design.METHOD_NAMES.items():
+        s, q = res["questions"]["similarity"]["mos"][m], res["questions"]["quality"]["mos"][m]
+        assert f"| {name} | {s['mean']:.2f} | {s['lo']:.2f} - {s['hi']:.2f} | {s['answers']} | {q['mean']:.2f} |" in md
+    assert "### Quality" in md and "7 given before the quality question" in md
+    out = capsys.readouterr().out
+    assert out.count("STC-GAN") == 4 and "Quality" in out  # two reports, both questions each

@@ -1,6 +1,6 @@
 """Hostile and careless requests to the rating server (path traversal in clip ids and file names,
-unknown ids, oversized and malformed bodies, bad scores, duplicate and out-of-turn answers, bad
-rater names) get a 4xx JSON answer and change nothing, even with a rater's valid token; and no
+unknown ids, oversized and malformed bodies, bad or missing scores for either question, duplicate
+and out-of-turn answers, bad rater names) get a 4xx JSON answer and change nothing, even with a rater's valid token; and no
 response a rater can get names the method of a clip.  (Requests without a valid token, and other
 hosts: tests/test_web_hosts.py.)"""
 
@@ -55,7 +55,7 @@ def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
         answered, current, later = done[-1]["clip"], trials[2].candidate.clip, trials[5].candidate.clip
         ref_clip = trials[0].reference.clip
         before = snapshot(study_dir)
-        good = {"clip": current, "score": 3}
+        good = {"clip": current, "similarity": 3, "quality": 4}
         get_404 = [
             "/api/clips/../study.json",
             "/api/clips/..%2Fstudy.json",
@@ -87,6 +87,10 @@ def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
             (400, "/api/answers", None, b"[" * 60_000, None),  # nested past Python's recursion limit
             (400, "/api/answers", [1, 2, 3], None, None),
             (400, "/api/answers", {"clip": current}, None, None),
+            (400, "/api/answers", {"clip": current, "similarity": 3}, None, None),  # the second answer missing
+            (400, "/api/answers", {"clip": current, "quality": 4}, None, None),  # the first missing
+            (400, "/api/answers", {"clip": current, "score": 3}, None, None),  # the one-question request
+            (400, "/api/answers", {**good, "score": 3}, None, None),
             (400, "/api/answers", {**good, "method": "x"}, None, None),
             (400, "/api/answers", {**good, "clip": "../study"}, None, None),
             (400, "/api/answers", {**good, "clip": "../../" + current}, None, None),
@@ -99,12 +103,16 @@ def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
             (413, "/api/answers", {**good, "pad": "x" * 70_000}, None, None),
             (404, "/api/raters", {"name": "eve"}, None, None),  # no registering by name: raters are invited
         ]
-        for score in ("5", 5.0, 0, 6, -1, 3.5, True, None, [3], float("nan")):
-            posts.append((400, "/api/answers", {**good, "score": score}, None, None))
+        for question in ("similarity", "quality"):  # each answer checked on its own, the other one good
+            for score in ("5", 5.0, 0, 6, -1, 3.5, True, None, [3], {"v": 3}, float("nan"), 2**63):
+                posts.append((400, "/api/answers", {**good, question: score}, None, None))
+        posts.append((409, "/api/answers", {"clip": answered, "similarity": 1, "quality": 1}, None, None))
         for want, path, body, raw, headers in posts:
             status, got, _ = request(base, "POST", path, body, raw=raw, headers=headers, token=ann)
             assert status == want, (path, body if raw is None else raw[:40], status, got)
             assert isinstance(got, dict) and got.get("detail"), got  # a reason, in JSON
+            if isinstance(body, dict) and set(body) in ({"clip", "similarity"}, {"clip", "quality"}):
+                assert "answer both questions" in got["detail"], got
         big = json.dumps({**good, "pad": "x" * 100_000}).encode()
         chunked = request(
             base, "POST", "/api/answers", raw=big, headers={"Transfer-Encoding": "chunked"}, chunked=True, token=ann
@@ -125,7 +133,9 @@ def test_hostile_requests_are_refused_and_change_nothing(study_base, tmp_path):
         assert snapshot(study_dir) == before  # no answer, no rater, no file written or changed
         # and the rater goes on as if nothing happened
         assert request(base, "POST", "/api/answers", good, token=ann)[0] == 200
+        assert request(base, "POST", "/api/answers", {**good, "quality": 1}, token=ann)[0] == 409  # final
     assert [r[3] for r in rows(study_dir)] == [t.candidate.clip for t in trials[:3]]
+    assert rows(study_dir)[2][5:] == (3, 4)  # both answers, as posted once
 
 
 def test_no_response_to_a_rater_names_a_method(study_base, tmp_path):
@@ -152,11 +162,18 @@ def test_no_response_to_a_rater_names_a_method(study_base, tmp_path):
                 assert set(t) == {"position", "reference", "clip"}
                 for cid in (t["reference"], t["clip"]):
                     assert get(base, "GET", f"/api/clips/{cid}", token=token)[0] == 200
-                assert get(base, "POST", "/api/answers", {"clip": t["clip"], "score": 2}, token=token)[0] == 200
-                assert get(base, "POST", "/api/answers", {"clip": t["clip"], "score": 2}, token=token)[0] == 409
+                body = {"clip": t["clip"], "similarity": 2, "quality": 3}
+                assert get(base, "POST", "/api/answers", body, token=token)[0] == 200
+                assert get(base, "POST", "/api/answers", body, token=token)[0] == 409
             assert get(base, "GET", "/api/next", token=token)[1]["done"] == 3 * N_REFS
         get(base, "GET", "/api/clips/0123456789abcdef", token=tokens["ann"])
-        get(base, "POST", "/api/answers", {"clip": "0123456789abcdef", "score": 2}, token=tokens["ann"])
+        get(
+            base,
+            "POST",
+            "/api/answers",
+            {"clip": "0123456789abcdef", "similarity": 2, "quality": 3},
+            token=tokens["ann"],
+        )
         get(base, "GET", "/api/next")  # and the refusal without a token
     clip_ids = {c for _, b, _ in seen for c in re.findall(rb'"clip": "([0-9a-f]{16})"', b)}
     assert len(clip_ids) == 3 * N_REFS  # every candidate was served

@@ -1,7 +1,8 @@
-"""The rating server under load and under a kill: two raters answering at once through the real
-server lose nothing and one answer posted eight times at once is stored once; `animgan study serve`
-killed with SIGKILL while a rater answers keeps every answer it acknowledged, and a restarted server
-goes on with the rater's next clip."""
+"""The rating server under load, under a kill and on an older study: two raters answering both
+questions at once through the real server lose nothing and one answer posted eight times at once is
+stored once; `animgan study serve` killed with SIGKILL while a rater answers keeps every answer it
+acknowledged, and a restarted server goes on with the rater's next clip; a study whose answers.sqlite
+predates the quality question opens, keeps its similarity-only answers and goes on with both."""
 
 from __future__ import annotations
 
@@ -18,7 +19,17 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("flask")
 
-from test_study_setup import N_REFS, answer_all, base_study, fresh_copy, request, rows, token_of  # noqa: E402
+from test_study_setup import (  # noqa: E402
+    N_REFS,
+    SCHEMA_BEFORE_QUALITY,
+    answer_all,
+    base_study,
+    fresh_copy,
+    quality_of,
+    request,
+    rows,
+    token_of,
+)
 
 from animgan.web.study import design  # noqa: E402
 from animgan.web.study.app import create_app  # noqa: E402
@@ -47,7 +58,7 @@ def test_two_raters_answering_at_once_lose_nothing(study_base, tmp_path):
                 status, nxt, _ = request(base, "GET", "/api/next", token=tokens[name])
                 t = nxt["trial"]
                 together.wait()  # both answers in flight at the same moment
-                body = {"clip": t["clip"], "score": 1 + (k + len(name)) % 5}
+                body = {"clip": t["clip"], "similarity": 1 + (k + len(name)) % 5, "quality": 1 + (2 * k) % 5}
                 status, got, _ = request(base, "POST", "/api/answers", body, token=tokens[name])
                 statuses.append((name, k, status))
         except BaseException as e:  # the assertion below names it
@@ -70,7 +81,8 @@ def test_two_raters_answering_at_once_lose_nothing(study_base, tmp_path):
 
         def post() -> None:
             eight.wait()
-            got.append(request(base, "POST", "/api/answers", {"clip": clip, "score": 3}, token=tokens["cy"])[0])
+            body = {"clip": clip, "similarity": 3, "quality": 4}
+            got.append(request(base, "POST", "/api/answers", body, token=tokens["cy"])[0])
 
         posters = [threading.Thread(target=post) for _ in range(8)]
         for t in posters:
@@ -85,9 +97,10 @@ def test_two_raters_answering_at_once_lose_nothing(study_base, tmp_path):
         i = Store(study_dir / "answers.sqlite").rater_index(name)  # by invitation
         mine = [r for r in stored if r[0] == name]
         assert [r[4] for r in mine] == list(range(TOTAL))  # every position, once
-        assert [r[5] for r in mine] == [1 + (k + len(name)) % 5 for k in range(TOTAL)]
+        assert [r[5] for r in mine] == [1 + (k + len(name)) % 5 for k in range(TOTAL)]  # similarity
+        assert [r[6] for r in mine] == [1 + (2 * k) % 5 for k in range(TOTAL)]  # quality, beside it
         assert [r[3] for r in mine] == [t.candidate.clip for t in study.trials(i)]  # each in its own order
-    assert [r[3] for r in stored if r[0] == "cy"] == [clip]
+    assert [r[3:] for r in stored if r[0] == "cy"] == [(clip, 0, 3, 4)]
     assert len(stored) == 2 * TOTAL + 1
     assert sorted(Store(study_dir / "answers.sqlite").rater_index(n) for n in ("ann", "bob", "cy")) == [0, 1, 2]
 
@@ -136,7 +149,8 @@ def test_a_killed_server_keeps_every_stored_answer(study_base, tmp_path):
                     t = request(base, "GET", "/api/next", token=ann)[1]["trial"]
                     if t is None:
                         return
-                    if request(base, "POST", "/api/answers", {"clip": t["clip"], "score": 4}, token=ann)[0] == 200:
+                    body = {"clip": t["clip"], "similarity": 4, "quality": 2}
+                    if request(base, "POST", "/api/answers", body, token=ann)[0] == 200:
                         acked.append(t["clip"])
             except OSError:  # the server is gone
                 return
@@ -165,7 +179,8 @@ def test_a_killed_server_keeps_every_stored_answer(study_base, tmp_path):
     try:
         nxt = request(base, "GET", "/api/next", token=ann)[1]
         assert nxt["done"] == len(stored) and nxt["trial"]["clip"] == trials[len(stored)].candidate.clip
-        status, again, _ = request(base, "POST", "/api/answers", {"clip": stored[-1], "score": 1}, token=ann)
+        body = {"clip": stored[-1], "similarity": 1, "quality": 1}
+        status, again, _ = request(base, "POST", "/api/answers", body, token=ann)
         assert status == 409  # an answer stored before the kill still counts as given
         rest = answer_all(base, ann)
         assert len(stored) + len(rest) == TOTAL
@@ -173,3 +188,48 @@ def test_a_killed_server_keeps_every_stored_answer(study_base, tmp_path):
         proc.kill()
         proc.wait()
     assert [r[3] for r in rows(study_dir) if r[0] == "ann"] == [t.candidate.clip for t in trials]
+
+
+def similarity_only_study(study_dir: Path, answered: int) -> str:
+    """Make study_dir's answers.sqlite as a server before the quality question left it: rater ann
+    invited, her first `answered` trials rated 1-5 for similarity alone.  -> ann's token."""
+    from animgan.web.study.raters import token_hash
+
+    trials = design.load(study_dir).trials(0)
+    token = "ann-s-link-from-before"
+    with sqlite3.connect(study_dir / design.ANSWERS_FILE) as db:
+        db.executescript(SCHEMA_BEFORE_QUALITY)
+        db.execute("INSERT INTO raters (name, registered, token_hash) VALUES ('ann', 't', ?)", (token_hash(token),))
+        for t in trials[:answered]:
+            row = ("ann", t.reference.seq_id, t.candidate.method, t.candidate.clip, t.position, 1 + t.position % 5)
+            db.execute(
+                "INSERT INTO answers (rater, reference, method, clip, position, score, answered_at) "
+                "VALUES (?, ?, ?, ?, ?, ?, 't')",
+                row,
+            )
+    return token
+
+
+def test_an_older_study_opens_and_goes_on_with_both_questions(study_base, tmp_path):
+    study_dir = fresh_copy(study_base, tmp_path / "study")
+    ann = similarity_only_study(study_dir, answered=4)
+    trials = design.load(study_dir).trials(0)
+    with serving(create_app(study_dir)) as base:  # opens it, adding the quality column
+        nxt = request(base, "GET", "/api/next", token=ann)[1]
+        assert nxt["rater"] == "ann" and nxt["done"] == 4 and nxt["trial"]["clip"] == trials[4].candidate.clip
+        one = {"clip": trials[4].candidate.clip, "similarity": 2}  # the old request: one score
+        assert request(base, "POST", "/api/answers", one, token=ann)[0] == 400
+        old_key = {"clip": trials[4].candidate.clip, "score": 2}
+        assert request(base, "POST", "/api/answers", old_key, token=ann)[0] == 400
+        rest = answer_all(base, ann)
+        assert len(rest) == TOTAL - 4
+    stored = rows(study_dir)
+    assert [r[3] for r in stored] == [t.candidate.clip for t in trials]
+    assert [r[5:] for r in stored[:4]] == [(1 + k % 5, None) for k in range(4)]  # kept, similarity only
+    assert [r[6] for r in stored[4:]] == [quality_of(k) for k in range(4, TOTAL)]
+    with sqlite3.connect(study_dir / design.ANSWERS_FILE) as db:
+        assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        with pytest.raises(sqlite3.IntegrityError):  # the added column's CHECK holds too
+            db.execute("UPDATE answers SET quality = 6 WHERE position = 5")
+    got = Store(study_dir / design.ANSWERS_FILE).answers()
+    assert [(a.similarity, a.quality) for a in got] == [r[5:] for r in stored]

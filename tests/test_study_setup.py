@@ -21,6 +21,30 @@ N_REFS = 6
 _MADE: dict[str, Path] = {}
 
 
+# answers.sqlite as studies were made before: without rater links (no token_hash), and before the
+# quality question (one score per answer); the migration tests open these
+_ANSWERS = """CREATE TABLE answers (
+    id INTEGER PRIMARY KEY,
+    rater TEXT NOT NULL REFERENCES raters(name),
+    reference TEXT NOT NULL,
+    method TEXT NOT NULL,
+    clip TEXT NOT NULL,
+    position INTEGER NOT NULL,
+    score INTEGER NOT NULL CHECK (score BETWEEN 1 AND 5),
+    answered_at TEXT NOT NULL,
+    UNIQUE (rater, clip),
+    UNIQUE (rater, reference, method)
+);
+"""
+SCHEMA_BEFORE_LINKS = (
+    "CREATE TABLE raters (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE, registered TEXT NOT NULL);\n" + _ANSWERS
+)
+SCHEMA_BEFORE_QUALITY = (
+    "CREATE TABLE raters (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE, registered TEXT NOT NULL, "
+    "token_hash TEXT);\n" + _ANSWERS + "CREATE UNIQUE INDEX raters_token ON raters (token_hash);\n"
+)
+
+
 def make_study(corpus: Path, work: Path, n_refs: int = N_REFS, epochs: int = 1) -> Path:
     """Build `corpus` into work/ds, train tiny runs, `animgan study create` work/study."""
     from animgan.cli import main
@@ -80,18 +104,25 @@ def request(
 
 
 def rows(study: Path) -> list[tuple]:
-    """Every stored answer straight from SQLite (not through the app's store)."""
+    """Every stored answer straight from SQLite (not through the app's store): rater, reference,
+    method, clip, position, similarity (column `score`), quality."""
     db = study / "answers.sqlite"
     if not db.is_file():
         return []
     with sqlite3.connect(db) as c:
         return c.execute(
-            "SELECT rater, reference, method, clip, position, score FROM answers ORDER BY rater, position"
+            "SELECT rater, reference, method, clip, position, score, quality FROM answers ORDER BY rater, position"
         ).fetchall()
 
 
+def quality_of(k: int) -> int:
+    """answer_all's quality answer at position k (another pattern than its similarity's)."""
+    return 5 - k % 5
+
+
 def answer_all(base: str, token: str, score_of=lambda k: 1 + (3 * k) % 5, limit: int | None = None) -> list[dict]:
-    """Answer the trials of the rater whose link's token is `token` in order through the API; the trials answered."""
+    """Answer the trials of the rater whose link's token is `token` in order through the API (similarity
+    score_of(position), quality quality_of(position)); the trials answered."""
     done = []
     while limit is None or len(done) < limit:
         status, nxt, _ = request(base, "GET", "/api/next", token=token)
@@ -99,9 +130,8 @@ def answer_all(base: str, token: str, score_of=lambda k: 1 + (3 * k) % 5, limit:
         if nxt["trial"] is None:
             break
         t = nxt["trial"]
-        status, got, _ = request(
-            base, "POST", "/api/answers", {"clip": t["clip"], "score": score_of(t["position"])}, token=token
-        )
+        body = {"clip": t["clip"], "similarity": score_of(t["position"]), "quality": quality_of(t["position"])}
+        status, got, _ = request(base, "POST", "/api/answers", body, token=token)
         assert status == 200, got
         done.append(t)
     return done

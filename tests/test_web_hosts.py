@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("flask")
 
-from test_study_setup import answer_all, base_study, fresh_copy, request, rows, token_of  # noqa: E402
+from test_study_setup import SCHEMA_BEFORE_LINKS, answer_all, base_study, fresh_copy, request, rows, token_of  # noqa: E402
 
 from animgan.cli import main  # noqa: E402
 from animgan.web.study import design  # noqa: E402
@@ -24,22 +24,6 @@ from animgan.web.study.store import Store  # noqa: E402
 from animgan.web.viewer.app import create_app as viewer_app  # noqa: E402
 from tests.browser import serving  # noqa: E402
 
-# answers.sqlite as studies were made before links (raters without a token_hash column)
-OLD_SCHEMA = """
-CREATE TABLE raters (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE, registered TEXT NOT NULL);
-CREATE TABLE answers (
-    id INTEGER PRIMARY KEY,
-    rater TEXT NOT NULL REFERENCES raters(name),
-    reference TEXT NOT NULL,
-    method TEXT NOT NULL,
-    clip TEXT NOT NULL,
-    position INTEGER NOT NULL,
-    score INTEGER NOT NULL CHECK (score BETWEEN 1 AND 5),
-    answered_at TEXT NOT NULL,
-    UNIQUE (rater, clip),
-    UNIQUE (rater, reference, method)
-);
-"""
 COLUMNS = "rater, reference, method, clip, position, score, answered_at"
 
 
@@ -98,7 +82,7 @@ def test_a_foreign_host_gets_421_on_every_route_and_the_own_names_get_through(wh
     with serving(app) as base:
         port = _port(base)
         clip = request(base, "GET", "/api/next", token=token)[1]["trial"]["clip"] if which == "study" else None
-        body = {"clip": clip, "score": 3} if which == "study" else {"reference": "x"}
+        body = {"clip": clip, "similarity": 3, "quality": 3} if which == "study" else {"reference": "x"}
         for method, path in routes:  # a rebinding page: its own name, this server's port
             got = request(
                 base, method, path, body if method == "POST" else None, token=token, headers=_as("evil.example", port)
@@ -197,7 +181,10 @@ def test_a_rater_s_token_answers_only_as_that_rater(study_dir):
         assert bobs["rater"] == "bob" and bobs["done"] == 0
         nxt = bobs["trial"]["clip"]
         assert request(base, "POST", "/api/answers", {"rater": "bob", "clip": nxt, "score": 5}, token=ann)[0] == 400
-        assert request(base, "POST", "/api/answers", {"clip": nxt, "score": 5}, token=ann)[0] in (409, 200)
+        assert request(base, "POST", "/api/answers", {"clip": nxt, "similarity": 5, "quality": 5}, token=ann)[0] in (
+            409,
+            200,
+        )
         assert request(base, "GET", "/api/next", token=bob)[1]["done"] == 0  # bob's answers are bob's alone
         assert {r[0] for r in rows(study_dir)} == {"ann"}
 
@@ -215,7 +202,7 @@ def test_a_rater_s_token_answers_only_as_that_rater(study_dir):
 def test_a_study_from_before_links_gets_them_by_invite(study_dir, capsys):
     trials = design.load(study_dir).trials(0)
     with sqlite3.connect(study_dir / design.ANSWERS_FILE) as db:  # served before links: ann answered two
-        db.executescript(OLD_SCHEMA)
+        db.executescript(SCHEMA_BEFORE_LINKS)
         db.execute("INSERT INTO raters (name, registered) VALUES ('ann', 't')")
         for t in trials[:2]:
             row = ("ann", t.reference.seq_id, t.candidate.method, t.candidate.clip, t.position, 4, "t")

@@ -5,7 +5,8 @@ mid-study, from headless chromium (tests/browser.py's), written to docs/images/s
 
 Without --study a throw-away study is made from the sample corpus with tiny runs (about a minute
 on 2 cores: the figures move, but not well).  The study is copied first, so its answers are
-never touched; a scripted rater answers N clips through the page and the shot shows the next."""
+never touched; a scripted rater answers N clips through the page (both questions, then save) and
+the shot shows the next with its first question answered, the second one waiting for its keys."""
 
 from __future__ import annotations
 
@@ -56,14 +57,17 @@ def main() -> int:
                     d,
                     f"document.body.dataset.state === 'rating' && document.getElementById('rating').dataset.position === '{k}'",
                 )
-                d.find_element("css selector", f"button.score[data-score='{1 + (2 * k) % 5}']").click()
+                d.find_element("css selector", f"label[for='similarity-{1 + (2 * k) % 5}']").click()
+                d.find_element("css selector", f"label[for='quality-{1 + (3 * k + 2) % 5}']").click()
+                d.find_element("id", "save-button").click()
             wait_for(
                 d,
                 f"document.body.dataset.state === 'rating' && document.getElementById('rating').dataset.position === '{a.answer}'",
             )
+            d.find_element("css selector", "label[for='similarity-4']").click()
             from selenium.webdriver.common.action_chains import ActionChains
 
-            ActionChains(d).move_to_element(d.find_element("tag name", "h1")).perform()  # no hover left on a score
+            ActionChains(d).move_to_element(d.find_element("tag name", "h1")).perform()  # no hover left on a label
             time.sleep(1.5)  # mid-loop: the figures in a pose, not at frame 0
             png = d.get_screenshot_as_png()
     import io

@@ -24,3 +24,24 @@ def check_new_file(path: str, force: bool) -> None:
         raise UsageError(f"{path}: exists; choose another name, or pass --force to replace it")
     if os.path.isdir(path):
         raise UsageError(f"{path}: is a folder; give a file name")
+
+
+def existing_folder(path, what: str = "folder") -> None:
+    """A data set or run folder named on the command line must exist: say so, rather than that
+    the manifest inside it is missing (FileNotFoundError: exit 1, one line).  A near name beside
+    it is offered, as for a mistyped option."""
+    import difflib
+    import errno
+    from pathlib import Path
+
+    folder = Path(path)
+    if folder.exists():
+        return
+    parent = folder.parent
+    try:
+        names = [p.name for p in parent.iterdir() if p.is_dir()] if parent.is_dir() else []
+    except OSError:
+        names = []
+    close = difflib.get_close_matches(folder.name, names, n=1)
+    hint = f" (did you mean {parent / close[0]}?)" if close else ""
+    raise FileNotFoundError(errno.ENOENT, f"no such {what}{hint}", str(path))

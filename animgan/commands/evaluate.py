@@ -1,12 +1,13 @@
 """`animgan evaluate`: score an STC-GAN run (and a C-GAN run) against references with
-`animgan.model.evaluate`, print the summary's means (the report goes to OUT)."""
+`animgan.model.evaluate`, print the verdict and the key means (the report and every number go
+to OUT: report.md, results.json)."""
 
 from __future__ import annotations
 
 import argparse
-import json
+from pathlib import Path
 
-from animgan.commands import UsageError
+from animgan.commands import UsageError, existing_folder
 from animgan.model.data import LABEL_FIELDS
 
 
@@ -42,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(a: argparse.Namespace) -> int:
     from animgan.model.evaluate import evaluate
 
+    for folder, what in ((a.run, "run folder"), (a.cgan_run, "run folder"), (a.shards, "data set folder")):
+        if folder is not None:
+            existing_folder(folder, what)
+    if a.references is not None:
+        existing_folder(a.references, "data set folder")
     try:
         res = evaluate(
             a.run,
@@ -58,5 +64,26 @@ def run(a: argparse.Namespace) -> int:
         )
     except (ValueError, FileNotFoundError) as e:
         raise UsageError(f"evaluate: {e}") from None
-    print(json.dumps({n: {k: v["mean"] for k, v in m.items()} for n, m in res["summary"].items()}, indent=2))
+    print("\n".join(summary_lines(res, Path(a.out))))
     return 0
+
+
+# The numbers the verdict weighs, for the generators and the real clips (the rest: results.json).
+KEY_METRICS = ("feature_distance", "dtw", "dtw_main", "agreement", "fid")
+KEY_CANDIDATES = ("stc", "cgan", "real")
+
+
+def summary_lines(results: dict, out: Path) -> list[str]:
+    """A few lines for a person: where the report is, the verdict, the key means."""
+    lines = [f"report: {out / 'report.md'} (every number: {out / 'results.json'})"]
+    verdict = results.get("verdict") or {}
+    if verdict.get("text"):
+        lines.append("verdict: " + verdict["text"].replace("**", ""))
+    if "earns_its_place" in verdict:
+        lines.append(f"earns its place (issue 33's checks): {'yes' if verdict['earns_its_place'] else 'no'}")
+    for name in KEY_CANDIDATES:
+        means = results.get("summary", {}).get(name, {})
+        shown = [f"{k} {means[k]['mean']:.3g}" for k in KEY_METRICS if k in means]
+        if shown:
+            lines.append(f"  {name}: " + ", ".join(shown))
+    return lines

@@ -3,6 +3,7 @@ canonical BVH file, as a binary glTF 2.0 skeleton animation (.glb).
 
     animgan export-gltf OUT --id SEQ_ID -o clip.glb
     animgan export-gltf --bvh generated.bvh -o clip.glb
+    animgan export-gltf OUT --id SEQ_ID -o clip.glb --fps 30     # resampled to 30 fps
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from animgan.commands import UsageError, add_force, check_new_file
+from animgan.commands import UsageError, add_force, check_new_file, existing_folder
+from animgan.commands.export_bvh import add_fps, at_rate, check_fps
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -19,6 +21,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--id", help="seq_id of the clip in OUT")
     p.add_argument("--bvh", help="a canonical animgan BVH file (what `animgan generate` writes) instead")
     p.add_argument("-o", "--output", required=True, help=".glb file to write")
+    add_fps(p)
     add_force(p)
 
 
@@ -34,6 +37,9 @@ def _check(a: argparse.Namespace) -> None:
 def run(a: argparse.Namespace) -> int:
     check_new_file(a.output, a.force)
     _check(a)
+    if a.out is not None:
+        existing_folder(a.out, "data set folder")
+    check_fps(a.fps)
     import numpy as np
 
     from animgan.formats import bvh as bvh_format
@@ -63,6 +69,7 @@ def run(a: argparse.Namespace) -> int:
             print(f"{src}: Frame Time {parsed.frame_time}: not a rate", file=sys.stderr)
             return 1
         fps, name = 1.0 / parsed.frame_time, src.stem
+    rot, root, fps = at_rate(rot, root, fps, a.fps)
     gltf.write(a.output, canonical_gltf.clip_to_gltf(rot, root, fps=fps, name=name))
-    print(f"wrote {a.output} ({len(rot)} frames)")
+    print(f"wrote {a.output} ({len(rot)} frames at {fps:g} fps)")
     return 0

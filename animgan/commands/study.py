@@ -54,7 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="another name raters may open the page by (a proxy's, a DNS name; repeat for more)",
     )
-    r = sub.add_parser("report", help="MOS per method with 95%% intervals, paired tests, agreement (Markdown + JSON)")
+    r = sub.add_parser(
+        "report",
+        help="MOS per question (similarity, quality) and method with 95%% intervals, paired tests, agreement "
+        "(Markdown + JSON)",
+    )
     r.add_argument("study", help="study folder")
     r.add_argument("-o", "--out", default=None, help="report folder (default STUDY/report)")
 
@@ -127,7 +131,9 @@ def _report(a: argparse.Namespace) -> int:
     except ValueError as e:  # StudyError too
         raise UsageError(f"study report: {e}") from None
     f = lambda x: "n/a" if x is None else f"{x:.2f}"
-    for m in res["mos"].values():
-        print(f"{m['name']:24s} MOS {f(m['mean'])}  [{f(m['lo'])}, {f(m['hi'])}]  ({m['answers']} answers)")
+    for q in res["questions"].values():
+        print(f"{q['name']}:")
+        for m in q["mos"].values():
+            print(f"  {m['name']:24s} MOS {f(m['mean'])}  [{f(m['lo'])}, {f(m['hi'])}]  ({m['answers']} answers)")
     print(f"report: {a.out or a.study + '/report'}/report.md")
     return 0

@@ -5,11 +5,12 @@ train, close the process group, print the summary (rank 0).  Under torchrun:
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 from dataclasses import fields
+from pathlib import Path
 
+from animgan.commands import existing_folder
 from animgan.model import data as mdata
 from animgan.model.config import TrainConfig
 from animgan.model.networks import D_COND_MODES, NOISE_MODES
@@ -74,10 +75,30 @@ def run(a: argparse.Namespace) -> int:
     from animgan.model.distributed import close_distributed
     from animgan.model.train import train
 
+    existing_folder(a.shards, "data set folder")
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     options = {name: getattr(a, name) for name in CLI_OPTIONS}
     summary = train(a.shards, a.run, a.model, resume=a.resume, progress=not a.no_progress, **options)
     close_distributed()
     if int(os.environ.get("RANK", "0")) == 0:
-        print(json.dumps(summary, indent=2))
+        print("\n".join(summary_lines(summary, Path(a.run))))
     return 0
+
+
+# The losses worth a glance at the end, in the order the progress bar shows them.
+SUMMARY_LOSSES = ("loss_d", "loss_g_adv", "loss_st")
+
+
+def summary_lines(summary: dict, run: Path) -> list[str]:
+    """A few lines for a person; every number is in RUN/summary.json, which train() wrote."""
+    lines = [
+        f"trained {summary.get('model')}: {summary.get('epochs')} epoch(s), {summary.get('steps')} step(s) "
+        f"in {summary.get('seconds')} s on {summary.get('train_clips')} clip(s) "
+        f"({summary.get('negatives')} negative(s), {summary.get('labels')} label(s))"
+    ]
+    last = summary.get("last") or {}
+    losses = [f"{k} {last[k]:.4g}" for k in SUMMARY_LOSSES if isinstance(last.get(k), (int, float))]
+    if losses:
+        lines.append(f"last step (epoch {last.get('epoch')}): " + ", ".join(losses))
+    lines.append(f"run: {run} (summary.json, metrics.csv, val.csv, loss_curves.png, last.pt)")
+    return lines

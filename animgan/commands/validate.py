@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from animgan.commands import existing_folder
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out")
@@ -19,6 +21,7 @@ def run(a: argparse.Namespace) -> int:
     from animgan.schemas.shards import check_positions, validate_table
 
     root = Path(a.out)
+    existing_folder(root, "data set folder")
     try:
         out = mf.snapshot(root)  # one generation, whatever a build does meanwhile
         sets = [out] + [out / s for s in ("augmented", "negatives") if (out / s / mf.MANIFEST).is_file()]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from animgan.commands import UsageError
+from animgan.commands import UsageError, existing_folder
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -35,6 +35,9 @@ def run(a: argparse.Namespace) -> int:
 
     if not 0 <= a.port <= 65535:
         raise UsageError(f"--port {a.port}: not a port number")
+    existing_folder(a.out, "data set folder")
+    for run_folder in a.run:
+        existing_folder(run_folder, "run folder")
     try:
         app = create_app(a.out, a.run)
     except NotABuild as e:

@@ -1,30 +1,56 @@
 // The rating page of `animgan study serve`: a rater opens the link the study's owner gave them
 // (`animgan study invite`: the page's address with #token=...), then sees the reference and one
-// motion to rate at a time, side by side in one Player (one clock, both looping), and answers on
-// a 1-5 scale.  The server decides what comes next (GET /api/next), so a reload or a new visit
-// goes on where the rater stopped.  Clips are known by opaque ids only.
+// motion to rate at a time, side by side in one Player (one clock, both looping), and answers two
+// questions about it, each on a 1-5 scale (similarity to the reference, quality): both before the
+// answer can be saved, and the two are posted as one.  The server decides what comes next (GET
+// /api/next), so a reload or a new visit goes on where the rater stopped.  Clips are known by
+// opaque ids only.
 //
 // The token names the rater: it is sent with every request in an Authorization header (never in
 // a URL), and kept in this browser's storage so the page alone, opened again, goes on.
 //
 // document.body.dataset.state says where the page is (start, uninvited, loading, rating, saving,
 // done, error); #rating's data-position and data-clip are the trial shown (tests and screenshots
-// wait on them).
+// wait on them), its data-active the question keys 1-5 answer now.
 import { Player } from "/static/player.js";
 
 const TOKEN_KEY = "animgan-study-token";
 const $ = (id) => document.getElementById(id);
-const buttons = () => [...document.querySelectorAll("button.score")];
+const groups = () => [...document.querySelectorAll("fieldset.question-group")];
+const chosen = (group) => group.querySelector("input.score:checked");
 const clipCache = new Map();
 let token = null;
 let rater = null;
 let player = null;
 let trial = null;
+let active = 0; // the question (index in groups()) that keys 1-5 answer
 
 function setState(s) {
   document.body.dataset.state = s;
-  const on = s === "rating";
-  for (const b of buttons()) b.disabled = !on;
+  for (const g of groups()) g.disabled = s !== "rating";
+  showForm();
+}
+
+function showForm() {
+  const on = document.body.dataset.state === "rating";
+  const gs = groups();
+  gs.forEach((g, i) => g.classList.toggle("active", on && i === active));
+  $("save-button").disabled = !on || !gs.every(chosen); // both answers, or no saving
+  $("rating").dataset.active = on ? gs[active].dataset.question : "";
+}
+
+function answered(i) {
+  // the keys go on to the next question still open; with both answered they stay where the
+  // rater last answered, so a second key press corrects that answer
+  const open = groups().findIndex((g) => !chosen(g));
+  active = open >= 0 ? open : i;
+  showForm();
+  say("");
+}
+
+function choose(value) {
+  groups()[active].querySelector(`input.score[value="${value}"]`).checked = true;
+  answered(active);
 }
 
 function say(text) {
@@ -80,18 +106,26 @@ async function next() {
   if (!player) player = new Player($("player"), { layout: "side", loop: true, controls: true, height: 440 });
   player.setClips([ref, cand]);
   player.play();
-  for (const b of buttons()) b.classList.remove("chosen");
+  $("answer-form").reset();
+  active = 0;
   $("rating").dataset.position = String(trial.position);
   $("rating").dataset.clip = trial.clip;
   setState("rating");
 }
 
-async function answer(score) {
+async function save() {
   if (document.body.dataset.state !== "rating") return; // one answer per trial, none while saving
+  const open = groups().findIndex((g) => !chosen(g));
+  if (open >= 0) {
+    active = open;
+    showForm();
+    say("Answer both questions first.");
+    return;
+  }
+  const scores = Object.fromEntries(groups().map((g) => [g.dataset.question, parseInt(chosen(g).value, 10)]));
   setState("saving");
-  for (const b of buttons()) b.classList.toggle("chosen", b.dataset.score === String(score));
   try {
-    await api("POST", "/api/answers", { clip: trial.clip, score });
+    await api("POST", "/api/answers", { clip: trial.clip, ...scores });
     say("");
   } catch (e) {
     // 409: answered already (another tab) or not this clip's turn: the server says what is next
@@ -158,10 +192,22 @@ async function start(ev) {
 }
 
 $("start-form").addEventListener("submit", start);
-for (const b of buttons()) b.addEventListener("click", () => answer(parseInt(b.dataset.score, 10)));
+$("answer-form").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  save();
+});
+groups().forEach((g, i) => g.addEventListener("change", () => answered(i))); // a click or an arrow key
 document.addEventListener("keydown", (ev) => {
-  if (ev.target instanceof HTMLInputElement) return;
-  if (/^[1-5]$/.test(ev.key)) answer(parseInt(ev.key, 10));
+  if (ev.target === $("name") || document.body.dataset.state !== "rating") return;
+  if (ev.altKey || ev.ctrlKey || ev.metaKey) return; // the browser's shortcuts stay the browser's
+  if (/^[1-5]$/.test(ev.key)) {
+    ev.preventDefault();
+    choose(ev.key);
+  } else if (ev.key === "Enter" && !$("player").contains(ev.target)) {
+    // (on the player's own buttons Enter is theirs)
+    ev.preventDefault(); // no second submit from a focused button or radio
+    save();
+  }
 });
 // a link opened in the tab already showing the page changes only the fragment: no new page load
 window.addEventListener("hashchange", () => {

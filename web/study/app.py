@@ -1,5 +1,6 @@
 """The rating pages of `animgan study serve`: a Flask app on web.server.base_app that shows a rater
-the reference and one candidate at a time and stores the answers (store.Store).
+the reference and one candidate at a time, asks both questions about it (design.QUESTIONS:
+similarity to the reference, quality) and stores the two answers as one (store.Store).
 
 The browser only ever sees opaque clip ids: the key (clip -> method) stays in study.json on the
 server, no response names a method, and the only files served are the study's clips, by an id
@@ -11,7 +12,7 @@ Routes:
     GET  /                     the page (templates/study.html, static/study.js; it reads the token from the link)
     GET  /api/next             the rater's progress and next unanswered trial in their order, or none
     GET  /api/clips/<id>       a clip's player payload
-    POST /api/answers          {"clip", "score"} -> stored (committed) or 4xx, nothing stored
+    POST /api/answers          {"clip", "similarity", "quality"} -> stored (committed) or 4xx, nothing stored
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from animgan.web import server
 from animgan.web.study import design, raters
 from animgan.web.study.store import Answer, Refused, Store
 
+ANSWER_KEYS = {q.key for q in design.QUESTIONS}
 NO_TOKEN = "this needs a rater's link: open the link you were given (its token is missing or no longer valid)"
 
 
@@ -36,7 +38,7 @@ def _refuse(status: int, detail: str) -> NoReturn:
 
 
 def _body(keys: set[str]) -> dict[str, Any]:
-    """The request's JSON object, which must hold exactly `keys`."""
+    """The request's JSON object, which must hold exactly `keys` (a missing answer is named)."""
     # JSON only: a cross-site form or text/plain post (a "simple" request, sent without asking) is refused
     if not request.is_json:
         _refuse(415, "send JSON (Content-Type: application/json)")
@@ -44,9 +46,18 @@ def _body(keys: set[str]) -> dict[str, Any]:
         data = request.get_json(silent=True)  # a body over base_app's limit raises 413 here
     except RecursionError:  # "[[[[..." nested past Python's limit
         data = None
+    if isinstance(data, dict) and set(data) < keys and keys - set(data) <= ANSWER_KEYS:
+        _refuse(400, f"answer both questions (missing: {', '.join(sorted(keys - set(data)))})")
     if not isinstance(data, dict) or set(data) != keys:
         _refuse(400, f"the body must be a JSON object with exactly the keys {', '.join(sorted(keys))}")
     return data
+
+
+def _score(body: dict[str, Any], question: design.Question) -> int:
+    value = body[question.key]
+    if type(value) is not int or value not in question.values:  # not a bool, a float or a string
+        _refuse(400, f"the {question.key} answer must be a whole number from 1 to 5")
+    return value
 
 
 def create_app(folder: str | Path) -> Flask:
@@ -86,8 +97,7 @@ def create_app(folder: str | Path) -> Flask:
     def page() -> ResponseReturnValue:
         return render_template(
             "study.html",
-            question=design.QUESTION,
-            scale=design.SCALE,
+            questions=design.QUESTIONS,
             n_refs=len(study.references),
             n_per_ref=len(study.references[0].candidates) if study.references else 0,
             total=study.n_trials,
@@ -111,10 +121,9 @@ def create_app(folder: str | Path) -> Flask:
     @app.post("/api/answers")
     def answer() -> ResponseReturnValue:
         name, trials = rater()
-        body = _body({"clip", "score"})  # no "rater": the token says who answers
-        score, clip_id = body["score"], body["clip"]
-        if type(score) is not int or not 1 <= score <= 5:  # not a bool, a float or a string
-            _refuse(400, "the score must be a whole number from 1 to 5")
+        body = _body({"clip"} | ANSWER_KEYS)  # no "rater": the token says who answers
+        scores = {q.key: _score(body, q) for q in design.QUESTIONS}  # Answer's fields are named so
+        clip_id = body["clip"]
         if not isinstance(clip_id, str) or not design.CLIP_ID.fullmatch(clip_id):
             _refuse(400, "the clip must be a clip id")
         found = study.candidate(clip_id)
@@ -122,7 +131,7 @@ def create_app(folder: str | Path) -> Flask:
             _refuse(404, "no such clip to rate")
         ref, cand = found
         position = next(t.position for t in trials if t.candidate.clip == clip_id)
-        row = Answer(name, ref.seq_id, cand.method, clip_id, position, score, raters.now())
+        row = Answer(name, ref.seq_id, cand.method, clip_id, position, answered_at=raters.now(), **scores)
         try:
             done = store.add(row, [t.candidate.clip for t in trials])
         except Refused as e:

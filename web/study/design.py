@@ -1,6 +1,7 @@
 """The study's design: the frozen record in STUDY/study.json (references, their candidates under
 opaque clip ids, the key from clip id to method that only the server reads) as typed records,
-and each rater's counterbalanced order of trials.
+each rater's counterbalanced order of trials, and the two questions every candidate is rated on
+(the paper's: similarity to the reference and quality, each 1-5).
 
 Order: a rater's references come in a random order drawn from (study seed, rater index); within
 each reference its three candidates follow one row of a Williams design for three treatments
@@ -29,11 +30,40 @@ SCALE = (
     (4, "Very similar"),
     (5, "Same meaning"),
 )
+# the paper's second question, "the quality (realism)" of each candidate, asked of the motion alone
+QUALITY_QUESTION = "How natural and realistic does this motion look?"
+QUALITY_SCALE = (
+    (1, "Not natural at all"),
+    (2, "Slightly natural"),
+    (3, "Somewhat natural"),
+    (4, "Very natural"),
+    (5, "Like a real person"),
+)
 STUDY_FILE = "study.json"
 CLIPS_DIR = "clips"
 ANSWERS_FILE = "answers.sqlite"
 FORMAT, VERSION = "animgan-study", 1
 CLIP_ID = re.compile(r"[0-9a-f]{16}")  # secrets.token_hex(8): says nothing about the clip
+
+
+@dataclass(frozen=True)
+class Question:
+    key: str  # the answer's key in the API, in store.Answer and in the report (its column: store.COLUMNS)
+    name: str  # short, for tables and charts
+    text: str
+    scale: tuple[tuple[int, str], ...]  # (value, what it means)
+
+    @property
+    def values(self) -> list[int]:
+        return [v for v, _ in self.scale]
+
+
+# every candidate gets both, in this order; similarity first: it was the study's only question,
+# and a study's answers from then are similarity answers
+QUESTIONS = (
+    Question("similarity", "Similarity to the reference", QUESTION, SCALE),
+    Question("quality", "Quality (natural, realistic)", QUALITY_QUESTION, QUALITY_SCALE),
+)
 
 
 class StudyError(ValueError):
