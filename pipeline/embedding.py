@@ -29,11 +29,15 @@ INPUT_NAME, CODE_NAME, RECON_NAME = "pose", "code", "reconstruction"
 @dataclass
 class EmbeddingConfig:
     code_dim: int = CODE_DIM
-    hidden: int = 128
+    # 256 hidden units and dropout 0.1 (the paper's is 0.5), trained for at least STEPS steps:
+    # the references' own encoding lies 2.9 cm from them instead of 5.0 (hands 5.9 instead of
+    # 10.9) on Bandai-Namco set 2 (benchmarks/embedding_floor.py; docs/research-log.md#embedding-floor)
+    hidden: int = 256
     l1: float = 1e-3  # weight of the L1 sparsity penalty on the code
-    dropout: float = 0.5  # the paper's value; measured slightly better than 0 here (README)
+    dropout: float = 0.1
     lr: float = 1e-3  # the paper's 1e-4 is slow with Adam on CPU-sized budgets
-    epochs: int = 30
+    epochs: int | None = None  # None: at least MIN_EPOCHS, and enough for `steps` optimiser steps
+    steps: int = 7_000
     batch_size: int = 512
     max_poses: int = 1_000_000  # the paper trains on up to 1M randomly selected poses
     seed: int = 0
@@ -109,6 +113,19 @@ def _torch_model(cfg: EmbeddingConfig):
     return SparseAE()
 
 
+MIN_EPOCHS = 30
+
+
+def n_epochs(cfg: EmbeddingConfig, n_poses: int) -> int:
+    """The epochs to train: cfg.epochs when given, else MIN_EPOCHS or as many as `cfg.steps`
+    optimiser steps take (a small corpus of 12k poses has 24 steps an epoch: 30 epochs left the
+    embedding far from converged)."""
+    if cfg.epochs is not None:
+        return cfg.epochs
+    per_epoch = max(1, -(-n_poses // cfg.batch_size))
+    return max(MIN_EPOCHS, -(-cfg.steps // per_epoch))
+
+
 def train(
     train_poses: np.ndarray,
     val_poses: np.ndarray,
@@ -128,7 +145,7 @@ def train(
     x = torch.from_numpy(np.ascontiguousarray(train_poses, dtype=np.float32))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
-    epochs = range(cfg.epochs)
+    epochs = range(n_epochs(cfg, len(x)))
     if progress:
         from tqdm import tqdm
 
@@ -172,7 +189,7 @@ def train(
         code_zero_fraction=float((code == 0).mean()) if code.size else float("nan"),
         code_active_per_pose=float((code != 0).sum(1).mean()) if code.size else float("nan"),
         seconds=round(time.time() - t0, 2),
-        config=asdict(cfg),
+        config={**asdict(cfg), "epochs": n_epochs(cfg, len(train_poses))},  # the epochs it ran
     )
     atomic_write_json(out_dir / "pose_embedding.json", {**asdict(report), "sha256": sha256_file(path)})
     return report

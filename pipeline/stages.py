@@ -36,7 +36,7 @@ class StageSkipped(RuntimeError):
 class StageSettings:
     seed: int = 0
     embedding_poses: int = 1_000_000
-    embedding_epochs: int = 30
+    embedding_epochs: int | None = None  # None: the embedding's own budget (EmbeddingConfig.steps)
     embedding_model: str | None = None  # use this ONNX instead of training one
 
 

@@ -20,6 +20,12 @@ def _shared() -> Path:
 SHARED_DATA = _shared()
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory):
+    """The tests' own cache of trained recognisers (model.evaluate.cache_dir), never the user's."""
+    os.environ["ANIMGAN_CACHE"] = str(tmp_path_factory.mktemp("animgan-cache"))
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     if not SHARED_DATA.is_dir():

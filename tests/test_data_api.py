@@ -337,7 +337,7 @@ def test_readme_snippets_run_on_a_build(built, reference, tmp_path, monkeypatch)
     assert _ids(ns["clips"]) == sorted(real.seq_id[(real.split == "train") & real.label.isin(["walk", "run"])])
     assert sorted(ns["train"].seq_id) == sorted(real.seq_id[real.split == "train"])
     assert sum(r["len"] for r in ns["per_kind"].to_dicts()) == len(reference)
-    assert sum(n for _, n in ns["per_label"]) == len(reference)
+    assert sum(n for _, n in ns["per_label"]) == len(real)  # the real clips: augmented and negatives apart
     assert {s: d.num_rows for s, d in ns["ds"].items()} == real.split.value_counts().to_dict()
     batch = ns["batch"]
     assert batch["rotations"].shape[0] == batch["mask"].shape[0] == 8

@@ -117,7 +117,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every stage (deterministic)")
     p.add_argument("--embedding", default=None, help="use this pose-embedding ONNX instead of training one")
     p.add_argument("--embedding-poses", type=int, default=1_000_000, help="poses sampled to train the embedding")
-    p.add_argument("--embedding-epochs", type=int, default=30)
+    p.add_argument(
+        "--embedding-epochs",
+        type=int,
+        default=None,
+        help="epochs of the pose embedding (default: at least 30, and enough for 7,000 steps)",
+    )
 
 
 def run(a) -> int:
