@@ -29,15 +29,15 @@ INPUT_NAME, CODE_NAME, RECON_NAME = "pose", "code", "reconstruction"
 @dataclass
 class EmbeddingConfig:
     code_dim: int = CODE_DIM
-    # 256 hidden units and dropout 0.1 (the paper's is 0.5), trained for at least STEPS steps:
-    # the references' own encoding lies 2.9 cm from them instead of 5.0 (hands 5.9 instead of
-    # 10.9) on Bandai-Namco set 2 (benchmarks/embedding_floor.py; docs/research-log.md#embedding-floor)
-    hidden: int = 256
+    # hidden=256, dropout=0.1, steps=7000 bring a clip's own encoding from 5.0 to 2.5 cm of it on
+    # Bandai-Namco set 2, yet STC-GAN trained on that embedding scored worse: the defaults stay
+    # until the generator makes use of a richer code (docs/research-log.md#embedding-floor)
+    hidden: int = 128
     l1: float = 1e-3  # weight of the L1 sparsity penalty on the code
-    dropout: float = 0.1
+    dropout: float = 0.5  # the paper's value
     lr: float = 1e-3  # the paper's 1e-4 is slow with Adam on CPU-sized budgets
     epochs: int | None = None  # None: at least MIN_EPOCHS, and enough for `steps` optimiser steps
-    steps: int = 7_000
+    steps: int = 0  # optimiser steps at least (0: MIN_EPOCHS epochs)
     batch_size: int = 512
     max_poses: int = 1_000_000  # the paper trains on up to 1M randomly selected poses
     seed: int = 0

@@ -121,7 +121,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--embedding-epochs",
         type=int,
         default=None,
-        help="epochs of the pose embedding (default: at least 30, and enough for 7,000 steps)",
+        help="epochs of the pose embedding (default 30)",
     )
 
 
