@@ -275,8 +275,8 @@ def _remove_unlisted(out: Path, shards: list[dict], results: list[InputResult]) 
     remove_unlisted(out, shards)
     keep = {f"{r.part}{PART_SUFFIX}" for r in results if r.part} | {pair_cache.NAME, shard_cache.NAME}
     for f in (out / PARTS).iterdir():
-        ours = f.name.endswith((PART_SUFFIX, ".tmp", ".json")) or f.name in keep
-        if ours and f.name not in keep:  # other inputs', temporaries, and parts of older layouts (.json records)
+        # other inputs' parts, temporaries, and records of older layouts (.json); nothing else
+        if f.name not in keep and f.name.endswith((PART_SUFFIX, ".tmp", ".json")):
             f.unlink(missing_ok=True)
     for f in out.glob(".*.tmp"):  # a manifest or report write cut short by a kill
         f.unlink(missing_ok=True)

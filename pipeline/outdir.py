@@ -82,6 +82,11 @@ def read_marker(out: Path) -> dict | None:
     return rec
 
 
+def _shown(entries: list[str]) -> str:
+    """The first few names of a folder's entries, for a refusal."""
+    return ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
+
+
 def _write_marker(out: Path, rec: dict) -> None:
     atomic_write_json(Path(out) / MARKER, rec)
 
@@ -110,19 +115,18 @@ def claim(out: Path, roots: Iterable[str | Path] = (), allow_foreign: bool = Fal
                 )
             clash = [e for e in entries if e in OURS and e != README]
             if not allow_foreign or clash:
-                shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
                 raise OutUnusable(
-                    f"{out}: holds files animgan did not write ({shown}); choose an empty or new folder"
+                    f"{out}: holds files animgan did not write ({_shown(entries)}); choose an empty or new folder"
                     + (
                         f" ({', '.join(clash)} would clash with the build's own)"
                         if clash
                         else ", or pass --allow-nonempty-out to add the build beside them (they are never changed)"
                     )
                 )
-        outlock.prepare(out)
+    outlock.prepare(out)  # created, and writable
+    if marker is None:
         marker = {"animgan": "build output", "layout": 1, "foreign": entries, "readme_sha256": None, "generations": {}}
         _write_marker(out, marker)
-    outlock.prepare(out)
     return marker
 
 
@@ -295,9 +299,8 @@ def claim_results(folder: Path, kind: str) -> Path:
     if folder.is_dir() and not marker.is_file():
         entries = sorted(os.listdir(folder))
         if entries:
-            shown = ", ".join(entries[:5]) + (f" and {len(entries) - 5} more" if len(entries) > 5 else "")
             raise OutUnusable(
-                f"{folder}: holds files animgan {kind} did not write ({shown}); choose an empty or new folder"
+                f"{folder}: holds files animgan {kind} did not write ({_shown(entries)}); choose an empty or new folder"
             )
     outlock.prepare(folder)
     if not marker.is_file():

@@ -152,13 +152,20 @@ def stage_ingest(folder: Path) -> str | None:
     return None
 
 
+def _stage_of(out: Path, folder: Path) -> tuple[Path, Path]:
+    """(snapshot(out), the stage folder in it): `OUT/augmented` given for a build folder is the
+    current generation's `augmented`."""
+    snap = snapshot(out)
+    if snap != Path(out) and Path(folder).parent == Path(out):
+        folder = snap / Path(folder).name
+    return snap, Path(folder)
+
+
 def check_stage(out: Path, folder: Path) -> None:
     """Refuse a stage output that was not made from OUT's current ingest shards (stale after the
     inputs changed, or from a build killed between ingest and stages).  `folder` is read as
     given: resolve both through one snapshot() first."""
-    snap = snapshot(out)
-    if snap != Path(out) and Path(folder).parent == Path(out):
-        folder = snap / Path(folder).name
+    snap, folder = _stage_of(out, folder)
     want = ingest_id(load(snap))
     got = stage_ingest(folder)
     if got is None:
@@ -176,9 +183,7 @@ def check_stage(out: Path, folder: Path) -> None:
 def read_stage_table(out: Path, folder: Path, verify: bool = True, columns: list[str] | None = None) -> pa.Table:
     """A stage's shard set (augmented, negatives), refused when stale against OUT's ingest set.
     `out` and `folder` are of one snapshot (`folder` = snapshot(OUT) / "augmented")."""
-    snap = snapshot(out)
-    if snap != Path(out) and Path(folder).parent == Path(out):
-        folder = snap / Path(folder).name  # OUT/augmented given: the snapshot's own
+    snap, folder = _stage_of(out, folder)
     check_stage(snap, folder)
     return read_table(folder, verify=verify, columns=columns)
 
