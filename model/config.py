@@ -22,7 +22,8 @@ class TrainConfig:
     threads: int = 1  # small networks: one thread is fastest on a busy machine
     g_hidden: int = 64
     g_skip: bool = True  # condition + noise also go straight to G's output layer
-    noise: str | None = None  # "smooth", "clip" (one draw) or "frame" (iid); None: DEFAULT_NOISE
+    g_input: str | None = None  # "reference": G turns the reference's rotations; "codes": pose codes only
+    noise: str | None = None  # "smooth", "clip" (one draw) or "frame" (iid); None: MODEL_DEFAULTS
     d_channels: int = 16  # 16 -> 32 channels: ~4x cheaper than 32 -> 64 on a CPU
     dropout: float | None = None  # G (paper: 0.5 in G and D); None: MODEL_DEFAULTS
     d_dropout: float = 0.1  # D: docs/research-log.md#optimisers (0.5 kept D from learning)
@@ -38,7 +39,12 @@ class TrainConfig:
     d_optim: str | None = None  # "sgd" (paper) or "adam" (betas g_beta1, g_beta2)
     d_cond: str | None = None  # how D takes its condition: "concat" or "projection"
     ms_weight: float | None = None  # weight of the diversity (mode-seeking) term
-    ms_target: float = 0.0  # m; 0 = the train split's same-label spread (set at start)
+    ms_target: float = 0.0  # m; 0 = REFERENCE_SPREAD_M (STC-GAN) or the same-label spread (C-GAN)
+    ms_form: str = (
+        "joints"  # STC-GAN with g_input "reference": one hinge over all joints, or one per body part ("parts")
+    )
+    cond_form: str = "sample"  # L_ST holds each "sample" to the reference, or the "mean" of two (an offset only)
+    foot_weight: float | None = None  # weight of the foot-contact term (STC-GAN with g_input "reference")
     d_momentum: float = 0.9  # ST-GCN's SGD momentum (the paper names none)
     d_decay_every: int = 10  # paper: 10% every ten epochs
     d_decay: float = 0.9
@@ -62,17 +68,41 @@ class TrainConfig:
         return cls(**{**BEFORE_SETTING, **{k: v for k, v in d.items() if k in names}})
 
 
-# "smooth" (a slowly varying AR(1) path) for both models: the best of the three noise modes in
-# 12-epoch pilots on Bandai-Namco set 2 (docs/research-log.md#noise).
-DEFAULT_NOISE = "smooth"
-
-
 # Settings that differ between the two models (a None in TrainConfig takes these;
-# docs/research-log.md#cgan-settings).  STC-GAN keeps the paper's discriminator (SGD 0.01) and G dropout.
+# docs/research-log.md#cgan-settings).  STC-GAN keeps the paper's discriminator (SGD 0.01) and G
+# dropout.  Its generator turns the reference's rotations (g_input), with one noise draw per clip:
+# the reference already brings the motion, and a noise path that moves adds speed a still
+# reference does not have; the C-GAN keeps the smooth path (docs/research-log.md#noise and
+# #stc-reference).
 MODEL_DEFAULTS = {
-    "stc": {"dropout": 0.5, "d_lr": 0.01, "d_optim": "sgd", "d_cond": "concat", "ms_weight": 0.0},
-    "cgan": {"dropout": 0.0, "d_lr": 2e-4, "d_optim": "adam", "d_cond": "projection", "ms_weight": 1.0},
+    "stc": {
+        "noise": "clip",
+        "dropout": 0.5,
+        "d_lr": 0.01,
+        "d_optim": "sgd",
+        "d_cond": "concat",
+        "g_input": "reference",
+        "ms_weight": 2.0,
+        "foot_weight": 10.0,
+    },
+    "cgan": {
+        "noise": "smooth",
+        "dropout": 0.0,
+        "d_lr": 2e-4,
+        "d_optim": "adam",
+        "d_cond": "projection",
+        "g_input": "codes",
+        "ms_weight": 1.0,
+        "foot_weight": 0.0,
+    },
 }
+G_INPUTS = ("codes", "reference")
+MS_FORMS = ("joints", "parts")
+COND_FORMS = ("sample", "mean")
+
+# STC-GAN's diversity target: two samples of one reference pushed apart until their mean joint
+# distance (hip-relative, as model/novelty.py measures sample_spread) reaches this.
+REFERENCE_SPREAD_M = 0.10
 
 
 # What runs saved before a setting existed did (so their checkpoints load and resume unchanged).
@@ -84,6 +114,8 @@ BEFORE_SETTING = {
     "d_optim": "sgd",
     "d_cond": "concat",
     "ms_weight": 0.0,
+    "g_input": "codes",
+    "foot_weight": 0.0,
 }
 
 
@@ -94,12 +126,15 @@ def settle_config(cfg: TrainConfig, pose_spread: float, label_spread: float = 0.
     so a resumed run uses the same."""
     if cfg.phi_scale <= 0:
         cfg.phi_scale = float(pose_spread)
-    cfg.noise = cfg.noise or DEFAULT_NOISE
     for k, v in MODEL_DEFAULTS[cfg.model].items():
         if getattr(cfg, k) is None:
             setattr(cfg, k, v)
+    if cfg.g_input == "reference" and cfg.model != "stc":
+        raise ValueError("g_input 'reference' is STC-GAN's: the C-GAN has no reference clip")
     if settled(cfg.ms_weight, "ms_weight") > 0 and cfg.ms_target <= 0:
-        if label_spread > 0:
+        if cfg.g_input == "reference":
+            cfg.ms_target = REFERENCE_SPREAD_M
+        elif label_spread > 0:
             cfg.ms_target = float(label_spread)
         else:  # no label with two clips: nothing says how far apart two samples should be
             log.warning("no label has two train clips: training without the diversity term")
@@ -118,7 +153,7 @@ def settled(value: _T | None, name: str) -> _T:
 
 
 def require_settled(cfg: TrainConfig) -> None:
-    missing = [k for k in ("noise", *MODEL_DEFAULTS[cfg.model]) if getattr(cfg, k) is None]
+    missing = [k for k in MODEL_DEFAULTS[cfg.model] if getattr(cfg, k) is None]
     if not missing and settled(cfg.ms_weight, "ms_weight") > 0 and cfg.ms_target <= 0:
         missing = ["ms_target"]
     if missing or cfg.phi_scale <= 0:

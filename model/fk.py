@@ -40,6 +40,28 @@ def quat_to_matrix(q: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
     return torch.stack(rows, dim=-1).reshape(q.shape[:-1] + (3, 3))
 
 
+def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product a * b of (..., 4) (w, x, y, z) quaternions: b's rotation, then a's."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ),
+        dim=-1,
+    )
+
+
+def rotation_6d(q: torch.Tensor) -> torch.Tensor:
+    """(..., 4) quaternions -> (..., 6): the first two columns of the rotation matrix, the
+    continuous representation of Zhou et al. 2019 (q and -q give the same six numbers)."""
+    m = quat_to_matrix(q)
+    return m[..., :, :2].transpose(-1, -2).reshape(q.shape[:-1] + (6,))
+
+
 def global_rotations(rotations: torch.Tensor) -> torch.Tensor:
     """(..., 21, 4) local quaternions -> (..., 21, 3, 3) world rotations."""
     local = quat_to_matrix(rotations)

@@ -36,6 +36,7 @@ from animgan.model.checkpoint import LAST, CheckpointError, load_checkpoint, run
 from animgan.model.config import TrainConfig, settled
 from animgan.model.networks import Generator, sample_noise
 from animgan.model.preview import write_preview
+from animgan.model.steps import make_generator
 from animgan.ops.clips import normalise
 from animgan.ops.contacts import clean_foot_skating
 from animgan.pipeline.rows import clips_to_table, derived_id, table_to_clips
@@ -56,9 +57,7 @@ def load_generator(run_dir: str | Path, checkpoint: str | Path | None = None) ->
     try:
         ck = load_checkpoint(path)
         cfg = TrainConfig.from_dict(ck["config"])
-        g = Generator(
-            cfg.model, len(ck["vocab"]), hidden=cfg.g_hidden, dropout=settled(cfg.dropout, "dropout"), skip=cfg.g_skip
-        )
+        g = make_generator(cfg, len(ck["vocab"]))
         g.load_state_dict(ck["G"])
     except CheckpointError as e:
         raise GenerationError(str(e)) from None
@@ -120,14 +119,28 @@ def finish_clip(
     return r, p
 
 
-def sample_rotations(g: Generator, codes: np.ndarray, label_index: int, n: int, noise: str, seed: int) -> np.ndarray:
+def sample_rotations(
+    g: Generator,
+    codes: np.ndarray,
+    label_index: int,
+    n: int,
+    noise: str,
+    seed: int,
+    reference: np.ndarray | None = None,
+) -> np.ndarray:
     """n clips of G's local rotations (n, T, 21, 4) for one condition: pose codes (T, 20) of a
-    reference (zeros for the C-GAN) and a label's index; the noise is drawn from `seed`."""
+    reference (zeros for the C-GAN), a label's index, and the reference's rotations (T, 21, 4)
+    for a generator that reads them; the noise is drawn from `seed`."""
     gen = torch.Generator().manual_seed(int(seed))
     with torch.no_grad():
         z = sample_noise(n, len(codes), gen, noise)
         c = torch.from_numpy(codes)[None].expand(n, -1, -1)
-        return g(c, torch.full((n,), label_index, dtype=torch.long), z).numpy().astype(np.float64)
+        ref = (
+            torch.from_numpy(np.array(reference, np.float32))[None].expand(n, -1, -1, -1)
+            if reference is not None
+            else None
+        )
+        return g(c, torch.full((n,), label_index, dtype=torch.long), z, ref).numpy().astype(np.float64)
 
 
 def generate(
@@ -172,7 +185,9 @@ def generate(
     else:
         codes = np.zeros((n_frames, 20), np.float32)
     lab = vocab.index(label) if label in vocab else 0
-    rot = sample_rotations(g, codes, lab, n, settled(cfg.noise, "noise"), seed)
+    rot = sample_rotations(
+        g, codes, lab, n, settled(cfg.noise, "noise"), seed, ref.rotations if ref is not None else None
+    )
 
     op = OPERATORS[cfg.model]
     root = root_track(cfg.model, ref, n_frames)

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import torch
 
+from animgan.core import skeleton as sk
 from animgan.model.config import TrainConfig
+from animgan.model.fk import forward_kinematics
+from animgan.ops import contacts
 
 
 def hold_last(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -39,15 +42,44 @@ def st_loss(
     lambda1: float,
     lambda2: float,
     scale: float = 1.0,
+    follow: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(L_ST, conditioning term, smoothness term) - see the module docstring; both terms are
-    divided by `scale` (the data's pose spread in m^2, so they are unit-free)."""
-    cond = phi(real_pos, fake_pos, w, mask) / scale if lambda1 > 0 else fake_pos.new_zeros(())
+    divided by `scale` (the data's pose spread in m^2, so they are unit-free).  `follow`: the
+    positions the conditioning term holds to the reference, when not `fake_pos` itself."""
+    held = fake_pos if follow is None else follow
+    cond = phi(real_pos, held, w, mask) / scale if lambda1 > 0 else fake_pos.new_zeros(())
     if fake_pos.shape[1] >= 2:
         smooth = phi(fake_pos[:, 1:], fake_pos[:, :-1], w, mask[:, 1:]) / scale
     else:
         smooth = fake_pos.new_zeros(())
     return lambda1 * cond + lambda2 * smooth, cond, smooth
+
+
+_FEET = [sk.INDEX[n] for n in ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")]
+# each foot joint's height above the hips in the rest pose (m): with the hips at OFFSETS[0, 1], a
+# foot joint is on the ground within CONTACT_HEIGHT_M of that (as model/metrics.foot_contact says)
+_FOOT_REST = forward_kinematics(torch.tensor([[1.0, 0.0, 0.0, 0.0]] * sk.N_JOINTS, dtype=torch.float64))[_FEET, 1]
+
+
+def contact_mask(real_pos: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
+    """(B, T, 4) 1.0 where the reference's foot joint (ankles, toes) is on the ground: its world
+    height (root height + hip-relative height) within CONTACT_HEIGHT_M of its rest height."""
+    rest = float(sk.OFFSETS[0, 1]) + _FOOT_REST.to(real_pos.device, real_pos.dtype)
+    world = root[..., 1:2].to(real_pos.dtype) + real_pos[..., _FEET, 1]
+    return (world < rest + contacts.CONTACT_HEIGHT_M).to(real_pos.dtype)
+
+
+def foot_loss(
+    real_pos: torch.Tensor, fake_pos: torch.Tensor, root: torch.Tensor, mask: torch.Tensor, scale: float = 1.0
+) -> torch.Tensor:
+    """Where the reference's foot is planted, G's foot stays where the reference's is (squared
+    distance of hip-relative positions over those frames, divided by `scale` like phi).  Samples
+    keep the reference's root track, so this keeps their feet on the ground and still (MDM's
+    foot-contact loss, Tevet et al. 2022, with the reference's contacts as the labels)."""
+    c = contact_mask(real_pos, root) * mask[..., None]
+    d2 = ((fake_pos[..., _FEET, :] - real_pos[..., _FEET, :]) ** 2).sum(-1)
+    return (d2 * c).sum() / c.sum().clamp_min(1.0) / scale
 
 
 def d_targets(

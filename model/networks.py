@@ -25,7 +25,8 @@ Choices where the paper is silent, each for a stated reason:
   "concat"`, STC-GAN).  The C-GAN's D uses the projection form instead (`"projection"`, Miyato &
   Koyama 2018: logit = psi(h) + <P c, h>, h the first dense layer's output), the standard way
   to give a discriminator a class label; with the label concatenated its generator ignored the
-  label (model/train.py, C-GAN baseline).
+  label (model/train.py, C-GAN baseline).  `"frames"` also gives D each frame's condition as
+  input channels beside every joint of that frame, so D can judge each pose against its code.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import torch
 from torch import nn
 
 from animgan.core import skeleton as sk
-from animgan.model.fk import forward_kinematics
+from animgan.model.fk import forward_kinematics, quat_multiply, rotation_6d
 
 CODE_DIM = 20
 NOISE_DIM = 30
@@ -43,7 +44,7 @@ V = sk.N_JOINTS
 
 
 NOISE_MODES = ("clip", "frame", "smooth")
-D_COND_MODES = ("concat", "projection")
+D_COND_MODES = ("concat", "projection", "frames")
 SMOOTH_RHO = 0.9  # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
 
 
@@ -94,7 +95,14 @@ class Generator(nn.Module):
     With `skip` (the default) the output FC also sees [condition | noise] directly, beside the
     BiLSTM's features: a short path from the pose code to the pose, without which G spent its
     first ~250 steps ignoring the condition (measured: model/train.py docstring).
-    Recurrent, so it takes any number of frames."""
+
+    With `reference` (STC-GAN's default since pipeline version 6), G also reads the reference's
+    own rotations (6D per joint, Zhou et al. 2019) and its output is a turn of them: rotation =
+    reference * delta, delta starting at the identity.  The 20-number pose code alone loses the
+    hands (5 cm from the pose on average, 11 cm at the hands: benchmarks/embedding_floor.py), and
+    G cannot put back what its input lacks; this way what G adds is variation, steered by D,
+    the diversity term and the foot term (model/steps.py).  Recurrent, so it takes any number of
+    frames."""
 
     def __init__(
         self,
@@ -105,31 +113,47 @@ class Generator(nn.Module):
         noise_dim: int = NOISE_DIM,
         cond_dim: int = CODE_DIM,
         skip: bool = True,
+        reference: bool = False,
     ):
         super().__init__()
+        if reference and model != "stc":
+            raise ValueError("only STC-GAN has a reference clip to read")
         self.noise_dim = noise_dim
         self.skip = skip
+        self.reference = reference
+        in_dim = cond_dim + noise_dim + (V * 6 if reference else 0)
         self.cond = Conditioner(model, n_labels, cond_dim)
-        self.fc_in = nn.Sequential(nn.Linear(cond_dim + noise_dim, hidden), nn.LeakyReLU(0.2))
+        self.fc_in = nn.Sequential(nn.Linear(in_dim, hidden), nn.LeakyReLU(0.2))
         self.lstm = nn.LSTM(hidden, hidden, batch_first=True)
         self.bilstm = nn.LSTM(hidden, hidden, batch_first=True, bidirectional=True)
         self.drop = nn.Dropout(dropout)
-        self.fc_out = nn.Linear(2 * hidden + (cond_dim + noise_dim if skip else 0), V * 4)
+        self.fc_out = nn.Linear(2 * hidden + (in_dim if skip else 0), V * 4)
         nn.init.zeros_(self.fc_out.bias)
         self.fc_out.weight.data.mul_(0.1)  # start near the identity pose (see module docstring)
         self.register_buffer("identity", torch.tensor([1.0, 0.0, 0.0, 0.0]), persistent=False)
 
-    def forward(self, codes: torch.Tensor, labels: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """codes (B, T, 20), labels (B,), z (B, T, noise) -> rotations (B, T, 21, 4)."""
-        c = self.cond(codes, labels)
-        x = torch.cat([c, z], dim=-1)
+    def forward(
+        self, codes: torch.Tensor, labels: torch.Tensor, z: torch.Tensor, reference: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """codes (B, T, 20), labels (B,), z (B, T, noise), reference rotations (B, T, 21, 4)
+        (read only with `reference`) -> rotations (B, T, 21, 4)."""
+        parts = [self.cond(codes, labels), z]
+        if self.reference:
+            if reference is None:
+                raise ValueError("this generator turns its reference's rotations: pass reference=")
+            parts.append(rotation_6d(reference).flatten(-2))
+        x = torch.cat(parts, dim=-1)
         h, _ = self.lstm(self.fc_in(x))
         h, _ = self.bilstm(h)
         h = self.drop(h)
         if self.skip:
             h = torch.cat([h, x], dim=-1)
         q = self.fc_out(h).view(h.shape[0], h.shape[1], V, 4) + self.identity
-        return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        if self.reference:
+            assert reference is not None
+            q = quat_multiply(reference / reference.norm(dim=-1, keepdim=True).clamp_min(1e-6), q)
+        return q
 
 
 # ---------------------------------------------------------------------------------- discriminator
@@ -220,8 +244,9 @@ class Discriminator(nn.Module):
         self.cond = Conditioner(model, n_labels, cond_dim)
         A = torch.from_numpy(spatial_adjacency())
         c1, c2 = channels, 2 * channels
+        cin = 3 + (cond_dim if cond_mode == "frames" else 0)
         plan = [
-            (3, c1, 1),
+            (cin, c1, 1),
             (c1, c1, 1),
             (c1, c1, 1),
             (c1, c2, 2),
@@ -232,7 +257,7 @@ class Discriminator(nn.Module):
             (c2, c2, 1),
         ]
         self.blocks = nn.ModuleList(STGCNBlock(i, o, A, kt, s, dropout) for i, o, s in plan)
-        if cond_mode == "concat":
+        if cond_mode in ("concat", "frames"):
             self.head = nn.Sequential(
                 nn.Linear(c2 + cond_dim, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout), nn.Linear(c2, 1)
             )
@@ -247,17 +272,19 @@ class Discriminator(nn.Module):
         """rotations (B, T, 21, 4), codes (B, T, 20), labels (B,), mask (B, T) of valid frames ->
         logits (B,)."""
         pos = forward_kinematics(rotations)  # (B, T, 21, 3), hips at 0
+        c = self.cond(codes, labels)
         x = pos.permute(0, 3, 1, 2)  # (B, 3, T, V)
+        if self.cond_mode == "frames":  # each frame's condition beside every joint of that frame
+            x = torch.cat([x, c.permute(0, 2, 1)[..., None].expand(-1, -1, -1, x.shape[-1])], dim=1)
         for b in self.blocks:
             x = b(x)
         feat = x.mean(dim=(2, 3))
-        c = self.cond(codes, labels)
         if mask is None:
             pooled = c.mean(dim=1)
         else:
             m = mask.to(c.dtype).unsqueeze(-1)
             pooled = (c * m).sum(1) / m.sum(1).clamp_min(1.0)
-        if self.cond_mode == "concat":
+        if self.cond_mode in ("concat", "frames"):
             return self.head(torch.cat([feat, pooled], dim=-1)).squeeze(-1)
         h = self.hidden(feat)
         return self.psi(h).squeeze(-1) + (self.project(pooled) * h).sum(-1)

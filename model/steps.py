@@ -41,8 +41,9 @@ from animgan.model import data as mdata
 from animgan.model.checkpoint import METRICS
 from animgan.model.config import TrainConfig, require_settled, settled
 from animgan.model.fk import forward_kinematics
-from animgan.model.losses import d_targets, hold_last, st_loss
+from animgan.model.losses import d_targets, foot_loss, hold_last, st_loss
 from animgan.model.networks import Discriminator, Generator, sample_noise
+from animgan.model.novelty import PARTS
 
 METRIC_FIELDS = [
     "step",
@@ -54,6 +55,7 @@ METRIC_FIELDS = [
     "loss_g",
     "loss_g_adv",
     "loss_g_ms",
+    "loss_g_foot",
     "loss_st",
     "loss_st_cond",
     "loss_st_smooth",
@@ -69,7 +71,7 @@ METRIC_FIELDS = [
 def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discriminator]:
     require_settled(cfg)
     torch.manual_seed(cfg.seed)
-    g = Generator(cfg.model, n_labels, hidden=cfg.g_hidden, dropout=settled(cfg.dropout, "dropout"), skip=cfg.g_skip)
+    g = make_generator(cfg, n_labels)
     d = Discriminator(
         cfg.model,
         n_labels,
@@ -79,6 +81,18 @@ def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discrimi
         cond_mode=settled(cfg.d_cond, "d_cond"),
     )
     return g, d
+
+
+def make_generator(cfg: TrainConfig, n_labels: int) -> Generator:
+    """G as the (settled) config describes it: the one place its settings become arguments."""
+    return Generator(
+        cfg.model,
+        n_labels,
+        hidden=cfg.g_hidden,
+        dropout=settled(cfg.dropout, "dropout"),
+        skip=cfg.g_skip,
+        reference=settled(cfg.g_input, "g_input") == "reference",
+    )
 
 
 def build_optimisers(cfg: TrainConfig, g: torch.nn.Module, d: torch.nn.Module):
@@ -155,6 +169,22 @@ def negative_batch(ds: mdata.WindowDataset, n: int, gen: torch.Generator, device
     return {k: torch.as_tensor(np.stack([it[k] for it in items])).to(device) for k in items[0]}
 
 
+_PARTS = tuple(list(j) for j in PARTS.values())
+
+
+def reference_diversity(a: torch.Tensor, b: torch.Tensor, mask: torch.Tensor, target: float, form: str) -> torch.Tensor:
+    """STC-GAN's diversity hinge for two samples a, b (B, T, 21, 3) of one reference: the mean
+    joint distance over valid frames (as model/novelty.py's sample_spread) pushed up to `target`
+    m; "parts": one hinge per body part (novelty.PARTS: hands, arms, legs, spine), averaged, so
+    swinging the hands - the cheapest way to a large mean - cannot stand in for the rest."""
+    m = mask[..., None]
+    d = (a - b).norm(dim=-1) * m  # (B, T, 21)
+    if form == "joints":
+        return F.relu(1.0 - d.sum() / (m.sum() * d.shape[-1]).clamp_min(1.0) / target)
+    per = [d[..., j].sum() / (m.sum() * len(j)).clamp_min(1.0) for j in _PARTS]
+    return torch.stack([F.relu(1.0 - x / target) for x in per]).mean()
+
+
 def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConfig, gen: torch.Generator) -> dict:
     """One D update then one G update; returns the step's metrics (floats)."""
     rot, codes, labels, mask, w = batch["rotations"], batch["codes"], batch["label"], batch["mask"], batch["weights"]
@@ -162,7 +192,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     device = rot.device
     noise = settled(cfg.noise, "noise")
     z = sample_noise(B, T, gen, noise).to(device)
-    fake = hold_last(g(codes, labels, z), mask)
+    fake = hold_last(g(codes, labels, z, rot), mask)
 
     # --- D: one call on [real | fake | negatives] (DDP needs one forward per backward)
     parts = [(rot, codes, labels, mask), (fake.detach(), codes, labels, mask)]
@@ -188,16 +218,27 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     adv = F.binary_cross_entropy_with_logits(logit_g, torch.ones_like(logit_g))
     lam1 = cfg.lambda1 if cfg.model == "stc" else 0.0
     fake_pos = forward_kinematics(fake)
-    st, st_c, st_s = st_loss(forward_kinematics(rot), fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale)
-    loss_g = adv + st
+    real_pos = forward_kinematics(rot)
     ms = fake.new_zeros(())
     ms_weight = settled(cfg.ms_weight, "ms_weight")
+    fake2_pos = None
     if ms_weight > 0:  # diversity: two noises for one condition should give two clips
         z2 = sample_noise(B, T, gen, noise).to(device)
-        fake2 = hold_last(g(codes, labels, z2), mask)
-        dy = (fake_pos - forward_kinematics(fake2)).abs().mean()
-        ms = F.relu(1.0 - dy / cfg.ms_target)
-        loss_g = loss_g + ms_weight * ms
+        fake2_pos = forward_kinematics(hold_last(g(codes, labels, z2, rot), mask))
+        if cfg.g_input == "reference":
+            ms = reference_diversity(fake_pos, fake2_pos, mask, cfg.ms_target, cfg.ms_form)
+        else:
+            ms = F.relu(1.0 - (fake_pos - fake2_pos).abs().mean() / cfg.ms_target)
+    # "mean": L_ST's conditioning term holds the two samples' mean to the reference, so it
+    # penalises an offset every sample shares and leaves their spread to the diversity term
+    follow = 0.5 * (fake_pos + fake2_pos) if cfg.cond_form == "mean" and fake2_pos is not None else fake_pos
+    st, st_c, st_s = st_loss(real_pos, fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale, follow=follow)
+    loss_g = adv + st + ms_weight * ms
+    foot = fake.new_zeros(())
+    foot_weight = settled(cfg.foot_weight, "foot_weight")
+    if foot_weight > 0:
+        foot = foot_loss(real_pos, fake_pos, batch["root"], mask, cfg.phi_scale)
+        loss_g = loss_g + foot_weight * foot
     opt_g.zero_grad(set_to_none=True)
     loss_g.backward()
     opt_g.step()
@@ -212,6 +253,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
         "loss_g": loss_g.item(),
         "loss_g_adv": adv.item(),
         "loss_g_ms": ms.item(),
+        "loss_g_foot": foot.item(),
         "loss_st": st.item(),
         "loss_st_cond": st_c.item(),
         "loss_st_smooth": st_s.item(),
@@ -238,7 +280,7 @@ def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int 
         b = batch_to(batch, device)
         B, T = b["rotations"].shape[:2]
         z = sample_noise(B, T, gen, settled(cfg.noise, "noise")).to(device)
-        fake = hold_last(g_mod(b["codes"], b["label"], z), b["mask"])
+        fake = hold_last(g_mod(b["codes"], b["label"], z, b["rotations"]), b["mask"])
         real_pos = forward_kinematics(b["rotations"])
         _, c, s = st_loss(real_pos, forward_kinematics(fake), b["weights"], b["mask"], 1.0, 1.0, cfg.phi_scale)
         _, _, s_real = st_loss(real_pos, real_pos, b["weights"], b["mask"], 0.0, 1.0, cfg.phi_scale)

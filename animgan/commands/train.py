@@ -12,7 +12,7 @@ from pathlib import Path
 
 from animgan.commands import existing_folder
 from animgan.model import data as mdata
-from animgan.model.config import TrainConfig
+from animgan.model.config import COND_FORMS, G_INPUTS, MS_FORMS, TrainConfig
 from animgan.model.networks import D_COND_MODES, NOISE_MODES
 
 # The TrainConfig fields `animgan train` takes as options (--field-name), with their help; type
@@ -33,12 +33,18 @@ CLI_OPTIONS = {
     "d_momentum": "",
     "d_optim": "discriminator optimiser (default: sgd for stc, adam for cgan)",
     "d_cond": "how D takes its condition (default: concat for stc, projection for cgan)",
-    "ms_weight": "diversity term weight (default: 0 for stc, 1 for cgan)",
+    "ms_weight": "diversity term weight (default: 2 for stc, 1 for cgan)",
+    "ms_target": "m: the sample spread the diversity term pushes to (default: 0.10 for stc, the same-label spread for cgan)",
+    "ms_form": "stc: one diversity hinge over all joints (default) or one per body part",
+    "cond_form": "L_ST holds each sample to the reference, or the mean of two samples (an offset only)",
+    "main_joint_mix": "share of equal joint weights blended into the ST-NBNN weights of L_ST",
+    "foot_weight": "foot-contact term weight (default: 10 for stc, 0 for cgan)",
+    "g_input": "what G reads: the reference's rotations and pose codes (default for stc) or pose codes only",
     "g_hidden": "",
     "d_channels": "",
     "dropout": "generator dropout (default: 0.5 for stc, 0 for cgan)",
     "d_dropout": "discriminator dropout",
-    "noise": "noise over a clip's frames: smooth AR(1) path (default), one draw, or iid per frame",
+    "noise": "noise over a clip's frames: smooth AR(1) path (cgan default), one draw (stc default), or iid per frame",
     "max_steps_per_epoch": "0: the whole epoch",
     "embedding": "pose embedding ONNX (default OUT/embedding/...)",
 }
@@ -47,6 +53,9 @@ CLI_CHOICES = {
     "d_optim": ("sgd", "adam"),
     "d_cond": D_COND_MODES,
     "noise": NOISE_MODES,
+    "g_input": G_INPUTS,
+    "ms_form": MS_FORMS,
+    "cond_form": COND_FORMS,
 }
 _TYPES = {"int": int, "float": float, "str": str}
 
