@@ -97,6 +97,9 @@ MODEL_DEFAULTS = {
     },
 }
 G_INPUTS = ("codes", "reference")
+NOISE_MODES = ("clip", "frame", "smooth")  # networks.sample_noise
+D_COND_MODES = ("concat", "projection", "frames")  # networks.Discriminator
+LABEL_FIELDS = ("label", "style")  # what a C-GAN / recogniser may be conditioned on
 MS_FORMS = ("joints", "parts")
 COND_FORMS = ("sample", "mean")
 

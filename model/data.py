@@ -26,6 +26,7 @@ import pyarrow.compute as pc
 from torch.utils.data import Dataset
 
 from animgan.core import skeleton as sk
+from animgan.model.config import LABEL_FIELDS
 from animgan.pipeline.rows import frames_flat
 from animgan.schemas import manifest as mf
 
@@ -38,7 +39,6 @@ NEGATIVES_DIR = "negatives"
 AUGMENTED_DIR = "augmented"
 EMBEDDING_FILE = Path("embedding") / "pose_embedding.onnx"
 COLUMNS = ["seq_id", "label", "style", "split", "kind", "derived_from", "n_frames", "rotations", "root_position"]
-LABEL_FIELDS = ("label", "style")  # what a C-GAN / recogniser may be conditioned on
 
 
 def _select(table: pa.Table, kinds: tuple[str, ...], split: str | None) -> pa.Table:

@@ -36,6 +36,7 @@ import torch
 from torch import nn
 
 from animgan.core import skeleton as sk
+from animgan.model.config import D_COND_MODES, NOISE_MODES
 from animgan.model.fk import forward_kinematics, quat_multiply, rotation_6d
 
 CODE_DIM = 20
@@ -43,8 +44,6 @@ NOISE_DIM = 30
 V = sk.N_JOINTS
 
 
-NOISE_MODES = ("clip", "frame", "smooth")
-D_COND_MODES = ("concat", "projection", "frames")
 SMOOTH_RHO = 0.9  # "smooth" noise: AR(1) correlation between neighbouring frames (~2 s at 5 fps)
 
 

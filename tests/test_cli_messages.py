@@ -195,3 +195,20 @@ def test_the_wheel_builds_without_warnings_and_keeps_its_data(tmp_path):
         assert want in names, want
     if (REPO / "web" / "node_modules" / "three").is_dir():  # after `npm ci` (make venv)
         assert "animgan/web/node_modules/three/build/three.module.js" in names
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate", "generate", "build"])
+def test_help_loads_no_torch(command):
+    """A command's --help answers without loading torch (issue 31: train --help took 3.1 s)."""
+    code = (
+        "import sys\n"
+        "from animgan.cli import main\n"
+        "try:\n"
+        f"    main([{command!r}, '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "assert 'torch' not in sys.modules, 'torch imported'\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "usage: animgan" in r.stdout

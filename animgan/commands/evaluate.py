@@ -8,7 +8,7 @@ import argparse
 from pathlib import Path
 
 from animgan.commands import UsageError, existing_folder
-from animgan.model.data import LABEL_FIELDS
+from animgan.model.config import LABEL_FIELDS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

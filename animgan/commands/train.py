@@ -11,9 +11,15 @@ from dataclasses import fields
 from pathlib import Path
 
 from animgan.commands import existing_folder
-from animgan.model import data as mdata
-from animgan.model.config import COND_FORMS, G_INPUTS, MS_FORMS, TrainConfig
-from animgan.model.networks import D_COND_MODES, NOISE_MODES
+from animgan.model.config import (
+    COND_FORMS,
+    D_COND_MODES,
+    G_INPUTS,
+    LABEL_FIELDS,
+    MS_FORMS,
+    NOISE_MODES,
+    TrainConfig,
+)
 
 # The TrainConfig fields `animgan train` takes as options (--field-name), with their help; type
 # and default come from the dataclass, so the two cannot drift apart.
@@ -49,7 +55,7 @@ CLI_OPTIONS = {
     "embedding": "pose embedding ONNX (default OUT/embedding/...)",
 }
 CLI_CHOICES = {
-    "label_field": mdata.LABEL_FIELDS,
+    "label_field": LABEL_FIELDS,
     "d_optim": ("sgd", "adam"),
     "d_cond": D_COND_MODES,
     "noise": NOISE_MODES,
