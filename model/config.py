@@ -44,6 +44,7 @@ class TrainConfig:
         "joints"  # STC-GAN with g_input "reference": one hinge over all joints, or one per body part ("parts")
     )
     cond_form: str = "sample"  # L_ST holds each "sample" to the reference, or the "mean" of two (an offset only)
+    root_m: float = 0.0  # STC-GAN: G may move the reference's root by up to this many metres per axis
     foot_weight: float | None = None  # weight of the foot-contact term (STC-GAN with g_input "reference")
     d_momentum: float = 0.9  # ST-GCN's SGD momentum (the paper names none)
     d_decay_every: int = 10  # paper: 10% every ten epochs

@@ -34,7 +34,7 @@ from animgan.core.motion import Clip, Provenance
 from animgan.model import data as mdata
 from animgan.model.checkpoint import LAST, CheckpointError, load_checkpoint, run_embedder
 from animgan.model.config import TrainConfig, settled
-from animgan.model.networks import Generator, sample_noise
+from animgan.model.networks import Generator, sample_noise, split_output
 from animgan.model.preview import write_preview
 from animgan.model.steps import make_generator
 from animgan.ops.clips import normalise
@@ -127,10 +127,11 @@ def sample_rotations(
     noise: str,
     seed: int,
     reference: np.ndarray | None = None,
-) -> np.ndarray:
-    """n clips of G's local rotations (n, T, 21, 4) for one condition: pose codes (T, 20) of a
-    reference (zeros for the C-GAN), a label's index, and the reference's rotations (T, 21, 4)
-    for a generator that reads them; the noise is drawn from `seed`."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """n clips of G's local rotations (n, T, 21, 4) and its moves of the root track (n, T, 3)
+    (zeros for a generator that keeps it) for one condition: pose codes (T, 20) of a reference
+    (zeros for the C-GAN), a label's index, and the reference's rotations (T, 21, 4) for a
+    generator that reads them; the noise is drawn from `seed`."""
     gen = torch.Generator().manual_seed(int(seed))
     with torch.no_grad():
         z = sample_noise(n, len(codes), gen, noise)
@@ -140,7 +141,9 @@ def sample_rotations(
             if reference is not None
             else None
         )
-        return g(c, torch.full((n,), label_index, dtype=torch.long), z, ref).numpy().astype(np.float64)
+        rot, offset = split_output(g(c, torch.full((n,), label_index, dtype=torch.long), z, ref))
+        moved = np.zeros((n, len(codes), 3)) if offset is None else offset.numpy().astype(np.float64)
+        return rot.numpy().astype(np.float64), moved
 
 
 def generate(
@@ -185,7 +188,7 @@ def generate(
     else:
         codes = np.zeros((n_frames, 20), np.float32)
     lab = vocab.index(label) if label in vocab else 0
-    rot = sample_rotations(
+    rot, moved = sample_rotations(
         g, codes, lab, n, settled(cfg.noise, "noise"), seed, ref.rotations if ref is not None else None
     )
 
@@ -196,7 +199,7 @@ def generate(
     clips: list[Clip] = []
     cleanup: list[dict] = []
     for i in range(n):
-        r, p = finish_clip(rot[i], root, foot_cleanup, cleanup, fps)
+        r, p = finish_clip(rot[i], root + moved[i], foot_cleanup, cleanup, fps)
         labels: dict[str, Any] = {
             "label": ref.provenance.label if ref else None,
             "style": ref.provenance.style if ref else None,

@@ -71,14 +71,21 @@ def contact_mask(real_pos: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
 
 
 def foot_loss(
-    real_pos: torch.Tensor, fake_pos: torch.Tensor, root: torch.Tensor, mask: torch.Tensor, scale: float = 1.0
+    real_pos: torch.Tensor,
+    fake_pos: torch.Tensor,
+    root: torch.Tensor,
+    mask: torch.Tensor,
+    scale: float = 1.0,
+    root_offset: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Where the reference's foot is planted, G's foot stays where the reference's is (squared
     distance of hip-relative positions over those frames, divided by `scale` like phi).  Samples
     keep the reference's root track, so this keeps their feet on the ground and still (MDM's
-    foot-contact loss, Tevet et al. 2022, with the reference's contacts as the labels)."""
+    foot-contact loss, Tevet et al. 2022, with the reference's contacts as the labels).  With
+    `root_offset` (B, T, 3), G's move of that track, the feet are compared in the world."""
     c = contact_mask(real_pos, root) * mask[..., None]
-    d2 = ((fake_pos[..., _FEET, :] - real_pos[..., _FEET, :]) ** 2).sum(-1)
+    fake_feet = fake_pos[..., _FEET, :] + (0.0 if root_offset is None else root_offset[..., None, :])
+    d2 = ((fake_feet - real_pos[..., _FEET, :]) ** 2).sum(-1)
     return (d2 * c).sum() / c.sum().clamp_min(1.0) / scale
 
 

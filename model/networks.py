@@ -95,13 +95,15 @@ class Generator(nn.Module):
     BiLSTM's features: a short path from the pose code to the pose, without which G spent its
     first ~250 steps ignoring the condition (measured: model/train.py docstring).
 
-    With `reference` (STC-GAN's default since pipeline version 6), G also reads the reference's
+    With `reference` (STC-GAN's default from commit 25c330a on), G also reads the reference's
     own rotations (6D per joint, Zhou et al. 2019) and its output is a turn of them: rotation =
     reference * delta, delta starting at the identity.  The 20-number pose code alone loses the
     hands (5 cm from the pose on average, 11 cm at the hands: benchmarks/embedding_floor.py), and
     G cannot put back what its input lacks; this way what G adds is variation, steered by D,
-    the diversity term and the foot term (model/steps.py).  Recurrent, so it takes any number of
-    frames."""
+    the diversity term and the foot term (model/steps.py).  With `root_m` > 0 it also moves the
+    reference's root track, by at most root_m metres per axis (tanh), and forward returns
+    (rotations, root offset (B, T, 3)): with the feet held where the reference's stand, a lower
+    or shifted pelvis is what lets the legs vary.  Recurrent, so it takes any number of frames."""
 
     def __init__(
         self,
@@ -113,9 +115,10 @@ class Generator(nn.Module):
         cond_dim: int = CODE_DIM,
         skip: bool = True,
         reference: bool = False,
+        root_m: float = 0.0,
     ):
         super().__init__()
-        if reference and model != "stc":
+        if (reference or root_m > 0) and model != "stc":
             raise ValueError("only STC-GAN has a reference clip to read")
         self.noise_dim = noise_dim
         self.skip = skip
@@ -130,12 +133,18 @@ class Generator(nn.Module):
         nn.init.zeros_(self.fc_out.bias)
         self.fc_out.weight.data.mul_(0.1)  # start near the identity pose (see module docstring)
         self.register_buffer("identity", torch.tensor([1.0, 0.0, 0.0, 0.0]), persistent=False)
+        self.root_m = float(root_m)
+        self.fc_root = nn.Linear(self.fc_out.in_features, 3) if root_m > 0 else None
+        if self.fc_root is not None:  # starts at the reference's own root track
+            nn.init.zeros_(self.fc_root.weight)
+            nn.init.zeros_(self.fc_root.bias)
 
     def forward(
         self, codes: torch.Tensor, labels: torch.Tensor, z: torch.Tensor, reference: torch.Tensor | None = None
-    ) -> torch.Tensor:
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """codes (B, T, 20), labels (B,), z (B, T, noise), reference rotations (B, T, 21, 4)
-        (read only with `reference`) -> rotations (B, T, 21, 4)."""
+        (read only with `reference`) -> rotations (B, T, 21, 4), or (rotations, root offset
+        (B, T, 3) in metres) with `root_m`."""
         parts = [self.cond(codes, labels), z]
         if self.reference:
             if reference is None:
@@ -152,7 +161,14 @@ class Generator(nn.Module):
         if self.reference:
             assert reference is not None
             q = quat_multiply(reference / reference.norm(dim=-1, keepdim=True).clamp_min(1e-6), q)
-        return q
+        if self.fc_root is None:
+            return q
+        return q, self.root_m * torch.tanh(self.fc_root(h))
+
+
+def split_output(out: torch.Tensor | tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """A generator's output as (rotations, root offset or None)."""
+    return out if isinstance(out, tuple) else (out, None)
 
 
 # ---------------------------------------------------------------------------------- discriminator

@@ -42,6 +42,6 @@ class Sampler:
                     "which this run was not trained on"
                 )
             index = self.vocab.index(label)
-        rot = sample_rotations(self.g, codes, index, n, settled(self.cfg.noise, "noise"), seed, ref.rotations)
+        rot, moved = sample_rotations(self.g, codes, index, n, settled(self.cfg.noise, "noise"), seed, ref.rotations)
         root = root_track(self.cfg.model, ref, t)
-        return [finish_clip(rot[i], root, self.foot_cleanup, fps=self.fps) for i in range(n)]
+        return [finish_clip(rot[i], root + moved[i], self.foot_cleanup, fps=self.fps) for i in range(n)]

@@ -42,7 +42,7 @@ from animgan.model.checkpoint import METRICS
 from animgan.model.config import TrainConfig, require_settled, settled
 from animgan.model.fk import forward_kinematics
 from animgan.model.losses import d_targets, foot_loss, hold_last, st_loss
-from animgan.model.networks import Discriminator, Generator, sample_noise
+from animgan.model.networks import Discriminator, Generator, sample_noise, split_output
 from animgan.model.novelty import PARTS
 
 METRIC_FIELDS = [
@@ -92,6 +92,7 @@ def make_generator(cfg: TrainConfig, n_labels: int) -> Generator:
         dropout=settled(cfg.dropout, "dropout"),
         skip=cfg.g_skip,
         reference=settled(cfg.g_input, "g_input") == "reference",
+        root_m=cfg.root_m,
     )
 
 
@@ -192,7 +193,9 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     device = rot.device
     noise = settled(cfg.noise, "noise")
     z = sample_noise(B, T, gen, noise).to(device)
-    fake = hold_last(g(codes, labels, z, rot), mask)
+    fake, offset = split_output(g(codes, labels, z, rot))
+    fake = hold_last(fake, mask)
+    offset = hold_last(offset, mask) if offset is not None else None
 
     # --- D: one call on [real | fake | negatives] (DDP needs one forward per backward)
     parts = [(rot, codes, labels, mask), (fake.detach(), codes, labels, mask)]
@@ -224,7 +227,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     fake2_pos = None
     if ms_weight > 0:  # diversity: two noises for one condition should give two clips
         z2 = sample_noise(B, T, gen, noise).to(device)
-        fake2_pos = forward_kinematics(hold_last(g(codes, labels, z2, rot), mask))
+        fake2_pos = forward_kinematics(hold_last(split_output(g(codes, labels, z2, rot))[0], mask))
         if cfg.g_input == "reference":
             ms = reference_diversity(fake_pos, fake2_pos, mask, cfg.ms_target, cfg.ms_form)
         else:
@@ -237,7 +240,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     foot = fake.new_zeros(())
     foot_weight = settled(cfg.foot_weight, "foot_weight")
     if foot_weight > 0:
-        foot = foot_loss(real_pos, fake_pos, batch["root"], mask, cfg.phi_scale)
+        foot = foot_loss(real_pos, fake_pos, batch["root"], mask, cfg.phi_scale, offset)
         loss_g = loss_g + foot_weight * foot
     opt_g.zero_grad(set_to_none=True)
     loss_g.backward()
@@ -280,7 +283,7 @@ def evaluate(g, d, clips: mdata.ClipArrays, cfg: TrainConfig, device, seed: int 
         b = batch_to(batch, device)
         B, T = b["rotations"].shape[:2]
         z = sample_noise(B, T, gen, settled(cfg.noise, "noise")).to(device)
-        fake = hold_last(g_mod(b["codes"], b["label"], z, b["rotations"]), b["mask"])
+        fake = hold_last(split_output(g_mod(b["codes"], b["label"], z, b["rotations"]))[0], b["mask"])
         real_pos = forward_kinematics(b["rotations"])
         _, c, s = st_loss(real_pos, forward_kinematics(fake), b["weights"], b["mask"], 1.0, 1.0, cfg.phi_scale)
         _, _, s_real = st_loss(real_pos, real_pos, b["weights"], b["mask"], 0.0, 1.0, cfg.phi_scale)

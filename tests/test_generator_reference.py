@@ -130,3 +130,27 @@ def test_frames_discriminator_reads_each_frames_condition():
     torch.testing.assert_close(pooled(rot, codes, labels, mask), pooled(rot, shuffled, labels, mask))
     frames = Discriminator("stc", channels=8, cond_mode="frames").eval()
     assert not torch.allclose(frames(rot, codes, labels, mask), frames(rot, shuffled, labels, mask))
+
+
+def test_a_generator_that_moves_the_root_keeps_the_feet_in_the_world():
+    from animgan.model.networks import split_output
+
+    torch.manual_seed(0)
+    g = Generator("stc", hidden=16, reference=True, root_m=0.1).eval()
+    ref = _quats(np.random.default_rng(4), (2, 6, 21)).float()
+    rot, offset = split_output(g(torch.randn(2, 6, 20), torch.zeros(2, dtype=torch.long), torch.randn(2, 6, 30), ref))
+    assert rot.shape == (2, 6, 21, 4) and offset is not None and offset.shape == (2, 6, 3)
+    assert float(offset.abs().max()) == 0.0  # starts on the reference's own root track
+    with torch.no_grad():
+        g.fc_root.bias.fill_(100.0)
+    _, far = split_output(g(torch.randn(2, 6, 20), torch.zeros(2, dtype=torch.long), torch.randn(2, 6, 30), ref))
+    assert float(far.max()) <= 0.1 + 1e-6  # never more than root_m per axis
+    pos, root = _standing(4)
+    mask = torch.ones(1, 4, dtype=torch.float64)
+    down = torch.tensor([0.0, -0.05, 0.0], dtype=torch.float64).expand(1, 4, 3)
+    crouched = pos.clone()
+    crouched[..., 1] += 0.05  # the pelvis 5 cm lower, every joint 5 cm higher relative to it
+    assert float(foot_loss(pos, crouched, root, mask, root_offset=down)) == pytest.approx(0.0, abs=1e-12)
+    assert float(foot_loss(pos, crouched, root, mask)) == pytest.approx(0.05**2)  # the same, with no move
+    with pytest.raises(ValueError, match="only STC-GAN"):
+        Generator("cgan", n_labels=2, root_m=0.1)

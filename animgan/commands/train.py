@@ -43,6 +43,7 @@ CLI_OPTIONS = {
     "ms_target": "m: the sample spread the diversity term pushes to (default: 0.10 for stc, the same-label spread for cgan)",
     "ms_form": "stc: one diversity hinge over all joints (default) or one per body part",
     "cond_form": "L_ST holds each sample to the reference, or the mean of two samples (an offset only)",
+    "root_m": "stc: metres per axis G may move the reference's root track by (default 0: keeps it)",
     "main_joint_mix": "share of equal joint weights blended into the ST-NBNN weights of L_ST",
     "foot_weight": "foot-contact term weight (default: 10 for stc, 0 for cgan)",
     "g_input": "what G reads: the reference's rotations and pose codes (default for stc) or pose codes only",
