@@ -19,11 +19,15 @@ Losses
   epsilon has no gradient and is left out.  For the C-GAN there is no reference clip, so its
   lambda1 term is 0 (only smoothness).  Defaults lambda1 = 1.0, lambda2 = 0.0, chosen on val by
   `choose_lambdas` (docs/research-log.md#lambda-sweep).
-* C-GAN only, a diversity term: ms_weight * relu(1 - |G(z1) - G(z2)| / ms_target) for two noise
-  draws with one label, |.| the mean absolute difference of hips-relative joint positions and
-  ms_target the train split's same-label spread (`data.label_spread`): the hinge form of mode
-  seeking (Mao et al. 2019, "MSGAN"; DSGAN's clamp, Yang et al. 2019); it stops pushing once the
-  samples are as diverse as the data.
+* A diversity term, ms_weight * relu(1 - |G(z1) - G(z2)| / ms_target) for two noise draws with
+  one condition: the hinge form of mode seeking (Mao et al. 2019, "MSGAN"; DSGAN's clamp, Yang et
+  al. 2019); it stops pushing once the samples are as far apart as the target.  C-GAN: |.| the
+  mean absolute difference of hips-relative joint positions, ms_target the train split's
+  same-label spread (`data.label_spread`).  STC-GAN with g_input "reference": |.| the mean joint
+  distance in metres (as model/novelty.py's sample_spread), over all joints or per body part
+  (`reference_diversity`), ms_target REFERENCE_SPREAD_M.
+* STC-GAN with a foot weight: where the reference's foot is planted, G's stays where the
+  reference's is (`losses.foot_loss`; with `root_m`, compared in the world).
 """
 
 from __future__ import annotations
