@@ -15,7 +15,7 @@ mask of the real frames.  `fps` and `skeleton` read the rate and the skeleton fr
     for batch in DataLoader(ds, batch_size=16, shuffle=True, collate_fn=ad.pad_collate):
         batch["rotations"]      # (B, T, 21, 4) float32, quaternions w, x, y, z; zeros past a clip's end
         batch["mask"]           # (B, T) bool, True on real frames; batch["lengths"] (B,)
-        batch["label"]          # (B,) int64 into ds.vocab (sorted over all splits; "<none>" = no label)
+        batch["label"]          # (B,) int64 into ds.vocab (sorted over all splits); -100 = no label
 
 Only numpy, pyarrow and animgan's schemas and core are imported here: torch is imported when
 `ClipDataset` is first used (it is a `torch.utils.data.Dataset`), so `load` works without torch.
@@ -35,9 +35,12 @@ from animgan.core import skeleton as sk
 from animgan.schemas import manifest as mf
 from animgan.schemas.shards import KINDS, SCHEMA, SPLITS
 
-__all__ = ["load", "snapshot", "pad_collate", "fps", "skeleton", "NO_LABEL", "STAGE_DIRS", "FEATURES"]
+__all__ = ["load", "snapshot", "pad_collate", "fps", "skeleton", "NO_LABEL", "IGNORE_INDEX", "STAGE_DIRS", "FEATURES"]
 
-NO_LABEL = "<none>"  # the class of a clip without a label (never another label's)
+NO_LABEL = "<none>"  # how a missing label is shown in counts (never a class: see IGNORE_INDEX)
+# ClipDataset's label index for a clip without a label: torch's CrossEntropyLoss default
+# ignore_index, so an unlabelled clip is left out of a classification loss instead of being a class
+IGNORE_INDEX = -100
 STAGE_DIRS = {"augmented": "augmented", "negative": "negatives"}  # kind -> OUT/<folder>/
 FEATURES = {"rotations": (sk.N_JOINTS, 4), "root_position": (3,), "joint_positions": (sk.N_JOINTS, 3)}
 FRAME_COLUMNS = tuple(FEATURES)
@@ -207,11 +210,12 @@ class _ClipData:
     a clip's first `max_frames` frames (None: whole clips).  `features`: the frame columns to
     serve, of "rotations" (T, 21, 4), "root_position" (T, 3), "joint_positions" (T, 21, 3).
 
-    An item is a dict of numpy arrays, one per feature, plus "label" (int, index into `vocab`),
+    An item is a dict of numpy arrays, one per feature, plus "label" (int, index into `vocab`;
+    IGNORE_INDEX, -100, for a clip without a label: never a class of its own),
     "seq_id" and "length" (frames served); batch items with `pad_collate` (also `.collate`).
     `vocab`: the sorted names of `label_field` ("label" or "style") over every split of the data
     set (the real clips and those of `kinds`; for a table, all of its rows), so train, val and
-    test index alike; a missing label is the class "<none>".  Pass `vocab=` to share another
+    test index alike; a missing label is in no vocabulary.  Pass `vocab=` to share another
     data set's vocabulary (a label it lacks raises ValueError).  `table` keeps each clip's
     provenance (every non-frame column), row i for item i; `lengths` its frames served.
 
@@ -272,8 +276,10 @@ class _ClipData:
             else:
                 names = load(self.out, None, vocab_kinds, columns=[label_field]).column(label_field)
             self.fps = fps(self.out)
-        have = pc.unique(pc.fill_null(names, NO_LABEL)).to_pylist()
+        have = pc.unique(pc.drop_null(names)).to_pylist()
         self.vocab = sorted(have) if vocab is None else list(vocab)
+        if NO_LABEL in self.vocab:
+            raise ValueError(f"{NO_LABEL!r} is not a label: a clip without one gets index {IGNORE_INDEX}")
         self.label_field = label_field
         self.labels = self._index(table.column(label_field))
         self.seq_ids = table.column("seq_id").to_pylist()
@@ -299,16 +305,16 @@ class _ClipData:
         self.table = table.drop_columns([c for c in FRAME_COLUMNS if c in table.column_names])
 
     def _index(self, column) -> np.ndarray:
-        """Each row's label as an index into the vocabulary."""
+        """Each row's label as an index into the vocabulary; IGNORE_INDEX where it has none."""
         vocab = pa.array(self.vocab, pa.string())
-        names = pc.fill_null(column, NO_LABEL)
-        idx = pc.index_in(names, value_set=vocab)
-        if idx.null_count:
-            unknown = pc.unique(pc.filter(names, pc.is_null(idx))).to_pylist()
+        idx = pc.index_in(column, value_set=vocab)
+        lost = pc.and_(pc.is_null(idx), pc.is_valid(column))
+        if pc.any(lost).as_py():
+            unknown = pc.unique(pc.filter(column, lost)).to_pylist()
             raise ValueError(
                 f"label(s) {', '.join(map(repr, sorted(unknown)))} not in the vocabulary ({', '.join(self.vocab)})"
             )
-        return idx.to_numpy(zero_copy_only=False).astype(np.int64)
+        return pc.fill_null(idx, IGNORE_INDEX).to_numpy(zero_copy_only=False).astype(np.int64)
 
     def __len__(self) -> int:
         return len(self.seq_ids)

@@ -230,21 +230,26 @@ def test_pad_collate_over_the_test_split_masks_the_real_frames(built):
 
 
 def test_label_indices_agree_with_the_vocabulary(built, reference):
-    names = sorted(set(reference.label.fillna(ad.NO_LABEL)))
+    import torch
+
+    def name(ds, index):  # the label an index stands for; None for the ignore index
+        return ds.vocab[index] if index != ad.IGNORE_INDEX else None
+
+    names = sorted(set(reference.label.dropna()))
     full = ad.ClipDataset(built, kinds=KINDS)
     assert full.vocab == names and len(full) == len(reference)
-    label_of = dict(zip(reference.seq_id, reference.label.fillna(ad.NO_LABEL)))
+    label_of = {k: (v if isinstance(v, str) else None) for k, v in zip(reference.seq_id, reference.label)}
     for i in range(len(full)):
         item = full[i]
-        assert full.vocab[item["label"]] == label_of[item["seq_id"]]
+        assert name(full, item["label"]) == label_of[item["seq_id"]]
         assert item["rotations"].shape == (item["length"], 21, 4)
     # every split indexes alike (a label absent from one split keeps its index)
-    real_names = sorted(set(reference.label[reference.kind == "real"].fillna(ad.NO_LABEL)))
+    real_names = sorted(set(reference.label[reference.kind == "real"].dropna()))
     for split in SPLITS:
         ds = ad.ClipDataset(built, split=split)
         assert ds.vocab == real_names
-        assert [ds.vocab[ds[i]["label"]] for i in range(len(ds))] == [label_of[s] for s in ds.seq_ids]
-    # a missing label is its own class, never another label's
+        assert [name(ds, ds[i]["label"]) for i in range(len(ds))] == [label_of[s] for s in ds.seq_ids]
+    # a missing label is no class at all: torch's ignore index, in no vocabulary
     table = ad.load(built)
     unlabelled = pa.array(np.arange(table.num_rows) < 3)
     table = table.set_column(
@@ -253,10 +258,13 @@ def test_label_indices_agree_with_the_vocabulary(built, reference):
         pc.if_else(unlabelled, pa.scalar(None, pa.string()), table.column("label")),
     )
     ds = ad.ClipDataset(table)
-    none = ds.vocab.index(ad.NO_LABEL)
-    assert ds.vocab == sorted(ds.vocab) and ds.labels[:3].tolist() == [none] * 3 and none not in ds.labels[3:]
+    assert ad.NO_LABEL not in ds.vocab and ds.vocab == sorted(ds.vocab)
+    assert ds.labels[:3].tolist() == [ad.IGNORE_INDEX] * 3 and (ds.labels[3:] >= 0).all()
+    assert ds[0]["label"] == -100 == torch.nn.CrossEntropyLoss().ignore_index
+    with pytest.raises(ValueError, match="is not a label"):
+        ad.ClipDataset(table, vocab=[*ds.vocab, ad.NO_LABEL])
     with pytest.raises(ValueError, match="not in the vocabulary"):
-        ad.ClipDataset(table, vocab=[v for v in ds.vocab if v != ad.NO_LABEL])
+        ad.ClipDataset(table, vocab=ds.vocab[1:])
 
 
 def test_max_frames_serves_the_first_frames(built):
