@@ -40,9 +40,7 @@ class TrainConfig:
     d_cond: str | None = None  # how D takes its condition: "concat" or "projection"
     ms_weight: float | None = None  # weight of the diversity (mode-seeking) term
     ms_target: float = 0.0  # m; 0 = REFERENCE_SPREAD_M (STC-GAN) or the same-label spread (C-GAN)
-    ms_form: str = (
-        "joints"  # STC-GAN with g_input "reference": one hinge over all joints, or one per body part ("parts")
-    )
+    ms_form: str = "joints"  # STC-GAN's diversity hinge: over all joints, or one per body part ("parts")
     cond_form: str = "sample"  # L_ST holds each "sample" to the reference, or the "mean" of two (an offset only)
     root_m: float = 0.0  # STC-GAN: G may move the reference's root by up to this many metres per axis
     foot_weight: float | None = None  # weight of the foot-contact term (STC-GAN with g_input "reference")

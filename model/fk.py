@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from animgan.core import skeleton as sk
+from animgan.ops import quaternion
 
 _OFFSETS = torch.tensor(sk.OFFSETS, dtype=torch.float64)
 _END_JOINTS = tuple(sk.END_SITES)
@@ -41,18 +42,9 @@ def quat_to_matrix(q: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
 
 
 def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product a * b of (..., 4) (w, x, y, z) quaternions: b's rotation, then a's."""
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        dim=-1,
-    )
+    """Hamilton product a * b of (..., 4) (w, x, y, z) quaternions: b's rotation, then a's
+    (ops.quaternion.multiply's formula, on tensors)."""
+    return torch.stack(quaternion.product_terms(a.unbind(-1), b.unbind(-1)), dim=-1)
 
 
 def rotation_6d(q: torch.Tensor) -> torch.Tensor:

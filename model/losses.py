@@ -7,7 +7,6 @@ import torch
 
 from animgan.core import skeleton as sk
 from animgan.model.config import TrainConfig
-from animgan.model.fk import forward_kinematics
 from animgan.ops import contacts
 
 
@@ -56,16 +55,16 @@ def st_loss(
     return lambda1 * cond + lambda2 * smooth, cond, smooth
 
 
-_FEET = [sk.INDEX[n] for n in ("LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase")]
-# each foot joint's height above the hips in the rest pose (m): with the hips at OFFSETS[0, 1], a
-# foot joint is on the ground within CONTACT_HEIGHT_M of that (as model/metrics.foot_contact says)
-_FOOT_REST = forward_kinematics(torch.tensor([[1.0, 0.0, 0.0, 0.0]] * sk.N_JOINTS, dtype=torch.float64))[_FEET, 1]
+_FEET = list(sk.FOOT_JOINTS)
+# each foot joint's height in the rest pose (m): a foot joint within CONTACT_HEIGHT_M of it is on
+# the ground (as model/metrics.foot_contact says)
+_FOOT_REST = torch.from_numpy(sk.rest_positions()[_FEET, 1])
 
 
 def contact_mask(real_pos: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
-    """(B, T, 4) 1.0 where the reference's foot joint (ankles, toes) is on the ground: its world
+    """(B, T, 4) 1.0 where the reference's foot joint (sk.FOOT_JOINTS) is on the ground: its world
     height (root height + hip-relative height) within CONTACT_HEIGHT_M of its rest height."""
-    rest = float(sk.OFFSETS[0, 1]) + _FOOT_REST.to(real_pos.device, real_pos.dtype)
+    rest = _FOOT_REST.to(real_pos.device, real_pos.dtype)
     world = root[..., 1:2].to(real_pos.dtype) + real_pos[..., _FEET, 1]
     return (world < rest + contacts.CONTACT_HEIGHT_M).to(real_pos.dtype)
 

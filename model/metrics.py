@@ -9,7 +9,7 @@ import numpy as np
 from scipy import linalg
 
 from animgan.core import skeleton as sk
-from animgan.ops import contacts, kinematics
+from animgan.ops import contacts
 
 FPS = 5.0  # the default rate; evaluate() uses the data set's
 
@@ -114,9 +114,7 @@ def jitter(pos: np.ndarray, fps: float = FPS) -> float:
     return float(np.linalg.norm(np.diff(pos, n=3, axis=0), axis=-1).mean() * fps**3)
 
 
-_REST_HEIGHT = kinematics.forward_kinematics(
-    np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.N_JOINTS, 1)), np.array([[0.0, sk.OFFSETS[0, 1], 0.0]])
-)[0, :, 1]
+_REST_HEIGHT = sk.rest_positions()[:, 1]
 
 
 def foot_contact(pos: np.ndarray) -> float:
