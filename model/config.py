@@ -44,6 +44,7 @@ class TrainConfig:
     cond_form: str = "sample"  # L_ST holds each "sample" to the reference, or the "mean" of two (an offset only)
     root_m: float = 0.0  # STC-GAN: G may move the reference's root by up to this many metres per axis
     foot_weight: float | None = None  # weight of the foot-contact term (STC-GAN with g_input "reference")
+    aux_weight: float = 0.0  # AC-GAN: D also names the label of what it sees; G is asked for its condition's label
     d_momentum: float = 0.9  # ST-GCN's SGD momentum (the paper names none)
     d_decay_every: int = 10  # paper: 10% every ten epochs
     d_decay: float = 0.9

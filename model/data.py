@@ -33,7 +33,8 @@ from animgan.schemas import manifest as mf
 log = logging.getLogger(__name__)
 
 TRAINING_KINDS = ("real", "augmented")
-NO_LABEL = "<none>"
+NO_LABEL = "<none>"  # how a missing label is shown (checkpoints from before 2026-12-24 had it as a class)
+IGNORE_INDEX = -100  # a clip's label index when it has none: torch's cross-entropy ignore_index, never a class
 MAIN_JOINTS_FILE = Path("main_joints")  # the main-joint table's folder (pipeline.stages.read_main_joints)
 NEGATIVES_DIR = "negatives"
 AUGMENTED_DIR = "augmented"
@@ -140,10 +141,9 @@ def _check_field(field: str) -> str:
 
 
 def label_vocabulary(table: pa.Table, field: str = "label") -> list[str]:
-    """Sorted values of the label column `field` ("label": content/action, "style": style);
-    a missing value is NO_LABEL."""
-    labels = {NO_LABEL if x is None else x for x in table.column(_check_field(field)).to_pylist()}
-    return sorted(labels)
+    """Sorted values of the label column `field` ("label": content/action, "style": style); a
+    clip without one adds no class (its index is IGNORE_INDEX)."""
+    return sorted(set(table.column(_check_field(field)).to_pylist()) - {None})
 
 
 def clip_arrays(
@@ -162,7 +162,10 @@ def clip_arrays(
     ids = table.column("seq_id").to_pylist()
     vocab = vocab or label_vocabulary(table, label_field)
     index = {v: i for i, v in enumerate(vocab)}
-    names = [NO_LABEL if x is None else x for x in table.column(_check_field(label_field)).to_pylist()]
+    if NO_LABEL in index:
+        raise ValueError(f"{NO_LABEL!r} is not a label: a clip without one gets index {IGNORE_INDEX}")
+    index[None] = IGNORE_INDEX
+    names = table.column(_check_field(label_field)).to_pylist()
     missing = sorted(set(names) - set(index))
     if missing:  # never another label's class
         raise ValueError(
@@ -260,7 +263,7 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     from animgan.ops.kinematics import forward_kinematics
 
     rng = np.random.default_rng(seed)
-    by_label = [np.flatnonzero(clips.labels == lab) for lab in np.unique(clips.labels)]
+    by_label = [np.flatnonzero(clips.labels == lab) for lab in np.unique(clips.labels) if lab >= 0]
     by_label = [ix for ix in by_label if len(ix) >= 2]
     if not by_label:
         return 0.0
@@ -283,6 +286,21 @@ def label_spread(clips: ClipArrays, pairs: int = 2000, seed: int = 0) -> float:
     pa = forward_kinematics(rot[frames(a)], zero)
     pb = forward_kinematics(rot[frames(b)], zero)
     return float(np.abs(pa - pb).mean())
+
+
+def labelled(out: Path, table: pa.Table, field: str) -> pa.Table:
+    """The rows with a `field` value (the C-GAN's training set); how many were left out is logged,
+    and a build with none is refused."""
+    import pyarrow.compute as pc
+
+    kept = table.filter(pc.is_valid(table.column(_check_field(field))))
+    if kept.num_rows < table.num_rows:
+        log.info(
+            "%d clip(s) of %s have no %s: the C-GAN does not train on them", table.num_rows - kept.num_rows, out, field
+        )
+    if kept.num_rows == 0:
+        raise ValueError(f"{out}: no clip has a {field!r} value to condition the C-GAN on")
+    return kept
 
 
 class EmptyBuild(mf.ManifestError):
@@ -331,6 +349,8 @@ def load_training_data(
     weights = load_main_joint_weights(out, uniform_mix)
     if weights is None:
         log.warning("no %s in %s: the spatiotemporal loss weights all joints equally", MAIN_JOINTS_FILE, out)
+    if model == "cgan":  # a label-conditioned model has no condition for a clip without a label
+        table = labelled(out, table, label_field)
     train_t = training_rows(table, "train")
     if train_t.num_rows == 0:
         raise ValueError(f"{out}: no real/augmented clips in the train split")

@@ -251,6 +251,7 @@ class Discriminator(nn.Module):
         kt: int = 5,
         cond_dim: int = CODE_DIM,
         cond_mode: str = "concat",
+        aux_classes: int = 0,
     ):
         super().__init__()
         if cond_mode not in D_COND_MODES:
@@ -280,12 +281,20 @@ class Discriminator(nn.Module):
             self.hidden = nn.Sequential(nn.Linear(c2, c2), nn.LeakyReLU(0.2), nn.Dropout(dropout))
             self.psi = nn.Linear(c2, 1)
             self.project = nn.Linear(cond_dim, c2, bias=False)
+        # AC-GAN (Odena et al. 2017): label logits from the motion features alone, never from the
+        # condition, so naming the label means reading it off the motion
+        self.classify = nn.Linear(c2, aux_classes) if aux_classes > 0 else None
 
     def forward(
-        self, rotations: torch.Tensor, codes: torch.Tensor, labels: torch.Tensor, mask: torch.Tensor | None = None
-    ) -> torch.Tensor:
+        self,
+        rotations: torch.Tensor,
+        codes: torch.Tensor,
+        labels: torch.Tensor,
+        mask: torch.Tensor | None = None,
+        classes: bool = False,
+    ):
         """rotations (B, T, 21, 4), codes (B, T, 20), labels (B,), mask (B, T) of valid frames ->
-        logits (B,)."""
+        logits (B,); with `classes` (a D built with aux_classes), (logits, label logits (B, n))."""
         pos = forward_kinematics(rotations)  # (B, T, 21, 3), hips at 0
         c = self.cond(codes, labels)
         x = pos.permute(0, 3, 1, 2)  # (B, 3, T, V)
@@ -300,6 +309,12 @@ class Discriminator(nn.Module):
             m = mask.to(c.dtype).unsqueeze(-1)
             pooled = (c * m).sum(1) / m.sum(1).clamp_min(1.0)
         if self.cond_mode in ("concat", "frames"):
-            return self.head(torch.cat([feat, pooled], dim=-1)).squeeze(-1)
-        h = self.hidden(feat)
-        return self.psi(h).squeeze(-1) + (self.project(pooled) * h).sum(-1)
+            logit = self.head(torch.cat([feat, pooled], dim=-1)).squeeze(-1)
+        else:
+            h = self.hidden(feat)
+            logit = self.psi(h).squeeze(-1) + (self.project(pooled) * h).sum(-1)
+        if not classes:
+            return logit
+        if self.classify is None:
+            raise ValueError("this discriminator was built without a label head (aux_classes=0)")
+        return logit, self.classify(feat)

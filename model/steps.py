@@ -26,6 +26,9 @@ Losses
   same-label spread (`data.label_spread`).  STC-GAN with g_input "reference": |.| the mean joint
   distance in metres (as model/novelty.py's sample_spread), over all joints or per body part
   (`reference_diversity`), ms_target REFERENCE_SPREAD_M.
+* AC-GAN (Odena et al. 2017), with an aux weight: D also names each real clip's label from its
+  motion features (cross-entropy, unlabelled clips left out), and G's sample must be named with
+  its condition's label.  It asks G's variation to keep what makes the reference a walk.
 * STC-GAN with a foot weight: where the reference's foot is planted, G's stays where the
   reference's is (`losses.foot_loss`; with `root_m`, compared in the world).
 """
@@ -56,10 +59,12 @@ METRIC_FIELDS = [
     "loss_d_real",
     "loss_d_fake",
     "loss_d_neg",
+    "loss_d_cls",
     "loss_g",
     "loss_g_adv",
     "loss_g_ms",
     "loss_g_foot",
+    "loss_g_cls",
     "loss_st",
     "loss_st_cond",
     "loss_st_smooth",
@@ -83,6 +88,7 @@ def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discrimi
         dropout=cfg.d_dropout,
         kt=cfg.kt,
         cond_mode=settled(cfg.d_cond, "d_cond"),
+        aux_classes=n_labels if cfg.aux_weight > 0 else 0,
     )
     return g, d
 
@@ -190,6 +196,14 @@ def reference_diversity(a: torch.Tensor, b: torch.Tensor, mask: torch.Tensor, ta
     return torch.stack([F.relu(1.0 - x / target) for x in per]).mean()
 
 
+def class_loss(class_logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Mean cross-entropy over the labelled clips (a clip without a label has index
+    mdata.IGNORE_INDEX); 0 when none is labelled, not NaN."""
+    if bool((labels != mdata.IGNORE_INDEX).any()):
+        return F.cross_entropy(class_logits, labels, ignore_index=mdata.IGNORE_INDEX)
+    return class_logits.sum() * 0.0
+
+
 def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConfig, gen: torch.Generator) -> dict:
     """One D update then one G update; returns the step's metrics (floats)."""
     rot, codes, labels, mask, w = batch["rotations"], batch["codes"], batch["label"], batch["mask"], batch["weights"]
@@ -206,7 +220,13 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     if neg is not None:
         parts.append((neg["rotations"], neg["codes"], neg["label"], neg["mask"]))
     cat = [torch.cat(x) for x in zip(*parts)]
-    logits = d(*cat)
+    aux = cfg.aux_weight > 0
+    l_cls = rot.new_zeros(())
+    if aux:  # D learns to name the label of the real clips only (fakes and negatives carry none to learn)
+        logits, cls = d(*cat, classes=True)
+        l_cls = class_loss(cls[:B], labels)
+    else:
+        logits = d(*cat)
     t_real, t_fake = d_targets(B, B, cfg, gen, device)
     l_real = F.binary_cross_entropy_with_logits(logits[:B], t_real)
     l_fake = F.binary_cross_entropy_with_logits(logits[B : 2 * B], t_fake)
@@ -215,13 +235,18 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
         if neg is not None
         else logits.new_zeros(())
     )
-    loss_d = l_real + l_fake + cfg.neg_weight * l_neg
+    loss_d = l_real + l_fake + cfg.neg_weight * l_neg + cfg.aux_weight * l_cls
     opt_d.zero_grad(set_to_none=True)
     loss_d.backward()
     opt_d.step()
 
     # --- G: fool the updated D, plus the spatiotemporal term
-    logit_g = d(fake, codes, labels, mask)
+    g_cls = fake.new_zeros(())
+    if aux:  # G's sample must be named with its condition's label by D's head
+        logit_g, cls_g = d(fake, codes, labels, mask, classes=True)
+        g_cls = class_loss(cls_g, labels)
+    else:
+        logit_g = d(fake, codes, labels, mask)
     adv = F.binary_cross_entropy_with_logits(logit_g, torch.ones_like(logit_g))
     lam1 = cfg.lambda1 if cfg.model == "stc" else 0.0
     fake_pos = forward_kinematics(fake)
@@ -240,7 +265,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     # penalises an offset every sample shares and leaves their spread to the diversity term
     follow = 0.5 * (fake_pos + fake2_pos) if cfg.cond_form == "mean" and fake2_pos is not None else fake_pos
     st, st_c, st_s = st_loss(real_pos, fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale, follow=follow)
-    loss_g = adv + st + ms_weight * ms
+    loss_g = adv + st + ms_weight * ms + cfg.aux_weight * g_cls
     foot = fake.new_zeros(())
     foot_weight = settled(cfg.foot_weight, "foot_weight")
     if foot_weight > 0:
@@ -257,10 +282,12 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
         "loss_d_real": l_real.item(),
         "loss_d_fake": l_fake.item(),
         "loss_d_neg": l_neg.item(),
+        "loss_d_cls": l_cls.item(),
         "loss_g": loss_g.item(),
         "loss_g_adv": adv.item(),
         "loss_g_ms": ms.item(),
         "loss_g_foot": foot.item(),
+        "loss_g_cls": g_cls.item(),
         "loss_st": st.item(),
         "loss_st_cond": st_c.item(),
         "loss_st_smooth": st_s.item(),

@@ -132,7 +132,12 @@ def train(
         shards, cfg.model, ck["config"]["embedding"] if ck else cfg.embedding, cfg.main_joint_mix, cfg.label_field
     )
     if ck and ck["vocab"] != td.vocab:
-        raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's")
+        why = (
+            f" (it has {mdata.NO_LABEL!r} as a class, as runs trained before 2026-12-24 did: train a new run)"
+            if mdata.NO_LABEL in ck["vocab"]
+            else ""
+        )
+        raise ValueError(f"{shards}: label vocabulary differs from the checkpoint's{why}")
     if ck and float(ck.get("fps", 5.0)) != td.fps:
         raise ValueError(f"{shards}: built at {td.fps:g} fps, the checkpoint was trained at {ck.get('fps', 5.0):g} fps")
     cfg.embedding = td.embedding

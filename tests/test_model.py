@@ -274,7 +274,8 @@ def test_cgan_with_label(dataset, tmp_path, capsys):
     train(dataset, run, "cgan", epochs=1, seed=0, **TINY)
     ck = load_checkpoint(run / "last.pt")
     assert ck["config"]["model"] == "cgan" and any("embedding" in k for k in ck["G"])
-    label = next(v for v in ck["vocab"] if v != mdata.NO_LABEL)
+    assert mdata.NO_LABEL not in ck["vocab"]  # an unlabelled clip is no class (issue 31)
+    label = ck["vocab"][0]
     td = mdata.load_training_data(dataset, "cgan")
     rc = main(
         [
@@ -311,7 +312,7 @@ def test_cgan_on_the_style_column(dataset, tmp_path):
     run = tmp_path / "cgan_style"
     train(dataset, run, "cgan", epochs=1, seed=0, label_field="style", **TINY)
     ck = load_checkpoint(run / "last.pt")
-    assert ck["config"]["label_field"] == "style" and set(ck["vocab"]) - {mdata.NO_LABEL} <= styles
+    assert ck["config"]["label_field"] == "style" and set(ck["vocab"]) == styles
     td = mdata.load_training_data(dataset, "cgan", label_field="style")
     ref = td.train.seq_ids[0]
     s = generate(run, ref, 2, tmp_path / "out", preview=False)
@@ -504,6 +505,43 @@ def test_mode_seeking_term_trains(dataset):
     assert m["loss_g"] == pytest.approx(m["loss_g_adv"] + m["loss_st"] + cfg.ms_weight * m["loss_g_ms"], rel=1e-5)
 
 
+def test_auxiliary_classifier_term(dataset):
+    """AC-GAN option: D's label head reads the motion alone, both losses enter their totals, the
+    head learns, and an unlabelled clip is left out of the term instead of taught as a class."""
+    from torch.utils.data import DataLoader
+
+    from animgan.model.config import settle_config
+    from animgan.model.steps import build_optimisers, class_loss, train_step
+
+    td = mdata.load_training_data(dataset, "stc")
+    cfg = settle_config(
+        TrainConfig(model="stc", batch_size=4, frames=8, g_hidden=16, d_channels=8, aux_weight=1.0), td.pose_spread
+    )
+    batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
+    g, d = build_networks(cfg, len(td.vocab))
+    assert d.classify is not None and d.classify.out_features == len(td.vocab)
+    assert build_networks(settle_config(TrainConfig(model="stc"), td.pose_spread), 3)[1].classify is None
+    with pytest.raises(ValueError, match="label head"):
+        build_networks(settle_config(TrainConfig(model="stc"), td.pose_spread), 3)[1](
+            batch["rotations"], batch["codes"], batch["label"], batch["mask"], classes=True
+        )
+    before = d.classify.weight.detach().clone()
+    opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
+    m = train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))
+    assert m["loss_d_cls"] > 0 and m["loss_g_cls"] > 0
+    assert m["loss_d"] == pytest.approx(
+        m["loss_d_real"] + m["loss_d_fake"] + cfg.aux_weight * m["loss_d_cls"], rel=1e-5
+    )
+    assert not torch.equal(before, d.classify.weight)
+    labels = torch.tensor([0, mdata.IGNORE_INDEX, 1, mdata.IGNORE_INDEX])
+    logits = torch.randn(4, 3, requires_grad=True)
+    assert float(class_loss(logits, labels).detach()) == pytest.approx(
+        float(torch.nn.functional.cross_entropy(logits[[0, 2]], labels[[0, 2]]))
+    )
+    none = class_loss(logits, torch.full((4,), mdata.IGNORE_INDEX))
+    assert float(none) == 0.0 and none.requires_grad  # no NaN when a batch has no label
+
+
 def _clips(poses_per_clip: list[np.ndarray], labels: list[int]) -> mdata.ClipArrays:
     rot = np.concatenate(poses_per_clip).astype(np.float32)
     starts = np.concatenate([[0], np.cumsum([len(p) for p in poses_per_clip])]).astype(np.int64)
@@ -566,3 +604,31 @@ def test_train_options_come_from_the_config():
     assert (a.d_lr, a.noise, a.max_steps_per_epoch) == (0.5, "clip", 3)
     with pytest.raises(SystemExit):
         p.parse_args(["train", "data", "-o", "run", "--noise", "loud"])
+
+
+def test_an_unlabelled_clip_is_no_class(dataset):
+    """Issue 31: the trainer's vocabulary never holds NO_LABEL; a clip without a label gets
+    IGNORE_INDEX, the C-GAN's training set leaves it out, and a vocabulary with NO_LABEL (an old
+    checkpoint's) is refused rather than matched."""
+    import pyarrow as pa
+
+    table = mdata.read_all(dataset)
+    labels = table.column("label").to_pylist()
+    cut = [None if i % 3 == 0 else x for i, x in enumerate(labels)]
+    t = table.set_column(table.schema.get_field_index("label"), "label", pa.array(cut, pa.string()))
+    vocab = mdata.label_vocabulary(t)
+    assert mdata.NO_LABEL not in vocab and vocab == sorted(set(cut) - {None})
+    arrays = mdata.clip_arrays(t, vocab=vocab)
+    got = arrays.labels.tolist()
+    assert [x == mdata.IGNORE_INDEX for x in got] == [x is None for x in cut]
+    assert [vocab[i] for i in got if i >= 0] == [x for x in cut if x is not None]
+    kept = mdata.labelled(dataset, t, "label")
+    assert kept.num_rows == sum(x is not None for x in cut) < t.num_rows
+    with pytest.raises(ValueError, match="is not a label"):
+        mdata.clip_arrays(t, vocab=[mdata.NO_LABEL, *vocab])
+    with pytest.raises(ValueError, match="no clip has"):
+        mdata.labelled(
+            dataset,
+            t.set_column(t.schema.get_field_index("label"), "label", pa.nulls(t.num_rows, pa.string())),
+            "label",
+        )
