@@ -161,7 +161,7 @@ def clip_arrays(
     )
     ids = table.column("seq_id").to_pylist()
     vocab = vocab or label_vocabulary(table, label_field)
-    index = {v: i for i, v in enumerate(vocab)}
+    index: dict[str | None, int] = {v: i for i, v in enumerate(vocab)}
     if NO_LABEL in index:
         raise ValueError(f"{NO_LABEL!r} is not a label: a clip without one gets index {IGNORE_INDEX}")
     index[None] = IGNORE_INDEX

@@ -7,8 +7,12 @@ they are found on the canonical clips themselves.  A clip's fingerprint is the m
 over its frames of heading-free features (each joint's height above the hips and horizontal
 distance from them, the hips' height) and the joints' mean speed about the hips: it does not
 depend on the clip's first-frame normalisation and hardly on a frame more or less, so a radius
-search (cKDTree) over all fingerprints finds the candidates among clips whose lengths differ by
-at most max_shift frames.  Each candidate pair is verified frame by frame: at the whole-frame
+search over the fingerprints finds the candidates among clips whose lengths differ by at most
+max_shift frames: a cKDTree per bucket of lengths (length_buckets), searched within itself and
+against the next bucket's, so the index costs O(n log n) and lists only pairs the length rule can
+keep (O(k) more for k candidates).  k itself is the data's: every pair of takes of one gesture
+within the radius is one, so a corpus with more takes of the same gestures has quadratically
+more (see benchmarks/bench_scale.py).  Each candidate pair is verified frame by frame: at the whole-frame
 start offset (up to max_shift) where the features differ least, and at quarter frames within
 half a frame of it (the other clip interpolated, Catmull-Rom: a trimmed copy's 5 fps frames fall
 between the original's), after the turn about the vertical and the horizontal shift that best
@@ -111,17 +115,51 @@ class _Lru:
         return value
 
 
-def _candidates(prints: list[Print]) -> np.ndarray:
-    """(k, 2) index pairs into prints: fingerprints within the radius, other inputs, lengths close."""
+def length_buckets(n_frames: np.ndarray) -> np.ndarray:
+    """Each clip's bucket of lengths, numbered from 0: a pair whose lengths differ by at most
+    max_shift of the longer (the only pairs check can fit) lies in one bucket or two neighbours.
+    Bucket k is the lengths [e_k, e_k+1), e_k+1 the first length e over e_k with e - e_k >=
+    max_shift(e): for na < e_k+1 <= e_k+2 <= nb, nb - max_shift(nb) never falls as nb grows (the
+    shift grows by at most a frame a frame), so it is at least e_k+2 - max_shift(e_k+2) >= e_k+1 > na."""
+    n = np.asarray(n_frames, int)
+    edges = [0]
+    while edges[-1] <= n.max(initial=0):
+        e = edges[-1] + 1
+        while e - edges[-1] < max_shift(e):
+            e += 1
+        edges.append(e)
+    return np.searchsorted(np.array(edges), n, side="right") - 1
+
+
+def _near(keys: np.ndarray, bucket: np.ndarray, radius: float) -> np.ndarray:
+    """(k, 2) index pairs i < j with keys within `radius` (Euclidean, ends included) and buckets
+    equal or neighbours: a cKDTree per bucket, its pairs, and those with the next bucket's tree.
+    Only pairs that may pass the length rule are ever listed, so the work and memory follow the
+    candidates (and n log n for the trees), not every pair of alike fingerprints."""
     from scipy.spatial import cKDTree
 
+    members = {b: np.nonzero(bucket == b)[0] for b in np.unique(bucket)}
+    trees = {b: cKDTree(keys[rows]) for b, rows in members.items()}
+    found = []
+    for b, rows in members.items():
+        found.append(rows[trees[b].query_pairs(radius, output_type="ndarray").reshape(-1, 2)])
+        if b + 1 in trees:
+            m = trees[b].sparse_distance_matrix(trees[b + 1], radius, output_type="ndarray")
+            found.append(np.stack([rows[m["i"]], members[b + 1][m["j"]]], axis=1))
+    pairs = np.concatenate(found).astype(int) if found else np.zeros((0, 2), int)
+    return np.sort(pairs, axis=1)
+
+
+def _candidates(prints: list[Print]) -> np.ndarray:
+    """(k, 2) index pairs into prints: fingerprints within the radius, other inputs, lengths close;
+    sorted.  The index (_near over length_buckets) lists each pair the rule keeps: O(n log n + k)."""
     if len(prints) < 2:
         return np.zeros((0, 2), int)
     keys = np.stack([p.key for p in prints]).astype(np.float64)
-    pairs = cKDTree(keys).query_pairs(KEY_RMS_M * math.sqrt(keys.shape[1]), output_type="ndarray")
+    n = np.array([p.n_frames for p in prints])
+    pairs = _near(keys, length_buckets(n), KEY_RMS_M * math.sqrt(keys.shape[1]))
     if not len(pairs):
         return np.zeros((0, 2), int)
-    n = np.array([p.n_frames for p in prints])
     src = np.array([p.source for p in prints], dtype=object)
     longer = np.maximum(n[pairs[:, 0]], n[pairs[:, 1]])
     slack = np.maximum(1, np.round(SHIFT_FRACTION * longer))
@@ -137,13 +175,12 @@ Found = tuple[int, int, float, float, float]  # (row a, row b, pose_m, root_m, o
 
 def jobs(prints: list[Print]) -> list[Job]:
     """The candidate pairs to verify, in a fixed order (by row a, then b), with their tolerance."""
-    out = []
-    for i, j in _candidates(prints):
-        a, b = prints[i], prints[j]
-        if a.row > b.row:
-            a, b = b, a
-        out.append((a.row, b.row, POSE_TOL_M if a.collection == b.collection else CROSS_POSE_TOL_M))
-    return out
+    at = _candidates(prints)
+    row = np.array([p.row for p in prints], int)
+    coll = np.array([p.collection for p in prints], dtype=object)
+    a, b = row[at[:, 0]], row[at[:, 1]]
+    tol = np.where(coll[at[:, 0]] == coll[at[:, 1]], POSE_TOL_M, CROSS_POSE_TOL_M)
+    return list(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist(), tol.tolist()))
 
 
 def check_all(todo: list[Job], load: Callable[[int], tuple[np.ndarray, np.ndarray]]) -> list[Answer]:
