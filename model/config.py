@@ -44,7 +44,7 @@ class TrainConfig:
     cond_form: str = "sample"  # L_ST holds each "sample" to the reference, or the "mean" of two (an offset only)
     root_m: float = 0.0  # STC-GAN: G may move the reference's root by up to this many metres per axis
     foot_weight: float | None = None  # weight of the foot-contact term (STC-GAN with g_input "reference")
-    aux_weight: float = 0.0  # AC-GAN: D also names the label of what it sees; G is asked for its condition's label
+    aux_weight: float | None = None  # AC-GAN: D also names the label of what it sees; G must carry its condition's
     d_momentum: float = 0.9  # ST-GCN's SGD momentum (the paper names none)
     d_decay_every: int = 10  # paper: 10% every ten epochs
     d_decay: float = 0.9
@@ -84,6 +84,7 @@ MODEL_DEFAULTS = {
         "g_input": "reference",
         "ms_weight": 2.0,
         "foot_weight": 10.0,
+        "aux_weight": 1.0,
     },
     "cgan": {
         "noise": "smooth",
@@ -94,6 +95,7 @@ MODEL_DEFAULTS = {
         "g_input": "codes",
         "ms_weight": 1.0,
         "foot_weight": 0.0,
+        "aux_weight": 0.0,
     },
 }
 G_INPUTS = ("codes", "reference")
@@ -119,6 +121,7 @@ BEFORE_SETTING = {
     "ms_weight": 0.0,
     "g_input": "codes",
     "foot_weight": 0.0,
+    "aux_weight": 0.0,
 }
 
 

@@ -88,7 +88,7 @@ def build_networks(cfg: TrainConfig, n_labels: int) -> tuple[Generator, Discrimi
         dropout=cfg.d_dropout,
         kt=cfg.kt,
         cond_mode=settled(cfg.d_cond, "d_cond"),
-        aux_classes=n_labels if cfg.aux_weight > 0 else 0,
+        aux_classes=n_labels if settled(cfg.aux_weight, "aux_weight") > 0 else 0,
     )
     return g, d
 
@@ -220,7 +220,8 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     if neg is not None:
         parts.append((neg["rotations"], neg["codes"], neg["label"], neg["mask"]))
     cat = [torch.cat(x) for x in zip(*parts)]
-    aux = cfg.aux_weight > 0
+    aux_weight = settled(cfg.aux_weight, "aux_weight")
+    aux = aux_weight > 0
     l_cls = rot.new_zeros(())
     if aux:  # D learns to name the label of the real clips only (fakes and negatives carry none to learn)
         logits, cls = d(*cat, classes=True)
@@ -235,7 +236,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
         if neg is not None
         else logits.new_zeros(())
     )
-    loss_d = l_real + l_fake + cfg.neg_weight * l_neg + cfg.aux_weight * l_cls
+    loss_d = l_real + l_fake + cfg.neg_weight * l_neg + aux_weight * l_cls
     opt_d.zero_grad(set_to_none=True)
     loss_d.backward()
     opt_d.step()
@@ -265,7 +266,7 @@ def train_step(batch: dict, neg: dict | None, g, d, opt_g, opt_d, cfg: TrainConf
     # penalises an offset every sample shares and leaves their spread to the diversity term
     follow = 0.5 * (fake_pos + fake2_pos) if cfg.cond_form == "mean" and fake2_pos is not None else fake_pos
     st, st_c, st_s = st_loss(real_pos, fake_pos, w, mask, lam1, cfg.lambda2, cfg.phi_scale, follow=follow)
-    loss_g = adv + st + ms_weight * ms + cfg.aux_weight * g_cls
+    loss_g = adv + st + ms_weight * ms + aux_weight * g_cls
     foot = fake.new_zeros(())
     foot_weight = settled(cfg.foot_weight, "foot_weight")
     if foot_weight > 0:

@@ -65,13 +65,13 @@ def test_reference_generator_turns_its_reference():
 def test_settings_of_the_reference_generator():
     stc = settle_config(TrainConfig(model="stc"), pose_spread=0.03, label_spread=0.2)
     assert (stc.g_input, stc.ms_target, stc.ms_form, stc.noise) == ("reference", REFERENCE_SPREAD_M, "joints", "clip")
-    assert stc.ms_weight > 0 and stc.foot_weight > 0
+    assert stc.ms_weight > 0 and stc.foot_weight > 0 and stc.aux_weight == 1.0
     cgan = settle_config(TrainConfig(model="cgan"), pose_spread=0.03, label_spread=0.2)
-    assert (cgan.g_input, cgan.foot_weight, cgan.ms_target) == ("codes", 0.0, 0.2)
+    assert (cgan.g_input, cgan.foot_weight, cgan.ms_target, cgan.aux_weight) == ("codes", 0.0, 0.2, 0.0)
     with pytest.raises(ValueError, match="C-GAN has no reference"):
         settle_config(TrainConfig(model="cgan", g_input="reference"), 0.03, 0.2)
     old = TrainConfig.from_dict({"model": "stc", "ms_weight": 0.0})  # a checkpoint from before
-    assert (old.g_input, old.foot_weight, old.ms_form) == ("codes", 0.0, "joints")
+    assert (old.g_input, old.foot_weight, old.ms_form, old.aux_weight) == ("codes", 0.0, "joints", 0.0)
 
 
 def _standing(frames: int) -> tuple[torch.Tensor, torch.Tensor]:

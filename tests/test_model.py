@@ -520,11 +520,10 @@ def test_auxiliary_classifier_term(dataset):
     batch = next(iter(DataLoader(mdata.WindowDataset(td.train, cfg.frames), batch_size=4)))
     g, d = build_networks(cfg, len(td.vocab))
     assert d.classify is not None and d.classify.out_features == len(td.vocab)
-    assert build_networks(settle_config(TrainConfig(model="stc"), td.pose_spread), 3)[1].classify is None
+    off = settle_config(TrainConfig(model="stc", aux_weight=0.0), td.pose_spread)
+    assert build_networks(off, 3)[1].classify is None
     with pytest.raises(ValueError, match="label head"):
-        build_networks(settle_config(TrainConfig(model="stc"), td.pose_spread), 3)[1](
-            batch["rotations"], batch["codes"], batch["label"], batch["mask"], classes=True
-        )
+        build_networks(off, 3)[1](batch["rotations"], batch["codes"], batch["label"], batch["mask"], classes=True)
     before = d.classify.weight.detach().clone()
     opt_g, opt_d, _, _ = build_optimisers(cfg, g, d)
     m = train_step(batch, None, g, d, opt_g, opt_d, cfg, torch.Generator().manual_seed(0))

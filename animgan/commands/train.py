@@ -46,7 +46,7 @@ CLI_OPTIONS = {
     "root_m": "stc: metres per axis G may move the reference's root track by (default 0: keeps it)",
     "main_joint_mix": "share of equal joint weights blended into the ST-NBNN weights of L_ST",
     "foot_weight": "foot-contact term weight (default: 10 for stc, 0 for cgan)",
-    "aux_weight": "AC-GAN term: D also classifies each clip's label, and G's sample must carry its reference's (default 0: off)",
+    "aux_weight": "AC-GAN term: D also names each clip's label, and G's sample must carry its reference's (default: 1 for stc, 0 for cgan)",
     "g_input": "what G reads: the reference's rotations and pose codes (default for stc) or pose codes only",
     "g_hidden": "",
     "d_channels": "",
