@@ -17,6 +17,51 @@ from animgan.web.viewer.app import create_app
 from tests.test_viewer_builds import one_file_build, sample_build
 
 
+def bandai_walk(seconds: float = 37.0, fps: float = 30.0, start_z: float = -4.0):
+    """A walk on the sample corpus's Bandai-Namco-style rig (cm, Z up, translations on every joint)
+    under a `joint_Root` that stays at the origin while the hips walk away from it, as that data
+    set's takes do: (the BVH record, the motion it was made from)."""
+    from animgan.formats.bvh import Bvh
+    from animgan.pipeline.sample_corpus import SampleMotion, make_motion
+    from animgan.pipeline.samples.bvh import rig_bvh
+
+    rot, root = make_motion("walk", "neutral", fps, seconds, np.random.default_rng(3))
+    root[:, 2] += start_z  # the performer starts metres from the scene's origin
+    motion = SampleMotion("long_walk_00", "walk", "neutral", "synthetic99", fps, rot, root)
+    b = rig_bvh(rot, root, fps, "bandai")
+    still = ["xposition", "yposition", "zposition", "zrotation", "xrotation", "yrotation"]
+    return (
+        Bvh(
+            ["joint_Root", *b.names],
+            [-1, *[p + 1 for p in b.parents]],  # the hips (-1) under the new root (0)
+            np.concatenate([np.zeros((1, 3)), b.offsets]),
+            [still, *b.channels],
+            [False, *b.is_end],
+            b.frame_time,
+            np.concatenate([np.zeros((b.n_frames, len(still))), b.motion], axis=1),
+        ),
+        motion,
+    )
+
+
+def long_walk_build(tmp_path_factory) -> Path:
+    """A build of one 37 s Bandai-style walk (one clip of 185 frames at 5 fps), once per session."""
+    from animgan.formats.bvh import write
+    from animgan.pipeline.build import build
+    from animgan.pipeline.samples.labels import write_labels
+
+    folder = tmp_path_factory.getbasetemp() / "viewer-long-walk"
+    if not (mf.snapshot(folder / "out") / mf.MANIFEST).is_file():
+        (folder / "in").mkdir(parents=True, exist_ok=True)
+        bvh, motion = bandai_walk()
+        path = folder / "in" / "bandai_dataset-1" / "dataset-1_walk_long_001.bvh"
+        path.parent.mkdir(exist_ok=True)
+        write(path, bvh)
+        write_labels(path, motion, "bandai")
+        build([folder / "in"], folder / "out", progress=False, workers=1)
+    return folder / "out"
+
+
 @pytest.fixture(scope="module")
 def viewer_build(tmp_path_factory, sample_corpus) -> Path:
     return sample_build(tmp_path_factory, sample_corpus)
@@ -65,6 +110,30 @@ def test_the_table_lists_every_clip_and_filters_narrow_it(client, rows):
     assert client.get("/api/clips?min_s=10").json["total"] == len(long)
     facets = client.get("/api/info").json["facets"]
     assert dict(map(tuple, facets["kind"])) == dict(kinds)
+
+
+def test_facet_counts_follow_the_other_filters(client, rows):
+    facets = client.get("/api/facets?label=walk&split=train").json
+    shown = client.get("/api/clips?label=walk&split=train&size=500").json
+    # a menu's counts are what picking each value would show with the other filters as they are
+    assert dict(map(tuple, facets["label"]))["walk"] == shown["total"] > 0
+    assert sum(n for _, n in facets["kind"]) == shown["total"]
+    assert dict(map(tuple, facets["kind"])) == dict(Counter(x["kind"] for x in shown["rows"]))
+    runs = client.get("/api/clips?label=run&split=train").json["total"]
+    assert dict(map(tuple, facets["label"]))["run"] == runs > 0  # the label menu's own filter is left out
+    splits = dict(map(tuple, facets["split"]))
+    assert splits == dict(Counter(x["split"] for x in rows if x["label"] == "walk"))
+    assert client.get("/api/facets?sort=label;DROP").status_code == 400
+
+
+def test_the_page_learns_whether_its_stage_clips_are_still_in_the_rows(client, rows):
+    walk = next(x for x in rows if x["label"] == "walk")
+    run = next(x for x in rows if x["label"] == "run")
+    r = client.get(f"/api/clips?label=walk&size=1&has={walk['seq_id']}&has={run['seq_id']}").json
+    assert r["has"] == [walk["seq_id"]]  # kept though not on this one-row page, unless it is first
+    assert client.get("/api/clips?label=walk").json["has"] == []
+    assert client.get("/api/clips?has=..%2Fmanifest.json").status_code == 400
+    assert client.get("/api/clips?" + "&".join(f"has={i:020x}" for i in range(9))).status_code == 400
 
 
 def test_sorting_and_paging_cover_every_clip_once(client, rows):
@@ -126,6 +195,27 @@ def test_the_review_of_a_bvh_clip(client, rows):
     assert np.median(np.linalg.norm(cp[:, 0] - sp[k, 0], axis=1)) < 0.05
 
 
+def test_the_review_leaves_out_a_root_that_is_no_bone(tmp_path_factory):
+    """A Bandai-style take: its `joint_Root` stays at the origin while the hips walk 40 m away. The
+    source skeleton is drawn without it (no bone across the floor), rooted at its hips, and as tall
+    as the canonical one (the file is in centimetres, Z up)."""
+    client = create_app(long_walk_build(tmp_path_factory)).test_client()
+    clip = client.get("/api/clips").json["rows"][0]
+    assert clip["duration"] == pytest.approx(37.0) and clip["source_path"].endswith("dataset-1_walk_long_001.bvh")
+    r = client.get(f"/api/clip/{clip['seq_id']}/review").json
+    src, can = r["source"], r["canonical"]
+    sp = np.array(src["positions"]).reshape(src["n_frames"], src["n_points"], 3)
+    cp = np.array(can["positions"]).reshape(can["n_frames"], can["n_points"], 3)
+    assert src["n_points"] == len(src["points"]) and src["points"][src["root"]] == "Hips"
+    assert any("joint_Root" in n and "not drawn" in n for n in r["notes"])
+    lengths = [np.linalg.norm(sp[:, a] - sp[:, b], axis=-1).max() for a, b in src["bones"]]
+    assert max(lengths) < 0.7, "no bone longer than a thigh"
+    assert np.ptp(sp[:, src["root"], 2]) > 30  # the hips walk the whole way
+    assert np.ptp(sp[0, :, 1]) == pytest.approx(np.ptp(cp[0, :, 1]), rel=0.15)  # both figures one size
+    assert can["points"][0] == "Hips" and len(can["points"]) == can["n_points"]
+    assert r["errors"]["all"]["median"] < 5
+
+
 def test_a_review_is_refused_when_the_source_is_changed_or_gone(tmp_path, sample_corpus):
     source = sorted((sample_corpus / "bvh").glob("wave_*.bvh"))[0]
     out, copy = one_file_build(tmp_path, source)
@@ -161,6 +251,8 @@ HOSTILE_GETS = [
     "/api/clips?path=/etc/passwd",
     "/api/clips?q=" + "x" * 1000,
     "/api/motion",
+    "/api/facets?label=" + "x" * 1000,
+    "/api/clips?has=x'%20OR%20'1'='1",
     "/api/motion?" + "&".join(f"id={i:020x}" for i in range(9)),
     "/api/runs/0",
     "/api/runs/0/figures/0",

@@ -76,6 +76,37 @@ def test_children_and_rows_of_the_synthetic_build(synthetic):
     assert cat.get("no-such-clip") is None and cat.location("no-such-clip") is None
 
 
+def test_facet_counts_are_those_of_the_other_filters(synthetic):
+    """Each menu's count of a value is the rows that picking it would show with every other
+    filter, the search and the duration bounds as they are; the menu's own filter is left out."""
+    _, cat, _ = synthetic
+    searched = Query(filters={"split": ("train",)}, search="walks")
+    q = Query(filters={"label": ("action03", "action22"), "split": ("train", "val")}, min_s=0.5)
+    for query in (searched, q):
+        for col, values in cat.facets(query).items():
+            assert values, col
+            for value, n in values[:6]:
+                picked = Query(**{**query.__dict__, "filters": {**query.filters, col: (value,)}})
+                assert cat.query(picked).total == n, (col, value)
+    facets = cat.facets(q)
+    # the label menu keeps every label choosable: its counts ignore the label filter itself
+    others = Query(**{**q.__dict__, "filters": {"split": ("train", "val")}})
+    assert sum(n for _, n in facets["label"]) == cat.query(others).total > cat.query(q).total
+    assert len(facets["label"]) > 1
+    # without a query: the whole build's counts, as /api/info gives them
+    assert sum(n for _, n in cat.facets()["kind"]) == cat.total
+
+
+def test_matching_says_which_clips_the_filters_keep(synthetic):
+    _, cat, t = synthetic
+    q = Query(filters={"label": ("action03",)})
+    kept = cat.query(Query(filters={"label": ("action03",)}, size=3)).rows
+    other = cat.query(Query(filters={"label": ("action41",)}, size=1)).rows[0]
+    ids = [r["seq_id"] for r in kept] + [other["seq_id"], "no-such-clip"]
+    assert sorted(cat.matching(q, ids)) == sorted(r["seq_id"] for r in kept)
+    assert cat.matching(Query(), [other["seq_id"]]) == [other["seq_id"]] and cat.matching(q, []) == []
+
+
 def test_request_values_are_parameters_never_sql_text():
     evil = "x' OR '1'='1"
     sql, params = where_clause(Query(filters={"label": (evil, NONE)}, search=f"{evil} drop", min_s=1.0))
@@ -141,3 +172,20 @@ def test_sampling_and_the_bones_a_source_can_be_compared_on():
     names = ["Hips", "Neck", "Head", "LeftUpLeg", "LeftLeg", "LeftToeEnd"]
     # each point to its nearest ancestor the source has: Neck -> Hips (no Spine/Chest), a toe tip -> the knee
     assert sources.point_bones(names) == ((1, 0), (2, 1), (3, 0), (4, 3), (5, 4))
+
+
+def test_a_root_the_body_walks_away_from_is_no_bone():
+    joints, _ = _walking_joints(40)  # hips travel 2.2 m
+    bones = [(j, p) for j, p in enumerate(sk.PARENTS) if p >= 0]
+    # Bandai-Namco's rig: a root node at the origin above the hips (point 0 of the rest)
+    origin = np.concatenate([np.zeros((len(joints), 1, 3)), joints], axis=1)
+    under = [(j + 1, p + 1) for j, p in bones] + [(1, 0)]
+    assert sources.placement_roots(origin, under) == [0]
+    keep, renumbered = sources.leave_out(under, origin.shape[1], [0])
+    assert keep == list(range(1, origin.shape[1])) and sorted(renumbered) == sorted(bones)
+    # a root on the floor under the hips, moving with them (Mixamo-like): a short bone, kept
+    floor = origin.copy()
+    floor[:, 0] = joints[:, 0] * [1.0, 0.0, 1.0]
+    assert sources.placement_roots(floor, under) == []
+    # the usual rig, rooted at the hips
+    assert sources.placement_roots(joints, bones) == []

@@ -7,14 +7,18 @@
 //   {title, fps, n_frames, n_points, bones: [[point, parent point], ...], positions: [T*n_points*3]}
 // and may carry `style: {colour: "#rrggbb", opacity: 0..1, radius: metres}` (an overlaid source
 // drawn thinner and see-through, say), `start` (seconds on the player's clock of its first
-// frame) and `nearest` (show the frame nearest the clock, not the last one begun).
+// frame), `nearest` (show the frame nearest the clock, not the last one begun) and `root` (the
+// point taken as the figure's root for its trail, shadow, following and in place; 0 if absent).
 //
-// API: new Player(element, {layout: "side"|"overlay", loop, speed, controls, height, follow, inPlace});
-// setClips([clip, ...]), setLayout(layout), setInPlace(on), play(), pause(), seek(seconds),
-// step(frames), duration, frameOf(i), onTime(fn), dispose().  `follow` ("auto", true, false): the
-// camera keeps the figures in view as they travel ("auto": when their paths leave a 3 m box).
-// `inPlace`: each figure's root stays over its place (the travel taken out), so clips whose paths
-// part can still be compared stride by stride.
+// API: new Player(element, {layout: "side"|"overlay", loop, speed, controls, height, follow, inPlace,
+// interpolate}); setClips([clip, ...]), setLayout(layout), setInPlace(on), setFollow(on),
+// setInterpolate(mode), fit(), play(), pause(), seek(seconds), step(frames), duration, frameOf(i),
+// instant(), points(i), onTime(fn), dispose().  `follow` ("auto", true, false): the camera keeps
+// the figures in view as they travel ("auto": when their paths leave a 3 m box); Fit frames every
+// figure over the whole clip instead and holds the view still.  `inPlace`: each figure's root
+// stays over its place (the travel taken out), so clips whose paths part can still be compared
+// stride by stride.  `interpolate` (false, true, "auto": clips under 15 fps): a clip is drawn
+// between its frames, each bone slerped from one frame's direction to the next.
 // Over 400 lines: one class, the page API both the viewer and the study pages rely on.
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
@@ -24,6 +28,73 @@ const BACKGROUND = 0xf7f7f5;
 const BONE_RADIUS = 0.018;
 const FOLLOW_BOX_M = 3.0;
 const UP = new THREE.Vector3(0, 1, 0);
+const VIEW = new THREE.Vector3(0.22, 0.22, 1).normalize(); // the camera's side of the target: right, above, front
+// "auto" draws clips under this rate between their frames: a 5 fps clip visibly steps, while a
+// take at 24 fps and more is smooth already and is best shown as recorded.
+const SMOOTH_BELOW_FPS = 15;
+const ORDERS = new WeakMap(); // clip -> its points parents first, each with its parent (-1: none)
+
+// A clip's points ordered parents before children, as [point, parent] pairs.
+function treeOrder(c) {
+  let order = ORDERS.get(c);
+  if (order) return order;
+  const parent = new Int32Array(c.n_points).fill(-1), kids = Array.from({ length: c.n_points }, () => []);
+  for (const [j, q] of c.bones) {
+    parent[j] = q;
+    kids[q].push(j);
+  }
+  order = [];
+  const seen = new Uint8Array(c.n_points);
+  const visit = (j) => {
+    const stack = [j];
+    while (stack.length) {
+      const k = stack.pop();
+      if (seen[k]) continue;
+      seen[k] = 1;
+      order.push([k, seen[parent[k]] ? parent[k] : -1]); // a parent not yet placed (a cycle): treat as a root
+      stack.push(...kids[k]);
+    }
+  };
+  for (let j = 0; j < c.n_points; j++) if (parent[j] < 0) visit(j);
+  for (let j = 0; j < c.n_points; j++) visit(j); // points on a cycle, if a payload had one
+  ORDERS.set(c, order);
+  return order;
+}
+
+// Clip c's points at the fractional frame x into `out`.  Between two frames a point without a
+// parent (the root) moves in a straight line and every bone turns from one frame's direction to
+// the next along the great circle (slerp), its length blended: the figure keeps its bone
+// lengths, which blending positions would not (a limb swinging through would shorten).
+export function pointsAt(c, x, out = new Float64Array(c.n_points * 3)) {
+  const n = c.n_points * 3, p = c.positions;
+  const k = Math.max(0, Math.min(Math.floor(x), c.n_frames - 1)), w = x - k;
+  const a = k * n, b = a + n;
+  if (w < 1e-6 || k >= c.n_frames - 1) {
+    for (let q = 0; q < n; q++) out[q] = p[a + q];
+    return out;
+  }
+  for (const [j, q] of treeOrder(c)) {
+    const J = j * 3;
+    if (q < 0) {
+      for (let e = 0; e < 3; e++) out[J + e] = p[a + J + e] + (p[b + J + e] - p[a + J + e]) * w;
+      continue;
+    }
+    const Q = q * 3;
+    const u = [0, 1, 2].map((e) => p[a + J + e] - p[a + Q + e]), v = [0, 1, 2].map((e) => p[b + J + e] - p[b + Q + e]);
+    const lu = Math.hypot(...u), lv = Math.hypot(...v);
+    let d;
+    const dot = lu > 1e-9 && lv > 1e-9 ? (u[0] * v[0] + u[1] * v[1] + u[2] * v[2]) / (lu * lv) : 1;
+    const theta = Math.acos(Math.max(-1, Math.min(1, dot)));
+    if (theta < 1e-4 || Math.PI - theta < 1e-3) d = u.map((x0, e) => x0 + (v[e] - x0) * w); // straight (or opposite): no arc to follow
+    else {
+      const s0 = Math.sin((1 - w) * theta) / Math.sin(theta), s1 = Math.sin(w * theta) / Math.sin(theta);
+      const len = lu + (lv - lu) * w;
+      d = u.map((x0, e) => (s0 * (x0 / lu) + s1 * (v[e] / lv)) * len);
+    }
+    for (let e = 0; e < 3; e++) out[J + e] = out[Q + e] + d[e];
+  }
+  return out;
+}
 
 function fmt(t) {
   return t.toFixed(2) + " s";
@@ -39,13 +110,14 @@ function button(label, title, cls) {
 }
 
 export class Player {
-  constructor(element, { layout = "side", loop = true, speed = 1, controls = true, height = 420, follow = "auto", inPlace = false } = {}) {
+  constructor(element, { layout = "side", loop = true, speed = 1, controls = true, height = 420, follow = "auto", inPlace = false, interpolate = false } = {}) {
     this.element = element;
     this.layout = layout;
     this.loop = loop;
     this.speed = speed;
     this.follow = follow;
     this.inPlace = inPlace;
+    this.interpolate = interpolate;
     this.time = 0;
     this.playing = false;
     this.clips = [];
@@ -124,14 +196,21 @@ export class Player {
       this.speedSelect.appendChild(o);
     }
     this.speedSelect.addEventListener("change", () => (this.speed = parseFloat(this.speedSelect.value)));
-    const reset = button("Fit", "frame the figures again", "player-reset");
-    reset.addEventListener("click", () => this.frameCamera());
+    const reset = button("Fit", "frame every figure over the whole clip (the view then holds still)", "player-reset");
+    reset.addEventListener("click", () => this.fit());
+    this.followButton = button("Follow", "the camera follows the figures as they travel", "player-follow");
+    this.followButton.addEventListener("click", () => this.setFollow(!this.followOn));
+    this.smoothButton = button("Smooth", "draw between frames (each bone slerped): a low-rate clip moves smoothly; off: each recorded frame held", "player-smooth");
+    this.smoothButton.addEventListener("click", () => this.setInterpolate(!this.smoothing()));
     this.placeButton = button("In place", "take the travel out: each figure stays over its place", "player-inplace");
     this.placeButton.setAttribute("aria-pressed", String(this.inPlace));
     this.placeButton.addEventListener("click", () => this.setInPlace(!this.inPlace));
     this.counter = document.createElement("span");
     this.counter.className = "player-frame";
-    bar.append(this.playButton, back, fwd, this.scrub, this.speedSelect, reset, this.placeButton, this.counter);
+    bar.append(this.playButton, back, fwd, this.scrub, this.speedSelect, reset, this.followButton, this.placeButton);
+    // only where the page offers drawing between frames: a study shows its clips one fixed way
+    if (this.interpolate !== false) bar.append(this.smoothButton);
+    bar.append(this.counter);
     this.element.appendChild(bar);
   }
 
@@ -148,13 +227,46 @@ export class Player {
     return Math.max(0, ...this.clips.map((c) => (c.start || 0) + (c.n_frames - 1) / c.fps));
   }
 
-  // The frame of clip `i` shown at the current time (a shorter clip holds its last frame).  A
-  // clip may start later (`start`, seconds) and show its nearest frame (`nearest`: a source
-  // take at its own rate beside a 5 fps clip shows the instant the clip's frame stands for).
+  // Whether clip c is drawn between its frames.
+  smooths(c) {
+    return this.interpolate === true || (this.interpolate === "auto" && c.fps < SMOOTH_BELOW_FPS);
+  }
+
+  smoothing() {
+    return this.clips.some((c) => !c.nearest && this.smooths(c));
+  }
+
+  // Clip i's frame at the instant tau: fractional where it is drawn between frames, else the
+  // frame begun (the nearest one for a `nearest` clip); a shorter clip holds its last frame.
+  frameAt(i, tau) {
+    const c = this.clips[i], x = (tau - (c.start || 0)) * c.fps;
+    const f = c.nearest ? Math.round(x) : this.smooths(c) ? x : Math.floor(x + 1e-6);
+    return Math.min(c.n_frames - 1, Math.max(0, f));
+  }
+
+  // The instant every figure is posed at, at clock time t.  A `nearest` clip (a source take at
+  // its own rate beside its 5 fps clip) and the clip it is compared with are shown at one
+  // instant: the source frame's, the clip interpolated to it; or, when the clip is not drawn
+  // between frames, the clip's held frame's, the source at its frame nearest that instant.
+  instant(t = this.time) {
+    const k = this.clips.findIndex((c) => c.nearest);
+    if (k < 0 || this.clips.length < 2) return t;
+    const other = this.clips[k === 0 ? 1 : 0];
+    const c = this.smooths(other) ? this.clips[k] : other; // the clip whose frames set the instant
+    const x = (t - (c.start || 0)) * c.fps;
+    const f = Math.min(c.n_frames - 1, Math.max(0, c.nearest ? Math.round(x) : Math.floor(x + 1e-6)));
+    return (c.start || 0) + f / c.fps;
+  }
+
+  // The frame of clip `i` shown at time `time` (counted whole; a shorter clip holds its last).
   frameOf(i, time = this.time) {
-    const c = this.clips[i];
-    const x = (time - (c.start || 0)) * c.fps;
-    return Math.min(c.n_frames - 1, Math.max(0, c.nearest ? Math.round(x) : Math.floor(x + 1e-6)));
+    return Math.floor(this.frameAt(i, this.instant(time)) + 1e-6);
+  }
+
+  // Figure i's points as drawn now, in world coordinates (x, y, z per point).
+  points(i) {
+    const f = this.figures[i], g = f.group.position;
+    return Array.from(f.now, (v, q) => v + [g.x, g.y, g.z][q % 3]);
   }
 
   setLayout(layout) {
@@ -162,6 +274,31 @@ export class Player {
     const t = this.time;
     this.setClips(this.clips);
     this.seek(t);
+  }
+
+  setInterpolate(mode) {
+    this.interpolate = mode;
+    this.updateButtons();
+    this.seek(this.time);
+  }
+
+  setFollow(on) {
+    this.followOn = this.chosenFollow = !!on;
+    this.updateButtons();
+    this.frameCamera();
+    this.render();
+  }
+
+  fit() {
+    this.setFollow(false);
+  }
+
+  updateButtons() {
+    if (this.followButton) this.followButton.setAttribute("aria-pressed", String(!!this.followOn));
+    if (this.smoothButton) {
+      this.smoothButton.setAttribute("aria-pressed", String(this.smoothing()));
+      this.smoothButton.hidden = !this.clips.some((c) => !c.nearest); // a review's source alone: nothing to smooth
+    }
   }
 
   setInPlace(on) {
@@ -172,14 +309,15 @@ export class Player {
     this.seek(t);
   }
 
-  // Where figure f's group stands at frame t: its layout place, less its root's travel in place.
-  offset(f, t) {
+  // Where figure f's group stands when its root is at (x, z): its layout place, less its root's travel in place.
+  offset(f, x, z) {
     if (!this.inPlace) return f.slot;
-    const c = f.clip, base = t * c.n_points * 3;
-    return new THREE.Vector3(f.slot.x - c.positions[base], 0, f.slot.z - c.positions[base + 2]);
+    return new THREE.Vector3(f.slot.x - x, 0, f.slot.z - z);
   }
 
   setClips(clips) {
+    const same = clips === this.clips; // a new layout of the same clips keeps a Follow or Fit the user chose
+    if (!same) this.chosenFollow = null;
     this.clips = clips;
     for (const f of this.figures) {
       this.world.remove(f.group);
@@ -217,37 +355,39 @@ export class Player {
       this.legendItems.push(frame);
     });
     this.box = this.bounds();
-    this.followOn = this.follow === true || (this.follow === "auto" && this.box.path > FOLLOW_BOX_M);
+    this.followOn = this.chosenFollow ?? (this.follow === true || (this.follow === "auto" && this.box.path > FOLLOW_BOX_M));
+    this.updateButtons();
     this.frameCamera();
     if (this.scrub) this.scrub.max = this.duration;
     this.seek(0);
   }
 
   extent(c) {
-    const p = c.positions;
+    const p = c.positions, r = 3 * (c.root || 0);
     let minX = Infinity, maxX = -Infinity, maxY = 0, sx = 0, sz = 0, lo = Infinity, hi = -Infinity;
     for (let k = 0; k < p.length; k += 3) {
       minX = Math.min(minX, p[k]);
       maxX = Math.max(maxX, p[k]);
       maxY = Math.max(maxY, p[k + 1]);
-      const rx = p[k] - p[Math.floor(k / (3 * c.n_points)) * 3 * c.n_points]; // x from its root
+      const rx = p[k] - p[Math.floor(k / (3 * c.n_points)) * 3 * c.n_points + r]; // x from its root
       lo = Math.min(lo, rx);
       hi = Math.max(hi, rx);
     }
     for (let t = 0; t < c.n_frames; t++) {
-      sx += p[t * c.n_points * 3];
-      sz += p[t * c.n_points * 3 + 2];
+      sx += p[t * c.n_points * 3 + r];
+      sz += p[t * c.n_points * 3 + r + 2];
     }
-    return { minX, maxX, maxY, reachX: hi - lo, cx: sx / c.n_frames, cz: sz / c.n_frames, x0: p[0] || 0, z0: p[2] || 0 };
+    return { minX, maxX, maxY, reachX: hi - lo, cx: sx / c.n_frames, cz: sz / c.n_frames, x0: p[r] || 0, z0: p[r + 2] || 0 };
   }
 
   // The box every figure's points pass through, in world coordinates (after the layout shift).
   bounds() {
     const lo = [Infinity, Infinity, Infinity], hi = [-Infinity, -Infinity, -Infinity];
     for (const f of this.figures) {
-      const c = f.clip, p = c.positions;
+      const c = f.clip, p = c.positions, r = 3 * (c.root || 0);
       for (let t = 0; t < c.n_frames; t++) {
-        const s = this.offset(f, t), off = [s.x, s.y, s.z];
+        const base = t * c.n_points * 3;
+        const s = this.offset(f, p[base + r], p[base + r + 2]), off = [s.x, s.y, s.z];
         for (let k = t * c.n_points * 3; k < (t + 1) * c.n_points * 3; k += 3)
           for (let a = 0; a < 3; a++) {
             const v = p[k + a] + off[a];
@@ -259,10 +399,10 @@ export class Player {
     // how far the roots travel (the figures' own reach aside): what decides following
     let path = 0;
     for (const f of this.figures) {
-      const c = f.clip, p = c.positions;
+      const c = f.clip, p = c.positions, r = 3 * (c.root || 0);
       let x0 = Infinity, x1 = -Infinity, z0 = Infinity, z1 = -Infinity;
       for (let t = 0; t < c.n_frames; t++) {
-        const x = p[t * c.n_points * 3], z = p[t * c.n_points * 3 + 2];
+        const x = p[t * c.n_points * 3 + r], z = p[t * c.n_points * 3 + r + 2];
         x0 = Math.min(x0, x); x1 = Math.max(x1, x); z0 = Math.min(z0, z); z1 = Math.max(z1, z);
       }
       if (!this.inPlace) path = Math.max(path, x1 - x0, z1 - z0);
@@ -284,11 +424,11 @@ export class Player {
     const joints = new THREE.InstancedMesh(this.jointGeometry, jointMat, Math.max(1, c.n_points));
     bones.frustumCulled = joints.frustumCulled = false; // instances move: no stale bounding sphere
     const trail = new THREE.BufferGeometry();
-    const tp = new Float32Array(c.n_frames * 3);
+    const tp = new Float32Array(c.n_frames * 3), r = 3 * (c.root || 0);
     for (let t = 0; t < c.n_frames; t++) {
-      tp[t * 3] = c.positions[t * c.n_points * 3];
+      tp[t * 3] = c.positions[t * c.n_points * 3 + r];
       tp[t * 3 + 1] = 0.003;
-      tp[t * 3 + 2] = c.positions[t * c.n_points * 3 + 2];
+      tp[t * 3 + 2] = c.positions[t * c.n_points * 3 + r + 2];
     }
     trail.setAttribute("position", new THREE.BufferAttribute(tp, 3));
     const trailMat = new THREE.LineBasicMaterial({ color: colour, transparent: true, opacity: 0.5 * opacity });
@@ -306,40 +446,79 @@ export class Player {
       bones.dispose();
       joints.dispose();
     };
-    return { group, slot: shift.clone(), bones, joints, shadow, clip: c, radius, jointRadius: radius * 1.55, dispose };
+    const now = new Float64Array(c.n_points * 3); // the points as posed now (pose())
+    return { group, slot: shift.clone(), bones, joints, shadow, clip: c, radius, jointRadius: radius * 1.55, now, dispose };
   }
 
   frameCamera() {
     const b = this.box || this.bounds();
+    if (this.followOn) this.frameFollowing(b);
+    else this.frameWhole(b);
+    if (this.followOn) {
+      this.pose(); // track() reads the posed roots
+      this.track(true);
+    }
+  }
+
+  // Following: far enough that the row of figures fits the view both ways; the target then
+  // moves with them (track), the grid with it.
+  frameFollowing(b) {
+    const h = Math.max(1.8, b.hi[1]);
+    const row = (this.figures.length - 1) * (this.spacing || 0) + 1.8;
+    const vhalf = THREE.MathUtils.degToRad(this.camera.fov / 2);
+    const hhalf = Math.atan(Math.tan(vhalf) * this.camera.aspect);
+    const dist = Math.max(row / 2 / Math.tan(hhalf), (h * 0.6) / Math.tan(vhalf)) + 0.75 + 0.2;
+    this.orbit.target.set(0, h * 0.48, 0);
+    this.place(dist, 12);
+  }
+
+  // The whole clip: the box every figure's points pass through over all its frames (root paths
+  // included), from the usual side, at the nearest distance that has all eight of its corners
+  // in view.  The view is convex, so every point in the box is in view too.
+  frameWhole(b) {
+    const pad = 0.1; // joint spheres and a margin about the points
+    const lo = [b.lo[0] - pad, Math.min(0, b.lo[1]) - pad, b.lo[2] - pad];
+    const hi = [b.hi[0] + pad, Math.max(1.0, b.hi[1]) + pad, b.hi[2] + pad];
+    const centre = new THREE.Vector3((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2);
+    const right = new THREE.Vector3().crossVectors(UP, VIEW).normalize(); // the camera's axes as lookAt makes them
+    const up = new THREE.Vector3().crossVectors(VIEW, right);
+    const tanV = Math.tan(THREE.MathUtils.degToRad(this.camera.fov / 2)) * 0.94, tanH = tanV * this.camera.aspect;
+    let dist = 1.5;
+    const v = new THREE.Vector3();
+    for (let k = 0; k < 8; k++) {
+      v.set(k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]).sub(centre);
+      // a corner at depth dist - v.VIEW is in view when its offsets across fit within that depth's half-widths
+      dist = Math.max(dist, v.dot(VIEW) + Math.max(Math.abs(v.dot(right)) / tanH, Math.abs(v.dot(up)) / tanV));
+    }
+    this.orbit.target.copy(centre);
+    this.place(dist, Math.max(b.sx, b.sz));
+  }
+
+  // The camera `dist` from the orbit target on the VIEW side; a grid and fog that cover `span`.
+  place(dist, span) {
     if (this.grid) this.scene.remove(this.grid);
-    const span = this.followOn ? 12 : Math.max(b.sx, b.sz);
     const size = Math.ceil(Math.max(6, span + 3) / 2) * 2;
     this.grid = new THREE.GridHelper(size, size * 2, 0xb4b4ae, 0xdcdcd6);
     this.grid.material.transparent = true;
+    this.grid.position.set(Math.round(this.orbit.target.x), 0, Math.round(this.orbit.target.z));
     this.scene.add(this.grid);
-    const h = Math.max(1.8, b.hi[1]);
-    // Far enough that the box (or, following, the row of figures) fits the view both ways, seen
-    // slightly from the right and above; the box's depth moves its front nearer.
-    const row = (this.figures.length - 1) * (this.spacing || 0) + 1.8;
-    const w = this.followOn ? row : Math.max(b.sx, 1.6), depth = this.followOn ? 1.5 : b.sz;
-    const vhalf = THREE.MathUtils.degToRad(this.camera.fov / 2);
-    const hhalf = Math.atan(Math.tan(vhalf) * this.camera.aspect);
-    const dist = Math.max(w / 2 / Math.tan(hhalf), (h * 0.6) / Math.tan(vhalf)) + depth / 2 + 0.2;
-    const cx = this.followOn ? 0 : (b.lo[0] + b.hi[0]) / 2, cz = this.followOn ? 0 : (b.lo[2] + b.hi[2]) / 2;
-    this.orbit.target.set(cx, h * 0.48, cz);
-    this.camera.position.copy(this.orbit.target).addScaledVector(new THREE.Vector3(0.22, 0.22, 1).normalize(), dist);
+    // the fog fades the grid's far part, never a figure: it starts behind the farthest point framed
+    this.scene.fog.near = dist + span / 2 + 2;
+    this.scene.fog.far = this.scene.fog.near + 26;
+    this.camera.far = Math.max(500, this.scene.fog.far + 10);
+    this.camera.updateProjectionMatrix();
+    this.camera.position.copy(this.orbit.target).addScaledVector(VIEW, dist);
     this.orbit.update();
-    if (this.followOn) this.track(true);
   }
 
   // Keep the orbit target over the figures' mean root (the camera keeps its offset from it).
   track(jump = false) {
     if (!this.figures.length) return;
     let x = 0, z = 0;
-    this.figures.forEach((f, i) => {
-      const base = this.frameOf(i) * f.clip.n_points * 3;
-      x += f.clip.positions[base] + f.group.position.x;
-      z += f.clip.positions[base + 2] + f.group.position.z;
+    this.figures.forEach((f) => {
+      const r = 3 * (f.clip.root || 0);
+      x += f.now[r] + f.group.position.x;
+      z += f.now[r + 2] + f.group.position.z;
     });
     x /= this.figures.length;
     z /= this.figures.length;
@@ -356,13 +535,13 @@ export class Player {
   pose() {
     const m = new THREE.Matrix4(), q = new THREE.Quaternion(), s = new THREE.Vector3();
     const a = new THREE.Vector3(), b = new THREE.Vector3(), mid = new THREE.Vector3(), dir = new THREE.Vector3();
+    const tau = this.instant();
     this.figures.forEach((f, i) => {
       const c = f.clip;
-      const base = this.frameOf(i) * c.n_points * 3;
-      const p = c.positions;
+      const p = pointsAt(c, this.frameAt(i, tau), f.now);
       c.bones.forEach(([j, k], n) => {
-        a.set(p[base + j * 3], p[base + j * 3 + 1], p[base + j * 3 + 2]);
-        b.set(p[base + k * 3], p[base + k * 3 + 1], p[base + k * 3 + 2]);
+        a.set(p[j * 3], p[j * 3 + 1], p[j * 3 + 2]);
+        b.set(p[k * 3], p[k * 3 + 1], p[k * 3 + 2]);
         dir.subVectors(a, b);
         const len = dir.length();
         q.setFromUnitVectors(UP, len > 1e-9 ? dir.divideScalar(len) : UP);
@@ -374,12 +553,13 @@ export class Player {
       q.identity();
       s.setScalar(f.jointRadius);
       for (let j = 0; j < c.n_points; j++) {
-        a.set(p[base + j * 3], p[base + j * 3 + 1], p[base + j * 3 + 2]);
+        a.set(p[j * 3], p[j * 3 + 1], p[j * 3 + 2]);
         f.joints.setMatrixAt(j, m.compose(a, q, s));
       }
       f.joints.instanceMatrix.needsUpdate = true;
-      f.shadow.position.set(p[base], 0.002, p[base + 2]);
-      if (this.inPlace) f.group.position.copy(this.offset(f, this.frameOf(i)));
+      const r = 3 * (c.root || 0);
+      f.shadow.position.set(p[r], 0.002, p[r + 2]);
+      if (this.inPlace) f.group.position.copy(this.offset(f, p[r], p[r + 2]));
     });
   }
 
@@ -393,9 +573,11 @@ export class Player {
         this.pause();
       }
     }
-    // Between frames nothing moves: a 5 fps clip is drawn 5 times a second, not at the display's
-    // rate (WebGL on the CPU, as in a headless browser, is slow).  The follow camera glides.
-    if (!this.followOn && this.clips.every((c, i) => this.frameOf(i, t) === this.frameOf(i))) {
+    // Between frames nothing moves unless drawn between them: a held 5 fps clip is drawn 5 times
+    // a second, not at the display's rate (WebGL on the CPU, as in a headless browser, is slow).
+    // The follow camera glides.
+    const now = this.instant(), then = this.instant(t);
+    if (!this.followOn && this.clips.every((c, i) => this.frameAt(i, then) === this.frameAt(i, now))) {
       this.time = t;
       if (this.scrub) this.scrub.value = t;
       return;

@@ -29,13 +29,14 @@ const state = {
   total: 0,
   rows: [],
   current: null, // details of the clip on the stage
-  picked: new Map(), // seq_id -> title, for "play together"
+  stageIds: [], // the clips on the stage (or on their way to it)
+  picked: new Map(), // seq_id -> its table row, for "play together"
   mode: "clip", // clip | review | together
   layout: "overlay",
   review: null,
   run: null,
 };
-window.viewer = { state }; // tests and curious users look in here
+window.viewer = { state, overlayError: () => overlayError() }; // tests and curious users look in here
 
 function esc(s) {
   return String(s ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
@@ -87,6 +88,22 @@ function buildFilters(info) {
   }
 }
 
+// The counts under the other filters (the server's /api/facets): "walk (30)" is what picking walk
+// shows now; "all" is every row the other filters leave.
+function updateFacets(facets) {
+  for (const sel of document.querySelectorAll("#facets select")) {
+    const counts = new Map(facets[sel.dataset.filter] || []);
+    let all = 0;
+    for (const n of counts.values()) all += n;
+    for (const o of sel.options) {
+      const n = o.value === "*" ? all : counts.get(o.value) || 0;
+      const name = o.value === "*" ? `${sel.dataset.filter}: all` : o.value === "" ? "(none)" : o.value;
+      o.textContent = `${name} (${n})`;
+      o.dataset.count = String(n);
+    }
+  }
+}
+
 function queryString() {
   const p = new URLSearchParams();
   const q = $("search").value.trim();
@@ -102,12 +119,19 @@ function queryString() {
 }
 
 let querySerial = 0;
-async function loadTable() {
+// `refilter`: the filters or the search changed (not the page or the order): the facet counts
+// are asked again and the stage follows the new rows.
+async function loadTable({ refilter = false } = {}) {
   const serial = ++querySerial; // a slow answer to an older query is dropped
   const t0 = performance.now();
-  let page;
+  const query = queryString();
+  const has = new URLSearchParams(state.stageIds.map((id) => ["has", id])).toString();
+  let page, facets;
   try {
-    page = await api("/api/clips?" + queryString());
+    [page, facets] = await Promise.all([
+      api("/api/clips?" + query + (has ? "&" + has : "")),
+      refilter ? api("/api/facets?" + query) : null,
+    ]);
   } catch (e) {
     notice("table: " + e.message);
     return;
@@ -116,6 +140,8 @@ async function loadTable() {
   state.total = page.total;
   state.rows = page.rows;
   renderTable();
+  if (facets) updateFacets(facets);
+  if (refilter) followFilters(page);
   const first = page.total ? page.page * page.size + 1 : 0;
   $("page-line").textContent = `${first.toLocaleString()}–${(page.page * page.size + page.rows.length).toLocaleString()} of ${page.total.toLocaleString()} · ${Math.round(performance.now() - t0)} ms`;
   $("prev").disabled = page.page === 0;
@@ -142,19 +168,24 @@ function cell(row, k) {
     case "duration":
       return fmtS(row.duration);
     case "source_path": {
+      // the file's name (what tells one take from the next); its folders are in the tooltip
       const caption = row.text && row.text.length ? `<div class="caption">${esc(row.text[0])}</div>` : "";
-      return `<div class="path" title="${esc(row.source_path)} (${esc(row.source)}, ${esc(row.dataset)})">${esc(row.source_path)}</div>${caption}`;
+      return `<div class="path" title="${esc(row.source_path)} (${esc(row.source)}, ${esc(row.dataset)})">${esc(fileName(row.source_path))}</div>${caption}`;
     }
     default:
       return row[k] == null ? '<span class="muted">–</span>' : esc(row[k]);
   }
 }
 
+function fileName(path) {
+  return String(path ?? "").split(/[\\/]/).pop();
+}
+
 function renderTable() {
   renderHead();
   const body = $("table-body");
   body.innerHTML = state.rows
-    .map((r) => `<tr data-id="${esc(r.seq_id)}" class="${state.current && state.current.seq_id === r.seq_id ? "current" : ""}">${COLUMNS.map(([k]) => `<td class="c-${k}">${cell(r, k)}</td>`).join("")}</tr>`)
+    .map((r) => `<tr data-id="${esc(r.seq_id)}" class="${state.stageIds.includes(r.seq_id) ? "current" : ""}">${COLUMNS.map(([k]) => `<td class="c-${k}">${cell(r, k)}</td>`).join("")}</tr>`)
     .join("");
   $("table-empty").hidden = state.rows.length > 0;
 }
@@ -170,8 +201,9 @@ function updatePicked() {
 let player = null;
 function stagePlayer() {
   if (!player) {
-    player = new Player($("player"), { layout: "side", height: 380 });
-    player.onTime((t) => drawErrors(t));
+    // a 5 fps clip is drawn between its frames (the Smooth button turns it off): see player.js
+    player = new Player($("player"), { layout: "side", height: 380, interpolate: "auto" });
+    player.onTime(() => drawErrors());
     window.viewer.player = player;
   }
   return player;
@@ -185,7 +217,18 @@ function setStage(title, clips, layout) {
   p.play();
 }
 
+// Each new stage request supersedes the one before: a slow answer for an older pick is dropped,
+// so the stage and the details always show the last clip asked for.
+let stageSerial = 0;
+
+function markRows() {
+  for (const tr of document.querySelectorAll("#table-body tr")) tr.classList.toggle("current", state.stageIds.includes(tr.dataset.id));
+}
+
 async function selectClip(seqId, { review = false } = {}) {
+  const serial = ++stageSerial;
+  state.stageIds = [seqId];
+  markRows();
   let d;
   try {
     d = await api(`/api/clip/${encodeURIComponent(seqId)}`);
@@ -193,35 +236,68 @@ async function selectClip(seqId, { review = false } = {}) {
     notice(`clip ${seqId}: ${e.message}`);
     return;
   }
+  if (serial !== stageSerial) return;
   notice("");
   state.current = d;
   history.replaceState(null, "", "#clip=" + encodeURIComponent(seqId));
-  for (const tr of document.querySelectorAll("#table-body tr")) tr.classList.toggle("current", tr.dataset.id === seqId);
   renderDetails(d);
   updateGenRef();
-  if (review && d.reviewable) return showReview(d);
-  showClip(d);
+  if (review && d.reviewable) return showReview(d, serial);
+  showClip(d, serial);
 }
 
-async function showClip(d) {
+// After the filters change the stage shows clips of the filtered set: the clip on it stays while
+// the filters keep it (anywhere in the rows, not only on this page), else the first row takes
+// its place, and with no row left the stage is cleared.  Clips played together stay while the
+// filters keep any of them (they were picked by hand, across filters).
+function followFilters(page) {
+  if (state.stageIds.length && page.has.length) return;
+  if (page.rows.length) selectClip(page.rows[0].seq_id, { review: state.mode === "review" });
+  else clearStage();
+}
+
+function clearStage() {
+  ++stageSerial;
+  state.current = state.review = null;
+  state.stageIds = [];
+  if (state.mode === "together") state.mode = "clip";
+  $("review").hidden = $("review-problem").hidden = $("review-modes").hidden = true;
+  setStage("No clip matches these filters", [], "side");
+  $("details").innerHTML = '<p class="muted">No clip matches these filters.</p>';
+  history.replaceState(null, "", location.pathname + location.search);
+  markRows();
+  updateGenRef();
+  document.body.dataset.stage = "empty";
+}
+
+async function showClip(d, serial = ++stageSerial) {
   state.mode = "clip";
+  state.stageIds = [d.seq_id];
   $("review").hidden = $("review-problem").hidden = $("review-modes").hidden = true;
   const clip = await api(`/api/clip/${encodeURIComponent(d.seq_id)}/motion`);
+  if (serial !== stageSerial) return;
   setStage(d.title, [clip], "side");
   document.body.dataset.stage = "clip:" + d.seq_id;
 }
 
-async function showReview(d) {
+async function showReview(d, serial = ++stageSerial) {
   state.mode = "review";
+  state.stageIds = [d.seq_id];
   $("review-problem").hidden = true;
   let r;
   try {
     r = await api(`/api/clip/${encodeURIComponent(d.seq_id)}/review`);
+    if (serial !== stageSerial) return;
   } catch (e) {
+    if (serial !== stageSerial) return;
     $("review").hidden = $("review-modes").hidden = true;
     const box = $("review-problem");
     box.hidden = false;
     box.innerHTML = `<strong>No retargeting review${e.body && e.body.kind ? ` (source ${esc(e.body.kind)})` : ""}.</strong> ${esc(e.message)}`;
+    state.review = null;
+    const clip = await api(`/api/clip/${encodeURIComponent(d.seq_id)}/motion`).catch(() => null);
+    if (serial !== stageSerial) return;
+    if (clip) setStage(d.title, [clip], "side"); // the clip picked, even without its source beside it
     document.body.dataset.stage = "review-refused:" + d.seq_id;
     return;
   }
@@ -234,6 +310,7 @@ async function showReview(d) {
 }
 
 async function playTogether() {
+  const serial = ++stageSerial;
   const ids = [...state.picked.keys()].slice(0, 8);
   const p = new URLSearchParams();
   ids.forEach((i) => p.append("id", i));
@@ -244,10 +321,27 @@ async function playTogether() {
     notice(e.message);
     return;
   }
+  if (serial !== stageSerial) return;
   state.mode = "together";
+  state.current = state.review = null; // the details show the clips played, not one picked earlier
+  state.stageIds = ids;
+  markRows();
+  updateGenRef();
+  history.replaceState(null, "", location.pathname + location.search);
   $("review").hidden = $("review-problem").hidden = $("review-modes").hidden = true;
   setStage(`${clips.length} clips together`, clips, "side");
+  renderTogether(ids, clips);
   document.body.dataset.stage = "together:" + ids.length;
+}
+
+// The details of clips played together: each one, left to right, a click away from playing alone.
+function renderTogether(ids, clips) {
+  const items = ids.map((id, i) => {
+    const r = state.picked.get(id) || {};
+    const facts = [r.split, r.kind, fmtS(r.duration), r.source_path ? fileName(r.source_path) : ""].filter(Boolean).map(esc).join(" · ");
+    return `<li data-together="${esc(id)}"><a href="#clip=${esc(id)}" data-goto="${esc(id)}">${esc(clips[i] ? clips[i].title : id)}</a> <span class="muted small">${facts}</span></li>`;
+  });
+  $("details").innerHTML = `<div class="muted">Playing together, left to right:</div><ol class="together">${items.join("")}</ol>`;
 }
 
 function chip(c) {
@@ -288,12 +382,39 @@ function renderReview(r) {
     `<li>source: ${esc(r.source_info.source_path)} · ${esc(r.source_info.rig)} · ${r.source_info.fps} fps · ${esc(r.source_info.check)}</li>`,
     ...r.notes.map((n) => `<li>${esc(n)}</li>`),
   ].join("");
-  drawErrors(player ? player.time : 0);
+  drawErrors();
 }
 
-function drawErrors(t) {
+// The angle between each compared bone of the two figures as drawn now (canonical first, the
+// source second), at the one instant the player poses both at: {mean, worst, bone} in degrees.
+function overlayError() {
+  const r = state.review;
+  if (state.mode !== "review" || !r || !player || player.figures.length !== 2) return null;
+  const [cp, sp] = [player.points(0), player.points(1)];
+  const at = (names) => new Map((names || []).map((n, k) => [n, k]));
+  const ci = at(r.canonical.points), si = at(r.source.points);
+  const dir = (p, a, b) => [0, 1, 2].map((e) => p[b * 3 + e] - p[a * 3 + e]);
+  let sum = 0, n = 0, worst = -1, bone = null;
+  for (const { bone: name } of r.errors.bones) {
+    const [a, b] = name.split("->");
+    if (![a, b].every((k) => ci.has(k) && si.has(k))) continue;
+    const u = dir(cp, ci.get(a), ci.get(b)), v = dir(sp, si.get(a), si.get(b));
+    const cross = Math.hypot(u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]);
+    const deg = (Math.atan2(cross, u[0] * v[0] + u[1] * v[1] + u[2] * v[2]) * 180) / Math.PI;
+    if (!isFinite(deg)) continue;
+    sum += deg;
+    n += 1;
+    if (deg > worst) [worst, bone] = [deg, name];
+  }
+  return n ? { mean: sum / n, worst, bone } : null;
+}
+
+// The error chart's cursor and readout at the instant both figures are drawn at (player.instant):
+// between two clip frames (the clip drawn between them), the frames' errors blended linearly.
+function drawErrors() {
   if (state.mode !== "review" || !state.review) return;
   const e = state.review.errors;
+  const t = player ? player.instant() : 0;
   const x = e.mean.map((_, i) => i / e.fps);
   lineChart($("error-chart"), {
     x,
@@ -304,9 +425,14 @@ function drawErrors(t) {
     cursor: t,
     yUnit: "°",
   });
-  const i = Math.min(e.mean.length - 1, Math.max(0, Math.floor(t * e.fps + 1e-6)));
-  const m = e.mean[i], w = e.worst[i];
-  $("error-readout").textContent = `frame ${i + 1}: mean ${m == null ? "–" : m.toFixed(2)}°, worst ${w == null ? "–" : w.toFixed(2)}° (${(e.worst_bone[i] || "–").replace("->", " → ")})`;
+  const f = Math.min(e.mean.length - 1, Math.max(0, t * e.fps));
+  const i = Math.floor(f + 1e-6), j = Math.min(e.mean.length - 1, i + 1), w = f - i < 1e-3 ? 0 : f - i;
+  const blend = (v) => (v[i] == null || v[j] == null ? v[i] : v[i] + (v[j] - v[i]) * w);
+  const m = blend(e.mean), worst = blend(e.worst), fmt = (v) => (v == null ? "–" : v.toFixed(2) + "°");
+  const where = w ? `${t.toFixed(2)} s (between frames ${i + 1} and ${j + 1})` : `frame ${i + 1}`;
+  const o = overlayError();
+  const drawn = o ? ` · as drawn: mean ${fmt(o.mean)}, worst ${fmt(o.worst)}` : "";
+  $("error-readout").textContent = `${where}: mean ${fmt(m)}, worst ${fmt(worst)} (${(e.worst_bone[w > 0.5 ? j : i] || "–").replace("->", " → ")})${drawn}`;
 }
 
 // ------------------------------------------------------------------------------------ runs
@@ -375,7 +501,7 @@ function wire() {
     clearTimeout(timer);
     timer = setTimeout(() => {
       state.page = 0;
-      loadTable();
+      loadTable({ refilter: true });
     }, 180);
   };
   $("search").addEventListener("input", later);
@@ -383,12 +509,12 @@ function wire() {
   $("max-s").addEventListener("input", later);
   $("facets").addEventListener("change", () => {
     state.page = 0;
-    loadTable();
+    loadTable({ refilter: true });
   });
   $("filters").addEventListener("submit", (e) => e.preventDefault());
   $("filters").addEventListener("reset", () => setTimeout(() => {
     state.page = 0;
-    loadTable();
+    loadTable({ refilter: true });
   }));
   $("table-head").addEventListener("click", (e) => {
     const th = e.target.closest("th[data-sort]");
@@ -460,7 +586,7 @@ function wire() {
     if (b) selectRun(+b.dataset.run);
   });
   $("generate").addEventListener("click", generate);
-  window.addEventListener("resize", () => drawErrors(player ? player.time : 0));
+  window.addEventListener("resize", () => drawErrors());
 }
 
 async function start() {

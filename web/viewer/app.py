@@ -27,7 +27,7 @@ MAX_VALUE = 200  # characters of a filter value or a search
 MAX_VALUES = 64  # values of one filter
 MAX_TOGETHER = 8  # clips played together
 DOWNLOADS = {"glb": "model/gltf-binary", "bvh": "text/plain"}  # file kind -> its media type
-QUERY_KEYS = {*FILTERS, "q", "min_s", "max_s", "sort", "order", "page", "size"}
+QUERY_KEYS = {*FILTERS, "q", "min_s", "max_s", "sort", "order", "page", "size", "has"}
 
 
 def _number(name: str, lo: float, hi: float, integer: bool = False) -> float | None:
@@ -171,8 +171,18 @@ def create_app(out: str | Path, run_dirs: Sequence[str | Path] = ()) -> Flask:
 
     @app.get("/api/clips")
     def clip_page() -> Any:
-        p = g.cat.query(parse_query())
-        return jsonify(total=p.total, page=p.page, size=p.size, rows=p.rows)
+        q = parse_query()
+        p = g.cat.query(q)
+        # has=SEQ_ID (the clips on the page's stage): which of them the filters still keep
+        has = request.args.getlist("has")
+        if len(has) > MAX_TOGETHER or not all(SEQ_ID.fullmatch(i) for i in has):
+            abort(400, f"has=SEQ_ID, at most {MAX_TOGETHER} of them")
+        return jsonify(total=p.total, page=p.page, size=p.size, rows=p.rows, has=g.cat.matching(q, has))
+
+    @app.get("/api/facets")
+    def facet_counts() -> Any:
+        """The filter menus' counts under the other filters, search and duration bounds."""
+        return jsonify(g.cat.facets(parse_query()))
 
     @app.get("/api/clip/<seq_id>")
     def clip_details(seq_id: str) -> Any:

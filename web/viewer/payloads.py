@@ -91,23 +91,38 @@ def review_payload(build: Build, cat: Catalogue, cache: sources.TakeCache, row: 
     errors, align = review.review(joints, root, points, scale)
     frames, shown_fps = sources.window(take, float(row["start_time"]), (len(rot) - 1) / fps)
     drawn = align.apply(take.drawn[frames])
+    placement = sources.placement_roots(drawn, take.bones)
+    keep, bones = sources.leave_out(take.bones, drawn.shape[1], placement)
+    stands_for = [take.canonical[k] if take.canonical else None for k in keep]
     summary = errors.summary()
-    canonical = clips.payload(rot, root, fps, f"canonical · {fps:g} fps", style=CANONICAL_STYLE)
+    canonical = clips.payload(
+        rot, root, fps, f"canonical · {fps:g} fps", style=CANONICAL_STYLE, points=list(review.CANONICAL_POINTS)
+    )
     source = clips.payload_from_positions(
-        drawn,
-        list(take.bones),
+        drawn[:, keep],
+        bones,
         shown_fps,
         f"source · {take.rig} · {shown_fps:g} fps",
         style=SOURCE_STYLE,
         # its first frame's place on the clip's clock, and the nearest frame to each instant
         start=round(float(take.times[frames[0]]) - float(row["start_time"]), 6),
         nearest=True,
+        # the point the player takes as the figure's root (trail, follow, in place): the hips
+        root=stands_for.index("Hips") if "Hips" in stands_for else 0,
+        points=stands_for,  # the canonical point each drawn point stands for (null: none)
     )
     notes = [
         f"source scaled by {scale:.3f} (canonical leg / the source's), turned {np.degrees(align.yaw):.1f} degrees "
         "about the vertical into the clip's heading",
         "ankle -> ball of the foot is not compared: the foot is solved relative to the source's flat-foot pitch",
     ]
+    hips = keep[source["root"]]
+    for k in placement:
+        gap = np.linalg.norm(drawn[:, k] - drawn[:, hips], axis=-1)
+        notes.append(
+            f"the rig's root {take.names[k] if take.names else k!r} is not drawn: it is no bone but where the take "
+            f"is placed ({gap.min():.1f} to {gap.max():.1f} m from the hips over the clip)"
+        )
     if shown_fps < take.fps - 1e-6:
         notes.append(f"drawn at {shown_fps:g} of its {take.fps:g} fps (a long window); the error uses every clip frame")
     worst_names = [errors.bones[k] if k >= 0 else None for k in errors.worst_bone]

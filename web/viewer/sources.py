@@ -53,6 +53,8 @@ class SourceTake:
     bones: tuple[tuple[int, int], ...]  # (point, parent point) into drawn's points
     rig: str  # in words: "BVH rig, 31 nodes"
     mapping: dict[str, str] | None = None  # canonical point -> rig joint (BVH)
+    names: tuple[str, ...] = ()  # each drawn point's name (the rig's node or the body point)
+    canonical: tuple[str | None, ...] = ()  # the canonical point each drawn point stands for (None: none)
 
 
 def build_settings(build: Build) -> Settings:
@@ -137,6 +139,7 @@ def _bvh_take(path: Path, options: dict, recorded: dict) -> SourceTake:
         raise SourceUnavailable("unreadable", f"{path.name}: the rig does not map linearly onto its body points")
     bones = tuple((i, p) for i, p in enumerate(rec.parents) if p >= 0)
     n_frames = rec.n_frames
+    stands_for = {i: n for n, i in nodes.items()}
     return SourceTake(
         "bvh",
         path,
@@ -147,6 +150,8 @@ def _bvh_take(path: Path, options: dict, recorded: dict) -> SourceTake:
         bones,
         f"BVH rig, {sum(not e for e in rec.is_end)} joints",
         dict(info["joints"]),
+        tuple(rec.names),
+        tuple(stands_for.get(i) for i in range(len(rec.names))),
     )
 
 
@@ -166,6 +171,8 @@ def _adapter_take(path: Path, name: str, options: dict, track: int) -> SourceTak
             drawn,
             point_bones(names),
             f"{name} body points, {len(names)}",
+            names=tuple(names),
+            canonical=tuple(names),
         )
     raise SourceUnavailable("unreadable", f"{path.name}: the file has no track {track} now")
 
@@ -180,6 +187,37 @@ def read_take(build: Build, row: dict, recorded_meta: dict) -> SourceTake:
         return _adapter_take(path, name, options, int(row["track"]))
     except (AdapterError, ValueError, OSError) as e:
         raise SourceUnavailable("unreadable", f"{row['source_path']}: cannot be re-read: {e}") from None
+
+
+def placement_roots(drawn: np.ndarray, bones: tuple[tuple[int, int], ...] | list) -> list[int]:
+    """The rig roots that place the figure rather than belong to it, to leave out of the drawing.
+
+    Some rigs put a root node at the scene's origin and move the hips below it (Bandai-Namco's
+    `joint_Root` stays at the origin while the performer walks metres away).  Drawn as a bone,
+    it is a stick across the floor, and it widens every box the player frames.  The rule: a root
+    (a parent with no parent) whose bone to a child is longer than the figure is tall, or changes
+    its length over the take by more than a tenth of that height, is no bone (a bone keeps its
+    length): it is left out.  `drawn`: (F, P, 3) metres, Y up; `bones`: (point, parent)."""
+    drawn = np.asarray(drawn, dtype=np.float64)
+    has_parent = {c for c, _ in bones}
+    roots = sorted({p for _, p in bones} - has_parent)
+    body = [k for k in range(drawn.shape[1]) if k not in roots]
+    if not roots or not body:
+        return []
+    height = float(np.median(np.ptp(drawn[:, body, 1], axis=1)))
+    out = []
+    for r in roots:
+        lengths = [np.linalg.norm(drawn[:, c] - drawn[:, r], axis=-1) for c, p in bones if p == r]
+        if any(L.max() > height or np.ptp(L) > 0.1 * height for L in lengths):
+            out.append(r)
+    return out
+
+
+def leave_out(bones, n_points: int, drop: list[int]) -> tuple[list[int], list[tuple[int, int]]]:
+    """The points kept (old indices) and the bones between them renumbered."""
+    keep = [k for k in range(n_points) if k not in set(drop)]
+    new = {k: i for i, k in enumerate(keep)}
+    return keep, [(new[c], new[p]) for c, p in bones if c in new and p in new]
 
 
 def leg_scale(take: SourceTake) -> float:

@@ -7,7 +7,7 @@ the constants below (filter columns, sort keys), never taken from a request."""
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from animgan.web.viewer.dataset import Build
@@ -187,16 +187,32 @@ class Catalogue:
         )
         return Page(total, page, size, rows)
 
-    def facets(self, limit: int = 1000) -> dict[str, list[list]]:
-        """Each filter column's values with their clip counts, most frequent first (NONE: null)."""
+    def facets(self, q: Query | None = None, limit: int = 1000) -> dict[str, list[list]]:
+        """Each filter column's values with their clip counts, most frequent first (NONE: null).
+
+        With a query, the counts are those of the clips matching it less the column's own filter
+        (the faceted-search rule: "walk (30)" is what picking walk shows with the other filters
+        as they are, and the other labels stay choosable)."""
         out = {}
         for col in FILTERS:
+            others = Query() if q is None else replace(q, filters={k: v for k, v in q.filters.items() if k != col})
+            where, params = where_clause(others)
             rows = self._fetch(
-                f"SELECT coalesce({col}, ?) AS v, count(*) AS n FROM clips GROUP BY ALL ORDER BY n DESC, v LIMIT ?",
-                [NONE, limit],
+                f"SELECT coalesce({col}, ?) AS v, count(*) AS n FROM clips{where} GROUP BY ALL ORDER BY n DESC, v LIMIT ?",
+                [NONE, *params, limit],
             )
             out[col] = [[r["v"], r["n"]] for r in rows]
         return out
+
+    def matching(self, q: Query, ids: list[str]) -> list[str]:
+        """Those of `ids` that match the query's filters and search (the page asks whether the
+        clips on its stage are still among the rows)."""
+        if not ids:
+            return []
+        where, params = where_clause(q)
+        keep = f"seq_id IN ({', '.join('?' * len(ids))})"
+        where = f"{where} AND {keep}" if where else f" WHERE {keep}"
+        return [r["seq_id"] for r in self._fetch(f"SELECT seq_id FROM clips{where}", [*params, *ids])]
 
     def durations(self) -> tuple[float, float]:
         with self.lock:
