@@ -9,6 +9,10 @@ build (`pipeline.row_plan`) before the shards, the manifest and the report are w
 One build at a time holds OUT (pipeline.outlock).  Stage outputs (OUT/augmented/, ...) record
 the ingest shard set they were made from; a build whose ingest set changed removes those that no
 longer match (`drop_stale_stages`), and readers refuse a stale one (`schemas.manifest.check_stage`).
+
+A label map (`label_map`: --label-map, pipeline.label_map.LabelMap) renames labels and styles as the
+shards are assembled; the manifest records it (`label_map`), and the stages read the renamed
+shards.  With `progress`, each phase says on stderr when it starts (beside the ingest bar).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import contextlib
 import dataclasses
 import os
 import shutil
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -37,6 +42,7 @@ from animgan.pipeline.inputs import list_inputs
 from animgan.pipeline.local_pool import BuildInterrupted, kept_workers, run_inputs
 from animgan.pipeline.parts import PART_SUFFIX, PARTS
 from animgan.pipeline.row_plan import mark_duplicates, plan_rows
+from animgan.pipeline.label_map import LabelMap, label_map_of, read_label_map
 from animgan.pipeline.shardio import remove_unlisted
 from animgan.pipeline.statistics import FeatureStats
 from animgan.pipeline.timings import read_timings
@@ -80,6 +86,7 @@ def build(
     into: Path | None = None,
     allow_foreign: bool = False,
     follow_links: bool = False,
+    label_map: LabelMap | dict | str | Path | None = None,
 ) -> dict:
     """Build (or resume, or update) the data set in `out`.  Returns the manifest.
 
@@ -93,8 +100,12 @@ def build(
     0: none), `max_memory_mb` its memory (None: by its size, see memory_limit; 0: none).
     `split_by` is the split rule (pipeline.splits.RULES); near-duplicate clips across inputs are
     kept once unless `keep_duplicates` (pipeline.duplicates).  A link in an input folder that
-    leaves its root is reported, not read, unless `follow_links`; one into `out` never is."""
+    leaves its root is reported, not read, unless `follow_links`; one into `out` never is.
+    `label_map` renames labels and styles in every clip written: a LabelMap, its JSON form
+    ({"label": {old: new}, "style": {old: new}}) or a JSON file (label_map.LabelMapError when it is
+    not one, before anything is written)."""
     out = Path(out)
+    label_map = _label_map(label_map)
     if split_by not in splits.RULES:
         raise ValueError(f"split rule {split_by!r} is not one of {', '.join(splits.RULES)}")
     if into is None:
@@ -117,7 +128,30 @@ def build(
                 max_memory_mb,
                 split_by,
                 keep_duplicates,
+                label_map,
             )
+
+
+def _label_map(given: LabelMap | dict | str | Path | None) -> LabelMap:
+    if isinstance(given, LabelMap):
+        return given
+    if isinstance(given, dict):
+        return label_map_of(given)
+    return read_label_map(given) if given is not None else LabelMap()
+
+
+def _say(progress: bool, line: str) -> None:
+    """A phase that may take a while, said as it starts (stderr, where the bars go)."""
+    if progress:
+        print(line, file=sys.stderr, flush=True)
+
+
+def _found(files: list, refused: list, todo: list) -> str:
+    cached = len(files) - len(todo)
+    line = f"found {len(files)} input(s)" + (f" ({len(refused)} more refused)" if refused else "")
+    if cached:
+        return f"{line}: {cached} unchanged since the last build (their parts are reused), {len(todo)} to read"
+    return f"{line} to read"
 
 
 def _build_locked(
@@ -135,6 +169,7 @@ def _build_locked(
     max_memory_mb: float | None,
     split_by: str,
     keep_duplicates: bool,
+    label_map: LabelMap,
 ) -> dict:
     """The build into `out`, a staging generation (its .parts is OUT's cache, linked)."""
     (out / PARTS).mkdir(parents=True, exist_ok=True)
@@ -145,6 +180,7 @@ def _build_locked(
     # inputs whose parts are cached and intact need no worker: a no-op rebuild starts no pool
     known = cached_results(files, settings, out / PARTS)
     todo = [f for f, r in zip(files, known) if r is None]
+    _say(progress, _found(files, refused, todo))
     # the local pool, once started for the inputs, also runs the near-duplicate check's pieces
     with kept_workers(workers if executor == "local" else 0) as pool:
         try:
@@ -167,12 +203,16 @@ def _build_locked(
         results = refused + [r if r is not None else next(fresh) for r in known]
         ignored, companions = _split_companions(ignored, results)
         mark_duplicates(results)
+        clips = sum(r.clips for r in results if r.status == "ok")
+        _say(progress, f"row planning: near-duplicates and splits of {clips} clip(s)")
         plan = plan_rows(out, results, split_by, keep_duplicates, pool if pool.running else None)
         for r in results:
             r.plan = None  # planned: not held through assembly
         t_plan = time.time()
         stats = FeatureStats(settings.fps)
-        shards = assemble(out, results, settings.fps, shard_rows, plan, stats, pool if pool.running else None)
+        _say(progress, f"assembly: {clips - len(plan.dropped)} clip(s) into shards")
+        done = assemble(out, results, settings.fps, shard_rows, plan, stats, pool if pool.running else None, label_map)
+        shards = done.shards
     t_assemble = time.time()
     failures = [{"path": r.path, "reason": r.error} for r in results if r.status == "failed"]
     byte_duplicates = [{"path": r.path, "reason": r.error} for r in results if r.status == "duplicate"]
@@ -196,6 +236,8 @@ def _build_locked(
             "near_duplicates_dropped": len(plan.dropped),
         },
         "split": plan.summary,
+        # the renames every clip's label and style went through (None: the sources' own names)
+        mf.LABEL_MAP: label_map.record(done.renamed) if label_map else None,
         "statistics": stats.result(),
         "inputs": [
             {
@@ -218,6 +260,13 @@ def _build_locked(
         "ignored": [printable(str(p)) for p in ignored],
         "warnings": {r.path: r.warnings for r in results if r.warnings},
         "seconds": round(time.time() - t0, 3),
+        # what this build took from an earlier one instead of making it again
+        "reused": {
+            "inputs_unchanged": len(files) - len(todo),
+            "inputs_read": len(todo),
+            "shards": done.reused,
+        },
+        "label_map_unmatched": label_map.unmatched(done.renamed),
         "timings": {
             # wall seconds of the build's phases, in this process
             "build": {

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -69,7 +70,7 @@ def embedding_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     rec = _record(folder)
     model = folder / "pose_embedding.onnx"
     if rec and rec.get("key") == key and model.is_file() and sha256_file(model) == rec.get("sha256"):
-        return rec
+        return {**rec, "reused": True}
     try:
         import torch  # noqa: F401
     except ImportError:
@@ -128,35 +129,53 @@ def clip_embeddings(embedder, rotations: list[np.ndarray]) -> list[np.ndarray]:
     return np.split(codes, np.cumsum(lengths)[:-1])
 
 
-def run_stages(out: Path, st: StageSettings, progress: bool = True, only: list[str] | None = None) -> dict:
+def run_stages(
+    out: Path,
+    st: StageSettings,
+    progress: bool = True,
+    only: list[str] | None = None,
+    on_stage: Callable[[str, dict], None] | None = None,
+) -> dict:
     """Run the stages in order; a stage that cannot run here is reported and skipped.  `out` is
     a staging generation (`animgan build` runs them in the one its ingest wrote), or a built
-    OUT: then under OUT's lock, in a new generation published when they end."""
+    OUT: then under OUT's lock, in a new generation published when they end.  With `progress`
+    each stage says on stderr when it starts; `on_stage(name, result)` is called as each ends
+    (the build's line for it, as it happens rather than all at the end)."""
     from animgan.pipeline import outdir, outlock
 
     out = Path(out)
     if outdir.is_build_folder(out):
         with outlock.hold(out), outdir.updating(out) as gen:
-            return run_stages(gen, st, progress, only)
+            return run_stages(gen, st, progress, only, on_stage)
     results: dict[str, dict] = {}
     for name, fn in STAGES:
         if only and name not in only:
             continue
-        t0 = time.time()
-        try:
-            rec = fn(out, st, progress)
-            results[name] = {
-                "status": "ok",
-                "seconds": round(time.time() - t0, 2),
-                **{k: v for k, v in rec.items() if k in ("report", "clips", "trained", "model")},
-            }
-        except StageSkipped as e:
-            results[name] = {"status": "skipped", "reason": str(e)}
+        if progress:
+            print(f"stage {name} ...", file=sys.stderr, flush=True)
+        results[name] = _run_one(fn, out, st, progress)
+        if on_stage is not None:
+            on_stage(name, results[name])
     atomic_write_json(out / "stages.json", results)
     from animgan.pipeline.hub import write_readme
 
     write_readme(out)  # the Hugging Face configs now list the stage sets too
     return results
+
+
+def _run_one(fn: Callable[[Path, StageSettings, bool], dict], out: Path, st: StageSettings, progress: bool) -> dict:
+    """One stage's result: ok (in how long, whether its earlier output was taken as it is) or
+    skipped, with why."""
+    t0 = time.time()
+    try:
+        rec = fn(out, st, progress)
+    except StageSkipped as e:
+        return {"status": "skipped", "reason": str(e)}
+    return {
+        "status": "ok",
+        "seconds": round(time.time() - t0, 2),
+        **{k: v for k, v in rec.items() if k in ("report", "clips", "trained", "model", "reused")},
+    }
 
 
 def _rate_of(out: Path) -> dict:
@@ -190,7 +209,7 @@ def augment_stage(out: Path, st: StageSettings, progress: bool = True) -> dict:
     key = _key("augment", _input_key(out), emb["sha256"], st.seed, asdict(opts))
     rec = _record(folder)
     if rec and rec.get("key") == key and (folder / mf.MANIFEST).is_file():
-        return rec
+        return {**rec, "reused": True}
     clips = table_to_clips(mf.read_table(out))
     new, report = aug.augment(clips, Embedder(emb["model"]), st.seed, opts)
     m = write_shard_set(
@@ -220,7 +239,7 @@ def negatives_stage(out: Path, st: StageSettings, progress: bool = True) -> dict
     key = _key("negatives", _input_key(out), st.seed, asdict(opts))
     rec = _record(folder)
     if rec and rec.get("key") == key and (folder / mf.MANIFEST).is_file():
-        return rec
+        return {**rec, "reused": True}
     new = neg.negatives(table_to_clips(mf.read_table(out)), st.seed, options=opts)
     m = write_shard_set(
         folder,
@@ -253,7 +272,7 @@ def main_joints_stage(out: Path, st: StageSettings, progress: bool = True) -> di
     key = _key("main_joints", _input_key(out), aug_key, asdict(cfg))
     rec = _record(folder)
     if rec and rec.get("key") == key and (out / MAIN_JOINTS_FILE).is_file():
-        return rec
+        return {**rec, "reused": True}
     real = table_to_clips(mf.read_table(out))
     field = next((f for f in ("label", "style") if len(set(mj.training_set(real, f)[1])) >= 2), None)
     if field is None:

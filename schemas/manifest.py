@@ -27,6 +27,9 @@ REPORT = "report.json"
 CURRENT = "CURRENT"  # OUT/CURRENT: ".generations/<id>", the generation readers get
 GENERATIONS = ".generations"
 GENERATION_NAME = re.compile(r"g[0-9]{6}")
+# The label map a build renamed labels and styles with (`--label-map`): {"path", "sha256",
+# "label": {old: new}, "style": {old: new}, "renamed": {field: {old: clips}}}; null: none.
+LABEL_MAP = "label_map"
 
 
 class ManifestError(ValueError):
@@ -128,6 +131,13 @@ def rate(manifest: dict) -> tuple[float, int]:
     if fps is None and isinstance(manifest.get("skeleton"), dict):
         fps = _positive(manifest["skeleton"].get("fps"), (int, float), None)
     return float(fps or DEFAULT_FPS), _positive(settings.get("max_frames"), int, MAX_FRAMES)
+
+
+def label_map(manifest: dict) -> dict | None:
+    """The label map the data set was built with (LABEL_MAP), None when none (or none recorded:
+    a build before --label-map, or a malformed record)."""
+    rec = manifest.get(LABEL_MAP)
+    return rec if isinstance(rec, dict) and isinstance(rec.get("renamed", {}), dict) else None
 
 
 def ingest_id(manifest: dict) -> str:

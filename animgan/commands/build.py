@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -53,6 +56,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--up", choices=["y", "z"], default=None, help="up axis (default: detected)")
     p.add_argument("--joint-map", default=None, help="JSON: canonical body point -> rig joint name")
+    p.add_argument(
+        "--label-map",
+        default=None,
+        metavar="FILE",
+        help='JSON {"label": {"old": "new"}, "style": {"old": "new"}}: names renamed in every clip, to reconcile '
+        "corpora (normal/neutral); recorded in the manifest; give it on every build (a build without it keeps "
+        "the sources' names)",
+    )
     p.add_argument(
         "--fps",
         type=float,
@@ -126,6 +137,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(a) -> int:
+    started = time.time()
+    with contextlib.suppress(AttributeError, ValueError):  # a log of 2>&1: the lines in the order they were said
+        sys.stdout.reconfigure(line_buffering=True)
+    # on a terminal, a line before the second of imports; not in logs, where a usage error stays one line
+    if sys.stderr.isatty():
+        _progress(a, f"animgan build: looking for inputs in {_named(a.paths)}")
     if a.executor == "local" and a.workers != 0:
         from animgan.pipeline import fork_server
 
@@ -149,7 +166,7 @@ def run(a) -> int:
     for opt, f in (("--joint-map", a.joint_map), ("--lifter", a.lifter), ("--body-model", a.body_model)):
         if f and not Path(f).is_file():
             raise UsageError(f"{opt} {f}: no such file")
-    check_option_files(a)
+    label_map = check_option_files(a)
     if nothing_to_build(a):
         return 1
     from animgan.pipeline import outdir
@@ -159,14 +176,42 @@ def run(a) -> int:
     outdir.claim(root, a.paths, a.allow_nonempty_out)
     # one lock across ingest and stages, and one generation: readers get both or neither
     with outlock.hold(root, wait=a.wait):
+        before = _published_label_map(root)
         stage = outdir.begin(root)
-        code = build_and_stages(a, root, stage, settings)
+        code = build_and_stages(a, root, stage, settings, label_map)
         gid = outdir.publish(root, stage)
+    if before and not label_map:
+        print(
+            f"note: the previous generation renamed labels with {before.get('path') or 'a label map'}; this one has "
+            "the sources' own names (give --label-map on every build to keep them renamed)"
+        )
     print(f"published {root / mf.GENERATIONS / gid} ({root / mf.CURRENT} names it; readers of older ones keep theirs)")
+    if not a.quiet:
+        print(f"build took {time.time() - started:.1f} s")
     return code
 
 
-def build_and_stages(a, root: Path, out: Path, settings) -> int:
+def _progress(a, line: str) -> None:
+    """A progress line (stderr, with the bars; none with -q)."""
+    if not a.quiet:
+        print(line, file=sys.stderr, flush=True)
+
+
+def _named(paths: list[str], show: int = 3) -> str:
+    return ", ".join(paths[:show]) + (f" and {len(paths) - show} more" if len(paths) > show else "")
+
+
+def _published_label_map(root: Path) -> dict | None:
+    """The label map of the generation `root` serves now (None: none, or nothing built yet)."""
+    from animgan.schemas import manifest as mf
+
+    try:
+        return mf.label_map(mf.load(root))
+    except (mf.ManifestError, OSError):
+        return None
+
+
+def build_and_stages(a, root: Path, out: Path, settings, label_map=None) -> int:
     """Ingest and stages into `out`, the staging generation of `root` (published by the caller)."""
     from animgan.pipeline.build import build
     from animgan.pipeline.local_pool import BuildInterrupted
@@ -189,6 +234,7 @@ def build_and_stages(a, root: Path, out: Path, settings) -> int:
             keep_duplicates=a.keep_duplicates,
             into=out,
             follow_links=a.follow_links,  # a link into OUT is never read
+            label_map=label_map,
         )
     except KeyboardInterrupt as e:
         done = f"{e.done} of {e.total} inputs read and kept; " if isinstance(e, BuildInterrupted) else ""
@@ -218,6 +264,9 @@ def build_and_stages(a, root: Path, out: Path, settings) -> int:
         for i in failed:
             print(f"  {i['error']}")
     report = json.loads((out / mf.REPORT).read_text())
+    print_label_map(mf.label_map(m), report.get("label_map_unmatched") or [])
+    if not a.quiet:
+        print_reused(report.get("reused") or {})
     print_ignored(report.get("ignored", []), [i["path"] for i in m["inputs"]])
     for opt, names in (report.get("options_not_used") or {}).items():
         print(
@@ -236,11 +285,7 @@ def build_and_stages(a, root: Path, out: Path, settings) -> int:
         )
         only = None if a.stages == "all" else a.stages.split(",")
         try:
-            for name, r in run_stages(out, st, progress=not a.quiet, only=only).items():
-                print(
-                    f"stage {name}: {r['status']}"
-                    + (f" ({r['reason']})" if r.get("reason") else f" in {r['seconds']} s")
-                )
+            run_stages(out, st, progress=not a.quiet, only=only, on_stage=print_stage)
             print(f"card: {mf.GENERATIONS}/<new>/{write_card(out).relative_to(out)}")
         except KeyboardInterrupt:
             raise Interrupted(
@@ -252,16 +297,61 @@ def build_and_stages(a, root: Path, out: Path, settings) -> int:
     return 0
 
 
-def check_option_files(a) -> None:
+def print_stage(name: str, r: dict) -> None:
+    """A stage's line, as it ends."""
+    if r.get("reason"):
+        print(f"stage {name}: {r['status']} ({r['reason']})", flush=True)
+    elif r.get("reused"):
+        print(f"stage {name}: {r['status']}, reused (same shards and settings as before)", flush=True)
+    else:
+        print(f"stage {name}: {r['status']} in {r['seconds']} s", flush=True)
+
+
+def print_reused(reused: dict) -> None:
+    """What a rebuild took from the previous build (nothing is said on a first build)."""
+    kept = reused.get("inputs_unchanged", 0)
+    if not kept:
+        return
+    total = kept + reused.get("inputs_read", 0)
+    shards = "the shards too (same rows)" if reused.get("shards") else "shards written again"
+    print(f"  reused: {kept} of {total} input(s) unchanged (their parts; {total - kept} read again), {shards}")
+
+
+def print_label_map(rec: dict | None, unmatched: list[str], show: int = 8) -> None:
+    """The renames the shards went through, and any name of the map that renamed no clip (a
+    misspelt name would otherwise go unnoticed)."""
+    if not rec:
+        return
+    renamed = rec.get("renamed") or {}
+    pairs = [
+        f"{f} {old} -> {new} ({renamed.get(f, {}).get(old, 0)} clips)"
+        for f in ("label", "style")
+        for old, new in (rec.get(f) or {}).items()
+    ]
+    more = f"; ... and {len(pairs) - show} more (the manifest lists them)" if len(pairs) > show else ""
+    print(f"  renamed by {rec.get('path') or 'the label map'}: " + "; ".join(pairs[:show]) + more)
+    if unmatched:
+        print(f"note: --label-map {rec.get('path')}: {', '.join(unmatched)} matched no clip (nothing renamed)")
+
+
+def check_option_files(a):
     """Option files read by every input's adapter, checked once before anything is built: a bad
-    one is one usage error naming it, not every input refused for the same reason."""
+    one is one usage error naming it, not every input refused for the same reason.  Returns the
+    label map (label_map.LabelMap; None without --label-map)."""
     from animgan.adapters.base import load_joint_map
+    from animgan.pipeline.label_map import LabelMapError, read_label_map
 
     if a.joint_map:
         try:
             load_joint_map(a.joint_map)
         except (OSError, ValueError) as e:
             raise UsageError(f"--joint-map {a.joint_map}: {getattr(e, 'strerror', None) or e}") from None
+    if a.label_map is None:
+        return None
+    try:
+        return read_label_map(a.label_map)  # its message names the file
+    except LabelMapError as e:
+        raise UsageError(f"--label-map {e}") from None
 
 
 def nothing_to_build(a) -> bool:

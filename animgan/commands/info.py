@@ -40,6 +40,7 @@ def run(a: argparse.Namespace) -> int:
         "by_kind": dict(Counter(d["kind"])),
         "labels": len(set(x for x in d["label"] if x)),
         "inputs": m.get("totals", {}),
+        "label_map": mf.label_map(m),
     }
     real = [i for i, k in enumerate(d["kind"]) if k == "real"]
     info["labels_by_split"] = _per_split([d["label"][i] for i in real], [d["split"][i] for i in real])
@@ -74,12 +75,27 @@ def _derived(out: Path) -> dict[str, dict[str, int]]:
     return derived
 
 
+def _label_map_line(rec: dict | None) -> str:
+    """The renames of the build's --label-map, in one line (the counts are the clips renamed)."""
+    if not rec:
+        return NO_VALUE
+    renamed = rec.get("renamed") or {}
+    pairs = [
+        f"{f} {old} -> {new} ({renamed.get(f, {}).get(old, 0)})"
+        for f in ("label", "style")
+        for old, new in (rec.get(f) or {}).items()
+    ]
+    return f"{rec.get('path')} (sha256 {str(rec.get('sha256'))[:12]}): " + "; ".join(pairs)
+
+
 def _print(info: dict) -> None:
     from animgan.data import SPLITS
 
     tables = {"labels_by_split": "label", "styles_by_split": "style", "derived_by_split": "kind"}
     for k, v in info.items():
-        if k not in tables:
+        if k == "label_map":
+            print(f"{k:>15}: {_label_map_line(v)}")
+        elif k not in tables:
             print(f"{k:>15}: {v}")
     for key, what in tables.items():
         rows = info[key]
