@@ -210,7 +210,7 @@ class _ClipData:
     a clip's first `max_frames` frames (None: whole clips).  `features`: the frame columns to
     serve, of "rotations" (T, 21, 4), "root_position" (T, 3), "joint_positions" (T, 21, 3).
 
-    An item is a dict of numpy arrays, one per feature, plus "label" (int, index into `vocab`;
+    An item is a dict of float32 tensors (a copy), one per feature, plus "label" (an int64 tensor, index into `vocab`;
     IGNORE_INDEX, -100, for a clip without a label: never a class of its own),
     "seq_id" and "length" (frames served); batch items with `pad_collate` (also `.collate`).
     `vocab`: the sorted names of `label_field` ("label" or "style") over every split of the data
@@ -325,9 +325,12 @@ class _ClipData:
         if not -n <= i < n:
             raise IndexError(f"clip {i} out of range for {n} clips")
         i %= n
+        import torch
+
         a, t = int(self.starts[i]), int(self.lengths[i])
-        item: dict[str, Any] = {name: buf[a : a + t] for name, buf in self._frames.items()}
-        item["label"] = int(self.labels[i])
+        # tensors a model takes as they are; copies, so changing one never changes the data set
+        item: dict[str, Any] = {name: torch.from_numpy(buf[a : a + t].copy()) for name, buf in self._frames.items()}
+        item["label"] = torch.tensor(int(self.labels[i]), dtype=torch.int64)
         item["seq_id"] = self.seq_ids[i]
         item["length"] = t
         return item

@@ -207,6 +207,11 @@ def test_pad_collate_over_the_test_split_masks_the_real_frames(built):
     row = {s: r for r, s in enumerate(ref.column("seq_id").to_pylist())}
     n_frames = ref.column("n_frames").to_pylist()
     assert len(ds) == ref.num_rows > 4
+    item = ds[0]  # an item is tensors, a copy: changing it leaves the data set as it was
+    assert isinstance(item["rotations"], torch.Tensor) and item["rotations"].dtype == torch.float32
+    assert item["rotations"].shape == (item["length"], 21, 4) and item["label"].dtype == torch.int64
+    item["rotations"].zero_()
+    assert ds[0]["rotations"].abs().sum() > 0
     seen, padded = [], 0
     for batch in DataLoader(ds, batch_size=4, shuffle=False, collate_fn=ad.pad_collate):
         lengths, mask = batch["lengths"].numpy(), batch["mask"]

@@ -191,6 +191,22 @@ def test_training_moves_and_resumes_identically(dataset, tmp_path):
     assert (a / "summary.json").read_text() == before  # the record is kept
 
 
+def test_a_run_resumes_after_its_generation_is_gone(dataset, tmp_path):
+    """A checkpoint names the pose embedding of the generation it was started on; a later build
+    publishes another and removes that one.  Resuming then goes on with the run's own copy (the
+    embedding its G learnt to read) instead of failing on the vanished path."""
+    from animgan.model.checkpoint import EMBEDDING_COPY, save_checkpoint
+
+    run = tmp_path / "r"
+    train(dataset, run, "stc", epochs=1, seed=0, **TINY)
+    ck = load_checkpoint(run / "last.pt")
+    ck["config"]["embedding"] = str(tmp_path / "gone" / ".generations" / "g000001" / "embedding.onnx")
+    save_checkpoint(run / "last.pt", ck)
+    train(dataset, run, "stc", epochs=2, seed=0, resume=True, **TINY)
+    again = load_checkpoint(run / "last.pt")
+    assert again["epoch"] == 2 and again["config"]["embedding"] == str(run / EMBEDDING_COPY)
+
+
 @pytest.fixture(scope="module")
 def stc_run(dataset, tmp_path_factory):
     run = tmp_path_factory.mktemp("stc_run")
