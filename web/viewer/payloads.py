@@ -14,10 +14,8 @@ from animgan.web.viewer import motion, review, sources
 from animgan.web.viewer.dataset import Build
 from animgan.web.viewer.table import COLUMNS, Catalogue
 
-# the canonical figure see-through, the thin source rig opaque inside it: where the two agree (most
-# frames, at matched instants) the orange still shows through the blue
-CANONICAL_STYLE = {"colour": "#2563eb", "opacity": 0.45}
-SOURCE_STYLE = {"colour": "#ea580c", "radius": 0.011}
+CANONICAL_STYLE = {"colour": "#2563eb"}
+SOURCE_STYLE = {"colour": "#ea580c", "opacity": 0.7, "radius": 0.011}
 # a clip's details: every column of the table but the hash, and the duration
 DETAIL_FIELDS = (*(c for c in COLUMNS if c != "source_sha256"), "duration")
 
