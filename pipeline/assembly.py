@@ -28,9 +28,9 @@ import pyarrow as pa
 from animgan.core.files import read_sealed, write_sealed
 from animgan.pipeline import shard_cache
 from animgan.pipeline.ingest import InputResult
+from animgan.pipeline.label_map import LabelMap
 from animgan.pipeline.parts import PARTS
 from animgan.pipeline.row_plan import Pool, RowPlan, link_duplicates, part_table
-from animgan.pipeline.label_map import LabelMap
 from animgan.pipeline.shardio import SHARDS, ShardWriter, encode_shard
 from animgan.pipeline.statistics import FeatureStats
 from animgan.schemas.shards import SPLITS, schema_for

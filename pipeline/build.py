@@ -39,10 +39,10 @@ from animgan.pipeline.ingest import (
     resolve_dependencies,
 )
 from animgan.pipeline.inputs import list_inputs
+from animgan.pipeline.label_map import LabelMap, label_map_of, read_label_map
 from animgan.pipeline.local_pool import BuildInterrupted, kept_workers, run_inputs
 from animgan.pipeline.parts import PART_SUFFIX, PARTS
 from animgan.pipeline.row_plan import mark_duplicates, plan_rows
-from animgan.pipeline.label_map import LabelMap, label_map_of, read_label_map
 from animgan.pipeline.shardio import remove_unlisted
 from animgan.pipeline.statistics import FeatureStats
 from animgan.pipeline.timings import read_timings

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -59,7 +60,7 @@ class LabelMap:
             table = table.set_column(at, table.schema.field(at), pa.array(new, pa.string()))
         return table
 
-    def record(self, renamed: dict[str, dict[str, int]]) -> dict:
+    def record(self, renamed: Mapping[str, Mapping[str, int]]) -> dict:
         """What the manifest records: the file, its SHA-256, the renames and the rows each renamed
         (a name that renamed no row is listed with 0: a misspelt name shows)."""
         return {
@@ -69,7 +70,7 @@ class LabelMap:
             "renamed": {f: {old: int(renamed.get(f, {}).get(old, 0)) for old in m} for f, m in self.mapping().items()},
         }
 
-    def unmatched(self, renamed: dict[str, dict[str, int]]) -> list[str]:
+    def unmatched(self, renamed: Mapping[str, Mapping[str, int]]) -> list[str]:
         """'field name' of each old name that renamed no clip."""
         return [f"{f} {old!r}" for f, m in self.mapping().items() for old in m if not renamed.get(f, {}).get(old)]
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import json
 import sys
 import time
@@ -138,8 +139,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(a) -> int:
     started = time.time()
-    with contextlib.suppress(AttributeError, ValueError):  # a log of 2>&1: the lines in the order they were said
-        sys.stdout.reconfigure(line_buffering=True)
+    if isinstance(sys.stdout, io.TextIOWrapper):  # a log of 2>&1: the lines in the order they were said
+        with contextlib.suppress(ValueError):
+            sys.stdout.reconfigure(line_buffering=True)
     # on a terminal, a line before the second of imports; not in logs, where a usage error stays one line
     if sys.stderr.isatty():
         _progress(a, f"animgan build: looking for inputs in {_named(a.paths)}")
