@@ -15,17 +15,13 @@ from scipy.spatial.transform import Rotation
 from animgan.adapters.base import Adapter, AdapterError, Source, load_joint_map, read_source, register
 from animgan.adapters.labels import label_files, labels_for, provenance
 from animgan.core.motion import Take
+from animgan.core.units import RIG_UNITS, detect_unit
 from animgan.formats.bvh import Bvh, BvhFormatError, parse
 from animgan.ops import rigmap
 from animgan.ops.bvh_kinematics import FK_CHUNK_FRAMES, forward
 from animgan.ops.retarget import CANONICAL_LEG, CHEST_FRACTION, FOOT_PITCH_RANGE, SPINE_FRACTION, pitch_below_level
 
 MAX_COORD_M = 1.0e4  # a joint 10 km from the origin is corrupt data (as markersets)
-
-# Length units a rig may be in, metres per unit.  "cmu" is the CMU ASF unit (1/0.45 inch) that
-# the cgspeed BVH conversion keeps.
-UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048, "cmu": 0.0254 / 0.45}
-TYPICAL_LEG_M = 0.86  # hip-to-ankle of an adult (0.49 H at H = 1.75 m)
 
 
 def read(path: str | Path) -> Bvh:
@@ -57,10 +53,6 @@ def detect_up(positions: np.ndarray, rmap: rigmap.RigMap) -> np.ndarray:
         return np.diag([1.0, -1.0, -1.0])
     r, _ = Rotation.align_vectors([[0.0, 1.0, 0.0]], [up])
     return r.as_matrix()
-
-
-def detect_unit(leg_file_units: float) -> str:
-    return min(UNITS, key=lambda u: abs(np.log(leg_file_units * UNITS[u] / TYPICAL_LEG_M)))
 
 
 def _check_humanoid(pts: dict[str, np.ndarray], proportions: dict[str, float], path) -> None:
@@ -155,8 +147,8 @@ def body_points(
     )
     if not leg > 0:
         raise AdapterError(path, "legs have zero length")
-    unit = unit or detect_unit(leg)
-    scale = UNITS[unit]
+    unit = unit or detect_unit(leg, RIG_UNITS)
+    scale = RIG_UNITS[unit]
     P = _to_metres(pos, R, scale, path)
     del pos, pos_nm
     pts = {name: P[:, k] for name, k in n.items()}

@@ -45,6 +45,7 @@ from animgan.adapters.base import (
 from animgan.adapters.labels import label_files, labels_for, provenance
 from animgan.core import jsonsafe
 from animgan.core.motion import Take
+from animgan.core.units import LENGTH_UNITS, detect_unit
 from animgan.ops import retarget
 
 MARKER = "# animgan joint-csv"
@@ -212,8 +213,8 @@ def read_joint_csv(
         leg = float(np.median(legs)) if legs.size else float("nan")
         if not np.isfinite(leg) or leg <= 0:
             raise AdapterError(path, "joint CSV: legs have no length; cannot detect the unit")
-        unit = ms.detect_unit(float(leg))
-        scale = ms.UNITS[unit]
+        unit = detect_unit(float(leg))
+        scale = LENGTH_UNITS[unit]
     pts = {k: v * scale for k, v in pts.items()}
     pts, axis = ms.orient(path, pts, up or mapping.get("up"), "y")
     ms.check_points(path, pts)

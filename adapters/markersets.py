@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from animgan.adapters.base import AdapterError
 from animgan.core import limits
+from animgan.core.units import LENGTH_UNITS
 from animgan.ops.plugin_gait import (
     OPTIONAL_MARKERS,
     REQUIRED_MARKERS,
@@ -23,7 +24,6 @@ from animgan.ops.plugin_gait import (
     subjects,
 )
 
-UNITS = {"m": 1.0, "dm": 0.1, "cm": 0.01, "mm": 0.001, "in": 0.0254, "ft": 0.3048}
 UNIT_WORDS = {
     "meters": "m",
     "metres": "m",
@@ -48,16 +48,8 @@ def unit_scale(path, word: str | None) -> float:
     """Metres per file unit for a units word ("mm", "Millimeters", ...)."""
     key = (word or "").strip().lower()
     if key not in UNIT_WORDS:
-        raise AdapterError(path, f"unknown length unit {word!r} (known: {', '.join(sorted(UNITS))})")
-    return UNITS[UNIT_WORDS[key]]
-
-
-TYPICAL_LEG_M = 0.86  # hip-to-ankle of an adult (0.49 H at H = 1.75 m)
-
-
-def detect_unit(leg_file_units: float) -> str:
-    """The unit in which a leg of this many file units is an adult's leg."""
-    return min(UNITS, key=lambda u: abs(np.log(leg_file_units * UNITS[u] / TYPICAL_LEG_M)))
+        raise AdapterError(path, f"unknown length unit {word!r} (known: {', '.join(sorted(LENGTH_UNITS))})")
+    return LENGTH_UNITS[UNIT_WORDS[key]]
 
 
 def up_rotation(up: str) -> np.ndarray:

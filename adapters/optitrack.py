@@ -30,6 +30,7 @@ from animgan.adapters import markersets as ms
 from animgan.adapters.base import Adapter, AdapterError, Source, read_head, read_source, register
 from animgan.adapters.labels import label_files, labels_for, provenance
 from animgan.core.motion import Take
+from animgan.core.units import LENGTH_UNITS, detect_unit
 from animgan.ops import retarget
 
 HEADER_LABELS = ("Type", "Name", "ID", "Parent")
@@ -198,7 +199,7 @@ def read_motive(
         raise AdapterError(path, "Motive CSV: no body to convert: " + "; ".join(reasons))
     out = []
     for tr in tracks:
-        s = tr.get("unit_scale") or scale or ms.UNITS[ms.detect_unit(_leg(tr["points"]))]
+        s = tr.get("unit_scale") or scale or LENGTH_UNITS[detect_unit(_leg(tr["points"]))]
         pts = {k: v * (1.0 if tr.get("unit_scale") else s) for k, v in tr["points"].items()}
         pts, axis = ms.orient(path, pts, up, "y")  # Motive's default frame is Y up
         R = ms.up_rotation(axis)

@@ -29,9 +29,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 import robustness_corpus as rc  # noqa: E402
 
 from animgan.adapters import csv_text as ct  # noqa: E402
-from animgan.adapters import markersets as ms  # noqa: E402
 from animgan.adapters.base import AdapterError, adapter_for  # noqa: E402
 from animgan.core.files import sha256_file  # noqa: E402
+from animgan.core.units import LENGTH_UNITS
 from animgan.formats import bvh as bvh_format
 from animgan.pipeline.samples import bvh as bvh_samples  # noqa: E402
 from animgan.pipeline.samples import joint_csv as joint_csv_samples  # noqa: E402
@@ -98,7 +98,7 @@ def vicon_text(m) -> tuple[str, int, int]:
 
 
 def joint_text(m, folder: Path, stem: str) -> tuple[str, int, int]:
-    scale = 1.0 / ms.UNITS["mm"]
+    scale = 1.0 / LENGTH_UNITS["mm"]
     text = joint_csv_samples.format_joint_csv(
         m, joint_csv_samples.SAMPLE_NAMES, scale, "z", marker=True, time_column=False
     )

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animgan.adapters.bvh import UNITS
 from animgan.core import skeleton as sk
+from animgan.core.units import RIG_UNITS
 from animgan.formats.bvh import Bvh, write
 from animgan.ops.canonical_bvh import canonical_hierarchy
 from animgan.pipeline.samples.labels import write_labels
@@ -59,7 +59,7 @@ def rig_bvh(rotations: np.ndarray, root_position: np.ndarray, fps: float, rig: s
     """A canonical motion written on one of the SAMPLE_RIGS (same geometry, other conventions)."""
     style, order, unit, up, all_pos = SAMPLE_RIGS[rig]
     names, parents, offsets, is_end = canonical_hierarchy()
-    s = 1.0 / UNITS[unit]
+    s = 1.0 / RIG_UNITS[unit]
     C = np.eye(3) if up == "y" else Rotation.from_euler("x", 90, degrees=True).as_matrix()  # Y-up -> Z-up
     joint_nodes = [i for i, e in enumerate(is_end) if not e]
     order_j = [sk.INDEX[names[i]] for i in joint_nodes]

@@ -14,6 +14,7 @@ import numpy as np
 from animgan.adapters import markersets as ms
 from animgan.adapters.joint_csv import MARKER
 from animgan.core.files import atomic_write_text
+from animgan.core.units import LENGTH_UNITS
 from animgan.ops import retarget
 from animgan.pipeline.samples.labels import write_labels
 
@@ -71,7 +72,7 @@ def write_sample(motion, folder: Path) -> list[Path]:
         return []
     v = sum(map(ord, motion.label)) % 2
     units, up, marker, tcol, spell = (("mm", "z", True, False, "{}_{}"), ("cm", "y", False, True, "{}.{}"))[v]
-    scale = 1.0 / ms.UNITS[units]
+    scale = 1.0 / LENGTH_UNITS[units]
     path = Path(folder) / f"{motion.name}_joints.csv"
     text = format_joint_csv(motion, SAMPLE_NAMES, scale, up, marker, tcol, spell)
     if v == 1:  # upper-case axis letters, as many tools write them
