@@ -174,8 +174,7 @@ def fps(out: str | Path) -> float:
 def skeleton(out: str | Path) -> dict:
     """The skeleton the data set is expressed on (joints, parents, offsets_m, end_sites_m, axes,
     units, fps), as its manifest records it: all a reader needs for forward kinematics."""
-    m = mf.load(Path(out))
-    return m["skeleton"] if isinstance(m.get("skeleton"), dict) else sk.describe(mf.rate(m)[0])
+    return mf.skeleton(mf.load(Path(out)))
 
 
 def pad_collate(batch: list[dict]) -> dict:

@@ -65,6 +65,14 @@ def load_checkpoint(path: str | Path) -> dict:
     return ck
 
 
+def run_embedding(run: Path, recorded: str | None) -> str | None:
+    """The pose embedding a run's G reads: the copy in the run folder (EMBEDDING_COPY), else the
+    model its config names (`recorded`).  Not the data set's path first: a build publishes new
+    generations and removes old ones, so that path may be gone."""
+    copy = Path(run) / EMBEDDING_COPY
+    return str(copy) if copy.is_file() else recorded
+
+
 def run_embedder(run_dir: str | Path, cfg: TrainConfig) -> Embedder | None:
     """The pose embedder an STC-GAN run's references are coded with: the run folder's copy
     (EMBEDDING_COPY), else the model its config names; None for a C-GAN run (no reference)."""
@@ -74,5 +82,4 @@ def run_embedder(run_dir: str | Path, cfg: TrainConfig) -> Embedder | None:
     from animgan.pipeline.embedding import Embedder
 
     run = Path(run_dir)
-    emb = run / EMBEDDING_COPY if (run / EMBEDDING_COPY).is_file() else Path(cfg.embedding or "")
-    return Embedder(find_embedding(run, emb))
+    return Embedder(find_embedding(run, Path(run_embedding(run, cfg.embedding) or "")))

@@ -66,6 +66,7 @@ from animgan.model.checkpoint import (
     VAL_METRICS,
     load_checkpoint,
     plain,
+    run_embedding,
     save_checkpoint,
 )
 from animgan.model.config import TrainConfig, settle_config
@@ -82,14 +83,6 @@ from animgan.model.steps import (
 )
 
 log = logging.getLogger("animgan.train")
-
-
-def resumed_embedding(run: Path, ck: dict) -> str | None:
-    """The pose embedding a resumed run goes on with: the copy in RUN (the one its G learnt to
-    read), else the model its checkpoint names.  Not the data set's path it was started with: a
-    build publishes new generations and removes old ones, so that path may be gone."""
-    copy = run / EMBEDDING_COPY
-    return str(copy) if copy.is_file() else ck["config"]["embedding"]
 
 
 def train(
@@ -137,7 +130,11 @@ def train(
         run.mkdir(parents=True, exist_ok=True)
     t_load = time.time()
     td = mdata.load_training_data(
-        shards, cfg.model, resumed_embedding(run, ck) if ck else cfg.embedding, cfg.main_joint_mix, cfg.label_field
+        shards,
+        cfg.model,
+        run_embedding(run, ck["config"]["embedding"]) if ck else cfg.embedding,
+        cfg.main_joint_mix,
+        cfg.label_field,
     )
     if ck and ck["vocab"] != td.vocab:
         why = (

@@ -101,17 +101,11 @@ def features(vocab: dict[str, list[str]], schema: pa.Schema = SCHEMA) -> list[di
     return [{"name": f.name, **_dtype(f.name, f.type, vocab)} for f in schema]
 
 
-def _skeleton(m: dict) -> dict:
-    """The manifest's skeleton (what every shard's metadata holds), else the canonical one at its rate."""
-    recorded = m.get("skeleton")
-    return recorded if isinstance(recorded, dict) else sk.describe(mf.rate(m)[0])
-
-
 def _description(m: dict, config: str) -> str:
     """DatasetInfo.description (load_dataset keeps it; ds.info.description): what the arrays
     mean, and the skeleton as JSON on the last line (`json.loads(description.splitlines()[-1])`)."""
     fps, max_frames = mf.rate(m)
-    skeleton = _skeleton(m)
+    skeleton = mf.skeleton(m)
     return "\n".join(
         [
             f"animgan motion clips, config {config}: {CONFIG_DOC.get(config, config)}. Shard schema "
@@ -168,7 +162,7 @@ def _front_matter(out: Path, m: dict, configs: dict[str, dict[str, list[dict]]],
 def _body(m: dict, configs: dict, prefix: str) -> list[str]:
     sp = m.get("split", {})
     fps, max_frames = mf.rate(m)
-    skeleton = _skeleton(m)
+    skeleton = mf.skeleton(m)
     joints = ", ".join(f"{j} ({p})" for j, p in zip(skeleton.get("joints", []), skeleton.get("parents", [])))
     return [
         "",

@@ -19,6 +19,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from animgan.core import skeleton as sk
 from animgan.core.files import sha256_file
 from animgan.schemas.shards import DEFAULT_FPS, MAX_FRAMES, SCHEMA, SCHEMA_VERSION, renamed_columns
 
@@ -131,6 +132,13 @@ def rate(manifest: dict) -> tuple[float, int]:
     if fps is None and isinstance(manifest.get("skeleton"), dict):
         fps = _positive(manifest["skeleton"].get("fps"), (int, float), None)
     return float(fps or DEFAULT_FPS), _positive(settings.get("max_frames"), int, MAX_FRAMES)
+
+
+def skeleton(manifest: dict) -> dict:
+    """The skeleton the data set is expressed on, as the manifest records it (what every shard's
+    metadata holds), else the canonical one at the data set's rate."""
+    recorded = manifest.get("skeleton")
+    return recorded if isinstance(recorded, dict) else sk.describe(rate(manifest)[0])
 
 
 def label_map(manifest: dict) -> dict | None:

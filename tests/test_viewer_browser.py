@@ -138,17 +138,27 @@ def test_lineage_links_lead_to_the_parent(browser, app):
     assert child["seq_id"] in d.find_element(By.ID, "details").get_attribute("innerHTML")
 
 
-def test_the_review_draws_both_skeletons_and_the_error(browser, app):
+def _open_review(browser, app, label: str, tag: str) -> dict:
+    """The first real clip with `label` opened in the viewer (a fresh page: `tag` in its query
+    string), its review asked for; -> the clip's row."""
     from selenium.webdriver.common.by import By
 
     from animgan.web.viewer.table import Query
 
     cat = app.extensions["animgan_catalogue"]
-    clip = cat.query(Query(filters={"kind": ("real",), "label": ("run",)}, size=1)).rows[0]
+    clip = cat.query(Query(filters={"kind": ("real",), "label": (label,)}, size=1)).rows[0]
     d, url = browser
-    d.get(f"{url}/?review#clip={clip['seq_id']}")
+    d.get(f"{url}/?{tag}#clip={clip['seq_id']}")
     stage(d, "clip:" + clip["seq_id"])
     d.find_element(By.ID, "review-button").click()
+    return clip
+
+
+def test_the_review_draws_both_skeletons_and_the_error(browser, app):
+    from selenium.webdriver.common.by import By
+
+    clip = _open_review(browser, app, "run", "review")
+    d = browser[0]
     assert stage(d, "review") == "review:" + clip["seq_id"]
     legend = [e.text for e in d.find_elements(By.CSS_SELECTOR, "#player .player-legend-item")]
     assert len(legend) == 2 and legend[0].startswith("canonical") and "BVH rig" in legend[1]
@@ -289,14 +299,8 @@ def bone_error(can: np.ndarray, src: np.ndarray, pairs: list[tuple[int, int, int
 def test_the_review_compares_the_figures_at_one_instant(browser, app):
     from selenium.webdriver.common.by import By
 
-    from animgan.web.viewer.table import Query
-
-    cat = app.extensions["animgan_catalogue"]
-    clip = cat.query(Query(filters={"kind": ("real",), "label": ("walk",)}, size=1)).rows[0]
-    d, url = browser
-    d.get(f"{url}/?matched#clip={clip['seq_id']}")
-    stage(d, "clip:" + clip["seq_id"])
-    d.find_element(By.ID, "review-button").click()
+    _open_review(browser, app, "walk", "matched")
+    d = browser[0]
     stage(d, "review:")
     r = d.execute_script("return window.viewer.state.review")
     can, src = r["canonical"], r["source"]
